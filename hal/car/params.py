@@ -1,0 +1,121 @@
+"""Parameters of the real car's drivers (pigpio PWM, opto-coupler tachometer, webcam, thermometer)."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping
+from types import MappingProxyType
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+# GPIO -> hardware PWM channel (pigpio hardware_PWM docs). Pins on one channel share one duty.
+HARDWARE_PWM_CHANNEL: Mapping[int, int] = MappingProxyType(
+    {12: 0, 13: 1, 18: 0, 19: 1, 40: 0, 41: 1, 45: 1, 52: 0, 53: 1}
+)
+
+
+def _env_pigpio_host() -> str:
+    # Same environment variable as the pigpio client library itself.
+    return os.environ.get("PIGPIO_ADDR", "") or "localhost"
+
+
+def _env_pigpio_port() -> int:
+    value = os.environ.get("PIGPIO_PORT", "") or "8888"
+    try:
+        return int(value)
+    except ValueError:
+        return 8888
+
+
+class CarHalParams(BaseModel):
+    """The car's HAL. Defaults are the original DeepNNCar's wiring and the paper's figures (ANCHORS.md)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    # pigpio daemon
+    pigpio_host: str = Field(
+        default_factory=_env_pigpio_host,
+        min_length=1,
+        description="pigpiod host; default PIGPIO_ADDR or localhost (pigpio's own default)",
+    )
+    pigpio_port: int = Field(
+        default_factory=_env_pigpio_port,
+        ge=1,
+        le=65535,
+        description="pigpiod port; default PIGPIO_PORT or 8888 (pigpio's own default)",
+    )
+
+    # PWM outputs (duty-cycle percent, as on the wire)
+    throttle_pin: int = Field(18, ge=0, le=53, description="ESC on GPIO18, hardware PWM channel 0 (ANCHORS 'PWM')")
+    steering_pin: int = Field(19, ge=0, le=53, description="servo on GPIO19, hardware PWM channel 1 (ANCHORS 'PWM')")
+    pwm_frequency_hz: int = Field(100, ge=1, le=1000, description="PWM frequency, 100 Hz (ANCHORS 'PWM')")
+    esc_arm_s: float = Field(
+        1.0, ge=0.0, le=10.0, description="hold neutral this long at start to arm the ESC; 0.5-2 s (ANCHORS 'PWM')"
+    )
+    steering_neutral_duty: float = Field(
+        15.0, ge=0.0, le=100.0, description="steering centred, duty %; paper: 15 % (ANCHORS 'PWM')"
+    )
+    throttle_neutral_duty: float = Field(
+        15.0, ge=0.0, le=100.0, description="throttle neutral (stopped), duty %; paper: 15 % (ANCHORS 'PWM')"
+    )
+    steering_duty_min: float = Field(10.0, ge=0.0, le=100.0, description="full left, duty %; paper: 10 %")
+    steering_duty_max: float = Field(20.0, ge=0.0, le=100.0, description="full right, duty %; paper: 20 %")
+    throttle_duty_min: float = Field(
+        15.0, ge=0.0, le=100.0, description="lowest throttle the driver passes on, duty % (neutral: no reverse)"
+    )
+    throttle_duty_max: float = Field(
+        15.70, ge=0.0, le=100.0, description="highest throttle the driver passes on, duty %; paper band top 15.70 %"
+    )
+
+    # opto-coupler tachometer
+    tacho_pin: int = Field(21, ge=0, le=31, description="slot IR opto-coupler on GPIO21 (ANCHORS 'Speed sensor')")
+    wheel_diameter_m: float = Field(
+        0.080, gt=0.0, le=1.0, description="wheel diameter 80 mm, 0.251 m per pulse (ANCHORS 'Speed sensor')"
+    )
+    pulses_per_rev: int = Field(1, ge=1, le=1000, description="one pulse per wheel revolution (ANCHORS 'Speed sensor')")
+    debounce_us: int = Field(
+        5000,
+        ge=0,
+        le=1_000_000,
+        description="ignore pulses closer than this (µs); 5 ms still measures 50 m/s (ANCHORS: 'Debounced')",
+    )
+    glitch_filter_us: int = Field(
+        100,
+        ge=0,
+        le=300_000,
+        description="pigpio set_glitch_filter steady time on the pin (µs), 0 = off; drops slot-edge chatter",
+    )
+    zero_speed_timeout_s: float = Field(
+        1.0, gt=0.0, le=60.0, description="speed reads 0 after this long without a pulse; 1 s (ANCHORS 'Speed sensor')"
+    )
+
+    # webcam
+    camera_source: int | str = Field(
+        0, description="cv2.VideoCapture source: device index, /dev/videoN, a video file, or a stream URL"
+    )
+    camera_width: int = Field(320, ge=16, le=4096, description="frame width, 320 px (ANCHORS 'Camera')")
+    camera_height: int = Field(240, ge=16, le=4096, description="frame height, 240 px (ANCHORS 'Camera')")
+    camera_fps: float = Field(30.0, gt=0.0, le=240.0, description="frame rate, 30 fps (ANCHORS 'Camera')")
+
+    # thermometer
+    thermal_zone: str = Field(
+        "/sys/class/thermal/thermal_zone0/temp",
+        min_length=1,
+        description="sysfs file in milli-°C (ANCHORS 'Raspberry Pi 3 thermal')",
+    )
+    use_vcgencmd: bool = Field(
+        True, description="fall back to `vcgencmd measure_temp` (costs a fork) only when the sysfs file is missing"
+    )
+
+    @model_validator(mode="after")
+    def _check_ranges(self) -> CarHalParams:
+        if not self.steering_duty_min <= self.steering_neutral_duty <= self.steering_duty_max:
+            raise ValueError("need steering_duty_min <= steering_neutral_duty <= steering_duty_max")
+        if not self.throttle_duty_min <= self.throttle_neutral_duty <= self.throttle_duty_max:
+            raise ValueError("need throttle_duty_min <= throttle_neutral_duty <= throttle_duty_max")
+        for name, pin in (("throttle_pin", self.throttle_pin), ("steering_pin", self.steering_pin)):
+            if pin not in HARDWARE_PWM_CHANNEL:
+                raise ValueError(f"{name} {pin} is not a hardware-PWM GPIO (one of {sorted(HARDWARE_PWM_CHANNEL)})")
+        if HARDWARE_PWM_CHANNEL[self.throttle_pin] == HARDWARE_PWM_CHANNEL[self.steering_pin]:
+            raise ValueError("throttle_pin and steering_pin share a hardware PWM channel (use e.g. 18 and 19)")
+        return self
