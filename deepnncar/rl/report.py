@@ -1,0 +1,126 @@
+"""Tables like the paper's, from per-cycle records, and the Q-table's coverage.
+
+A record is a mapping with at least w_lec, w_cv, theta_lec, theta_cv, segment (ground truth: "straight",
+"near_curve", "in_curve", ...). Records with stop=True, or a missing weight, are skipped: a stop is not a blend.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
+from typing import Any
+
+from deepnncar.rl.qtable import Discretisation, QTable
+
+SEGMENT_ORDER = ("straight", "near_curve", "in_curve")
+UNVISITED = "-"
+
+
+@dataclass(frozen=True)
+class SegmentWeights:
+    segment: str
+    w_lec: float  # the most frequent (W_L, W_C) in the segment
+    w_cv: float
+    share: float  # fraction of the segment's cycles at that pair
+    cycles: int
+
+
+@dataclass(frozen=True)
+class Coverage:
+    visited_pairs: int
+    total_pairs: int
+    visited_states: int
+    total_states: int
+
+    @property
+    def fraction(self) -> float:
+        """Visited state-action pairs / all pairs."""
+        return self.visited_pairs / self.total_pairs if self.total_pairs else 0.0
+
+    @property
+    def state_fraction(self) -> float:
+        return self.visited_states / self.total_states if self.total_states else 0.0
+
+
+def _blend_records(records: Iterable[Mapping[str, Any]]) -> Iterable[Mapping[str, Any]]:
+    for r in records:
+        if r.get("stop") or r.get("w_lec") is None or r.get("w_cv") is None:
+            continue
+        yield r
+
+
+def _pair(r: Mapping[str, Any]) -> tuple[float, float]:
+    return round(float(r["w_lec"]), 2), round(float(r["w_cv"]), 2)
+
+
+def _most_common(counter: Counter[tuple[float, float]]) -> tuple[tuple[float, float], int]:
+    # Ties go to the larger W_L, then deterministic.
+    return max(counter.items(), key=lambda kv: (kv[1], kv[0]))
+
+
+def segment_weights(records: Iterable[Mapping[str, Any]]) -> list[SegmentWeights]:
+    """Most frequent (W_L, W_C) per ground-truth segment and its share; paper's segments first, others after."""
+    counters: dict[str, Counter[tuple[float, float]]] = {}
+    for r in _blend_records(records):
+        counters.setdefault(str(r.get("segment")), Counter())[_pair(r)] += 1
+    order = [s for s in SEGMENT_ORDER if s in counters] + sorted(s for s in counters if s not in SEGMENT_ORDER)
+    out = []
+    for seg in order:
+        c = counters[seg]
+        (w_lec, w_cv), n = _most_common(c)
+        total = sum(c.values())
+        out.append(SegmentWeights(seg, w_lec, w_cv, n / total, total))
+    return out
+
+
+def weights_over_steering(
+    records: Iterable[Mapping[str, Any]], discretisation: Discretisation | None = None
+) -> dict[tuple[float, float], tuple[float, float] | None]:
+    """Most frequent (W_L, W_C) per (θ_C level, θ_L level) cell of the grid; None where no cycle fell (paper "-")."""
+    d = discretisation or Discretisation.paper()
+    counters: dict[tuple[int, int], Counter[tuple[float, float]]] = {}
+    for r in _blend_records(records):
+        if r.get("theta_lec") is None or r.get("theta_cv") is None:
+            continue
+        key = (d.theta_cv_index(float(r["theta_cv"])), d.theta_lec_index(float(r["theta_lec"])))
+        counters.setdefault(key, Counter())[_pair(r)] += 1
+    grid: dict[tuple[float, float], tuple[float, float] | None] = {}
+    for ic, thc in enumerate(d.theta_cv_levels):
+        for il, thl in enumerate(d.theta_lec_levels):
+            c = counters.get((ic, il))
+            grid[(thc, thl)] = None if c is None else _most_common(c)[0]
+    return grid
+
+
+def format_segment_table(rows: list[SegmentWeights]) -> str:
+    lines = ["| segment | W_L | W_C | share | cycles |", "|---|---|---|---|---|"]
+    lines += [f"| {r.segment} | {r.w_lec:.2f} | {r.w_cv:.2f} | {r.share:.0%} | {r.cycles} |" for r in rows]
+    return "\n".join(lines)
+
+
+def format_steering_table(
+    grid: dict[tuple[float, float], tuple[float, float] | None], discretisation: Discretisation | None = None
+) -> str:
+    """Rows θ_C high to low (as the paper's table), columns θ_L; cells "W_L/W_C" or "-"."""
+    d = discretisation or Discretisation.paper()
+    header = "| θ_C \\ θ_L | " + " | ".join(f"{thl:g}" for thl in d.theta_lec_levels) + " |"
+    lines = [header, "|" + "---|" * (len(d.theta_lec_levels) + 1)]
+    for thc in reversed(d.theta_cv_levels):
+        cells = []
+        for thl in d.theta_lec_levels:
+            w = grid.get((thc, thl))
+            cells.append(UNVISITED if w is None else f"{w[0]:.2f}/{w[1]:.2f}")
+        lines.append(f"| {thc:g} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def coverage(table: QTable) -> Coverage:
+    """Visited state-action pairs (at least one Bellman update) out of all, and the same for states."""
+    visited_states = table.visited_states()
+    return Coverage(
+        visited_pairs=int((table.visits > 0).sum()),
+        total_pairs=int(table.visits.size),
+        visited_states=int(visited_states.sum()),
+        total_states=int(visited_states.size),
+    )

@@ -1,0 +1,247 @@
+"""Steering strategies run by the decision manager: CV-only, LEC-only, classical Simplex, fixed-weighted simplex.
+
+Every strategy turns one cycle's ControllerOutputs into a Command and follows the same missing-reply rules
+(DESIGN.md, in the spirit of simplex):
+- no safe-controller reply (outputs.cv is None) -> stop;
+- the safe controller sees no lane (cv.stop, out of track) -> stop;
+- no LEC reply (outputs.theta_lec is None) -> the safe controller steers alone.
+STOP is steering centred (15 %) and throttle neutral (15 %). The dynamic-weighted strategy is in deepnncar.rl.strategy.
+See docs/strategies.md for every rule, default and the choices the paper leaves open.
+"""
+
+from __future__ import annotations
+
+import math
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from deepnncar.decision import Command, ControllerOutputs, CvOutput
+
+NEUTRAL_DUTY = 15.0  # steering centre and throttle neutral, %
+STEERING_MIN_DUTY = 10.0  # full left, %
+STEERING_MAX_DUTY = 20.0  # full right, %
+FULL_LANES = 2  # the lane detector sees both lane lines
+
+
+def clip_steering(duty: float) -> float:
+    """Keep a steering command inside the servo's duty band (the LEC's regression can overshoot it)."""
+    return min(STEERING_MAX_DUTY, max(STEERING_MIN_DUTY, duty))
+
+
+def stop_command() -> Command:
+    """Neutral steering and throttle. The weights name the safe controller, whose STOP (or absence) caused it."""
+    return Command(NEUTRAL_DUTY, NEUTRAL_DUTY, w_lec=0.0, w_cv=1.0, stop=True, source="stop")
+
+
+def cv_command(cv: CvOutput, throttle_duty: float) -> Command:
+    """The safe controller steering alone."""
+    return Command(clip_steering(cv.theta_cv), throttle_duty, w_lec=0.0, w_cv=1.0, stop=False, source="cv")
+
+
+def lec_command(theta_lec: float, throttle_duty: float) -> Command:
+    return Command(clip_steering(theta_lec), throttle_duty, w_lec=1.0, w_cv=0.0, stop=False, source="lec")
+
+
+def blend_command(theta_lec: float, theta_cv: float, w_lec: float, throttle_duty: float) -> Command:
+    """theta = W_L·theta_L + W_C·theta_C with W_C = 1 − W_L (paper eq. for theta_D / theta_F)."""
+    w_cv = 1.0 - w_lec
+    if w_lec >= 1.0:
+        return lec_command(theta_lec, throttle_duty)
+    if w_cv >= 1.0:
+        return Command(clip_steering(theta_cv), throttle_duty, w_lec=0.0, w_cv=1.0, stop=False, source="cv")
+    steering = clip_steering(w_lec * theta_lec + w_cv * theta_cv)
+    return Command(steering, throttle_duty, w_lec=w_lec, w_cv=w_cv, stop=False, source="blend")
+
+
+def lec_reply(outputs: ControllerOutputs) -> float | None:
+    """θ_L, or None when the LEC missed its deadline or answered a non-finite value (treated as no reply)."""
+    theta = outputs.theta_lec
+    return theta if theta is not None and math.isfinite(theta) else None
+
+
+def must_stop(outputs: ControllerOutputs) -> bool:
+    """No safe-controller reply, or the safe controller reports no lane: the car stops."""
+    return outputs.cv is None or outputs.cv.stop
+
+
+class CvOnlyStrategy:
+    """The OpenCV lane detector drives alone at a constant throttle (paper's "CV" runs)."""
+
+    name = "cv"
+    controllers: frozenset[str] = frozenset()
+
+    def __init__(self, speed_pwm: float) -> None:
+        self.speed_pwm = speed_pwm
+
+    def decide(self, outputs: ControllerOutputs) -> Command:
+        if outputs.cv is None or outputs.cv.stop:
+            return stop_command()
+        return cv_command(outputs.cv, self.speed_pwm)
+
+
+class LecOnlyStrategy:
+    """The LEC drives alone at a constant throttle (paper's "LEC" runs).
+
+    The CV actor still runs: its STOP (no lane seen) is the system's out-of-track signal that ends a cycle sequence
+    in every mode (paper, DMA description), and without its reply nothing watches for out-of-track, so the DESIGN
+    rules still apply. θ_C never enters the steering while the LEC answers; a missed LEC reply falls back to θ_C
+    (source "cv", so such cycles are visible in the trace and can be counted against the LEC-only run).
+    """
+
+    name = "lec"
+    controllers: frozenset[str] = frozenset({"lec"})
+
+    def __init__(self, speed_pwm: float) -> None:
+        self.speed_pwm = speed_pwm
+
+    def decide(self, outputs: ControllerOutputs) -> Command:
+        cv = outputs.cv
+        if cv is None or cv.stop:
+            return stop_command()
+        theta_lec = lec_reply(outputs)
+        if theta_lec is None:
+            return cv_command(cv, self.speed_pwm)
+        return lec_command(theta_lec, self.speed_pwm)
+
+
+class SimplexParams(BaseModel):
+    """The classical Simplex Architecture's decision logic (the baseline the paper argues against)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    disagreement_threshold: float = Field(
+        2.5,
+        ge=0.0,
+        le=10.0,
+        description="|theta_L − theta_C| (duty %) above which the DM hands control to the BC, paper section "
+        "'Simplex Architecture' (not given; half the OpenCV controller's 5 % steering step)",
+    )
+    switch_on_single_lane: bool = Field(
+        True,
+        description="the DM also judges the state unsafe when the lane detector sees fewer than 2 lanes, paper "
+        "section 'Simplex Architecture' (safety criterion of the DM; not given)",
+    )
+    switch_back_cycles: int | None = Field(
+        5,
+        ge=1,
+        le=10_000,
+        description="consecutive safe, agreeing cycles after which the LEC (AC) gets control back; None latches the "
+        "switch for the rest of the run; paper section 'Simplex Architecture' (not given)",
+    )
+
+
+class SimplexStrategy:
+    """Classical simplex: W_L=1 (LEC drives) until the decision logic switches wholly to the safe controller (W_C=1).
+
+    Unsafe cycle: |θ_L − θ_C| > disagreement_threshold, or (if switch_on_single_lane) fewer than 2 lanes seen, or no
+    LEC reply. The switch is immediate (that cycle is CV-driven). While the CV drives, each safe cycle counts; on the
+    switch_back_cycles-th consecutive safe cycle the LEC drives again (that cycle included). Constant throttle.
+    """
+
+    name = "simplex"
+    controllers: frozenset[str] = frozenset({"lec"})
+
+    def __init__(self, params: SimplexParams, speed_pwm: float) -> None:
+        self.params = params
+        self.speed_pwm = speed_pwm
+        self.lec_in_control = True
+        self.safe_streak = 0
+
+    def reset(self) -> None:
+        self.lec_in_control = True
+        self.safe_streak = 0
+
+    def _unsafe(self, theta_lec: float, cv: CvOutput) -> bool:
+        if abs(theta_lec - cv.theta_cv) > self.params.disagreement_threshold:
+            return True
+        return self.params.switch_on_single_lane and cv.lane_count < FULL_LANES
+
+    def decide(self, outputs: ControllerOutputs) -> Command:
+        cv = outputs.cv
+        if cv is None or cv.stop:
+            return stop_command()
+        theta_lec = lec_reply(outputs)
+        if theta_lec is None or self._unsafe(theta_lec, cv):
+            self.lec_in_control = False
+            self.safe_streak = 0
+            return cv_command(cv, self.speed_pwm)
+        if not self.lec_in_control:
+            self.safe_streak += 1
+            n = self.params.switch_back_cycles
+            if n is None or self.safe_streak < n:
+                return cv_command(cv, self.speed_pwm)
+            self.lec_in_control = True
+            self.safe_streak = 0
+        return lec_command(theta_lec, self.speed_pwm)
+
+
+class FixedWeightedParams(BaseModel):
+    """The paper's fixed-weighted simplex strategy (arguing machines with a blended fallback)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    tau_sw: float = Field(
+        2.5,
+        ge=0.0,
+        le=10.0,
+        description="tau_SW, steering argument threshold (duty %), paper section 'Fixed-Weighted Simplex Strategy' "
+        "(not given; default = half the OpenCV controller's 5 % step, see docs/strategies.md)",
+    )
+    w_lec: float = Field(
+        0.8, ge=0.0, le=1.0, description="W_L of theta_F = 0.8·theta_L + 0.2·theta_C, paper eq. 'Eqn:argue'"
+    )
+    delta_nu: float = Field(
+        0.001, gt=0.0, le=0.01, description="delta nu, throttle duty step %, paper eq. 'Eqn:speedvariation'"
+    )
+    speed_min: float = Field(
+        15.58, ge=15.0, le=16.0, description="lower end of nu, %, paper section 'The Learning Approach'"
+    )
+    speed_max: float = Field(
+        15.62, ge=15.0, le=16.0, description="upper end of nu, %, paper section 'The Learning Approach'"
+    )
+    cap_at_initial: bool = Field(
+        True,
+        description="nu never rises above the run's initial set speed (keeps a run at the speed it was set to, "
+        "as in the paper's speed-sweep experiments); paper section 'Fixed-Weighted Simplex Strategy' (not given)",
+    )
+
+
+class FixedWeightedStrategy:
+    """θ_L drives while |θ_L − θ_C| ≤ τ_SW and ν rises by δν; on an argument θ_F = 0.8·θ_L + 0.2·θ_C and ν falls by δν.
+
+    ν stays within [speed_min, min(speed_max, initial speed) if cap_at_initial else speed_max]. A missed LEC reply
+    means no argument can be judged: the CV steers alone and ν is held.
+    """
+
+    name = "fixed_weighted"
+    controllers: frozenset[str] = frozenset({"lec"})
+
+    def __init__(self, params: FixedWeightedParams, speed_pwm: float) -> None:
+        if params.speed_min > params.speed_max:
+            raise ValueError(f"speed_min {params.speed_min} > speed_max {params.speed_max}")
+        self.params = params
+        self.initial_speed_pwm = speed_pwm
+        self.speed_hi = min(params.speed_max, speed_pwm) if params.cap_at_initial else params.speed_max
+        self.speed_hi = max(self.speed_hi, params.speed_min)
+        self.speed_pwm = min(self.speed_hi, max(params.speed_min, speed_pwm))
+
+    def reset(self) -> None:
+        self.speed_pwm = min(self.speed_hi, max(self.params.speed_min, self.initial_speed_pwm))
+
+    def _step_speed(self, direction: float) -> None:
+        # Round to the 0.001 % grid's precision so repeated steps do not drift in floating point.
+        nu = round(self.speed_pwm + direction * self.params.delta_nu, 6)
+        self.speed_pwm = min(self.speed_hi, max(self.params.speed_min, nu))
+
+    def decide(self, outputs: ControllerOutputs) -> Command:
+        cv = outputs.cv
+        if cv is None or cv.stop:
+            return stop_command()
+        theta_lec = lec_reply(outputs)
+        if theta_lec is None:
+            return cv_command(cv, self.speed_pwm)
+        if abs(theta_lec - cv.theta_cv) > self.params.tau_sw:
+            self._step_speed(-1.0)
+            return blend_command(theta_lec, cv.theta_cv, self.params.w_lec, self.speed_pwm)
+        self._step_speed(+1.0)
+        return lec_command(theta_lec, self.speed_pwm)
