@@ -1,0 +1,346 @@
+"""The car's webcam: a pinhole camera looking at a top-down texture of the tarp.
+
+Built once per track: the texture (blue tarp, white tape of the track's widths, floor around the tarp, wrinkles as
+low-frequency shading and fold creases, uneven light from the ceiling lamps) and, per camera pixel, the ground point
+it sees in the car frame. Per frame: transform those ground points by the car's pose into texture coordinates and
+`cv2.remap`; add view-dependent glare (specular highlights of the ceiling lamps at the mirror point between camera
+and lamp, so they move with the car); blur with speed and yaw rate; add sensor noise from a precomputed bank.
+
+Camera mount (defaults, see RenderParams): 0.30 m above the floor, 0.30 m ahead of the rear axle (the front of the
+chassis, on a short mast), pitched 22° down, 62° horizontal field of view (a common USB webcam). The horizon is then
+near the top of the frame and, centred on a straight of a 0.70 m lane, the two tapes run from the frame's sides into
+the paper's lane-detector ROIs (rows 30-60 of the 200x66 squashed frame, columns 0-60 and 139-199). That is how
+the real car must have been set up for its detector to work; the figures are not tuned to any controller.
+"""
+
+from __future__ import annotations
+
+import math
+import zlib
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from deepnncar.sim.track import Track
+
+DEFAULT_LIGHTS: tuple[tuple[float, float, float], ...] = tuple(
+    (x, y, 2.7) for x in (-1.2, 1.5, 4.2) for y in (-1.6, 1.8, 5.2)
+)  # a 3x3 grid of ceiling lamps over the lab, 2.7 m up, tarp coordinates (m)
+
+
+class RenderParams(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    width: int = Field(320, ge=16, le=1920, description="image width (px), webcam 320x240, section 'DeepNNCar'")
+    height: int = Field(240, ge=16, le=1080, description="image height (px)")
+    hfov_deg: float = Field(62.0, gt=10.0, lt=170.0, description="horizontal field of view (deg)")
+    mount_height_m: float = Field(0.30, gt=0.02, le=2.0, description="camera height above the floor (m)")
+    mount_pitch_deg: float = Field(22.0, ge=0.0, lt=89.0, description="camera pitch below horizontal (deg)")
+    mount_forward_m: float = Field(0.30, ge=-0.5, le=1.0, description="camera ahead of the rear axle (m)")
+    texture_m_per_px: float = Field(0.005, gt=0.0005, le=0.05, description="tarp texture resolution (m/px)")
+    floor_margin_m: float = Field(2.0, ge=0.0, le=20.0, description="lab floor drawn around the tarp (m)")
+    wall_distance_m: float = Field(5.0, gt=0.5, le=50.0, description="ground farther than this shows the lab wall")
+    exposure_s: float = Field(0.03, ge=0.0, le=0.2, description="exposure time for motion blur (s)")
+    noise_sigma: float = Field(3.0, ge=0.0, le=50.0, description="sensor noise std dev (grey levels)")
+    lights: tuple[tuple[float, float, float], ...] = Field(
+        DEFAULT_LIGHTS, description="ceiling lamps [x, y, z] in tarp coordinates (m); a track file may override"
+    )
+    glare_gain: float = Field(1.0, ge=0.0, le=10.0, description="specular glare strength (1 = can wash out tape)")
+    glare_shininess: float = Field(250.0, ge=1.0, le=10_000.0, description="specular lobe exponent of the tarp")
+    light_unevenness: float = Field(0.12, ge=0.0, le=0.5, description="relative spread of the diffuse light")
+    wrinkle_strength: float = Field(1.0, ge=0.0, le=5.0, description="wrinkle shading and crease strength")
+    glare_downsample: int = Field(4, ge=1, le=16, description="glare is computed on a grid this much coarser")
+
+
+@dataclass(frozen=True)
+class _Geometry:
+    """Per-pixel ground points (car frame, relative to the camera's foot) for the rows that see the floor."""
+
+    row0: int  # first image row drawn from the floor; rows above show the wall
+    bands: tuple[tuple[int, int, int], ...]  # (first row, end row, mip level), rows relative to row0
+    gx: np.ndarray  # (rows, width) float32, m forward
+    gy: np.ndarray  # (rows, width) float32, m left
+    low_gx: np.ndarray  # coarse grid for glare
+    low_gy: np.ndarray
+    low_v: np.ndarray  # (3, rows, cols) unit vectors from the coarse ground points to the camera
+    fx: float
+    blur_px_per_m: float  # image motion (px) per metre of forward travel, at the middle of the floor rows
+
+
+class Renderer:
+    """Draws camera frames of one track. Build once (about a second); `render` is the per-frame call."""
+
+    def __init__(self, track: Track, params: RenderParams) -> None:
+        self.track = track
+        self.params = params
+        look = track.look
+        self.lights = np.array(look.lights if look.lights is not None else params.lights, dtype=float).reshape(-1, 3)
+        self.glare_gain = look.glare_gain if look.glare_gain is not None else params.glare_gain
+        wrinkle = look.wrinkle_strength if look.wrinkle_strength is not None else params.wrinkle_strength
+        seed = look.wrinkle_seed if look.wrinkle_seed is not None else zlib.crc32(track.name.encode())
+        self.geometry = _camera_geometry(params)
+        self.texture, self.gloss = _build_texture(track, params, self.lights, wrinkle, np.random.default_rng(seed))
+        # mip levels against aliasing of far tape (remap samples a single texel neighbourhood)
+        self.mips = [self.texture]
+        for _ in range(max(level for _, _, level in self.geometry.bands)):
+            self.mips.append(cv2.pyrDown(self.mips[-1]))
+        self.x0 = -params.floor_margin_m  # texture column 0 <-> tarp x = x0
+        self.y_top = track.tarp[1] + params.floor_margin_m  # texture row 0 <-> tarp y = y_top
+        self.floor_bgr = tuple(float(c) for c in self.texture[0, 0])
+        self.wall = _build_wall(self.geometry, params, np.random.default_rng(seed + 1))
+        self.noise_pos, self.noise_neg = _noise_bank(params, np.random.default_rng(seed + 2))
+
+    def render(
+        self, x_rear: float, y_rear: float, heading: float, speed_mps: float, yaw_rate: float, rng: np.random.Generator
+    ) -> np.ndarray:
+        """BGR uint8 (height, width, 3) frame for the car's rear-axle pose (tarp coordinates) and motion."""
+        p, g = self.params, self.geometry
+        c, s = math.cos(heading), math.sin(heading)
+        cam_x = x_rear + p.mount_forward_m * c
+        cam_y = y_rear + p.mount_forward_m * s
+        inv = 1.0 / p.texture_m_per_px
+        map_x = cv2.addWeighted(g.gx, c * inv, g.gy, -s * inv, (cam_x - self.x0) * inv)
+        map_y = cv2.addWeighted(g.gx, -s * inv, g.gy, -c * inv, (self.y_top - cam_y) * inv)
+        frame = np.empty((p.height, p.width, 3), np.uint8)
+        for r0, r1, level in g.bands:
+            dst = frame[g.row0 + r0:g.row0 + r1]
+            if level == 0:
+                cv2.remap(self.texture, map_x[r0:r1], map_y[r0:r1], cv2.INTER_LINEAR, dst=dst,
+                          borderMode=cv2.BORDER_CONSTANT, borderValue=self.floor_bgr)
+            else:
+                k = 1.0 / (1 << level)  # texel centres: coarse = (fine + 0.5) * k - 0.5
+                mx = cv2.addWeighted(map_x[r0:r1], k, map_x[r0:r1], 0.0, 0.5 * k - 0.5)
+                my = cv2.addWeighted(map_y[r0:r1], k, map_y[r0:r1], 0.0, 0.5 * k - 0.5)
+                cv2.remap(self.mips[level], mx, my, cv2.INTER_LINEAR, dst=dst,
+                          borderMode=cv2.BORDER_CONSTANT, borderValue=self.floor_bgr)
+        self._draw_wall(frame, heading)
+        self._add_glare(frame, map_x, map_y, cam_x, cam_y, c, s)
+        kx = 1 + round(abs(yaw_rate) * p.exposure_s * g.fx)
+        ky = 1 + round(abs(speed_mps) * p.exposure_s * g.blur_px_per_m)
+        if kx > 1 or ky > 1:
+            frame = cv2.blur(frame, (kx, ky))
+        if p.noise_sigma > 0:
+            oy = int(rng.integers(0, self.noise_pos.shape[0] - p.height + 1))
+            ox = int(rng.integers(0, self.noise_pos.shape[1] - p.width + 1))
+            cv2.add(frame, self.noise_pos[oy:oy + p.height, ox:ox + p.width], dst=frame)
+            cv2.subtract(frame, self.noise_neg[oy:oy + p.height, ox:ox + p.width], dst=frame)
+        return frame
+
+    def _draw_wall(self, frame: np.ndarray, heading: float) -> None:
+        row0 = self.geometry.row0
+        if row0 == 0:
+            return
+        width = self.params.width
+        pano_w = self.wall.shape[1]
+        start = round(width / 2 + heading * self.geometry.fx)
+        cols = (start - np.arange(width)) % pano_w
+        frame[:row0] = self.wall[:, cols]
+
+    def _add_glare(
+        self, frame: np.ndarray, map_x: np.ndarray, map_y: np.ndarray, cam_x: float, cam_y: float, c: float, s: float
+    ) -> None:
+        """Specular highlights of the lamps: half-vector lobe on the coarse grid, upsampled, times the gloss."""
+        p, g = self.params, self.geometry
+        if self.glare_gain <= 0 or len(self.lights) == 0:
+            return
+        h = p.mount_height_m
+        total: np.ndarray | None = None
+        for lx_w, ly_w, lz in self.lights:
+            dx, dy = lx_w - cam_x, ly_w - cam_y
+            lx, ly = c * dx + s * dy, -s * dx + c * dy  # lamp in the car frame
+            mx, my = lx * h / (h + lz), ly * h / (h + lz)  # mirror point on the floor
+            if not (0.1 < mx < p.wall_distance_m and abs(my) < mx * 1.5 + 0.5):
+                continue
+            ux, uy = lx - g.low_gx, ly - g.low_gy
+            inv = 1.0 / np.sqrt(ux * ux + uy * uy + lz * lz)
+            hx = g.low_v[0] + ux * inv
+            hy = g.low_v[1] + uy * inv
+            hz = g.low_v[2] + lz * inv
+            cos_h = hz / np.sqrt(hx * hx + hy * hy + hz * hz)
+            # brightness falls with the lamp's distance along the reflected path (inverse square, 3 m reference)
+            path2 = lx * lx + ly * ly + (h + lz) ** 2
+            lobe = cos_h ** p.glare_shininess * (9.0 / path2)
+            total = lobe if total is None else total + lobe
+        if total is None:
+            return
+        rows = frame.shape[0] - g.row0
+        up = cv2.resize(total.astype(np.float32), (p.width, rows), interpolation=cv2.INTER_LINEAR)
+        gloss = cv2.remap(self.gloss, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0.3)
+        glare = cv2.multiply(up, gloss, scale=255.0 * 1.6 * self.glare_gain)
+        glare8 = cv2.cvtColor(np.clip(glare, 0, 255).astype(np.uint8), cv2.COLOR_GRAY2BGR)
+        cv2.add(frame[g.row0:], glare8, dst=frame[g.row0:])
+
+
+def _camera_geometry(p: RenderParams) -> _Geometry:
+    fx = (p.width / 2.0) / math.tan(math.radians(p.hfov_deg) / 2.0)
+    cx, cy = p.width / 2.0, p.height / 2.0
+    pitch = math.radians(p.mount_pitch_deg)
+    h = p.mount_height_m
+
+    def ground(u: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        xc, yc = (u - cx) / fx, (v - cy) / fx  # camera frame ray (x right, y down, z forward = 1)
+        fwd = math.cos(pitch) - yc * math.sin(pitch)
+        up = -yc * math.cos(pitch) - math.sin(pitch)
+        t = np.where(up < 0, h / np.maximum(-up, 1e-9), 1e9)
+        return t * fwd, t * -xc, up
+
+    vv = np.arange(p.height) + 0.5
+    _, _, up_col = ground(np.full(p.height, cx), vv)
+    gx_col, _, _ = ground(np.full(p.height, cx), vv)
+    floor_rows = np.flatnonzero((up_col < 0) & (gx_col <= p.wall_distance_m))
+    row0 = int(floor_rows[0]) if len(floor_rows) else p.height
+    uu, vg = np.meshgrid(np.arange(p.width) + 0.5, np.arange(row0, p.height) + 0.5)
+    gx, gy, _ = ground(uu, vg)
+    ds = p.glare_downsample
+    lu, lv = np.meshgrid(np.arange(0, p.width, ds) + ds / 2, np.arange(row0, p.height, ds) + ds / 2)
+    lgx, lgy, _ = ground(lu, lv)
+    vec = np.stack([-lgx, -lgy, np.full_like(lgx, h)])
+    vec /= np.linalg.norm(vec, axis=0, keepdims=True)
+    # texels per pixel along the row (the larger of the row step and the column step) picks the mip level
+    step_v = np.abs(np.diff(gx[:, p.width // 2], append=gx[-1, p.width // 2]))
+    step_u = np.abs(gy[:, p.width // 2] - gy[:, p.width // 2 + 1])
+    foot = np.maximum(step_v, step_u) / p.texture_m_per_px
+    levels = np.clip(np.floor(np.log2(np.maximum(foot, 1e-6))), 0, 3).astype(int)
+    levels[-1] = levels[-2] if len(levels) > 1 else levels[-1]
+    bands: list[tuple[int, int, int]] = []
+    for i, lv in enumerate(levels):
+        if bands and bands[-1][2] == lv:
+            bands[-1] = (bands[-1][0], i + 1, int(lv))
+        else:
+            bands.append((i, i + 1, int(lv)))
+    mid = (row0 + p.height) // 2
+    dist = gx_col[mid], gx_col[min(mid + 1, p.height - 1)]
+    blur = 1.0 / max(abs(dist[0] - dist[1]), 1e-6)
+    return _Geometry(row0, tuple(bands), gx.astype(np.float32), gy.astype(np.float32), lgx, lgy, vec, fx, blur)
+
+
+def _smooth_noise(shape: tuple[int, int], cell_px: float, rng: np.random.Generator) -> np.ndarray:
+    """Zero-mean, unit-std noise with features about cell_px texels across."""
+    small = (max(2, int(shape[0] / cell_px) + 2), max(2, int(shape[1] / cell_px) + 2))
+    coarse = rng.standard_normal(small).astype(np.float32)
+    up = cv2.resize(coarse, (shape[1], shape[0]), interpolation=cv2.INTER_CUBIC)
+    return (up - up.mean()) / (up.std() + 1e-6)
+
+
+def _build_texture(
+    track: Track, p: RenderParams, lights: np.ndarray, wrinkle: float, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
+    """Top-down BGR uint8 texture of tarp + tape + floor, and its gloss (float32, 0..1)."""
+    res, m = p.texture_m_per_px, p.floor_margin_m
+    tw, th = track.tarp
+    w_px, h_px = math.ceil((tw + 2 * m) / res), math.ceil((th + 2 * m) / res)
+    # texel centres in tarp coordinates
+    xs = -m + (np.arange(w_px) + 0.5) * res
+    ys = th + m - (np.arange(h_px) + 0.5) * res
+    x_grid, y_grid = np.meshgrid(xs.astype(np.float32), ys.astype(np.float32))
+    on_tarp = ((x_grid >= 0) & (x_grid <= tw) & (y_grid >= 0) & (y_grid <= th)).astype(np.float32)
+    on_tarp = cv2.GaussianBlur(on_tarp, (3, 3), 0)
+
+    # tape: the two lane lines, drawn anti-aliased with sub-pixel precision
+    tape = np.zeros((h_px, w_px), np.uint8)
+    sm = track.sample(0.01)
+    shift = 4
+    offset = track.lane_width / 2.0 + track.line_width / 2.0
+    for side in (1.0, -1.0):
+        px = sm[:, 1] - side * offset * np.sin(sm[:, 3])
+        py = sm[:, 2] + side * offset * np.cos(sm[:, 3])
+        pts = np.stack([(px + m) / res - 0.5, (th + m - py) / res - 0.5], axis=1)
+        pts_i = np.round(pts * (1 << shift)).astype(np.int32)
+        cv2.polylines(tape, [pts_i], True, 255, max(1, round(track.line_width / res)), cv2.LINE_AA, shift)
+    tape_f = tape.astype(np.float32) / 255.0
+
+    floor = np.array([118.0, 124.0, 128.0], np.float32)  # grey lab floor (BGR)
+    tarp = np.array([168.0, 98.0, 32.0], np.float32)  # blue tarp
+    tape_c = np.array([244.0, 248.0, 248.0], np.float32)  # white tape
+    shape = (h_px, w_px)
+    floor_n = 1.0 + 0.04 * _smooth_noise(shape, 0.3 / res, rng) + 0.03 * rng.standard_normal(shape).astype(np.float32)
+    tarp_n = 1.0 + 0.015 * rng.standard_normal(shape).astype(np.float32)
+    albedo = (floor[None, None] * floor_n[..., None]) * (1 - on_tarp[..., None])
+    albedo += on_tarp[..., None] * ((1 - tape_f[..., None]) * tarp * tarp_n[..., None] + tape_f[..., None] * tape_c)
+
+    shading = _wrinkle_shading(shape, res, tw, th, x_grid, y_grid, wrinkle, rng) * on_tarp + (1 - on_tarp)
+    light = _diffuse_light(x_grid, y_grid, lights, p.light_unevenness)
+    img = albedo * (shading * light)[..., None]
+    texture = np.clip(img, 0, 255).astype(np.uint8)
+
+    hf = _smooth_noise(shape, 0.03 / res, rng)
+    gloss_tarp = np.clip(0.75 + 0.25 * hf * min(1.0, wrinkle) + 0.3 * (shading - 1.0), 0.0, 1.0)
+    gloss = on_tarp * ((1 - tape_f) * gloss_tarp + tape_f * 0.8) + (1 - on_tarp) * 0.3
+    return texture, gloss.astype(np.float32)
+
+
+def _wrinkle_shading(
+    shape: tuple[int, int], res: float, tw: float, th: float, x: np.ndarray, y: np.ndarray,
+    strength: float, rng: np.random.Generator,
+) -> np.ndarray:
+    """Multiplicative shading of the tarp: broad undulations, finer wrinkles and fold creases."""
+    if strength <= 0:
+        return np.ones(shape, np.float32)
+    broad = _smooth_noise(shape, 0.5 / res, rng)
+    fine = _smooth_noise(shape, 0.12 / res, rng)
+    shade = 1.0 + strength * (0.035 * broad + 0.025 * fine)
+    # the tarp was folded for storage: creases at halves and quarters, a bright ridge beside a dark groove
+    creases = [("x", tw * f) for f in (0.25, 0.5, 0.75)] + [("y", th * f) for f in (1 / 3, 2 / 3)]
+    for axis, pos in creases:
+        coord = x[0:1, :] if axis == "x" else y[:, 0:1]  # 1-D profile, broadcast over the other axis
+        d = coord - (pos + rng.normal(0, 0.03))
+        profile = np.exp(-((d / 0.012) ** 2)) * -1.0 + np.exp(-(((d - 0.02) / 0.015) ** 2)) * 0.6
+        shade += strength * 0.06 * profile
+    # a few random diagonal wrinkles
+    for _ in range(6):
+        ang = rng.uniform(0, math.pi)
+        cx, cy = rng.uniform(0, tw), rng.uniform(0, th)
+        length = rng.uniform(0.3, 1.2)
+        # only the window around the wrinkle (2 lengths each way) is touched
+        c0, c1 = _window(x[0], cx, 2 * length)
+        r0, r1 = _window(y[:, 0], cy, 2 * length)
+        xw, yw = x[r0:r1, c0:c1] - cx, y[r0:r1, c0:c1] - cy
+        along = xw * math.cos(ang) + yw * math.sin(ang)
+        across = -xw * math.sin(ang) + yw * math.cos(ang)
+        envelope = np.exp(-((along / length) ** 2))
+        ridge = np.exp(-((across / 0.01) ** 2)) - 0.5 * np.exp(-((across / 0.03) ** 2))
+        shade[r0:r1, c0:c1] += strength * 0.05 * envelope * ridge
+    return shade.astype(np.float32)
+
+
+def _window(coords: np.ndarray, centre: float, half: float) -> tuple[int, int]:
+    """Index range of a monotone coordinate vector within centre ± half."""
+    inside = np.flatnonzero(np.abs(coords - centre) <= half)
+    return (int(inside[0]), int(inside[-1]) + 1) if len(inside) else (0, 0)
+
+
+def _diffuse_light(x: np.ndarray, y: np.ndarray, lights: np.ndarray, unevenness: float) -> np.ndarray:
+    """Smooth gain field: ambient plus each lamp's cos/r^2 irradiance, normalised to mean 1."""
+    e = np.full(x.shape, 0.6, np.float32)
+    for lx, ly, lz in lights:
+        d2 = (x - lx) ** 2 + (y - ly) ** 2 + lz * lz
+        e += (lz * lz * lz) / d2 ** 1.5
+    e /= e.mean()
+    return (1.0 + unevenness * (e - 1.0) / (e.std() + 1e-6)).astype(np.float32)
+
+
+def _build_wall(g: _Geometry, p: RenderParams, rng: np.random.Generator) -> np.ndarray:
+    """A 360° strip of lab wall for the rows above the floor: off-white paint, doors and cabinets."""
+    rows = max(g.row0, 1)
+    width = round(2 * math.pi * g.fx)
+    wall = np.empty((rows, width, 3), np.float32)
+    wall[:] = (196.0, 200.0, 204.0)
+    x = 0
+    while x < width:
+        w = int(rng.integers(15, 90))
+        if rng.random() < 0.45:
+            colour = rng.uniform(60, 170, size=3)
+            top = int(rng.integers(0, max(1, rows // 2 + 1)))
+            wall[top:, x:x + w] = colour
+        x += w + int(rng.integers(10, 80))
+    wall[-max(1, rows // 8):] *= 0.75  # skirting shadow where the wall meets the floor
+    wall *= 1.0 + 0.03 * rng.standard_normal(wall.shape[:2])[..., None]
+    return np.clip(wall, 0, 255).astype(np.uint8)
+
+
+def _noise_bank(p: RenderParams, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """Gaussian sensor noise split into its positive and negative parts, larger than a frame for random crops."""
+    n = rng.normal(0.0, p.noise_sigma, size=(p.height + 64, p.width + 64, 3))
+    return np.clip(n, 0, 255).astype(np.uint8), np.clip(-n, 0, 255).astype(np.uint8)

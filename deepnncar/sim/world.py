@@ -1,0 +1,222 @@
+"""The simulated world: car + track + camera + Pi temperature, with the paper's human supervisor.
+
+Pure and in-process: time advances only through `step(dt)`. The real-time world process drives it from the system
+monotonic clock (pass `t0_us`); lockstep runs call it directly.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from deepnncar.sim.render import Renderer, RenderParams
+from deepnncar.sim.thermal import Thermal, ThermalParams
+from deepnncar.sim.track import CurveDirection, Segment, SegmentParams, Track
+from deepnncar.sim.vehicle import Vehicle, VehicleParams
+
+
+class WorldParams(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    max_substep_s: float = Field(0.005, gt=0.0, le=0.005, description="physics sub-step (s), at most 5 ms")
+    respawn_ahead_m: float = Field(
+        0.15, ge=0.0, le=2.0, description="the supervisor puts the car back this far ahead of where it left (m)"
+    )
+    stall_timeout_s: float = Field(
+        2.0, gt=0.0, le=60.0, description="stopped at neutral this long -> the supervisor intervenes (s)"
+    )
+    stall_speed_mps: float = Field(0.02, ge=0.0, le=0.5, description="below this the car counts as stopped (m/s)")
+    stall_grace_s: float = Field(
+        3.0, ge=0.0, le=60.0, description="no stall check this long after reset() (the ESC arms at neutral, 0.5-2 s)"
+    )
+    cpu_temp0_c: float | None = Field(None, description="initial Pi temperature (°C); None = idle steady state")
+
+
+class SimParams(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    vehicle: VehicleParams = Field(default_factory=VehicleParams)
+    render: RenderParams = Field(default_factory=RenderParams)
+    thermal: ThermalParams = Field(default_factory=ThermalParams)
+    segment: SegmentParams = Field(default_factory=SegmentParams)
+    world: WorldParams = Field(default_factory=WorldParams)
+
+
+@dataclass(frozen=True)
+class GroundTruth:
+    time_s: float  # world clock (time_us / 1e6)
+    x: float  # car centre, m, tarp coordinates
+    y: float
+    heading: float  # rad, CCW from +x
+    speed_mps: float
+    steering_deg: float  # actual servo angle, paper convention (+ = right)
+    s: float  # arc length from the start line (m)
+    lateral_offset_m: float  # + = left of the centerline
+    segment: Segment
+    curve_direction: CurveDirection | None
+    laps: int
+    out_of_track: int  # count of out-of-track events so far
+    interventions: int  # count of stall interventions so far
+    distance_m: float  # travelled in total
+    temperature_c: float  # simulated Pi SoC temperature
+
+
+class World:
+    def __init__(self, track: Track, params: SimParams, seed: int, t0_us: int = 0) -> None:
+        self.params = params
+        self.track = track if track.segment_params == params.segment else track.with_segment_params(params.segment)
+        self.vehicle = Vehicle(params.vehicle)
+        self._renderer: Renderer | None = None  # built on the first render(): physics-only runs skip it
+        wp = params.world
+        t0_c = wp.cpu_temp0_c if wp.cpu_temp0_c is not None else params.thermal.steady_state_c(0.0)
+        self.thermal = Thermal(params.thermal, t0_c)
+        self._rng = np.random.default_rng(seed)
+        self._t0_us = int(t0_us)
+        self._elapsed_us = 0
+        self._cpu_load = 0.0
+        self._out_of_track = 0
+        self._interventions = 0
+        self._distance = 0.0
+        self._wheel_distance = 0.0  # since the last tachometer pulse
+        self.reset()
+
+    # ---- clock ----------------------------------------------------------------------------------------------------
+    @property
+    def time_us(self) -> int:
+        return self._t0_us + self._elapsed_us
+
+    @property
+    def time_s(self) -> float:
+        return self.time_us / 1e6
+
+    @property
+    def renderer(self) -> Renderer:
+        if self._renderer is None:
+            self._renderer = Renderer(self.track, self.params.render)
+        return self._renderer
+
+    @property
+    def temperature_c(self) -> float:
+        return self.thermal.temperature_c
+
+    # ---- control --------------------------------------------------------------------------------------------------
+    def reset(self, s: float | None = None) -> None:
+        """Place the car on the centerline at arc length s (default: the start line), heading along it, stopped.
+        Counters (laps, out-of-track, interventions, distance) restart from zero."""
+        s0 = self.track.wrap(0.0 if s is None else s)
+        x, y, heading = self.track.pose_at(s0)
+        self.vehicle.place(x, y, heading, 0.0)
+        self.vehicle.state.steer_deg = 0.0
+        self.vehicle.set_pwm(15.0, 15.0)
+        self._s = s0
+        self._progress = s0  # unwrapped forward progress from the start line
+        self._laps = 0
+        self._out_of_track = 0
+        self._interventions = 0
+        self._distance = 0.0
+        self._stopped_us = 0
+        self._grace_until_us = self._elapsed_us + int(self.params.world.stall_grace_s * 1e6)
+        self._lateral = 0.0
+
+    def apply_pwm(self, steering_duty: float, throttle_duty: float) -> None:
+        """Targets for the servo and the motor (duty-cycle percent, as on the car's GPIO)."""
+        self.vehicle.set_pwm(steering_duty, throttle_duty)
+
+    def set_cpu_load(self, load: float) -> None:
+        """CPU load in [0, 1] that heats the simulated Pi from now on."""
+        self._cpu_load = min(max(float(load), 0.0), 1.0)
+
+    def step(self, dt: float) -> list[int]:
+        """Advance dt seconds; returns the tachometer pulse ticks (µs, world clock) that fell in this step."""
+        total_us = max(0, round(dt * 1e6))
+        max_us = max(1, int(self.params.world.max_substep_s * 1e6))
+        ticks: list[int] = []
+        done = 0
+        while done < total_us:
+            sub = min(max_us, total_us - done)
+            self._substep(sub, ticks)
+            done += sub
+        self.thermal.step(total_us / 1e6, self._cpu_load)
+        return ticks
+
+    def render(self) -> np.ndarray:
+        st = self.vehicle.state
+        return self.renderer.render(st.x, st.y, st.heading, st.speed, self.vehicle.yaw_rate, self._rng)
+
+    def truth(self) -> GroundTruth:
+        st = self.vehicle.state
+        x, y = self.vehicle.centre
+        return GroundTruth(
+            time_s=self.time_s, x=x, y=y, heading=st.heading, speed_mps=st.speed, steering_deg=st.steer_deg,
+            s=self._s, lateral_offset_m=self._lateral, segment=self.track.segment_at(self._s),
+            curve_direction=self.track.curve_direction_at(self._s), laps=self._laps,
+            out_of_track=self._out_of_track, interventions=self._interventions, distance_m=self._distance,
+            temperature_c=self.thermal.temperature_c,
+        )
+
+    # ---- internals ------------------------------------------------------------------------------------------------
+    def _substep(self, sub_us: int, ticks: list[int]) -> None:
+        dt = sub_us / 1e6
+        start_us = self.time_us
+        dist = self.vehicle.step(dt)
+        self._elapsed_us += sub_us
+        self._distance += dist
+        self._tachometer(dist, start_us, sub_us, ticks)
+        self._track_progress()
+        half = self.track.half_outer_width
+        if abs(self._lateral) > half:
+            self._out_of_track += 1
+            self._respawn()
+        self._watch_stall(sub_us)
+
+    def _tachometer(self, dist: float, start_us: int, sub_us: int, ticks: list[int]) -> None:
+        """One pulse per wheel revolution; its time interpolated within the sub-step."""
+        per = self.params.vehicle.metres_per_pulse
+        before = self._wheel_distance
+        self._wheel_distance += dist
+        while self._wheel_distance >= per:
+            self._wheel_distance -= per
+            frac = (per - before) / dist if dist > 0 else 1.0
+            ticks.append(start_us + round(min(max(frac, 0.0), 1.0) * sub_us))
+            before -= per
+
+    def _track_progress(self) -> None:
+        x, y = self.vehicle.centre
+        tp = self.track.project(x, y, s_hint=self._s)
+        length = self.track.length_m
+        ds = (tp.s - self._s + length / 2) % length - length / 2
+        self._advance(ds)
+        self._s = tp.s
+        self._lateral = tp.lateral_offset
+
+    def _advance(self, ds: float) -> None:
+        """Forward progress; a lap counts once each time progress reaches a new multiple of the track length."""
+        self._progress += ds
+        laps_now = math.floor(self._progress / self.track.length_m)
+        if laps_now > self._laps:
+            self._laps = laps_now
+
+    def _respawn(self) -> None:
+        """The supervisor puts the car on the centerline a little ahead, facing along the track, stopped."""
+        ahead = self.params.world.respawn_ahead_m
+        s_new = self.track.wrap(self._s + ahead)
+        self._advance(ahead)
+        x, y, heading = self.track.pose_at(s_new)
+        self.vehicle.place(x, y, heading, 0.0)
+        self._s = s_new
+        self._lateral = 0.0
+        self._stopped_us = 0
+
+    def _watch_stall(self, sub_us: int) -> None:
+        wp = self.params.world
+        stopped = self.vehicle.state.speed < wp.stall_speed_mps and self.vehicle.target_speed == 0.0
+        if not stopped or self._elapsed_us < self._grace_until_us:
+            self._stopped_us = 0
+            return
+        self._stopped_us += sub_us
+        if self._stopped_us >= int(wp.stall_timeout_s * 1e6):
+            self._interventions += 1
+            self._respawn()

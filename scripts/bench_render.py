@@ -1,0 +1,56 @@
+"""Benchmark the simulator: frames/s and per-frame ms (p50/p99) of World.render() and of World.step(1/30).
+
+Usage: python scripts/bench_render.py [--track configs/tracks/track1.yaml] [--frames 600] [--save /tmp/frame.png]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from deepnncar.paths import tracks_dir
+from deepnncar.sim.expert import PurePursuitExpert
+from deepnncar.sim.track import load_track
+from deepnncar.sim.world import SimParams, World
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--track", type=Path, default=tracks_dir() / "track1.yaml")
+    ap.add_argument("--frames", type=int, default=600)
+    ap.add_argument("--save", type=Path, default=None, help="write the last frame here (PNG)")
+    args = ap.parse_args()
+
+    t0 = time.perf_counter()
+    world = World(load_track(args.track), SimParams(), seed=0)
+    world.render()
+    print(f"world + texture build: {(time.perf_counter() - t0) * 1e3:.0f} ms")
+    expert = PurePursuitExpert(world.track)
+    render_s, step_s = [], []
+    frame = None
+    for _ in range(args.frames):
+        world.apply_pwm(expert.steering_duty(world.truth()), 15.60)
+        a = time.perf_counter()
+        world.step(1 / 30)
+        b = time.perf_counter()
+        frame = world.render()
+        c = time.perf_counter()
+        step_s.append(b - a)
+        render_s.append(c - b)
+    for name, xs in (("render", render_s), ("step(1/30)", step_s)):
+        ms = np.array(xs) * 1e3
+        p50, p99 = np.percentile(ms, 50), np.percentile(ms, 99)
+        print(f"{name:11s} {1e3 / ms.mean():8.0f} /s  p50 {p50:.3f} ms  p99 {p99:.3f} ms")
+    t = world.truth()
+    print(f"drove {t.distance_m:.1f} m, {t.laps} laps, {t.out_of_track} out-of-track, {t.interventions} interventions")
+    if args.save is not None and frame is not None:
+        cv2.imwrite(str(args.save), frame)
+        print(f"saved {args.save}")
+
+
+if __name__ == "__main__":
+    main()

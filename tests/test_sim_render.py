@@ -1,0 +1,118 @@
+"""The camera: frame format, determinism, lane-detector ROI geometry, glare, motion blur."""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+import pytest
+
+from deepnncar.paths import tracks_dir
+from deepnncar.sim.render import Renderer, RenderParams
+from deepnncar.sim.track import Track, load_track
+from deepnncar.sim.world import SimParams, World
+
+
+def stadium(straight: float = 4.0, r: float = 1.0, n: int = 40) -> list[tuple[float, float]]:
+    """A long stadium (CCW), starting at the beginning of the bottom straight, on a big tarp."""
+    pts = []
+    per = 2 * straight + 2 * math.pi * r
+    for k in range(n):
+        d = per * k / n
+        if d < straight:
+            pts.append((1.5 + d, 1.5))
+        elif d < straight + math.pi * r:
+            a = (d - straight) / r
+            pts.append((1.5 + straight + r * math.sin(a), 1.5 + r - r * math.cos(a)))
+        elif d < 2 * straight + math.pi * r:
+            pts.append((1.5 + straight - (d - straight - math.pi * r), 1.5 + 2 * r))
+        else:
+            a = (d - 2 * straight - math.pi * r) / r
+            pts.append((1.5 - r * math.sin(a), 1.5 + r + r * math.cos(a)))
+    return pts
+
+
+FAST = {"texture_m_per_px": 0.01, "floor_margin_m": 1.0}  # coarser texture: quicker to build
+
+
+@pytest.fixture(scope="module")
+def straight_track() -> Track:
+    return Track.build("stadium", 0.70, 0.05, (8.0, 5.0), stadium(), 0)
+
+
+def rear_pose(track: Track, s: float, offset: float = 0.0) -> tuple[float, float, float]:
+    x, y, h = track.pose_at(s)
+    x, y = x - offset * math.sin(h), y + offset * math.cos(h)
+    return x - 0.1675 * math.cos(h), y - 0.1675 * math.sin(h), h
+
+
+def roi_counts(frame: np.ndarray) -> tuple[int, int, int]:
+    """The paper's LD view: squash to 200x66, grey, white pixels (>= 215) in rows 30-60 of each ROI."""
+    grey = cv2.cvtColor(cv2.resize(frame, (200, 66)), cv2.COLOR_BGR2GRAY)
+    band = grey[30:61] >= 215
+    return int(band[:, :61].sum()), int(band[:, 61:139].sum()), int(band[:, 139:].sum())
+
+
+def test_frame_shape_and_dtype() -> None:
+    w = World(load_track(tracks_dir() / "track1.yaml"), SimParams.model_validate({"render": FAST}), seed=0)
+    frame = w.render()
+    assert frame.shape == (240, 320, 3) and frame.dtype == np.uint8
+    assert frame.std() > 10  # not blank
+
+
+def test_deterministic_for_a_seed(straight_track: Track) -> None:
+    params = SimParams.model_validate({"render": FAST})
+    frames = []
+    for seed in (7, 7, 8):
+        w = World(straight_track, params, seed=seed)
+        w.apply_pwm(16.0, 15.62)
+        w.step(0.5)
+        frames.append(w.render())
+    assert np.array_equal(frames[0], frames[1])
+    assert not np.array_equal(frames[0], frames[2])  # sensor noise depends on the seed
+
+
+def test_tape_lines_land_in_lane_detector_rois_on_a_straight(straight_track: Track) -> None:
+    r = Renderer(straight_track, RenderParams(glare_gain=0.0))
+    rng = np.random.default_rng(0)
+    left, middle, right = roi_counts(r.render(*rear_pose(straight_track, 1.5), 0.0, 0.0, rng))
+    assert left >= 40 and right >= 40
+    assert middle == 0
+    # off-centre to the left: the left tape moves towards the middle of the frame, the right one out of its ROI
+    _left2, middle2, right2 = roi_counts(r.render(*rear_pose(straight_track, 1.5, offset=0.25), 0.0, 0.0, rng))
+    assert middle2 > 0 and right2 < right
+
+
+def test_glare_sits_at_the_mirror_point_and_moves_with_the_car(straight_track: Track) -> None:
+    lamp_ahead = ((1.5 + 0.3 + 0.1 + 5.0, 1.5, 2.7),)  # 5 m ahead of the camera at s = 0.1 (heading +x)
+    base = dict(FAST, noise_sigma=0.0, lights=lamp_ahead, light_unevenness=0.0)
+    lit = Renderer(straight_track, RenderParams(**base))
+    dark = Renderer(straight_track, RenderParams(**dict(base, glare_gain=0.0)))
+    rng = np.random.default_rng(0)
+    rows = []
+    for s in (0.1, 0.6):
+        pose = rear_pose(straight_track, s)
+        diff = lit.render(*pose, 0.0, 0.0, rng).astype(int) - dark.render(*pose, 0.0, 0.0, rng).astype(int)
+        glare = diff.sum(axis=2)
+        assert glare.max() > 150  # a strong highlight
+        rows.append(int(np.argmax(glare.max(axis=1))))
+        col = int(np.argmax(glare.max(axis=0)))
+        assert abs(col - 160) < 20  # straight ahead, like the lamp
+    assert rows[1] > rows[0]  # lamp nearer -> mirror point nearer the camera -> lower in the frame
+    p = RenderParams()
+    f = 160 / math.tan(math.radians(p.hfov_deg / 2))
+    for s, row in zip((0.1, 0.6), rows, strict=True):
+        cam_x = rear_pose(straight_track, s)[0] + p.mount_forward_m
+        mirror = (lamp_ahead[0][0] - cam_x) * p.mount_height_m / (p.mount_height_m + 2.7)
+        angle = math.atan2(p.mount_height_m, mirror) - math.radians(p.mount_pitch_deg)
+        assert row == pytest.approx(120 + f * math.tan(angle), abs=25)
+
+
+def test_motion_blur_grows_with_speed(straight_track: Track) -> None:
+    r = Renderer(straight_track, RenderParams(**dict(FAST, noise_sigma=0.0, glare_gain=0.0)))
+    rng = np.random.default_rng(0)
+    pose = rear_pose(straight_track, 1.5)
+    sharpness = [cv2.Laplacian(cv2.cvtColor(r.render(*pose, v, 0.0, rng), cv2.COLOR_BGR2GRAY), cv2.CV_32F).var()
+                 for v in (0.0, 0.3, 1.0)]
+    assert sharpness[0] > sharpness[1] > sharpness[2]
