@@ -35,9 +35,9 @@ class RenderParams(BaseModel):
 
     width: int = Field(320, ge=16, le=1920, description="image width (px), webcam 320x240, section 'DeepNNCar'")
     height: int = Field(240, ge=16, le=1080, description="image height (px)")
-    hfov_deg: float = Field(62.0, gt=10.0, lt=170.0, description="horizontal field of view (deg)")
+    hfov_deg: float = Field(100.0, gt=10.0, lt=170.0, description="horizontal field of view (deg)")
     mount_height_m: float = Field(0.30, gt=0.02, le=2.0, description="camera height above the floor (m)")
-    mount_pitch_deg: float = Field(22.0, ge=0.0, lt=89.0, description="camera pitch below horizontal (deg)")
+    mount_pitch_deg: float = Field(30.0, ge=0.0, lt=89.0, description="camera pitch below horizontal (deg)")
     mount_forward_m: float = Field(0.30, ge=-0.5, le=1.0, description="camera ahead of the rear axle (m)")
     texture_m_per_px: float = Field(0.005, gt=0.0005, le=0.05, description="tarp texture resolution (m/px)")
     floor_margin_m: float = Field(2.0, ge=0.0, le=20.0, description="lab floor drawn around the tarp (m)")
