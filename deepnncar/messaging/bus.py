@@ -1,0 +1,521 @@
+"""Per-process socket helper: one zmq.Context, sockets by registry endpoint name, validation on every receive.
+
+Create a `Bus` inside each actor process (pyzmq contexts do not survive fork). Every receiving wrapper decodes
+with `codec.decode` against the registry's message type; a bad message is logged (rate-limited), counted in
+`bus.rejected[endpoint]` and dropped, never raised to the actor. Sends validate too and raise `BadMessage` on a
+sender bug (e.g. a NaN steering value never reaches the wire).
+
+A Bus and its sockets belong to one thread (zmq sockets are not thread-safe); use one Bus per process.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections import Counter
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+import zmq
+from zmq.auth.thread import ThreadAuthenticator
+
+from deepnncar.errors import BadMessage, UserError
+from deepnncar.messaging import codec, registry
+from deepnncar.messaging.codec import Message
+from deepnncar.messaging.curve import CurveServer, start_authenticator
+from deepnncar.messaging.runtime_dir import check_runtime_dir
+from deepnncar.messaging.schemas import schema
+
+MAX_WIRE_FRAME_BYTES = 32 * 1024 * 1024  # a peer sending a bigger frame is disconnected by libzmq (MAXMSGSIZE)
+MAX_DRAIN = 1000  # recv_latest gives up draining after this many, so a flooding peer cannot starve the actor
+LOG_EVERY_S = 5.0  # at most one "rejected" log line per endpoint per this interval
+ARRAY_HWM = 4  # queue depth for image-carrying streams: latest-only, and bounds memory (230 KB a frame)
+SCALAR_HWM = 100
+
+Arrays = Mapping[str, np.ndarray] | None
+
+
+class SocketSecurity(Protocol):
+    """What a TcpLink needs from curve.CurveServer / curve.CurveClient."""
+
+    def apply(self, socket: zmq.Socket) -> None: ...
+
+
+@dataclass(frozen=True)
+class TcpLink:
+    """Where a tcp endpoint lives for this process, and its CurveZMQ settings (tcp links are always CURVE).
+
+    The binding side gives e.g. "tcp://0.0.0.0:5570" (or "tcp://127.0.0.1:*" for a free port; read the wrapper's
+    `.address` afterwards) and a CurveServer; the connecting side gives the peer's address and a CurveClient.
+    """
+
+    address: str
+    curve: SocketSecurity
+
+
+def _deadline(timeout_ms: float | None) -> float | None:
+    return None if timeout_ms is None or timeout_ms < 0 else time.monotonic() + timeout_ms / 1000.0
+
+
+def _remaining_ms(deadline: float | None) -> int | None:
+    if deadline is None:
+        return None
+    return max(0, int((deadline - time.monotonic()) * 1000.0 + 0.999))
+
+
+class BusSocket:
+    """A socket on one registry endpoint. `.socket` is the raw zmq socket (for zmq.Poller / Bus.poll)."""
+
+    def __init__(self, bus: Bus, endpoint: registry.Endpoint, socket: zmq.Socket, address: str) -> None:
+        self.bus = bus
+        self.endpoint = endpoint
+        self.name = endpoint.name
+        self.address = address
+        self._socket = socket
+
+    @property
+    def socket(self) -> zmq.Socket:
+        return self._socket
+
+    def _send(self, frames: Sequence[codec.Frame]) -> bool:
+        try:
+            self._socket.send_multipart(frames, flags=zmq.NOBLOCK, copy=False)  # pyzmq copies < 64 KiB anyway
+        except zmq.Again:
+            self.bus.dropped[self.name] += 1
+            return False
+        return True
+
+    def _decode(self, frames: Sequence[Any], expected: str | set[str]) -> Message | None:
+        try:
+            msg = codec.decode(frames, expected)
+        except BadMessage as exc:
+            self.bus._reject(self.name, str(exc))
+            return None
+        self.bus.handled[self.name] += 1
+        return msg
+
+
+class _Sender(BusSocket):
+    def send(self, msg_type: str, fields: Mapping[str, Any], arrays: Arrays = None) -> bool:
+        """Validate and send; False if dropped because the queue is full. Raises BadMessage on bad content."""
+        if msg_type != self.endpoint.message:
+            raise BadMessage(f"{self.name} carries {self.endpoint.message!r}, not {msg_type!r}")
+        return self._send(codec.encode(msg_type, fields, arrays))
+
+
+class _Waiting(BusSocket):
+    def _take(self) -> tuple[bool, Message | None]:
+        """(was anything queued, the decoded message or None if it was bad: counted and dropped)."""
+        try:
+            frames = self._socket.recv_multipart(flags=zmq.NOBLOCK, copy=False)
+        except zmq.Again:
+            return False, None
+        return True, self._decode(frames, self.endpoint.message)
+
+    def recv(self, timeout_ms: float | None) -> Message | None:
+        """The next good message, waiting up to `timeout_ms` (0: don't wait, None: forever); None on timeout."""
+        deadline = _deadline(timeout_ms)
+        while True:
+            for _ in range(MAX_DRAIN):  # what is already queued, skipping bad messages
+                queued, msg = self._take()
+                if msg is not None:
+                    return msg
+                if not queued:
+                    break
+            if deadline is not None and time.monotonic() >= deadline:
+                return None
+            self._socket.poll(_remaining_ms(deadline), zmq.POLLIN)
+
+
+class _Receiver(_Waiting):
+    def recv_latest(self, timeout_ms: float | None) -> Message | None:
+        """Latest-only delivery: wait up to `timeout_ms` for one good message, then drain what is queued
+        (without blocking) and return the newest. ZMQ_CONFLATE would do this in libzmq but it breaks multipart
+        messages (our arrays travel in extra frames), which is why we drain instead."""
+        newest = self.recv(timeout_ms)
+        if newest is None:
+            return None
+        for _ in range(MAX_DRAIN):
+            queued, msg = self._take()
+            if not queued:
+                break
+            if msg is not None:
+                self.bus.superseded[self.name] += 1
+                newest = msg
+        return newest
+
+
+class Publisher(_Sender):
+    """PUB, binds. `send` never blocks; a slow subscriber loses messages beyond the HWM."""
+
+
+class Pusher(_Sender):
+    """PUSH, connects to the binding puller. `send` never blocks; False when the queue is full."""
+
+
+class Subscriber(_Receiver):
+    """SUB to everything on the endpoint, connects; `recv` / `recv_latest`."""
+
+
+class Puller(_Receiver):
+    """PULL, binds (registry pattern "pull"); `recv` / `recv_latest`."""
+
+
+class Replier(_Waiting):
+    """REP, binds. Call `recv`, then `reply` once. A malformed request is answered with an `error` message, so
+    the peer's socket stays usable and our REP state machine never wedges; a request left unanswered is
+    answered with `error` on the next `recv`."""
+
+    def __init__(self, bus: Bus, endpoint: registry.Endpoint, socket: zmq.Socket, address: str) -> None:
+        super().__init__(bus, endpoint, socket, address)
+        self._pending = False
+        self._pending_label: int | None = None
+
+    def _send_error(self, reason: str, label: int | None = None) -> None:
+        fields: dict[str, Any] = {"reason": reason[:200]}
+        if label is not None:
+            fields["label"] = label
+        self._send(codec.encode("error", fields))
+        self._pending = False
+        self._pending_label = None
+
+    def recv(self, timeout_ms: float | None) -> Message | None:
+        """The next good request, waiting up to `timeout_ms` (0: don't wait, None: forever); None on timeout."""
+        self._abandon_pending()
+        return super().recv(timeout_ms)
+
+    def _abandon_pending(self) -> None:
+        """Answer a request the actor left unanswered with `error`: REP cannot receive (nor poll readable) before
+        it has replied."""
+        if self._pending:
+            self.bus.unanswered[self.name] += 1
+            self._send_error("request not answered", self._pending_label)
+
+    def _take(self) -> tuple[bool, Message | None]:
+        try:
+            frames = self._socket.recv_multipart(flags=zmq.NOBLOCK, copy=False)
+        except zmq.Again:
+            return False, None
+        try:
+            msg = codec.decode(frames, self.endpoint.message)
+        except BadMessage as exc:
+            self.bus._reject(self.name, str(exc))
+            self._send_error(f"bad request: {exc}")  # REP must answer before it can receive again
+            return True, None
+        self.bus.handled[self.name] += 1
+        self._pending = True
+        label = msg.fields.get("label")
+        self._pending_label = label if isinstance(label, int) else None
+        return True, msg
+
+    def reply_error(self, reason: str) -> None:
+        """Answer the pending request with an `error` (the requester counts a miss at once, not at its deadline)."""
+        if not self._pending:
+            raise RuntimeError(f"{self.name}: reply_error() without a pending request")
+        self._send_error(reason, self._pending_label)
+
+    def reply(self, msg_type: str, fields: Mapping[str, Any], arrays: Arrays = None) -> bool:
+        """Answer the pending request. If the reply is invalid, the peer gets an `error` and BadMessage is raised."""
+        if not self._pending:
+            raise RuntimeError(f"{self.name}: reply() without a pending request")
+        try:
+            if msg_type != self.endpoint.reply:
+                raise BadMessage(f"{self.name} replies {self.endpoint.reply!r}, not {msg_type!r}")
+            frames = codec.encode(msg_type, fields, arrays)
+        except BadMessage as exc:
+            self._send_error(f"server produced an invalid reply: {exc}", self._pending_label)
+            raise
+        self._pending = False
+        self._pending_label = None
+        return self._send(frames)
+
+
+class Requester(BusSocket):
+    """Lazy Pirate client (ZMQ guide ch. 4): every request has a deadline; a miss resets the socket.
+
+    The socket is a DEALER speaking REQ's envelope (empty delimiter frame) to the REP server: unlike REQ it lets
+    us discard a stale or mislabelled reply and keep waiting, and it has no state machine to wedge. On a miss
+    (deadline, `error` reply, malformed reply) it is closed (LINGER 0, dropping queued requests) and recreated.
+    """
+
+    def __init__(self, bus: Bus, endpoint: registry.Endpoint, address: str) -> None:
+        self._make = lambda: bus._socket(endpoint, zmq.DEALER, bind=False)[0]
+        if endpoint.reply is None:
+            raise ValueError(f"endpoint {endpoint.name} declares no reply type")
+        super().__init__(bus, endpoint, self._make(), address)
+        self._reply_type: str = endpoint.reply
+        self._accept = {self._reply_type, "error"}
+
+    def _reset(self) -> None:
+        self.bus._forget(self._socket)
+        self._socket.close(linger=0)
+        self._socket = self._make()
+
+    def _miss(self, why: str) -> None:
+        self.bus.misses[self.name] += 1
+        self.bus._log_limited(f"{self.name}/miss", f"{self.bus.owner}: no reply on {self.name} ({why}); socket reset")
+        self._reset()
+
+    def _start(self, msg_type: str, fields: Mapping[str, Any], arrays: Arrays) -> list[codec.Frame]:
+        """The request's frames (with REQ's empty delimiter); raises BadMessage if the request is invalid."""
+        if msg_type != self.endpoint.message:
+            raise BadMessage(f"{self.name} takes {self.endpoint.message!r}, not {msg_type!r}")
+        return [b"", *codec.encode(msg_type, fields, arrays)]
+
+    def _handle_reply(self, label: Any) -> tuple[bool, Message | None]:
+        """Read one queued reply: (finished, reply). Finished with None is a miss (already counted and reset)."""
+        try:
+            raw = self._socket.recv_multipart(flags=zmq.NOBLOCK, copy=False)
+        except zmq.Again:
+            return False, None
+        if len(raw) < 2 or raw[0].bytes != b"":
+            self.bus._reject(self.name, "reply without the REQ envelope")
+            self._miss("malformed reply")
+            return True, None
+        msg = self._decode(raw[1:], self._accept)
+        if msg is None:
+            self._miss("malformed reply")
+            return True, None
+        got = msg.fields.get("label")
+        if label is not None and got is not None and got != label:
+            self.bus.stale[self.name] += 1  # an old or mislabelled answer: keep waiting for ours
+            return False, None
+        if msg.type == "error":
+            self._miss(f"server error: {msg.fields['reason']}")
+            return True, None
+        return True, msg
+
+    def request(
+        self, msg_type: str, fields: Mapping[str, Any], deadline_s: float, arrays: Arrays = None
+    ) -> Message | None:
+        """Send one request and wait at most `deadline_s` seconds (relative) for the reply with the same label.
+
+        Returns None on a miss. Raises BadMessage if the request itself is invalid (nothing is sent then).
+        """
+        frames = self._start(msg_type, fields, arrays)
+        label = fields.get("label")
+        deadline = time.monotonic() + max(0.0, deadline_s)
+        if not self._send(frames):
+            self._miss("send queue full")
+            return None
+        while True:
+            if not self._socket.poll(_remaining_ms(deadline), zmq.POLLIN):
+                self._miss("deadline")
+                return None
+            finished, msg = self._handle_reply(label)
+            if finished:
+                return msg
+
+
+class Bus:
+    """All sockets of one process. Counters (collections.Counter keyed by endpoint name; `.total()` sums):
+    `handled` good messages received, `rejected` bad ones dropped, `misses` requests without a reply,
+    `stale` discarded mislabelled replies, `superseded` messages skipped by recv_latest, `dropped` sends lost
+    to a full queue, `unanswered` requests our replier left unanswered."""
+
+    def __init__(
+        self,
+        runtime_dir: Path,
+        owner: str,
+        log: logging.Logger | None = None,
+        *,
+        tcp: Mapping[str, TcpLink] | None = None,
+    ) -> None:
+        check_runtime_dir(Path(runtime_dir))
+        self.runtime_dir = Path(runtime_dir)
+        self.owner = owner
+        self.log = log or logging.getLogger(f"deepnncar.bus.{owner}")
+        self.context = zmq.Context()
+        self._tcp = dict(tcp or {})
+        self._sockets: list[zmq.Socket] = []
+        self._authenticator: ThreadAuthenticator | None = None
+        self._last_log: dict[str, float] = {}
+        self._suppressed: Counter[str] = Counter()
+        self._closed = False
+        self.handled: Counter[str] = Counter()
+        self.rejected: Counter[str] = Counter()
+        self.misses: Counter[str] = Counter()
+        self.stale: Counter[str] = Counter()
+        self.superseded: Counter[str] = Counter()
+        self.dropped: Counter[str] = Counter()
+        self.unanswered: Counter[str] = Counter()
+
+    # -- sockets ---------------------------------------------------------------------------------------------
+    def _address(self, ep: registry.Endpoint) -> str:
+        if ep.transport == "ipc":
+            return registry.ipc_address(ep.name, self.runtime_dir)
+        link = self._tcp.get(ep.name)
+        if link is None:
+            raise UserError(ep.name, "tcp endpoint needs an address and CurveZMQ keys: pass Bus(tcp={name: TcpLink})")
+        return link.address
+
+    def _socket(
+        self, ep: registry.Endpoint, sock_type: int, bind: bool, hwm: int | None = None
+    ) -> tuple[zmq.Socket, str]:
+        if self._closed:
+            raise RuntimeError("bus is closed")
+        address = self._address(ep)
+        sock = self.context.socket(sock_type)
+        sock.linger = 0  # LINGER -1 would make term() hang on exit
+        sock.setsockopt(zmq.MAXMSGSIZE, MAX_WIRE_FRAME_BYTES)
+        if hwm is not None:
+            sock.sndhwm = hwm
+            sock.rcvhwm = hwm
+        try:
+            if ep.transport == "tcp":
+                curve = self._tcp[ep.name].curve
+                if isinstance(curve, CurveServer) and self._authenticator is None:
+                    self._authenticator = start_authenticator(self.context, curve.allowed_clients_dir, self.log)
+                curve.apply(sock)
+            if bind:
+                sock.bind(address)
+                address = sock.last_endpoint.decode()  # resolves "tcp://...:*" to the real port
+            else:
+                sock.connect(address)
+        except zmq.ZMQError as exc:
+            sock.close(linger=0)
+            raise UserError(f"{ep.name} ({address})", f"cannot {'bind' if bind else 'connect'}: {exc}") from None
+        except BaseException:
+            sock.close(linger=0)
+            raise
+        self._sockets.append(sock)
+        return sock, address
+
+    def _forget(self, sock: zmq.Socket) -> None:
+        if sock in self._sockets:
+            self._sockets.remove(sock)
+
+    @staticmethod
+    def _check_pattern(ep: registry.Endpoint, want: str) -> None:
+        if ep.pattern != want:
+            raise ValueError(f"endpoint {ep.name} is {ep.pattern!r}, not {want!r}")
+
+    @staticmethod
+    def _default_hwm(ep: registry.Endpoint) -> int:
+        return ARRAY_HWM if schema(ep.message).arrays else SCALAR_HWM
+
+    def publisher(self, name: str, hwm: int | None = None) -> Publisher:
+        ep = registry.endpoint(name)
+        self._check_pattern(ep, "pub")
+        sock, address = self._socket(ep, zmq.PUB, bind=True, hwm=hwm or self._default_hwm(ep))
+        return Publisher(self, ep, sock, address)
+
+    def subscriber(self, name: str, hwm: int | None = None) -> Subscriber:
+        ep = registry.endpoint(name)
+        self._check_pattern(ep, "pub")
+        sock, address = self._socket(ep, zmq.SUB, bind=False, hwm=hwm or self._default_hwm(ep))
+        sock.setsockopt(zmq.SUBSCRIBE, b"")
+        return Subscriber(self, ep, sock, address)
+
+    def replier(self, name: str) -> Replier:
+        ep = registry.endpoint(name)
+        self._check_pattern(ep, "rep")
+        sock, address = self._socket(ep, zmq.REP, bind=True)
+        return Replier(self, ep, sock, address)
+
+    def requester(self, name: str) -> Requester:
+        ep = registry.endpoint(name)
+        self._check_pattern(ep, "rep")
+        return Requester(self, ep, self._address(ep))
+
+    def pusher(self, name: str, hwm: int | None = None) -> Pusher:
+        ep = registry.endpoint(name)
+        self._check_pattern(ep, "pull")
+        sock, address = self._socket(ep, zmq.PUSH, bind=False, hwm=hwm or self._default_hwm(ep))
+        return Pusher(self, ep, sock, address)
+
+    def puller(self, name: str, hwm: int | None = None) -> Puller:
+        ep = registry.endpoint(name)
+        self._check_pattern(ep, "pull")
+        sock, address = self._socket(ep, zmq.PULL, bind=True, hwm=hwm or self._default_hwm(ep))
+        return Puller(self, ep, sock, address)
+
+    def request_all(
+        self, asks: Sequence[tuple[Requester, str, Mapping[str, Any]]], deadline_s: float
+    ) -> list[Message | None]:
+        """Send several requests at once (e.g. to the LEC and the OpenCV controller) and wait for all under one
+        deadline of `deadline_s` seconds. Each (requester, msg_type, fields) gets its reply or None, in order,
+        with `Requester.request`'s rules (label matching, miss -> reset). Raises BadMessage before sending
+        anything if any request is invalid."""
+        requesters = [req for req, _, _ in asks]
+        if len({id(r) for r in requesters}) != len(requesters):
+            raise ValueError("request_all: each requester may appear once")
+        frames = [req._start(msg_type, fields, None) for req, msg_type, fields in asks]
+        deadline = time.monotonic() + max(0.0, deadline_s)
+        results: list[Message | None] = [None] * len(asks)
+        waiting: dict[int, Any] = {}
+        for i, ((req, _, fields), request_frames) in enumerate(zip(asks, frames, strict=True)):
+            if req._send(request_frames):
+                waiting[i] = fields.get("label")
+            else:
+                req._miss("send queue full")
+        while waiting:
+            poller = zmq.Poller()
+            for i in waiting:
+                poller.register(requesters[i].socket, zmq.POLLIN)
+            ready = dict(poller.poll(_remaining_ms(deadline)))
+            if not ready:
+                break
+            for i in list(waiting):
+                if ready.get(requesters[i].socket, 0) & zmq.POLLIN:
+                    finished, msg = requesters[i]._handle_reply(waiting[i])
+                    if finished:
+                        results[i] = msg
+                        del waiting[i]
+        for i in waiting:
+            requesters[i]._miss("deadline")
+        return results
+
+    # -- polling, logging, shutdown --------------------------------------------------------------------------
+    def poll(self, wrappers: Iterable[BusSocket], timeout_ms: float | None) -> list[BusSocket]:
+        """The wrappers with a message waiting (it may still turn out bad: then their recv(0) returns None).
+
+        Polling a Replier that still holds an unanswered request answers that request with `error` first
+        (a REP socket never polls readable before it has replied); leave it out of the poll while you work on it.
+        """
+        wrappers = list(wrappers)
+        poller = zmq.Poller()
+        for w in wrappers:
+            if isinstance(w, Replier):
+                w._abandon_pending()
+            poller.register(w.socket, zmq.POLLIN)
+        timeout = None if timeout_ms is None or timeout_ms < 0 else int(timeout_ms)
+        ready = dict(poller.poll(timeout))
+        return [w for w in wrappers if ready.get(w.socket, 0) & zmq.POLLIN]
+
+    def _log_limited(self, name: str, line: str) -> None:
+        now = time.monotonic()
+        last = self._last_log.get(name)
+        if last is not None and now - last < LOG_EVERY_S:
+            self._suppressed[name] += 1
+            return
+        extra = f" (+{self._suppressed[name]} similar since last report)" if self._suppressed[name] else ""
+        self.log.warning("%s%s", line, extra)
+        self._last_log[name] = now
+        self._suppressed[name] = 0
+
+    def _reject(self, name: str, reason: str) -> None:
+        self.rejected[name] += 1
+        self._log_limited(name, f"{self.owner}: dropped bad message on {name}: {reason}")
+
+    def close(self) -> None:
+        """Close every socket (LINGER 0), stop the authenticator, term the context. Idempotent, never hangs."""
+        if self._closed:
+            return
+        self._closed = True
+        for sock in self._sockets:
+            sock.close(linger=0)
+        self._sockets.clear()
+        if self._authenticator is not None:
+            self._authenticator.stop()
+            self._authenticator = None
+        self.context.destroy(linger=0)  # also closes raw sockets an actor made on bus.context, so term can't hang
+
+    def __enter__(self) -> Bus:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

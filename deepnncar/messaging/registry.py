@@ -1,0 +1,73 @@
+"""Every endpoint of the stack, in one declarative list (the model is openpilot's services.py).
+
+The producer of a stream binds it; REP servers bind; everyone else connects. On-car links are ipc:// in the
+runtime directory; links that leave the car are tcp:// and CurveZMQ-authenticated.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+Pattern = Literal["pub", "rep", "pull"]
+Transport = Literal["ipc", "tcp"]
+
+
+@dataclass(frozen=True)
+class Endpoint:
+    name: str
+    pattern: Pattern  # the binding side's socket type; the peer uses sub / req / push
+    message: str  # schema name of what travels on it (the request, on rep endpoints)
+    rate_hz: float | None  # nominal rate, None when aperiodic
+    reply: str | None = None  # schema name of the reply, on rep endpoints
+    transport: Transport = "ipc"
+    doc: str = ""
+
+
+ENDPOINTS: tuple[Endpoint, ...] = (
+    Endpoint("camera.image", "pub", "image", 30.0, doc="camera actor -> message buffer: newest frame"),
+    Endpoint("opto.speed", "pub", "speed", 20.0, doc="opto-coupler actor -> message buffer: measured speed"),
+    Endpoint(
+        "mba.tick",
+        "rep",
+        "tick",
+        None,
+        reply="tick_reply",
+        doc="DMA sampling tick -> message buffer; reply names the label",
+    ),
+    Endpoint("mba.sample", "pub", "sample", None, doc="message buffer -> controllers: labelled image + speed"),
+    Endpoint(
+        "cv.steer", "rep", "steer_request", None, reply="cv_reply", doc="DMA asks the OpenCV controller for label L"
+    ),
+    Endpoint("lec.steer", "rep", "steer_request", None, reply="lec_reply", doc="DMA asks the LEC for label L"),
+    Endpoint(
+        "rl.decide", "rep", "rl_request", None, reply="rl_reply", doc="DMA asks the RL agent for W_L, W_C, nu_SET"
+    ),
+    Endpoint("gpio.command", "pub", "command", None, doc="DMA -> GPIO actor: steering and throttle duty"),
+    Endpoint("gpio.actuation", "pub", "actuation", None, doc="GPIO actor: what was applied, and when"),
+    Endpoint("dma.trace", "pub", "trace", None, doc="DMA: per-cycle trace (label, timestamps, decision)"),
+    Endpoint("rm.vmax", "pub", "vmax", 1.0, doc="resource manager -> DMA: speed cap nu_MAX"),
+    Endpoint("supervisor.heartbeat", "pull", "heartbeat", 5.0, doc="every actor -> supervisor"),
+    Endpoint("world.camera", "pub", "image", 30.0, doc="simulated world -> sim camera stand-in"),
+    Endpoint("world.tacho", "pub", "pulses", 50.0, doc="simulated world -> sim tachometer stand-in"),
+    Endpoint("world.pwm", "pull", "pwm", None, doc="sim PWM stand-in -> simulated world"),
+    Endpoint("world.truth", "pub", "truth", 10.0, doc="simulated world: ground truth and Pi temperature"),
+)
+
+ENDPOINTS_BY_NAME: dict[str, Endpoint] = {e.name: e for e in ENDPOINTS}
+
+
+def endpoint(name: str) -> Endpoint:
+    try:
+        return ENDPOINTS_BY_NAME[name]
+    except KeyError:
+        raise KeyError(f"no endpoint named {name!r} in the registry") from None
+
+
+def ipc_address(name: str, runtime_dir: Path) -> str:
+    """The ipc:// address of an on-car endpoint inside the private runtime directory."""
+    ep = endpoint(name)
+    if ep.transport != "ipc":
+        raise ValueError(f"endpoint {name} is {ep.transport}, not ipc")
+    return f"ipc://{runtime_dir / (name + '.sock')}"
