@@ -82,10 +82,11 @@ class CvOnlyStrategy:
 class LecOnlyStrategy:
     """The LEC drives alone at a constant throttle (paper's "LEC" runs).
 
-    The CV actor still runs: its STOP (no lane seen) is the system's out-of-track signal that ends a cycle sequence
-    in every mode (paper, DMA description), and without its reply nothing watches for out-of-track, so the DESIGN
-    rules still apply. θ_C never enters the steering while the LEC answers; a missed LEC reply falls back to θ_C
-    (source "cv", so such cycles are visible in the trace and can be counted against the LEC-only run).
+    The paper's LEC-only car had no safe controller in the loop: θ_C never enters the steering while the LEC
+    answers, and the lane detector's STOP does not stop it (a false "no lane" is the OpenCV controller's failure,
+    not the LEC's; real out-of-track events are counted by the supervisor/world). The CV actor still runs, so the
+    DESIGN rules apply when replies go missing: no safe controller at all -> stop; a missed LEC reply falls back to
+    θ_C (source "cv", visible in the trace and countable against the LEC-only run).
     """
 
     name = "lec"
@@ -96,11 +97,11 @@ class LecOnlyStrategy:
 
     def decide(self, outputs: ControllerOutputs) -> Command:
         cv = outputs.cv
-        if cv is None or cv.stop:
+        if cv is None:
             return stop_command()
         theta_lec = lec_reply(outputs)
         if theta_lec is None:
-            return cv_command(cv, self.speed_pwm)
+            return stop_command() if cv.stop else cv_command(cv, self.speed_pwm)
         return lec_command(theta_lec, self.speed_pwm)
 
 
@@ -194,7 +195,11 @@ class FixedWeightedParams(BaseModel):
         0.001, gt=0.0, le=0.01, description="delta nu, throttle duty step %, paper eq. 'Eqn:speedvariation'"
     )
     speed_min: float = Field(
-        15.58, ge=15.0, le=16.0, description="lower end of nu, %, paper section 'The Learning Approach'"
+        15.595,
+        ge=15.0,
+        le=16.0,
+        description="lower end of nu, %: 0.25 m/s, the slowest speed of the paper's experiments ('Evaluation'); "
+        "the RL range's 15.58 % is standstill, where a decrementing FW would stall and need the supervisor",
     )
     speed_max: float = Field(
         15.62, ge=15.0, le=16.0, description="upper end of nu, %, paper section 'The Learning Approach'"

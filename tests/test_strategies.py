@@ -49,9 +49,17 @@ def test_missing_cv_reply_stops(strategy) -> None:
     assert_stop(strategy.decide(out(None, theta_lec=17.0, rl=RlOutput(0.9, 0.1, 15.61))))
 
 
-@pytest.mark.parametrize("strategy", all_strategies(), ids=lambda s: s.name)
+@pytest.mark.parametrize("strategy", [s for s in all_strategies() if s.name != "lec"], ids=lambda s: s.name)
 def test_cv_stop_stops(strategy) -> None:
     assert_stop(strategy.decide(out(cv(15.0, lanes=0, stop=True), theta_lec=17.0, rl=RlOutput(0.9, 0.1, 15.61))))
+
+
+def test_lec_only_ignores_the_lane_detectors_stop_but_not_a_missing_safe_controller() -> None:
+    lec = LecOnlyStrategy(15.6)
+    cmd = lec.decide(out(cv(15.0, lanes=0, stop=True), theta_lec=17.0))
+    assert (cmd.steering_duty, cmd.stop, cmd.source) == (17.0, False, "lec")
+    assert_stop(lec.decide(out(cv(15.0, lanes=0, stop=True), theta_lec=None)))
+    assert_stop(lec.decide(out(None, theta_lec=17.0)))
 
 
 @pytest.mark.parametrize("strategy", all_strategies(), ids=lambda s: s.name)
@@ -165,13 +173,13 @@ def test_fw_threshold_is_strict_and_configurable() -> None:
 
 
 def test_fw_speed_floor_and_initial_cap() -> None:
-    s = FixedWeightedStrategy(FixedWeightedParams(), 15.585)
-    for _ in range(10):
+    s = FixedWeightedStrategy(FixedWeightedParams(), 15.605)
+    for _ in range(20):
         low = s.decide(out(cv(10.0), theta_lec=20.0)).throttle_duty
-    assert low == 15.58
+    assert low == pytest.approx(15.595)  # the floor: 0.25 m/s, never standstill
     for _ in range(20):
         high = s.decide(out(cv(15.0), theta_lec=15.0)).throttle_duty
-    assert high == 15.585  # cap_at_initial (default): never above the run's set speed
+    assert high == pytest.approx(15.605)  # cap_at_initial (default): never above the run's set speed
 
 
 def test_fw_missing_lec_holds_speed() -> None:
