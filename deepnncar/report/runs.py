@@ -1,0 +1,93 @@
+"""The report's lockstep runs: one per (strategy, set speed, track), each independent, optionally in parallel.
+
+A run's outcome is a plain dict (picklable, JSON-able apart from the per-cycle lists, which `for_json` drops):
+the evaluation row of `deepnncar.runtime.evaluation.evaluate`, plus what the report needs from the cycles.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from typing import Any
+
+import numpy as np
+
+from deepnncar.config import Config
+from deepnncar.runtime.evaluation import RunSpec
+from deepnncar.runtime.lockstep import CycleRecord, LockstepResult
+
+BLEND_STRATEGIES = frozenset({"simplex", "fw", "dw"})  # runs whose weights the report tabulates
+PER_CYCLE_KEYS = ("speed_samples", "blend_records")
+
+
+def steering_total_variation(steering_deg: Sequence[float], elapsed_s: float) -> float:
+    """Sum of |Δθ| over the run per second of driving (deg/s): how much the wheels are turned back and forth."""
+    if len(steering_deg) < 2 or elapsed_s <= 0:
+        return 0.0
+    return float(np.abs(np.diff(np.asarray(steering_deg, dtype=float))).sum() / elapsed_s)
+
+
+def blend_record(r: CycleRecord) -> dict[str, Any]:
+    """The fields deepnncar.rl.report's tables read, from one cycle."""
+    return {
+        "w_lec": r.command.w_lec,
+        "w_cv": r.command.w_cv,
+        "theta_lec": r.outputs.theta_lec,
+        "theta_cv": None if r.outputs.cv is None else r.outputs.cv.theta_cv,
+        "segment": str(r.truth.segment),
+        "stop": r.command.stop,
+    }
+
+
+def summarise_run(cfg: Config, spec: RunSpec, row: dict[str, Any], result: LockstepResult) -> dict[str, Any]:
+    """The evaluation row plus per-cycle speeds, steering total variation and (blending strategies) the weights."""
+    records = result.records
+    steering_deg = [cfg.actuation.steering_to_deg(r.command.steering_duty) for r in records]
+    out = dict(row)
+    out["steering_tv_deg_per_s"] = steering_total_variation(steering_deg, float(row.get("sim_time_s", 0.0)))
+    out["speed_samples"] = [round(float(r.truth.speed_mps), 4) for r in records]
+    out["blend_records"] = [blend_record(r) for r in records] if spec.strategy in BLEND_STRATEGIES else []
+    return out
+
+
+def run_one(cfg: Config, spec: RunSpec) -> dict[str, Any]:
+    """One lockstep run (loads the LEC / Q-table it needs from cfg); top level so a spawned worker can call it."""
+    from deepnncar.runtime.build import load_agent, load_lec
+    from deepnncar.runtime.evaluation import evaluate, run_config
+
+    lec = load_lec(cfg) if spec.strategy in ("lec", "simplex", "fw", "dw") else None
+    agent = load_agent(run_config(cfg, spec)) if spec.strategy == "dw" else None
+    row, result = evaluate(cfg, spec, lec=lec, agent=agent)
+    return summarise_run(cfg, spec, row, result)
+
+
+def run_all(cfg: Config, specs: Sequence[RunSpec], jobs: int = 1,
+            on_done: Callable[[RunSpec, dict[str, Any]], None] | None = None) -> list[dict[str, Any]]:
+    """Every run, in `specs` order; `jobs` > 1 uses that many spawned worker processes (runs are independent)."""
+    results: dict[int, dict[str, Any]] = {}
+    if jobs <= 1 or len(specs) <= 1:
+        for i, spec in enumerate(specs):
+            results[i] = run_one(cfg, spec)
+            if on_done is not None:
+                on_done(spec, results[i])
+    else:
+        context = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(max_workers=jobs, mp_context=context) as pool:
+            futures = {pool.submit(run_one, cfg, spec): i for i, spec in enumerate(specs)}
+            for future in as_completed(futures):
+                i = futures[future]
+                results[i] = future.result()
+                if on_done is not None:
+                    on_done(specs[i], results[i])
+    return [results[i] for i in range(len(specs))]
+
+
+def for_json(outcome: dict[str, Any]) -> dict[str, Any]:
+    """The outcome without its per-cycle lists, with a five-number summary of the speeds instead."""
+    out = {k: v for k, v in outcome.items() if k not in PER_CYCLE_KEYS}
+    speeds = outcome.get("speed_samples") or []
+    out["speed_mps_quantiles"] = (
+        None if not speeds else [float(q) for q in np.percentile(np.asarray(speeds), [0, 25, 50, 75, 100])]
+    )
+    return out

@@ -1,0 +1,105 @@
+"""`deepnncar report` building blocks on tiny runs, the data hooks, and that report.md has every section."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from deepnncar.config import load_config
+from deepnncar.errors import UserError
+from deepnncar.report import SECTIONS, build_report, hooks, make_plan
+from deepnncar.report.build import NOT_AVAILABLE, check_inputs, oot_table, smoothness
+from deepnncar.report.runs import for_json, run_one, steering_total_variation
+from deepnncar.runtime.evaluation import RunSpec
+
+
+@pytest.fixture(scope="module")
+def cfg():
+    return load_config()
+
+
+@pytest.fixture(scope="module")
+def tiny_run(cfg):
+    return run_one(cfg, RunSpec("cv", 0.45, "track1", 1))
+
+
+def test_run_outcome(tiny_run):
+    assert tiny_run["strategy"] == "cv" and tiny_run["laps"] == 1
+    assert len(tiny_run["speed_samples"]) == tiny_run["cycles"]
+    assert tiny_run["blend_records"] == []  # cv does not blend
+    assert tiny_run["steering_tv_deg_per_s"] >= 0.0
+    slim = for_json(tiny_run)
+    assert "speed_samples" not in slim and len(slim["speed_mps_quantiles"]) == 5
+    json.dumps(slim)
+
+
+def test_tables_from_runs(tiny_run):
+    table = oot_table([tiny_run], ["cv", "lec"], [0.45, 0.65], "track1")
+    assert table["cv"][0] == tiny_run["out_of_track"]
+    assert table["cv"][1] is None and table["lec"] == [None, None]  # not run -> no number
+    curved = oot_table([tiny_run], ["cv"], [0.45], "track1", segments=("in_curve",))
+    assert curved["cv"][0] == tiny_run["out_of_track_by_segment"].get("in_curve", 0)
+    sm = smoothness([tiny_run], "track1")
+    assert sm["cv"]["steering_rate_rms_deg_s"] == pytest.approx(tiny_run["steering_rate_rms"])
+
+
+def test_total_variation():
+    assert steering_total_variation([0.0, 10.0, 0.0, 0.0], 2.0) == pytest.approx(10.0)
+    assert steering_total_variation([5.0], 1.0) == 0.0
+
+
+def test_missing_inputs_are_named(cfg, tmp_path):
+    lec = cfg.lec.model_copy(update={"model": str(tmp_path / "none.onnx")})
+    rl = cfg.rl.model_copy(update={"qtable": str(tmp_path / "none.npz")})
+    inputs = check_inputs(cfg.model_copy(update={"lec": lec, "rl": rl}), ("cv", "lec", "fw", "dw"))
+    assert inputs.runnable == ["cv"]
+    assert any("none.onnx" in m and "dw" in m for m in inputs.missing)
+
+
+def test_hooks_read_and_validate(tmp_path):
+    f = tmp_path / "forecast.csv"
+    f.write_text("t_s,actual_c,predicted_c\n0,50,51\n1,60,60\n")
+    data = hooks.load_forecast(f)
+    assert hooks.mape_percent(data["actual_c"], data["predicted_c"]) == pytest.approx(1.0)
+    bad = tmp_path / "bad.csv"
+    bad.write_text("t_s,actual_c\n0,50\n")
+    with pytest.raises(UserError, match="predicted_c"):
+        hooks.load_forecast(bad)
+    runs = tmp_path / "off.jsonl"
+    runs.write_text('{"offloaded": true, "speed_mps": 0.3, "pipeline_time_ms": 140}\n'
+                    '{"offloaded": false, "speed_mps": 0.4}\n')
+    o = hooks.load_offload_runs(runs)
+    assert o["offloaded"]["pipeline_time_ms"] == [140.0] and o["onboard"]["pipeline_time_ms"] == []
+    up = tmp_path / "up.json"
+    up.write_text(json.dumps({"strategy": "cv", "cycle_ms": {"p50": 80.0, "p99": 120.0}}))
+    assert hooks.load_up_reports([up])["cv"]["p50"] == [80.0]
+    up.write_text(json.dumps({"laps": 1}))
+    with pytest.raises(UserError, match="strategy"):
+        hooks.load_up_reports([up])
+
+
+def test_report_mentions_every_section(cfg, tmp_path):
+    f = tmp_path / "forecast.jsonl"
+    f.write_text("".join(json.dumps({"actual_c": 60 + i % 3, "predicted_c": 60.5 + i % 3}) + "\n" for i in range(20)))
+    plan = make_plan(tmp_path / "out", quick=True, speeds=(0.45,), strategies=("cv",), ld_frames=30, jobs=1,
+                     ld_tracks=("track1",), forecast=f)
+    results = build_report(cfg, plan, log=lambda _msg: None)
+    text = (tmp_path / "out" / "report.md").read_text()
+    for title in SECTIONS:
+        assert f"## {title}" in text
+    assert NOT_AVAILABLE in text  # no up runs, no monitor log given: said so, no numbers made up
+    assert " (5) |" in text and " (10) |" in text  # the paper's CV at 0.45 m/s: curved 5, track 1 10
+    assert results["experiments"]["resources"]["forecast"]["paper_mape_percent"] == 0.16
+    assert json.loads((tmp_path / "out" / "results.json").read_text())["runs"][0]["strategy"] == "cv"
+    for png in ("fig1_curved_oot.png", "fig2_oot_track1.png", "fig7_ld_precision_recall.png", "fig8a_forecast.png"):
+        assert (tmp_path / "out" / png).stat().st_size > 1000
+    assert "fig4_pipeline_time.png" not in {p.name for p in (tmp_path / "out").iterdir()}
+
+
+def test_report_cli_rejects_missing_file(tmp_path, capsys):
+    from deepnncar.cli import main
+
+    code = main(["report", "--out", str(tmp_path), "--quick", "--forecast", str(tmp_path / "nope.csv")])
+    assert code == 2
+    assert "nope.csv" in capsys.readouterr().err
