@@ -116,3 +116,17 @@ def test_motion_blur_grows_with_speed(straight_track: Track) -> None:
     sharpness = [cv2.Laplacian(cv2.cvtColor(r.render(*pose, v, 0.0, rng), cv2.COLOR_BGR2GRAY), cv2.CV_32F).var()
                  for v in (0.0, 0.3, 1.0)]
     assert sharpness[0] > sharpness[1] > sharpness[2]
+
+
+def test_texture_is_cached_on_disk_and_reused(tmp_path, monkeypatch) -> None:
+    from deepnncar.sim import render as render_mod
+
+    monkeypatch.setenv("DEEPNNCAR_CACHE", str(tmp_path))
+    track = load_track(tracks_dir() / "track2.yaml")
+    first = render_mod.Renderer(track, render_mod.RenderParams())
+    files = list((tmp_path / "textures").glob("*.npz"))
+    assert len(files) == 1
+    calls = []
+    monkeypatch.setattr(render_mod, "_build_texture", lambda *a, **k: calls.append(1))
+    second = render_mod.Renderer(track, render_mod.RenderParams())
+    assert calls == [] and np.array_equal(first.texture, second.texture)

@@ -15,9 +15,14 @@ the real car must have been set up for its detector to work; the figures are not
 
 from __future__ import annotations
 
+import hashlib
+import json
 import math
+import os
+import tempfile
 import zlib
 from dataclasses import dataclass
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -69,6 +74,9 @@ class _Geometry:
     blur_px_per_m: float  # image motion (px) per metre of forward travel, at the middle of the floor rows
 
 
+TEXTURE_VERSION = 1  # bump when _build_texture changes what it draws
+
+
 class Renderer:
     """Draws camera frames of one track. Build once (about a second); `render` is the per-frame call."""
 
@@ -81,7 +89,7 @@ class Renderer:
         wrinkle = look.wrinkle_strength if look.wrinkle_strength is not None else params.wrinkle_strength
         seed = look.wrinkle_seed if look.wrinkle_seed is not None else zlib.crc32(track.name.encode())
         self.geometry = _camera_geometry(params)
-        self.texture, self.gloss = _build_texture(track, params, self.lights, wrinkle, np.random.default_rng(seed))
+        self.texture, self.gloss = cached_texture(track, params, self.lights, wrinkle, seed)
         # mip levels against aliasing of far tape (remap samples a single texel neighbourhood)
         self.mips = [self.texture]
         for _ in range(max(level for _, _, level in self.geometry.bands)):
@@ -222,6 +230,50 @@ def _smooth_noise(shape: tuple[int, int], cell_px: float, rng: np.random.Generat
     coarse = rng.standard_normal(small).astype(np.float32)
     up = cv2.resize(coarse, (shape[1], shape[0]), interpolation=cv2.INTER_CUBIC)
     return (up - up.mean()) / (up.std() + 1e-6)
+
+
+def texture_cache_dir() -> Path:
+    """Where built tarp textures are kept: $DEEPNNCAR_CACHE, else $XDG_CACHE_HOME/deepnncar, else ~/.cache."""
+    if os.environ.get("DEEPNNCAR_CACHE"):
+        return Path(os.environ["DEEPNNCAR_CACHE"]) / "textures"
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "deepnncar" / "textures"
+
+
+def cached_texture(
+    track: Track, p: RenderParams, lights: np.ndarray, wrinkle: float, seed: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """_build_texture, memoised on disk: building one takes seconds, and every world process and lockstep run of
+    the same track needs the same one. The key covers everything the texture depends on."""
+    key_src = json.dumps(
+        {
+            "v": TEXTURE_VERSION,
+            "centerline": np.round(track.sample(0.05), 6).tolist(),
+            "widths": [track.lane_width, track.line_width],
+            "tarp": list(track.tarp),
+            "render": p.model_dump(mode="json"),
+            "lights": lights.tolist(),
+            "wrinkle": wrinkle,
+            "seed": seed,
+        },
+        sort_keys=True,
+    )
+    path = texture_cache_dir() / f"{hashlib.sha256(key_src.encode()).hexdigest()[:24]}.npz"
+    try:
+        with np.load(path, allow_pickle=False) as cached:
+            return cached["texture"], cached["gloss"]
+    except (OSError, KeyError, ValueError):
+        pass  # not cached yet, or a damaged entry: build it again
+    texture, gloss = _build_texture(track, p, lights, wrinkle, np.random.default_rng(seed))
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
+        with os.fdopen(fd, "wb") as fh:
+            np.savez(fh, texture=texture, gloss=gloss)
+        os.replace(tmp, path)
+    except OSError:
+        pass  # a read-only home is fine: we just build it every time
+    return texture, gloss
 
 
 def _build_texture(

@@ -1,0 +1,22 @@
+"""Test-wide settings."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+
+@pytest.fixture(autouse=True, scope="session")
+def private_texture_cache(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Path]:
+    """Built tarp textures go to a session folder (shared by the tests and the processes they start), not ~/.cache."""
+    path = tmp_path_factory.mktemp("cache")
+    previous = os.environ.get("DEEPNNCAR_CACHE")
+    os.environ["DEEPNNCAR_CACHE"] = str(path)
+    yield path
+    if previous is None:
+        os.environ.pop("DEEPNNCAR_CACHE", None)
+    else:
+        os.environ["DEEPNNCAR_CACHE"] = previous
