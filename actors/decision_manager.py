@@ -1,0 +1,156 @@
+"""The decision manager actor (DMA): runs the paper's cycle.
+
+Tick the message buffer, ask the controllers (in parallel) for their output on that label, ask the RL agent for the
+weights when the strategy needs them, blend, cap the speed at nu_MAX, send the command to GPIO, trace the cycle.
+A missed reply follows the simplex rules of deepnncar.decision.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+from deepnncar.decision import Command, ControllerOutputs, CvOutput, RlOutput
+from deepnncar.messaging.codec import Message
+from deepnncar.runtime.process_config import STRATEGY_CONTROLLERS
+from deepnncar.strategies import make_strategy
+
+from .base import ActorContext
+
+
+def cv_output(reply: Message | None) -> CvOutput | None:
+    if reply is None:
+        return None
+    f = reply.fields
+    return CvOutput(theta_cv=f["theta_cv"], lane_count=f["lane_count"], segment=f["segment"], stop=f["stop"])
+
+
+def rl_output(reply: Message | None) -> RlOutput | None:
+    if reply is None:
+        return None
+    f = reply.fields
+    return RlOutput(w_lec=f["w_lec"], w_cv=f["w_cv"], speed_pwm=f["speed_pwm"])
+
+
+def capped(cmd: Command, speed_pwm_max: float | None) -> Command:
+    if speed_pwm_max is None or cmd.stop or cmd.throttle_duty <= speed_pwm_max:
+        return cmd
+    return Command(cmd.steering_duty, speed_pwm_max, cmd.w_lec, cmd.w_cv, cmd.stop, cmd.source)
+
+
+def main(ctx: ActorContext) -> None:
+    cfg = ctx.config
+    bus = ctx.bus
+    needs = STRATEGY_CONTROLLERS[cfg.run.strategy]
+    strategy = make_strategy(cfg)
+    rt = cfg.runtime
+    tick = bus.requester("mba.tick")
+    cv = bus.requester("cv.steer")
+    lec = bus.requester("lec.steer") if "lec" in needs else None
+    rl = bus.requester("rl.decide") if "rl" in needs else None
+    vmax = bus.subscriber("rm.vmax")
+    commands = bus.publisher("gpio.command")
+    traces = bus.publisher("dma.trace")
+    speed_pwm_max: float | None = None
+    speed_pwm = cfg.actuation.speed_to_duty(cfg.run.speed_mps)
+    label = 0
+    while not ctx.stopping:
+        label += 1
+        t_tick = time.monotonic()
+        ctx.heartbeat(t_tick)
+        cap = vmax.recv_latest(0)
+        if cap is not None:
+            speed_pwm_max = float(cap.fields["speed_pwm_max"])
+        sample = tick.request("tick", {"label": label, "t_tick": t_tick}, rt.tick_deadline_s)
+        if sample is None:
+            continue  # no fresh sample: send nothing, so GPIO's watchdog goes neutral if this persists
+        missed: list[str] = []
+        request = {"label": label, "t_request": time.monotonic(), "speed_pwm": speed_pwm}
+        asks = [(cv, "steer_request", request)] + ([(lec, "steer_request", request)] if lec is not None else [])
+        replies = bus.request_all(asks, rt.controller_deadline_s)
+        cv_reply = replies[0]
+        lec_reply = replies[1] if lec is not None else None
+        if cv_reply is None:
+            missed.append("cv")
+        if lec is not None and lec_reply is None:
+            missed.append("lec")
+        theta_lec = float(lec_reply.fields["theta_lec"]) if lec_reply is not None else None
+        cv_out = cv_output(cv_reply)
+        rl_reply = None
+        if rl is not None and cv_out is not None and theta_lec is not None:
+            rl_reply = rl.request(
+                "rl_request",
+                {
+                    "label": label,
+                    "theta_lec": theta_lec,
+                    "theta_cv": cv_out.theta_cv,
+                    "lane_count": cv_out.lane_count,
+                    "speed_mps": sample.fields["speed_mps"],
+                    "t_request": time.monotonic(),
+                },
+                rt.rl_deadline_s,
+            )
+            if rl_reply is None:
+                missed.append("rl")
+        outputs = ControllerOutputs(
+            label=label,
+            speed_mps=float(sample.fields["speed_mps"]),
+            cv=cv_out,
+            theta_lec=theta_lec,
+            rl=rl_output(rl_reply),
+        )
+        cmd = capped(strategy.decide(outputs), speed_pwm_max)
+        if not cmd.stop:
+            speed_pwm = cmd.throttle_duty
+        t_sent = time.monotonic()
+        commands.send(
+            "command",
+            {
+                "label": label,
+                "steering_duty": cmd.steering_duty,
+                "throttle_duty": cmd.throttle_duty,
+                "stop": cmd.stop,
+                "w_lec": cmd.w_lec,
+                "w_cv": cmd.w_cv,
+                "source": cmd.source,
+                "t_tick": t_tick,
+                "t_sent": t_sent,
+            },
+        )
+        traces.send("trace", trace_fields(label, t_tick, t_sent, sample, cv_reply, lec_reply, rl_reply, cmd, missed))
+
+
+def trace_fields(
+    label: int,
+    t_tick: float,
+    t_sent: float,
+    sample: Message,
+    cv_reply: Message | None,
+    lec_reply: Message | None,
+    rl_reply: Message | None,
+    cmd: Command,
+    missed: list[str],
+) -> dict[str, Any]:
+    fields: dict[str, Any] = {
+        "label": label,
+        "t_tick": t_tick,
+        "t_sample": sample.fields["t_published"],
+        "t_capture": sample.fields["t_capture"],
+        "frame_id": sample.fields["frame_id"],
+        "t_sent": t_sent,
+        "w_lec": cmd.w_lec,
+        "w_cv": cmd.w_cv,
+        "steering_duty": cmd.steering_duty,
+        "throttle_duty": cmd.throttle_duty,
+        "speed_mps": sample.fields["speed_mps"],
+        "source": cmd.source,
+        "missed": missed,
+    }
+    if cv_reply is not None:
+        f = cv_reply.fields
+        fields.update(t_cv=f["t_done"], theta_cv=f["theta_cv"], lane_count=f["lane_count"], segment=f["segment"])
+    if lec_reply is not None:
+        fields.update(t_lec=lec_reply.fields["t_done"], theta_lec=lec_reply.fields["theta_lec"])
+    if rl_reply is not None:
+        fields.update(t_rl=rl_reply.fields["t_done"])
+    return fields

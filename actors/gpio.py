@@ -1,0 +1,74 @@
+"""The GPIO actor: applies commands to the PWM outputs; neutral on STOP, on shutdown, and when commands stop."""
+
+from __future__ import annotations
+
+import time
+
+from deepnncar.actuation import Actuation, CommandWatchdog, limit_command, neutral
+from deepnncar.hal.factory import open_pwm
+
+from .base import ActorContext
+
+POLL_S = 0.05
+
+
+def main(ctx: ActorContext) -> None:
+    params = ctx.config.actuation
+    pwm = open_pwm(ctx.config, ctx.bus)
+    commands = ctx.bus.subscriber("gpio.command")
+    applied = ctx.bus.publisher("gpio.actuation")
+    watchdog = CommandWatchdog(params.watchdog_s)
+    is_neutral = True
+    pwm.neutral()
+    clamp_count = 0
+
+    def apply(act: Actuation, label: int, reason: str, now: float) -> None:
+        pwm.set_duty(act.steering_duty, act.throttle_duty)
+        applied.send(
+            "actuation",
+            {
+                "label": label,
+                "steering_duty": act.steering_duty,
+                "throttle_duty": act.throttle_duty,
+                "neutral": reason != "command",
+                "reason": reason,
+                "t_applied": now,
+            },
+        )
+
+    try:
+        while not ctx.stopping:
+            now = time.monotonic()
+            # wake exactly when the watchdog would expire, so neutral follows the last command by watchdog_s
+            wait = POLL_S if is_neutral else max(0.0, min(POLL_S, watchdog.remaining(now)))
+            msg = commands.recv_latest(int(wait * 1000) + 1)
+            now = time.monotonic()
+            if msg is not None:
+                f = msg.fields
+                watchdog.feed(now)
+                if f["stop"]:
+                    apply(neutral(params), f["label"], "stop", now)
+                    is_neutral = True
+                else:
+                    act = limit_command(params, f["steering_duty"], f["throttle_duty"])
+                    if act.clamped:
+                        clamp_count += 1
+                        if clamp_count <= 5 or clamp_count % 100 == 0:
+                            ctx.log.warning(
+                                "clamped command %.3f/%.3f to %.3f/%.3f (%d so far)",
+                                f["steering_duty"],
+                                f["throttle_duty"],
+                                act.steering_duty,
+                                act.throttle_duty,
+                                clamp_count,
+                            )
+                    apply(act, f["label"], "command", now)
+                    is_neutral = False
+            elif not is_neutral and watchdog.expired(now):
+                apply(neutral(params), -1, "watchdog", now)
+                is_neutral = True
+                ctx.log.warning("no command for %.0f ms: neutral", params.watchdog_s * 1000)
+            ctx.heartbeat(now)
+    finally:
+        pwm.neutral()
+        pwm.close()

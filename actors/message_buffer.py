@@ -1,0 +1,57 @@
+"""The message buffer actor (MBA): one slot holding the newest frame and speed; on the DMA's sampling tick it
+labels the slot and publishes it to the controllers, waiting first for a frame newer than the last one sent."""
+
+from __future__ import annotations
+
+import time
+
+from deepnncar.messaging.codec import Message
+
+from .base import ActorContext
+
+POLL_MS = 20
+
+
+def main(ctx: ActorContext) -> None:
+    bus = ctx.bus
+    images = bus.subscriber("camera.image")
+    speeds = bus.subscriber("opto.speed")
+    ticks = bus.replier("mba.tick")
+    samples = bus.publisher("mba.sample")
+    frame: Message | None = None
+    speed_mps = 0.0
+    last_sent_capture = -1.0
+    pending: Message | None = None
+    pending_since = 0.0
+    give_up_s = ctx.config.runtime.tick_deadline_s
+    while not ctx.stopping:
+        ready = bus.poll([images, speeds] if pending is not None else [images, speeds, ticks], POLL_MS)
+        now = time.monotonic()
+        if images in ready:
+            frame = images.recv_latest(0) or frame
+        if speeds in ready:
+            msg = speeds.recv_latest(0)
+            if msg is not None:
+                speed_mps = float(msg.fields["speed_mps"])
+        if ticks in ready and pending is None:
+            pending = ticks.recv(0)
+            pending_since = now
+        fresh = frame is not None and frame.fields["t_capture"] > last_sent_capture
+        if pending is not None and fresh and frame is not None:
+            label = int(pending.fields["label"])
+            t_published = time.monotonic()
+            fields = {
+                "label": label,
+                "frame_id": frame.fields["frame_id"],
+                "speed_mps": speed_mps,
+                "t_capture": frame.fields["t_capture"],
+                "t_published": t_published,
+            }
+            samples.send("sample", fields, {"image": frame.arrays["image"]})
+            ticks.reply("tick_reply", fields)
+            last_sent_capture = frame.fields["t_capture"]
+            pending = None
+        elif pending is not None and now - pending_since > give_up_s:
+            ticks.reply_error("no fresh frame")  # keeps the REP socket usable; the DMA has given up already
+            pending = None
+        ctx.heartbeat(now)

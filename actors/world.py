@@ -1,0 +1,71 @@
+"""The simulated world in real time (simulated HAL only): physics, camera frames, tachometer pulses, ground truth."""
+
+from __future__ import annotations
+
+import time
+
+import psutil
+
+from deepnncar.config import resolve_track
+from deepnncar.hal.sim.standins import TICK_WRAP, monotonic_tick_us
+from deepnncar.sim.track import load_track
+from deepnncar.sim.world import World
+
+from .base import ActorContext
+
+TRUTH_EVERY_N_FRAMES = 3
+CPU_LOAD_PERIOD_S = 1.0
+
+
+def truth_fields(world: World) -> dict[str, object]:
+    t = world.truth()
+    return {
+        "time_s": t.time_s,
+        "x": t.x,
+        "y": t.y,
+        "heading": t.heading,
+        "speed_mps": t.speed_mps,
+        "s": t.s,
+        "lateral_offset_m": t.lateral_offset_m,
+        "segment": t.segment,
+        "laps": t.laps,
+        "out_of_track": t.out_of_track,
+        "interventions": t.interventions,
+        "distance_m": t.distance_m,
+        "temperature_c": world.temperature_c,
+    }
+
+
+def main(ctx: ActorContext) -> None:
+    cfg = ctx.config
+    world = World(load_track(resolve_track(cfg.run.track)), cfg.sim, seed=cfg.run.seed, t0_us=monotonic_tick_us())
+    frames = ctx.bus.publisher("world.camera")
+    pulses = ctx.bus.publisher("world.tacho")
+    truth = ctx.bus.publisher("world.truth")
+    pwm_in = ctx.bus.puller("world.pwm")
+    frame_period = 1.0 / cfg.lockstep.frame_rate_hz
+    last = time.monotonic()
+    next_frame = last
+    next_load = last
+    frame_id = 0
+    psutil.cpu_percent(interval=None)
+    while not ctx.stopping:
+        now = time.monotonic()
+        msg = pwm_in.recv(max(0, int((next_frame - now) * 1000)))
+        now = time.monotonic()
+        ticks = world.step(now - last)  # physics up to the moment the command arrived
+        last = now
+        if msg is not None:
+            world.apply_pwm(msg.fields["steering_duty"], msg.fields["throttle_duty"])
+        if ticks:
+            pulses.send("pulses", {"ticks": [int(t) % TICK_WRAP for t in ticks]})
+        if now >= next_frame:
+            frames.send("image", {"frame_id": frame_id, "t_capture": now}, {"image": world.render()})
+            if frame_id % TRUTH_EVERY_N_FRAMES == 0:
+                truth.send("truth", truth_fields(world))
+            frame_id += 1
+            next_frame = max(next_frame + frame_period, now)
+        if now >= next_load:
+            world.set_cpu_load(psutil.cpu_percent(interval=None) / 100.0)
+            next_load = now + CPU_LOAD_PERIOD_S
+        ctx.heartbeat(now)

@@ -1,0 +1,53 @@
+"""The `deepnncar` command line. Bad input is one line on stderr and exit code 2, never a traceback."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import NoReturn
+
+from deepnncar import __version__
+from deepnncar.errors import EXIT_USER_ERROR, UserError
+
+COMMAND_MODULES = ("up", "eval", "collect", "train", "explore", "train_forecaster", "report", "ld_accuracy")
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """argparse, but a usage error is one line (the sub-command and the problem), exit code 2."""
+
+    def error(self, message: str) -> NoReturn:
+        print(f"{self.prog}: {message}", file=sys.stderr)
+        sys.exit(EXIT_USER_ERROR)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    import importlib
+
+    parser = OneLineParser(prog="deepnncar", description=__doc__)
+    parser.add_argument("--version", action="version", version=f"deepnncar {__version__}")
+    subparsers = parser.add_subparsers(dest="command", required=True, parser_class=OneLineParser)
+    for name in COMMAND_MODULES:
+        try:
+            module = importlib.import_module(f"deepnncar.commands.{name}")
+        except ModuleNotFoundError as exc:
+            if exc.name != f"deepnncar.commands.{name}":
+                raise
+            continue
+        module.add_parser(subparsers)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args))
+    except UserError as exc:
+        print(f"deepnncar {args.command}: {exc}", file=sys.stderr)
+        return EXIT_USER_ERROR
+    except KeyboardInterrupt:
+        print(f"deepnncar {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

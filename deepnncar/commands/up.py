@@ -1,0 +1,87 @@
+"""`deepnncar up`: run the actor stack on the simulated or the real car."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+from pathlib import Path
+
+from deepnncar.commands.common import (
+    add_config_options,
+    check_writable_file,
+    config_from_args,
+    positive_float,
+    positive_int,
+    strategy_choices,
+    write_json_atomic,
+)
+
+FLAGS = {
+    "mode": "run.mode",
+    "strategy": "run.strategy",
+    "track": "run.track",
+    "speed": "run.speed_mps",
+    "laps": "run.laps",
+    "duration": "run.duration_s",
+}
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser("up", help="run the actor stack (real time)")
+    p.add_argument("--mode", choices=("autonomous",), default="autonomous")
+    p.add_argument("--strategy", choices=strategy_choices())
+    p.add_argument("--track", help="simulated track: a name in configs/tracks/ or a path")
+    p.add_argument("--speed", type=positive_float, help="set speed, m/s")
+    p.add_argument("--laps", type=positive_int, help="stop after N laps (simulated HAL)")
+    p.add_argument("--duration", type=positive_float, help="stop after S seconds")
+    p.add_argument("--report", type=Path, help="write the run's report as JSON")
+    p.add_argument("--record", type=Path, help="log every labelled sample and traced cycle here (for replay)")
+    p.add_argument("--log", type=Path, help="append the actors' logs here (default: a temporary file)")
+    p.add_argument("--quiet", action="store_true", help="no live status line")
+    add_config_options(p)
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from deepnncar.config import resolve_track
+    from deepnncar.runtime.recording import RunRecorder
+    from deepnncar.runtime.supervisor import Supervisor
+    from deepnncar.sim.track import load_track
+
+    cfg = config_from_args(args, FLAGS)
+    if args.laps is not None and args.duration is None:  # --laps alone: run until the laps are done
+        cfg = cfg.model_copy(update={"run": cfg.run.model_copy(update={"duration_s": None})})
+    if cfg.hal == "sim":
+        load_track(resolve_track(cfg.run.track))  # a bad track fails here, in one line, not inside an actor
+    if args.report is not None:
+        check_writable_file(args.report)
+    log_path = args.log or Path(tempfile.gettempdir()) / "deepnncar-up.log"
+    recorder = RunRecorder(args.record) if args.record is not None else None
+    try:
+        with open(log_path, "ab") as log_file:
+            report = Supervisor(cfg, log_file, None if args.quiet else sys.stderr, recorder).run()
+    finally:
+        if recorder is not None:
+            recorder.close()
+    report["log"] = str(log_path)
+    print(summary(report))
+    if args.report is not None:
+        write_json_atomic(args.report, report)
+    return 0
+
+
+def summary(report: dict) -> str:
+    c = report["cycle_ms"]
+    f2a = report["frame_to_actuation_ms"]
+    fmt = lambda v: "-" if v is None else f"{v:.1f}"  # noqa: E731
+    lines = [
+        f"strategy {report['strategy']} on {report['track']} ({report['hal']}), {report['duration_s']:.1f} s",
+        f"  laps {report['laps']}   out-of-track {report['out_of_track']}   interventions {report['interventions']}",
+        f"  mean speed {report['mean_speed_mps']:.3f} m/s   cycles {report['cycles']}   "
+        f"missed deadlines {report['missed_deadlines']}",
+        f"  T_R p50 {fmt(c['p50'])} ms  p99 {fmt(c['p99'])} ms   frame->actuation p50 {fmt(f2a['p50'])} ms",
+        "  actors: " + json.dumps({k: v["restarts"] for k, v in report["actors"].items()}) + " restarts",
+    ]
+    return "\n".join(lines)

@@ -1,0 +1,67 @@
+"""Build the pure components of a run from its config (shared by eval, explore, collect, the Gymnasium env and the
+actors, so every path constructs them the same way)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from deepnncar.config import Config, resolve_track
+from deepnncar.lane_detection import LaneDetector
+from deepnncar.runtime.lockstep import Lockstep
+from deepnncar.runtime.pipeline import Pipeline
+from deepnncar.runtime.process_config import STRATEGY_CONTROLLERS
+from deepnncar.sim.track import Track, load_track
+from deepnncar.sim.world import World
+from deepnncar.speed import SpeedEstimator
+from deepnncar.strategies import make_strategy
+
+
+def speed_estimator(cfg: Config) -> SpeedEstimator:
+    p = cfg.opto
+    return SpeedEstimator(p.wheel_diameter_m, p.pulses_per_rev, p.debounce_us, p.timeout_s, p.window)
+
+
+def load_lec(cfg: Config):
+    from deepnncar.lec.inference import LecModel
+
+    return LecModel.load(Path(cfg.lec.model), backend=cfg.lec.backend)
+
+
+def load_agent(cfg: Config, learning: bool = False, seed: int = 0):
+    import numpy as np
+
+    from deepnncar.rl.agent import QLearningAgent
+    from deepnncar.rl.qtable import load_qtable
+
+    table = load_qtable(Path(cfg.rl.qtable))
+    return QLearningAgent(cfg.rl.agent, table, np.random.default_rng(seed), learning=learning)
+
+
+def build_pipeline(cfg: Config, lec: object | None = None, agent: object | None = None) -> Pipeline:
+    """The strategy's pipeline; the LEC model and RL agent are loaded from config unless given."""
+    needs = STRATEGY_CONTROLLERS[cfg.run.strategy]
+    if "lec" in needs and lec is None:
+        lec = load_lec(cfg)
+    if "rl" in needs and agent is None:
+        agent = load_agent(cfg)
+    return Pipeline(
+        strategy=make_strategy(cfg),
+        detector=LaneDetector(cfg.lane_detection),
+        lec=lec if "lec" in needs else None,  # type: ignore[arg-type]
+        agent=agent if "rl" in needs else None,  # type: ignore[arg-type]
+    )
+
+
+def build_world(cfg: Config, track: Track | None = None) -> World:
+    return World(track or load_track(resolve_track(cfg.run.track)), cfg.sim, seed=cfg.run.seed)
+
+
+def build_lockstep(cfg: Config, world: World, pipeline: Pipeline) -> Lockstep:
+    return Lockstep(
+        world=world,
+        pipeline=pipeline,
+        actuation=cfg.actuation,
+        speed_estimator=speed_estimator(cfg),
+        pipeline_time_s=cfg.lockstep.pipeline_time_ms[cfg.run.strategy] / 1000.0,
+        frame_rate_hz=cfg.lockstep.frame_rate_hz,
+    )

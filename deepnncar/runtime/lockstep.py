@@ -1,0 +1,113 @@
+"""The simulator's fast clock: the pipeline and the world in one process, in lockstep, faster than real time.
+
+Each cycle takes the next fresh camera frame, runs the pipeline on it, and applies the command T_R later: the
+on-car pipeline time (by default the paper's RPi3 figure for the strategy) is charged as actuation delay, and the
+next cycle starts only after it, as the DMA does on the car.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+from deepnncar.actuation import ActuationParams, limit_command, neutral
+from deepnncar.decision import Command, ControllerOutputs
+from deepnncar.runtime.pipeline import Pipeline
+from deepnncar.sim.world import GroundTruth, World
+from deepnncar.speed import SpeedEstimator
+
+TICK_WRAP = 1 << 32
+
+
+@dataclass(frozen=True)
+class CycleRecord:
+    """One lockstep cycle, for metrics and the paper's tables."""
+
+    t_s: float
+    label: int
+    outputs: ControllerOutputs
+    command: Command
+    truth: GroundTruth  # at the frame's time
+
+
+@dataclass
+class LockstepResult:
+    records: list[CycleRecord] = field(default_factory=list)
+    first: GroundTruth | None = None
+    last: GroundTruth | None = None
+    out_of_track_segments: list[str] = field(default_factory=list)  # ground-truth segment at each event
+
+
+class Lockstep:
+    def __init__(
+        self,
+        world: World,
+        pipeline: Pipeline,
+        actuation: ActuationParams,
+        speed_estimator: SpeedEstimator,
+        pipeline_time_s: float,
+        frame_rate_hz: float,
+    ) -> None:
+        self.world = world
+        self.pipeline = pipeline
+        self.actuation = actuation
+        self.speed = speed_estimator
+        self.pipeline_time_s = pipeline_time_s
+        self.frame_period_s = 1.0 / frame_rate_hz
+        self.label = 0
+        self.speed_pwm = actuation.neutral_throttle_duty
+
+    def _advance(self, dt: float) -> None:
+        if dt <= 0:
+            return
+        for tick in self.world.step(dt):
+            self.speed.on_pulse(int(tick) % TICK_WRAP)
+
+    def _next_frame_index(self, elapsed_s: float, last_index: int) -> int:
+        """The camera's next frame at or after `elapsed_s`, and newer than the last one used."""
+        return max(last_index + 1, math.ceil(elapsed_s / self.frame_period_s - 1e-9))
+
+    def run(
+        self,
+        laps: int | None,
+        max_time_s: float,
+        on_cycle: Callable[[CycleRecord], None] | None = None,
+        keep_records: bool = True,
+    ) -> LockstepResult:
+        result = LockstepResult(first=self.world.truth())
+        last_index = -1
+        start = self.world.time_s
+        oot_seen = result.first.out_of_track
+        previous = result.first
+        while True:
+            now = self.world.time_s
+            last_index = self._next_frame_index(now - start, last_index)
+            t_frame = start + last_index * self.frame_period_s
+            self._advance(t_frame - now)
+            truth = self.world.truth()
+            if truth.out_of_track > oot_seen:
+                result.out_of_track_segments.extend([previous.segment] * (truth.out_of_track - oot_seen))
+                oot_seen = truth.out_of_track
+            previous = truth
+            if (laps is not None and truth.laps - result.first.laps >= laps) or truth.time_s - start >= max_time_s:
+                break
+            self.label += 1
+            speed_mps = self.speed.speed_mps(self.world.time_us % TICK_WRAP)
+            outputs, cmd = self.pipeline.cycle(self.label, self.world.render(), speed_mps, self.speed_pwm)
+            self._advance(self.pipeline_time_s)  # the car keeps going on the old command for T_R
+            act = (
+                neutral(self.actuation)
+                if cmd.stop
+                else limit_command(self.actuation, cmd.steering_duty, cmd.throttle_duty)
+            )
+            self.world.apply_pwm(act.steering_duty, act.throttle_duty)
+            if not cmd.stop:
+                self.speed_pwm = act.throttle_duty
+            record = CycleRecord(t_frame - start, self.label, outputs, cmd, truth)
+            if keep_records:
+                result.records.append(record)
+            if on_cycle is not None:
+                on_cycle(record)
+        result.last = self.world.truth()
+        return result

@@ -1,0 +1,85 @@
+"""A run's log: every labelled sample the message buffer sent and every cycle the DMA traced.
+
+`deepnncar up --record FILE` writes it; replaying it through the in-process pipeline checks that the actor stack
+and the lockstep path decide the same on the same frames (the openpilot way: replay logs, diff the outputs).
+Format: a stream of msgpack maps (kind, fields, and for samples the raw image bytes with dtype/shape); a torn last
+record (a crash mid-write) is ignored on read.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import IO, Any
+
+import msgpack
+import numpy as np
+
+from deepnncar.errors import UserError
+from deepnncar.messaging.codec import Message
+
+FORMAT = "deepnncar-run-log/1"
+
+
+class RunRecorder:
+    def __init__(self, path: Path) -> None:
+        try:
+            self._fh: IO[bytes] = open(path, "xb")  # noqa: SIM115 - held open for the run; never overwrite
+        except FileExistsError:
+            raise UserError(str(path), "already exists; pick another name") from None
+        except OSError as exc:
+            raise UserError(str(path), f"cannot create: {exc.strerror}") from None
+        self._fh.write(msgpack.packb({"kind": "header", "format": FORMAT}))
+
+    def add(self, msg: Message) -> None:
+        entry: dict[str, Any] = {"kind": msg.type, "fields": msg.fields}
+        image = msg.arrays.get("image")
+        if image is not None:
+            entry["image"] = {"dtype": str(image.dtype), "shape": list(image.shape), "data": image.tobytes()}
+        self._fh.write(msgpack.packb(entry))
+
+    def close(self) -> None:
+        self._fh.close()
+
+
+@dataclass(frozen=True)
+class RecordedSample:
+    fields: dict[str, Any]
+    image: np.ndarray
+
+
+def read_run_log(path: Path) -> tuple[dict[int, RecordedSample], dict[int, dict[str, Any]]]:
+    """(samples by label, traces by label) from a run log."""
+    samples: dict[int, RecordedSample] = {}
+    traces: dict[int, dict[str, Any]] = {}
+    for entry in _entries(path):
+        label = int(entry["fields"]["label"])
+        if entry["kind"] == "sample":
+            img = entry["image"]
+            image = np.frombuffer(img["data"], dtype=np.dtype(img["dtype"])).reshape(img["shape"])
+            samples[label] = RecordedSample(entry["fields"], image)
+        elif entry["kind"] == "trace":
+            traces[label] = entry["fields"]
+    return samples, traces
+
+
+def _entries(path: Path) -> Iterator[dict[str, Any]]:
+    try:
+        fh = open(path, "rb")  # noqa: SIM115 - closed by the with below
+    except OSError as exc:
+        raise UserError(str(path), f"cannot read: {exc.strerror}") from None
+    with fh:
+        unpacker = msgpack.Unpacker(fh, raw=False, max_buffer_size=64 * 1024 * 1024)
+        try:
+            header = next(unpacker)
+        except (StopIteration, ValueError, msgpack.UnpackException):
+            raise UserError(str(path), "not a deepnncar run log") from None
+        if not isinstance(header, dict) or header.get("format") != FORMAT:
+            raise UserError(str(path), f"not a {FORMAT} file")
+        try:
+            for entry in unpacker:
+                if isinstance(entry, dict) and "fields" in entry:
+                    yield entry
+        except (ValueError, msgpack.UnpackException):
+            return  # a torn last record

@@ -1,0 +1,116 @@
+"""What a run of the actor stack measured, from the messages it traced: cycles, T_R, laps, speed, restarts."""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+from typing import Any
+
+from deepnncar.messaging.codec import Message
+from deepnncar.runtime.stats import percentiles
+
+KEEP_CAPTURES = 64
+
+
+class RunStats:
+    def __init__(self) -> None:
+        self.cycles = 0
+        self.missed_deadlines = 0
+        self.last_label = 0
+        self.pipeline_s: list[float] = []  # T_R: sample published -> command sent
+        self.period_s: list[float] = []  # tick to tick
+        self.frame_to_actuation_s: list[float] = []
+        self.speed_samples: list[float] = []
+        self.laps = 0
+        self.out_of_track = 0
+        self.interventions = 0
+        self.temperature_c: float | None = None
+        self.actuations = 0
+        self.neutral_events: dict[str, int] = {}
+        self.rejected: dict[str, int] = {}
+        self.sources: dict[str, int] = {}
+        self._captures: OrderedDict[int, float] = OrderedDict()
+        self._last_tick: float | None = None
+        self._first_truth: dict[str, Any] | None = None
+        self._truth: dict[str, Any] | None = None
+
+    def on_heartbeat(self, msg: Message) -> None:
+        self.rejected[msg.fields["name"]] = int(msg.fields["rejected"])
+
+    def on_message(self, msg: Message, now: float) -> None:
+        if msg.type == "trace":
+            self._on_trace(msg.fields)
+        elif msg.type == "actuation":
+            self._on_actuation(msg.fields)
+        elif msg.type == "truth":
+            self._on_truth(msg.fields)
+
+    def _on_trace(self, f: dict[str, Any]) -> None:
+        label = int(f["label"])
+        self.cycles += 1
+        if self.last_label and label > self.last_label + 1:
+            self.missed_deadlines += label - self.last_label - 1  # ticks that got no sample in time
+        self.last_label = label
+        if f["missed"]:
+            self.missed_deadlines += 1
+        self.pipeline_s.append(f["t_sent"] - f["t_sample"])
+        if self._last_tick is not None:
+            self.period_s.append(f["t_tick"] - self._last_tick)
+        self._last_tick = f["t_tick"]
+        self.sources[f["source"]] = self.sources.get(f["source"], 0) + 1
+        self._captures[label] = f["t_capture"]
+        while len(self._captures) > KEEP_CAPTURES:
+            self._captures.popitem(last=False)
+
+    def _on_actuation(self, f: dict[str, Any]) -> None:
+        self.actuations += 1
+        if f["neutral"]:
+            self.neutral_events[f["reason"]] = self.neutral_events.get(f["reason"], 0) + 1
+        captured = self._captures.get(int(f["label"]))
+        if captured is not None:
+            self.frame_to_actuation_s.append(f["t_applied"] - captured)
+
+    def _on_truth(self, f: dict[str, Any]) -> None:
+        if self._first_truth is None:
+            self._first_truth = dict(f)
+        self._truth = dict(f)
+        first = self._first_truth
+        self.laps = int(f["laps"]) - int(first["laps"])
+        self.out_of_track = int(f["out_of_track"]) - int(first["out_of_track"])
+        self.interventions = int(f["interventions"]) - int(first["interventions"])
+        self.temperature_c = float(f["temperature_c"])
+        self.speed_samples.append(float(f["speed_mps"]))
+
+    def mean_speed_mps(self) -> float:
+        first, last = self._first_truth, self._truth
+        if first is None or last is None or last["time_s"] <= first["time_s"]:
+            return 0.0
+        return (last["distance_m"] - first["distance_m"]) / (last["time_s"] - first["time_s"])
+
+    def status_line(self, elapsed_s: float, restarts: int) -> str:
+        t_r = percentiles(self.pipeline_s[-300:], 1000.0)["p50"]
+        t_r_text = f"{t_r:5.1f} ms" if t_r is not None else "   -   "
+        speed = self.speed_samples[-1] if self.speed_samples else 0.0
+        temp = f"{self.temperature_c:4.1f}°C" if self.temperature_c is not None else "-"
+        return (
+            f"t {elapsed_s:6.1f}s  laps {self.laps}  out-of-track {self.out_of_track}  speed {speed:4.2f} m/s  "
+            f"T_R {t_r_text}  cycles {self.cycles}  missed {self.missed_deadlines}  restarts {restarts}  {temp}"
+        )
+
+    def report(self, elapsed_s: float) -> dict[str, Any]:
+        return {
+            "duration_s": elapsed_s,
+            "laps": self.laps,
+            "out_of_track": self.out_of_track,
+            "interventions": self.interventions,
+            "cycles": self.cycles,
+            "missed_deadlines": self.missed_deadlines,
+            "mean_speed_mps": self.mean_speed_mps(),
+            "cycle_ms": percentiles(self.pipeline_s, 1000.0),
+            "cycle_period_ms": percentiles(self.period_s, 1000.0),
+            "frame_to_actuation_ms": percentiles(self.frame_to_actuation_s, 1000.0),
+            "actuations": self.actuations,
+            "neutral_events": self.neutral_events,
+            "decision_sources": self.sources,
+            "rejected_messages": self.rejected,
+            "temperature_c": self.temperature_c,
+        }

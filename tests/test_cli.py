@@ -1,0 +1,57 @@
+"""The command line: bad input is one line on stderr, exit code 2, never a traceback."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+
+def deepnncar(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "deepnncar.cli", *args], capture_output=True, text=True, timeout=120, cwd=cwd
+    )
+
+
+@pytest.mark.parametrize(
+    ("args", "needle"),
+    [
+        (["up", "--speed", "fast"], "--speed"),
+        (["up", "--strategy", "magic"], "--strategy"),
+        (["up", "--laps", "0"], "--laps"),
+        (["up", "--track", "track9"], "track track9: not found"),
+        (["up", "--set", "run.speed_mps=9"], "key run.speed_mps"),
+        (["up", "--set", "nonsense"], "--set: expected KEY=VALUE"),
+        (["up", "--config", "/nonexistent/x.yaml"], "/nonexistent/x.yaml: no such file"),
+        (["eval", "--strategy", "cv,bogus", "--out", "d"], "unknown bogus"),
+        (["eval", "--speed", "0.25,abc", "--out", "d"], "--speed"),
+        (["eval", "--speed", "1.5", "--out", "d"], "outside (0, 1]"),
+        (["frobnicate"], "invalid choice"),
+    ],
+)
+def test_bad_arguments(args: list[str], needle: str, tmp_path: Path) -> None:
+    result = deepnncar(*args, cwd=tmp_path)
+    assert result.returncode == 2, result.stderr
+    lines = [line for line in result.stderr.splitlines() if line.strip()]
+    assert len(lines) == 1, result.stderr
+    assert needle in lines[0]
+    assert "Traceback" not in result.stderr
+
+
+def test_bad_track_file_is_one_line(tmp_path: Path) -> None:
+    track = tmp_path / "t.yaml"
+    track.write_text(
+        "name: t\nlane_width: 0.7\nline_width: 0.05\ntarp: [3.05, 3.66]\nstart: 0\n"
+        "centerline: [[0.2, 0.2], [9.0, 0.2], [9.0, 3.0], [0.2, 3.0]]\n"
+    )
+    result = deepnncar("up", "--track", str(track), "--duration", "1", cwd=tmp_path)
+    assert result.returncode == 2
+    assert str(track) in result.stderr and len(result.stderr.strip().splitlines()) == 1
+
+
+def test_unwritable_report_fails_before_the_run(tmp_path: Path) -> None:
+    result = deepnncar("up", "--duration", "1", "--report", str(tmp_path / "missing" / "r.json"), cwd=tmp_path)
+    assert result.returncode == 2
+    assert "folder does not exist" in result.stderr

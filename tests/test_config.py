@@ -1,0 +1,68 @@
+"""Config: validated on load, unknown keys and bad values named in one line."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from deepnncar.config import load_config, resolve_track
+from deepnncar.errors import UserError
+from deepnncar.paths import configs_dir
+
+
+def test_default_config_selects_the_simulated_hal() -> None:
+    cfg = load_config()
+    assert cfg.hal == "sim"
+    assert cfg.actuation.steering_duty_range == (10.0, 20.0)
+    assert cfg.lockstep.pipeline_time_ms["dw"] == 130.0
+
+
+def test_every_shipped_config_loads() -> None:
+    for path in configs_dir().glob("*.yaml"):
+        load_config(path)
+
+
+def write(tmp_path: Path, text: str) -> Path:
+    path = tmp_path / "bad.yaml"
+    path.write_text(text)
+    return path
+
+
+@pytest.mark.parametrize(
+    ("text", "needle"),
+    [
+        ("run:\n  sped_mps: 0.3\n", "key run.sped_mps: unknown key"),
+        ("run:\n  speed_mps: fast\n", "key run.speed_mps"),
+        ("run:\n  speed_mps: 3.0\n", "less than or equal to 1"),
+        ("hal: moon\n", "key hal"),
+        ("lane_detection:\n  blur_kernel: 4\n", "key lane_detection"),
+        ("run: [1, 2\n", "not valid YAML"),
+        ("- a\n- b\n", "top level must be a mapping"),
+    ],
+)
+def test_bad_config_is_one_line_naming_file_and_key(tmp_path: Path, text: str, needle: str) -> None:
+    path = write(tmp_path, text)
+    with pytest.raises(UserError) as err:
+        load_config(path)
+    message = str(err.value)
+    assert "\n" not in message
+    assert message.startswith(str(path))
+    assert needle in message
+
+
+def test_missing_config_file(tmp_path: Path) -> None:
+    with pytest.raises(UserError, match="no such file"):
+        load_config(tmp_path / "nope.yaml")
+
+
+def test_overrides_apply_over_the_file() -> None:
+    cfg = load_config(overrides={"run.speed_mps": 0.45, "run.strategy": "fw"})
+    assert cfg.run.speed_mps == 0.45 and cfg.run.strategy == "fw"
+    with pytest.raises(UserError, match=r"key run\.speed_mps"):
+        load_config(overrides={"run.speed_mps": -1})
+
+
+def test_unknown_track_lists_the_known_ones() -> None:
+    with pytest.raises(UserError, match="known tracks: track1, track2, track3"):
+        resolve_track("track9")

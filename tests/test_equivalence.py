@@ -1,0 +1,74 @@
+"""The actor stack and the in-process (lockstep) pipeline make the same decisions on the same frames.
+
+A real `deepnncar up` run records every labelled sample the message buffer sent and every cycle the DMA traced;
+replaying the samples through the in-process Pipeline must give the traced decisions."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from deepnncar.config import load_config
+from deepnncar.runtime.build import build_pipeline
+from deepnncar.runtime.recording import read_run_log
+
+pytestmark = pytest.mark.stack
+
+
+def record_run(tmp_path: Path, strategy: str, seconds: float) -> Path:
+    log = tmp_path / "run.log"
+    env = {k: v for k, v in os.environ.items() if k != "XDG_RUNTIME_DIR"}
+    env["TMPDIR"] = str(tmp_path)
+    result = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "deepnncar.cli",
+            "up",
+            "--hal",
+            "sim",
+            "--quiet",
+            "--strategy",
+            strategy,
+            "--speed",
+            "0.45",
+            "--duration",
+            str(seconds),
+            "--record",
+            str(log),
+            "--log",
+            str(tmp_path / "actors.log"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=180,
+        env=env,
+    )
+    assert result.returncode == 0, result.stderr
+    return log
+
+
+def test_cv_stack_and_lockstep_pipeline_agree(tmp_path: Path) -> None:
+    samples, traces = read_run_log(record_run(tmp_path, "cv", 15))
+    common = sorted(set(samples) & set(traces))
+    assert len(common) > 50, f"only {len(common)} cycles recorded"
+    cfg = load_config(overrides={"run.strategy": "cv", "run.speed_mps": 0.45})
+    pipeline = build_pipeline(cfg)
+    steering_seen = set()
+    for label in common:
+        sample, trace = samples[label], traces[label]
+        outputs, cmd = pipeline.cycle(label, sample.image, sample.fields["speed_mps"], trace["throttle_duty"])
+        assert outputs.cv is not None
+        assert (outputs.cv.theta_cv, outputs.cv.lane_count, outputs.cv.segment) == (
+            trace["theta_cv"],
+            trace["lane_count"],
+            trace["segment"],
+        ), f"label {label}"
+        assert cmd.steering_duty == pytest.approx(trace["steering_duty"]) and cmd.stop == (trace["source"] == "stop")
+        assert cmd.throttle_duty == pytest.approx(trace["throttle_duty"])
+        steering_seen.add(cmd.steering_duty)
+    assert len(steering_seen) >= 2, "the run should have steered, not only gone straight"

@@ -1,0 +1,116 @@
+"""The real multi-process stack on the simulated HAL: separate OS processes over ZeroMQ."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import psutil
+import pytest
+
+pytestmark = pytest.mark.stack
+
+
+def private_env(tmp_path: Path) -> dict[str, str]:
+    """The runtime directory goes under tmp_path, so the test can see that nothing is left behind."""
+    env = {k: v for k, v in os.environ.items() if k != "XDG_RUNTIME_DIR"}
+    env["TMPDIR"] = str(tmp_path)
+    return env
+
+
+def up(tmp_path: Path, *args: str, timeout: float = 240) -> tuple[subprocess.CompletedProcess[str], dict]:
+    report = tmp_path / "r.json"
+    env = private_env(tmp_path)
+    result = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "deepnncar.cli",
+            "up",
+            "--mode",
+            "autonomous",
+            "--hal",
+            "sim",
+            "--quiet",
+            "--report",
+            str(report),
+            "--log",
+            str(tmp_path / "actors.log"),
+            *args,
+        ],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        env=env,
+    )
+    data = json.loads(report.read_text()) if report.exists() else {}
+    return result, data
+
+
+def deepnncar_processes() -> list[psutil.Process]:
+    found = []
+    for proc in psutil.process_iter(["cmdline"]):
+        cmd = proc.info["cmdline"] or []
+        if any("deepnncar.actors" in part for part in cmd):
+            found.append(proc)
+    return found
+
+
+def test_cv_stack_laps_track1(tmp_path: Path) -> None:
+    result, report = up(tmp_path, "--strategy", "cv", "--track", "track1", "--speed", "0.45", "--laps", "1")
+    assert result.returncode == 0, result.stderr + (tmp_path / "actors.log").read_text()[-3000:]
+    assert report["laps"] >= 1
+    pids = {name: a["pid"] for name, a in report["actors"].items()}
+    assert set(pids) == {"world", "gpio", "camera", "opto", "mba", "cv", "dma"}
+    assert len(set(pids.values())) == len(pids), "every actor is its own process"
+    assert os.getpid() not in pids.values()
+    assert report["cycles"] > 100
+    assert report["cycle_ms"]["p50"] is not None and report["cycle_ms"]["p50"] < 50
+    assert all(a["restarts"] == 0 for a in report["actors"].values())
+    assert "summary" not in result.stderr
+    assert "laps" in result.stdout
+    # nothing left behind: no actor processes, no ipc files
+    time.sleep(0.5)
+    assert deepnncar_processes() == []
+    assert not list(tmp_path.glob("deepnncar-*"))
+
+
+def test_sigterm_shuts_down_in_order_with_neutral_throttle(tmp_path: Path) -> None:
+    env = private_env(tmp_path)
+    report = tmp_path / "r.json"
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "deepnncar.cli",
+            "up",
+            "--hal",
+            "sim",
+            "--quiet",
+            "--duration",
+            "60",
+            "--report",
+            str(report),
+            "--log",
+            str(tmp_path / "actors.log"),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+    )
+    time.sleep(8)
+    proc.send_signal(signal.SIGTERM)
+    _out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 0, err
+    data = json.loads(report.read_text())
+    assert data["cycles"] > 0
+    assert data["duration_s"] < 30
+    time.sleep(0.5)
+    assert deepnncar_processes() == []
+    assert not list(tmp_path.glob("deepnncar-*"))
