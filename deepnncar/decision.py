@@ -1,6 +1,7 @@
 """The decision manager's pure logic: what each controller said this cycle, and the command that follows.
 
-Strategies (deepnncar.simplex, deepnncar.rl.strategy; chosen by name in deepnncar.strategies) each turns one cycle's ControllerOutputs into a Command.
+Strategies (deepnncar.simplex, deepnncar.rl.strategy; chosen by name in deepnncar.strategies) each turn one
+cycle's ControllerOutputs into a Command.
 Missing replies follow the simplex rules: no LEC -> safe controller alone; no safe controller -> stop;
 no RL -> hold the last weights.
 """

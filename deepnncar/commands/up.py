@@ -72,10 +72,13 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def fmt(value: float | None) -> str:
+    return "-" if value is None else f"{value:.1f}"
+
+
 def summary(report: dict) -> str:
     c = report["cycle_ms"]
     f2a = report["frame_to_actuation_ms"]
-    fmt = lambda v: "-" if v is None else f"{v:.1f}"  # noqa: E731
     lines = [
         f"strategy {report['strategy']} on {report['track']} ({report['hal']}), {report['duration_s']:.1f} s",
         f"  laps {report['laps']}   out-of-track {report['out_of_track']}   interventions {report['interventions']}",
