@@ -114,3 +114,56 @@ def test_sigterm_shuts_down_in_order_with_neutral_throttle(tmp_path: Path) -> No
     time.sleep(0.5)
     assert deepnncar_processes() == []
     assert not list(tmp_path.glob("deepnncar-*"))
+
+
+def loaded_libraries(pid: int) -> str:
+    try:
+        return Path(f"/proc/{pid}/maps").read_text()
+    except OSError:
+        return ""
+
+
+def test_lec_stack_drives_without_torch_in_any_process(tmp_path: Path) -> None:
+    env = private_env(tmp_path)
+    report = tmp_path / "r.json"
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "deepnncar.cli",
+            "up",
+            "--hal",
+            "sim",
+            "--quiet",
+            "--strategy",
+            "lec",
+            "--speed",
+            "0.4",
+            "--duration",
+            "25",
+            "--report",
+            str(report),
+            "--log",
+            str(tmp_path / "actors.log"),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+    )
+    try:
+        time.sleep(12)
+        stack = psutil.Process(proc.pid)
+        processes = [stack, *stack.children(recursive=True)]
+        names = [" ".join(p.cmdline()[-3:]) for p in processes]
+        assert any("lec" in n for n in names), names
+        for p in processes:
+            maps = loaded_libraries(p.pid)
+            assert maps, f"could not read the memory map of {p.pid}"
+            assert "torch" not in maps, f"torch is loaded in {p.cmdline()}"
+    finally:
+        _out, err = proc.communicate(timeout=90)
+    assert proc.returncode == 0, err
+    data = json.loads(report.read_text())
+    assert data["decision_sources"].get("lec", 0) > 0.9 * data["cycles"]
+    assert data["mean_speed_mps"] > 0.3 and data["interventions"] == 0
