@@ -55,3 +55,30 @@ def test_unwritable_report_fails_before_the_run(tmp_path: Path) -> None:
     result = deepnncar("up", "--duration", "1", "--report", str(tmp_path / "missing" / "r.json"), cwd=tmp_path)
     assert result.returncode == 2
     assert "folder does not exist" in result.stderr
+
+
+def test_eval_writes_results_and_a_table(tmp_path: Path) -> None:
+    import json
+
+    result = deepnncar(
+        "eval",
+        "--strategy",
+        "cv",
+        "--speed",
+        "0.45,0.55",
+        "--track",
+        "track1",
+        "--laps",
+        "1",
+        "--out",
+        "d",
+        cwd=tmp_path,
+    )
+    assert result.returncode == 0, result.stderr
+    rows = json.loads((tmp_path / "d" / "results.json").read_text())
+    assert [(r["strategy"], r["speed"], r["track"]) for r in rows] == [("cv", 0.45, "track1"), ("cv", 0.55, "track1")]
+    for row in rows:
+        assert row["laps"] == 1
+        assert {"out_of_track", "mean_speed_mps", "steering_rate_rms"} <= set(row)
+        assert 0.3 < row["mean_speed_mps"] < 0.6
+    assert "strategy" in result.stdout and "results.json" in result.stdout

@@ -65,7 +65,7 @@ def run(args: argparse.Namespace) -> int:
     rows = []
     with tqdm(total=len(specs) * args.laps, unit="lap", desc="eval") as bar:
         for spec in specs:
-            bar.set_postfix_str(f"{spec.strategy} {spec.speed:.2f} m/s {spec.track}")
+            bar.set_postfix_str(f"{spec.strategy} {spec.speed_mps:.2f} m/s {spec.track}")
             agent = load_agent(agent_cfg) if spec.strategy == "dw" else None
             laps_done = [0]
 

@@ -12,7 +12,11 @@ KEEP_CAPTURES = 64
 
 
 class RunStats:
-    def __init__(self) -> None:
+    def __init__(self, started_at: float = 0.0) -> None:
+        self.started_at = started_at  # monotonic time the supervisor started
+        self.first_actuation_t: float | None = None
+        self.last_frame_id: int | None = None
+        self.frames_skipped = 0  # camera frames no cycle used: the pipeline fell behind the camera
         self.cycles = 0
         self.missed_deadlines = 0
         self.last_label = 0
@@ -57,12 +61,18 @@ class RunStats:
             self.period_s.append(f["t_tick"] - self._last_tick)
         self._last_tick = f["t_tick"]
         self.sources[f["source"]] = self.sources.get(f["source"], 0) + 1
+        frame_id = int(f["frame_id"])
+        if self.last_frame_id is not None and frame_id > self.last_frame_id:  # (a restarted camera counts from 0)
+            self.frames_skipped += frame_id - self.last_frame_id - 1
+        self.last_frame_id = frame_id
         self._captures[label] = f["t_capture"]
         while len(self._captures) > KEEP_CAPTURES:
             self._captures.popitem(last=False)
 
     def _on_actuation(self, f: dict[str, Any]) -> None:
         self.actuations += 1
+        if self.first_actuation_t is None and f["reason"] == "command":
+            self.first_actuation_t = float(f["t_applied"])
         if f["neutral"]:
             self.neutral_events[f["reason"]] = self.neutral_events.get(f["reason"], 0) + 1
         captured = self._captures.get(int(f["label"]))
@@ -108,6 +118,9 @@ class RunStats:
             "cycle_ms": percentiles(self.pipeline_s, 1000.0),
             "cycle_period_ms": percentiles(self.period_s, 1000.0),
             "frame_to_actuation_ms": percentiles(self.frame_to_actuation_s, 1000.0),
+            "frames_skipped": self.frames_skipped,
+            "first_actuation_t": self.first_actuation_t,
+            "first_actuation_s": None if self.first_actuation_t is None else self.first_actuation_t - self.started_at,
             "actuations": self.actuations,
             "neutral_events": self.neutral_events,
             "decision_sources": self.sources,

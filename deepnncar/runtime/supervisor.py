@@ -130,6 +130,7 @@ class Supervisor:
         if self.recorder is not None:
             feeds.append(bus.subscriber("mba.sample"))
         t0 = time.monotonic()
+        self.stats.started_at = t0
         for spec in actors_for(self.cfg):
             self.actors[spec.name] = proc = ActorProcess(spec)
             self._spawn(proc, t0)
