@@ -9,7 +9,9 @@ from typing import NoReturn
 from deepnncar import __version__
 from deepnncar.errors import EXIT_USER_ERROR, UserError
 
-COMMAND_MODULES = ("up", "eval", "collect", "train", "explore", "train_forecaster", "report", "ld_accuracy")
+COMMAND_MODULES = (
+    "up", "eval", "collect", "train", "explore", "train_forecaster", "report", "ld_accuracy", "bench", "fog", "keys",
+)
 
 
 class OneLineParser(argparse.ArgumentParser):

@@ -17,8 +17,10 @@ from deepnncar.actuation import ActuationParams
 from deepnncar.errors import UserError
 from deepnncar.hal.car.params import CarHalParams
 from deepnncar.lane_detection import LaneDetectionParams
+from deepnncar.link import LinkParams
+from deepnncar.resources.rm_params import RmRuntimeParams
 from deepnncar.rl.agent import QLearningParams
-from deepnncar.sim.world import SimParams
+from deepnncar.sim.params import SimParams
 from deepnncar.simplex import FixedWeightedParams, SimplexParams
 
 StrategyName = Literal["cv", "lec", "simplex", "fw", "dw"]
@@ -28,7 +30,9 @@ STRATEGIES: tuple[str, ...] = ("cv", "lec", "simplex", "fw", "dw")
 class RunParams(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
-    mode: Literal["autonomous"] = Field("autonomous", description="operating mode (paper 'Operating Modes')")
+    mode: Literal["autonomous", "data-collection", "livestream"] = Field(
+        "autonomous", description="operating mode at start (paper 'Operating Modes'); the client can switch it"
+    )
     strategy: StrategyName = Field("cv", description="who steers: cv, lec, simplex, fw (theta_F), dw (theta_D)")
     track: str = Field("track1", description="simulated track: a name in configs/tracks/ or a path")
     speed_mps: float = Field(0.30, ge=0.0, le=1.0, description="set speed nu chosen by the supervisor, m/s")
@@ -129,6 +133,8 @@ class Config(BaseModel):
     simplex: SimplexParams = SimplexParams()
     fw: FixedWeightedParams = FixedWeightedParams()
     car: CarHalParams = CarHalParams()
+    rm: RmRuntimeParams = RmRuntimeParams()  # resource manager (docs/resource-manager.md)
+    link: LinkParams = LinkParams()  # desk client link (docs/client.md)
 
 
 def _format_error(source: str, err: ValidationError) -> str:

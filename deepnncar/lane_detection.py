@@ -8,7 +8,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
@@ -73,6 +72,8 @@ class LaneDetector:
         self.params = params
 
     def detect(self, image_bgr: np.ndarray) -> LaneDetection:
+        import cv2  # here, not at the top: every actor reads these params, few need OpenCV
+
         p = self.params
         small = cv2.resize(image_bgr, p.frame_size, interpolation=cv2.INTER_AREA)
         gray = cv2.cvtColor(small, cv2.COLOR_BGR2GRAY)  # the paper's order: gray first, then the scalar mask
@@ -85,6 +86,8 @@ class LaneDetector:
         return LaneDetection(left_lane=left, right_lane=right, edges=edges)
 
     def _has_line(self, roi: np.ndarray) -> bool:
+        import cv2
+
         p = self.params
         lines = cv2.HoughLines(roi, p.hough_rho, np.deg2rad(p.hough_theta_deg), p.hough_threshold)
         return lines is not None and len(lines) > 0

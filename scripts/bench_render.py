@@ -14,8 +14,9 @@ import numpy as np
 
 from deepnncar.paths import tracks_dir
 from deepnncar.sim.expert import PurePursuitExpert
+from deepnncar.sim.params import SimParams
 from deepnncar.sim.track import load_track
-from deepnncar.sim.world import SimParams, World
+from deepnncar.sim.world import World
 
 
 def main() -> None:

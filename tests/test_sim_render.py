@@ -9,9 +9,10 @@ import numpy as np
 import pytest
 
 from deepnncar.paths import tracks_dir
+from deepnncar.sim.params import SimParams
 from deepnncar.sim.render import Renderer, RenderParams
 from deepnncar.sim.track import Track, load_track
-from deepnncar.sim.world import SimParams, World
+from deepnncar.sim.world import World
 
 
 def stadium(straight: float = 4.0, r: float = 1.0, n: int = 40) -> list[tuple[float, float]]:

@@ -9,8 +9,9 @@ import pytest
 
 from deepnncar.paths import tracks_dir
 from deepnncar.sim.expert import PurePursuitExpert
+from deepnncar.sim.params import SimParams
 from deepnncar.sim.track import Track, load_track
-from deepnncar.sim.world import SimParams, World
+from deepnncar.sim.world import World
 
 
 def stadium(straight: float = 4.0, r: float = 1.0, n: int = 40) -> list[tuple[float, float]]:

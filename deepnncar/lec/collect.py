@@ -91,8 +91,9 @@ def collect(tracks: Sequence[str | Path], frames: int, out_dir: str | Path, seed
     out_dir may be new, empty, or an existing dataset of our format (appended to); anything else is refused.
     """
     from deepnncar.sim.expert import ExpertParams, PurePursuitExpert
+    from deepnncar.sim.params import SimParams
     from deepnncar.sim.track import load_track
-    from deepnncar.sim.world import SimParams, World
+    from deepnncar.sim.world import World
 
     params = params or CollectParams()
     actuation = actuation or ActuationParams()

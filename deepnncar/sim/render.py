@@ -7,10 +7,11 @@ it sees in the car frame. Per frame: transform those ground points by the car's 
 and lamp, so they move with the car); blur with speed and yaw rate; add sensor noise from a precomputed bank.
 
 Camera mount (defaults, see RenderParams): 0.30 m above the floor, 0.30 m ahead of the rear axle (the front of the
-chassis, on a short mast), pitched 22° down, 62° horizontal field of view (a common USB webcam). The horizon is then
-near the top of the frame and, centred on a straight of a 0.70 m lane, the two tapes run from the frame's sides into
-the paper's lane-detector ROIs (rows 30-60 of the 200x66 squashed frame, columns 0-60 and 139-199). That is how
-the real car must have been set up for its detector to work; the figures are not tuned to any controller.
+chassis, on a short mast), pitched 30° down, a 100° wide-angle lens. Centred on a straight of a 0.70 m lane, the two
+tapes then run as diagonals from the frame's bottom corners through the paper's lane-detector ROIs (rows 30-60 of
+the 200x66 squashed frame, columns 0-60 and 139-199), which is the view the original code's ROI layout implies.
+With a 62° lens the tapes only reached the top rows of those ROIs (see docs/simulator.md). Not tuned to any
+controller's results.
 """
 
 from __future__ import annotations
@@ -26,37 +27,9 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
 
+from deepnncar.sim.params import RenderParams
 from deepnncar.sim.track import Track
-
-DEFAULT_LIGHTS: tuple[tuple[float, float, float], ...] = tuple(
-    (x, y, 2.7) for x in (-1.2, 1.5, 4.2) for y in (-1.6, 1.8, 5.2)
-)  # a 3x3 grid of ceiling lamps over the lab, 2.7 m up, tarp coordinates (m)
-
-
-class RenderParams(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-
-    width: int = Field(320, ge=16, le=1920, description="image width (px), webcam 320x240, section 'DeepNNCar'")
-    height: int = Field(240, ge=16, le=1080, description="image height (px)")
-    hfov_deg: float = Field(100.0, gt=10.0, lt=170.0, description="horizontal field of view (deg)")
-    mount_height_m: float = Field(0.30, gt=0.02, le=2.0, description="camera height above the floor (m)")
-    mount_pitch_deg: float = Field(30.0, ge=0.0, lt=89.0, description="camera pitch below horizontal (deg)")
-    mount_forward_m: float = Field(0.30, ge=-0.5, le=1.0, description="camera ahead of the rear axle (m)")
-    texture_m_per_px: float = Field(0.005, gt=0.0005, le=0.05, description="tarp texture resolution (m/px)")
-    floor_margin_m: float = Field(2.0, ge=0.0, le=20.0, description="lab floor drawn around the tarp (m)")
-    wall_distance_m: float = Field(5.0, gt=0.5, le=50.0, description="ground farther than this shows the lab wall")
-    exposure_s: float = Field(0.03, ge=0.0, le=0.2, description="exposure time for motion blur (s)")
-    noise_sigma: float = Field(3.0, ge=0.0, le=50.0, description="sensor noise std dev (grey levels)")
-    lights: tuple[tuple[float, float, float], ...] = Field(
-        DEFAULT_LIGHTS, description="ceiling lamps [x, y, z] in tarp coordinates (m); a track file may override"
-    )
-    glare_gain: float = Field(1.0, ge=0.0, le=10.0, description="specular glare strength (1 = can wash out tape)")
-    glare_shininess: float = Field(250.0, ge=1.0, le=10_000.0, description="specular lobe exponent of the tarp")
-    light_unevenness: float = Field(0.12, ge=0.0, le=0.5, description="relative spread of the diffuse light")
-    wrinkle_strength: float = Field(1.0, ge=0.0, le=5.0, description="wrinkle shading and crease strength")
-    glare_downsample: int = Field(4, ge=1, le=16, description="glare is computed on a grid this much coarser")
 
 
 @dataclass(frozen=True)
@@ -113,16 +86,30 @@ class Renderer:
         map_y = cv2.addWeighted(g.gx, -s * inv, g.gy, -c * inv, (self.y_top - cam_y) * inv)
         frame = np.empty((p.height, p.width, 3), np.uint8)
         for r0, r1, level in g.bands:
-            dst = frame[g.row0 + r0:g.row0 + r1]
+            dst = frame[g.row0 + r0 : g.row0 + r1]
             if level == 0:
-                cv2.remap(self.texture, map_x[r0:r1], map_y[r0:r1], cv2.INTER_LINEAR, dst=dst,
-                          borderMode=cv2.BORDER_CONSTANT, borderValue=self.floor_bgr)
+                cv2.remap(
+                    self.texture,
+                    map_x[r0:r1],
+                    map_y[r0:r1],
+                    cv2.INTER_LINEAR,
+                    dst=dst,
+                    borderMode=cv2.BORDER_CONSTANT,
+                    borderValue=self.floor_bgr,
+                )
             else:
                 k = 1.0 / (1 << level)  # texel centres: coarse = (fine + 0.5) * k - 0.5
                 mx = cv2.addWeighted(map_x[r0:r1], k, map_x[r0:r1], 0.0, 0.5 * k - 0.5)
                 my = cv2.addWeighted(map_y[r0:r1], k, map_y[r0:r1], 0.0, 0.5 * k - 0.5)
-                cv2.remap(self.mips[level], mx, my, cv2.INTER_LINEAR, dst=dst,
-                          borderMode=cv2.BORDER_CONSTANT, borderValue=self.floor_bgr)
+                cv2.remap(
+                    self.mips[level],
+                    mx,
+                    my,
+                    cv2.INTER_LINEAR,
+                    dst=dst,
+                    borderMode=cv2.BORDER_CONSTANT,
+                    borderValue=self.floor_bgr,
+                )
         self._draw_wall(frame, heading)
         self._add_glare(frame, map_x, map_y, cam_x, cam_y, c, s)
         kx = 1 + round(abs(yaw_rate) * p.exposure_s * g.fx)
@@ -132,8 +119,8 @@ class Renderer:
         if p.noise_sigma > 0:
             oy = int(rng.integers(0, self.noise_pos.shape[0] - p.height + 1))
             ox = int(rng.integers(0, self.noise_pos.shape[1] - p.width + 1))
-            cv2.add(frame, self.noise_pos[oy:oy + p.height, ox:ox + p.width], dst=frame)
-            cv2.subtract(frame, self.noise_neg[oy:oy + p.height, ox:ox + p.width], dst=frame)
+            cv2.add(frame, self.noise_pos[oy : oy + p.height, ox : ox + p.width], dst=frame)
+            cv2.subtract(frame, self.noise_neg[oy : oy + p.height, ox : ox + p.width], dst=frame)
         return frame
 
     def _draw_wall(self, frame: np.ndarray, heading: float) -> None:
@@ -169,7 +156,7 @@ class Renderer:
             cos_h = hz / np.sqrt(hx * hx + hy * hy + hz * hz)
             # brightness falls with the lamp's distance along the reflected path (inverse square, 3 m reference)
             path2 = lx * lx + ly * ly + (h + lz) ** 2
-            lobe = cos_h ** p.glare_shininess * (9.0 / path2)
+            lobe = cos_h**p.glare_shininess * (9.0 / path2)
             total = lobe if total is None else total + lobe
         if total is None:
             return
@@ -178,7 +165,7 @@ class Renderer:
         gloss = cv2.remap(self.gloss, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0.3)
         glare = cv2.multiply(up, gloss, scale=255.0 * 1.6 * self.glare_gain)
         glare8 = cv2.cvtColor(np.clip(glare, 0, 255).astype(np.uint8), cv2.COLOR_GRAY2BGR)
-        cv2.add(frame[g.row0:], glare8, dst=frame[g.row0:])
+        cv2.add(frame[g.row0 :], glare8, dst=frame[g.row0 :])
 
 
 def _camera_geometry(p: RenderParams) -> _Geometry:
@@ -324,8 +311,14 @@ def _build_texture(
 
 
 def _wrinkle_shading(
-    shape: tuple[int, int], res: float, tw: float, th: float, x: np.ndarray, y: np.ndarray,
-    strength: float, rng: np.random.Generator,
+    shape: tuple[int, int],
+    res: float,
+    tw: float,
+    th: float,
+    x: np.ndarray,
+    y: np.ndarray,
+    strength: float,
+    rng: np.random.Generator,
 ) -> np.ndarray:
     """Multiplicative shading of the tarp: broad undulations, finer wrinkles and fold creases."""
     if strength <= 0:
@@ -368,7 +361,7 @@ def _diffuse_light(x: np.ndarray, y: np.ndarray, lights: np.ndarray, unevenness:
     e = np.full(x.shape, 0.6, np.float32)
     for lx, ly, lz in lights:
         d2 = (x - lx) ** 2 + (y - ly) ** 2 + lz * lz
-        e += (lz * lz * lz) / d2 ** 1.5
+        e += (lz * lz * lz) / d2**1.5
     e /= e.mean()
     return (1.0 + unevenness * (e - 1.0) / (e.std() + 1e-6)).astype(np.float32)
 
@@ -385,9 +378,9 @@ def _build_wall(g: _Geometry, p: RenderParams, rng: np.random.Generator) -> np.n
         if rng.random() < 0.45:
             colour = rng.uniform(60, 170, size=3)
             top = int(rng.integers(0, max(1, rows // 2 + 1)))
-            wall[top:, x:x + w] = colour
+            wall[top:, x : x + w] = colour
         x += w + int(rng.integers(10, 80))
-    wall[-max(1, rows // 8):] *= 0.75  # skirting shadow where the wall meets the floor
+    wall[-max(1, rows // 8) :] *= 0.75  # skirting shadow where the wall meets the floor
     wall *= 1.0 + 0.03 * rng.standard_normal(wall.shape[:2])[..., None]
     return np.clip(wall, 0, 255).astype(np.uint8)
 

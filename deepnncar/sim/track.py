@@ -17,9 +17,9 @@ from typing import Annotated, Any, Literal, NamedTuple
 import numpy as np
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
-from scipy.interpolate import CubicSpline
 
 from deepnncar.errors import UserError
+from deepnncar.sim.params import SegmentParams
 
 Segment = Literal["straight", "near_curve", "in_curve"]
 CurveDirection = Literal["left", "right"]
@@ -31,18 +31,6 @@ _SAMPLE_DS_M = 0.01  # arc-length table resolution
 _PROJECT_WINDOW_M = 0.6  # local search half-width when a hint is given (parts of a track are >= 0.8 m apart)
 
 Num = Annotated[float, Field(strict=True)]
-
-
-class SegmentParams(BaseModel):
-    """How ground truth labels the track into the paper's three segments (paper section 'Fixed and Dynamic Weights')."""
-
-    model_config = ConfigDict(extra="forbid")
-
-    curve_curvature: float = Field(
-        0.8, gt=0.0, le=5.0, description="|kappa| (1/m) above which the centerline is 'in curve' (radius < 1.25 m)"
-    )
-    near_before_m: float = Field(0.5, ge=0.0, le=3.0, description="distance before a curve that counts as 'near curve'")
-    near_after_m: float = Field(0.2, ge=0.0, le=3.0, description="distance after a curve that counts as 'near curve'")
 
 
 class _TrackFile(BaseModel):
@@ -140,8 +128,14 @@ class Track:
 
     def with_segment_params(self, params: SegmentParams) -> Track:
         """The same track labelled with other segment thresholds (shares the geometry tables)."""
-        table = {"s": self._s, "x": self._x, "y": self._y, "heading": self._heading, "kappa": self._kappa,
-                 "length": np.array([self.length_m])}
+        table = {
+            "s": self._s,
+            "x": self._x,
+            "y": self._y,
+            "heading": self._heading,
+            "kappa": self._kappa,
+            "length": np.array([self.length_m]),
+        }
         return Track(self.name, self.lane_width, self.line_width, self.tarp, self.points, table, self.look, params)
 
     # ---- queries ------------------------------------------------------------------------------------------------
@@ -255,8 +249,16 @@ def load_track(
         wrinkle_seed=spec.wrinkle_seed,
     )
     return Track.build(
-        spec.name, spec.lane_width, spec.line_width, spec.tarp, spec.centerline, spec.start,
-        look=look, segment_params=segment_params, min_radius_m=min_radius_m, where=where,
+        spec.name,
+        spec.lane_width,
+        spec.line_width,
+        spec.tarp,
+        spec.centerline,
+        spec.start,
+        look=look,
+        segment_params=segment_params,
+        min_radius_m=min_radius_m,
+        where=where,
     )
 
 
@@ -283,6 +285,8 @@ def _tabulate(points: np.ndarray, start: int, where: str) -> dict[str, np.ndarra
         k = int(np.argmin(chords))
         raise UserError(where, f"centerline: points {(k + start) % len(pts)} and next coincide")
     u = np.concatenate([[0.0], np.cumsum(chords)])
+    from scipy.interpolate import CubicSpline  # here, not at the top: only a track build needs SciPy
+
     spline = CubicSpline(u, closed, bc_type="periodic")
     # arc length s(u) by trapezoid integration of |c'(u)| on a fine grid
     uf = np.linspace(0.0, u[-1], max(4000, int(u[-1] / 0.001)))
@@ -316,8 +320,9 @@ def _check_geometry(
     k = int(np.argmin(margin))
     if margin[k] < 0:
         raise UserError(
-            where, f"centerline: the lane (with its tape) leaves the {tarp[0]} x {tarp[1]} m tarp near "
-            f"({x[k]:.2f}, {y[k]:.2f}) by {-margin[k]:.2f} m"
+            where,
+            f"centerline: the lane (with its tape) leaves the {tarp[0]} x {tarp[1]} m tarp near "
+            f"({x[k]:.2f}, {y[k]:.2f}) by {-margin[k]:.2f} m",
         )
     turn_net = (table["heading"][-1] - table["heading"][0]) + (
         _wrap_angle(float(table["heading"][0] - table["heading"][-1]))
@@ -330,8 +335,9 @@ def _check_geometry(
     k = int(np.argmax(np.abs(kappa)))
     if abs(kappa[k]) * r_need > 1.0:
         raise UserError(
-            where, f"centerline: curve radius {1.0 / abs(kappa[k]):.2f} m near ({x[k]:.2f}, {y[k]:.2f}) is tighter "
-            f"than the car's minimum turning radius {r_need:.2f} m"
+            where,
+            f"centerline: curve radius {1.0 / abs(kappa[k]):.2f} m near ({x[k]:.2f}, {y[k]:.2f}) is tighter "
+            f"than the car's minimum turning radius {r_need:.2f} m",
         )
 
 
@@ -373,8 +379,9 @@ def _check_overlap(x: np.ndarray, y: np.ndarray, s: np.ndarray, length: float, h
     if bad.any():
         i, j = (int(v) for v in np.argwhere(bad)[0])
         raise UserError(
-            where, f"centerline: lanes of two parts of the track overlap near ({cx[i]:.2f}, {cy[i]:.2f}) and "
-            f"({cx[j]:.2f}, {cy[j]:.2f}); they must be {2 * half:.2f} m apart"
+            where,
+            f"centerline: lanes of two parts of the track overlap near ({cx[i]:.2f}, {cy[i]:.2f}) and "
+            f"({cx[j]:.2f}, {cy[j]:.2f}); they must be {2 * half:.2f} m apart",
         )
 
 

@@ -10,39 +10,12 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
 
-from deepnncar.sim.render import Renderer, RenderParams
-from deepnncar.sim.thermal import Thermal, ThermalParams
-from deepnncar.sim.track import CurveDirection, Segment, SegmentParams, Track
-from deepnncar.sim.vehicle import Vehicle, VehicleParams
-
-
-class WorldParams(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-
-    max_substep_s: float = Field(0.005, gt=0.0, le=0.005, description="physics sub-step (s), at most 5 ms")
-    respawn_ahead_m: float = Field(
-        0.15, ge=0.0, le=2.0, description="the supervisor puts the car back this far ahead of where it left (m)"
-    )
-    stall_timeout_s: float = Field(
-        2.0, gt=0.0, le=60.0, description="stopped at neutral this long -> the supervisor intervenes (s)"
-    )
-    stall_speed_mps: float = Field(0.02, ge=0.0, le=0.5, description="below this the car counts as stopped (m/s)")
-    stall_grace_s: float = Field(
-        3.0, ge=0.0, le=60.0, description="no stall check this long after reset() (the ESC arms at neutral, 0.5-2 s)"
-    )
-    cpu_temp0_c: float | None = Field(None, description="initial Pi temperature (°C); None = idle steady state")
-
-
-class SimParams(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-
-    vehicle: VehicleParams = Field(default_factory=VehicleParams)
-    render: RenderParams = Field(default_factory=RenderParams)
-    thermal: ThermalParams = Field(default_factory=ThermalParams)
-    segment: SegmentParams = Field(default_factory=SegmentParams)
-    world: WorldParams = Field(default_factory=WorldParams)
+from deepnncar.sim.params import SimParams
+from deepnncar.sim.render import Renderer
+from deepnncar.sim.thermal import Thermal
+from deepnncar.sim.track import CurveDirection, Segment, Track
+from deepnncar.sim.vehicle import Vehicle
 
 
 @dataclass(frozen=True)
@@ -150,10 +123,20 @@ class World:
         st = self.vehicle.state
         x, y = self.vehicle.centre
         return GroundTruth(
-            time_s=self.time_s, x=x, y=y, heading=st.heading, speed_mps=st.speed, steering_deg=st.steer_deg,
-            s=self._s, lateral_offset_m=self._lateral, segment=self.track.segment_at(self._s),
-            curve_direction=self.track.curve_direction_at(self._s), laps=self._laps,
-            out_of_track=self._out_of_track, interventions=self._interventions, distance_m=self._distance,
+            time_s=self.time_s,
+            x=x,
+            y=y,
+            heading=st.heading,
+            speed_mps=st.speed,
+            steering_deg=st.steer_deg,
+            s=self._s,
+            lateral_offset_m=self._lateral,
+            segment=self.track.segment_at(self._s),
+            curve_direction=self.track.curve_direction_at(self._s),
+            laps=self._laps,
+            out_of_track=self._out_of_track,
+            interventions=self._interventions,
+            distance_m=self._distance,
             temperature_c=self.thermal.temperature_c,
         )
 

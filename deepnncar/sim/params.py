@@ -1,0 +1,76 @@
+"""Parameters of the simulated world, in a module of their own: the config imports them, and every actor reads the
+config, so this must not pull in OpenCV or SciPy (the renderer and the track splines need those)."""
+
+from __future__ import annotations
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from deepnncar.sim.thermal import ThermalParams
+from deepnncar.sim.vehicle import VehicleParams
+
+DEFAULT_LIGHTS: tuple[tuple[float, float, float], ...] = tuple(
+    (x, y, 2.7) for x in (-1.2, 1.5, 4.2) for y in (-1.6, 1.8, 5.2)
+)  # a 3x3 grid of ceiling lamps over the lab, 2.7 m up, tarp coordinates (m)
+
+
+class RenderParams(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    width: int = Field(320, ge=16, le=1920, description="image width (px), webcam 320x240, section 'DeepNNCar'")
+    height: int = Field(240, ge=16, le=1080, description="image height (px)")
+    hfov_deg: float = Field(100.0, gt=10.0, lt=170.0, description="horizontal field of view (deg)")
+    mount_height_m: float = Field(0.30, gt=0.02, le=2.0, description="camera height above the floor (m)")
+    mount_pitch_deg: float = Field(30.0, ge=0.0, lt=89.0, description="camera pitch below horizontal (deg)")
+    mount_forward_m: float = Field(0.30, ge=-0.5, le=1.0, description="camera ahead of the rear axle (m)")
+    texture_m_per_px: float = Field(0.005, gt=0.0005, le=0.05, description="tarp texture resolution (m/px)")
+    floor_margin_m: float = Field(2.0, ge=0.0, le=20.0, description="lab floor drawn around the tarp (m)")
+    wall_distance_m: float = Field(5.0, gt=0.5, le=50.0, description="ground farther than this shows the lab wall")
+    exposure_s: float = Field(0.03, ge=0.0, le=0.2, description="exposure time for motion blur (s)")
+    noise_sigma: float = Field(3.0, ge=0.0, le=50.0, description="sensor noise std dev (grey levels)")
+    lights: tuple[tuple[float, float, float], ...] = Field(
+        DEFAULT_LIGHTS, description="ceiling lamps [x, y, z] in tarp coordinates (m); a track file may override"
+    )
+    glare_gain: float = Field(1.0, ge=0.0, le=10.0, description="specular glare strength (1 = can wash out tape)")
+    glare_shininess: float = Field(250.0, ge=1.0, le=10_000.0, description="specular lobe exponent of the tarp")
+    light_unevenness: float = Field(0.12, ge=0.0, le=0.5, description="relative spread of the diffuse light")
+    wrinkle_strength: float = Field(1.0, ge=0.0, le=5.0, description="wrinkle shading and crease strength")
+    glare_downsample: int = Field(4, ge=1, le=16, description="glare is computed on a grid this much coarser")
+
+
+class SegmentParams(BaseModel):
+    """How ground truth labels the track into the paper's three segments (paper section 'Fixed and Dynamic Weights')."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    curve_curvature: float = Field(
+        0.8, gt=0.0, le=5.0, description="|kappa| (1/m) above which the centerline is 'in curve' (radius < 1.25 m)"
+    )
+    near_before_m: float = Field(0.5, ge=0.0, le=3.0, description="distance before a curve that counts as 'near curve'")
+    near_after_m: float = Field(0.2, ge=0.0, le=3.0, description="distance after a curve that counts as 'near curve'")
+
+
+class WorldParams(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    max_substep_s: float = Field(0.005, gt=0.0, le=0.005, description="physics sub-step (s), at most 5 ms")
+    respawn_ahead_m: float = Field(
+        0.15, ge=0.0, le=2.0, description="the supervisor puts the car back this far ahead of where it left (m)"
+    )
+    stall_timeout_s: float = Field(
+        2.0, gt=0.0, le=60.0, description="stopped at neutral this long -> the supervisor intervenes (s)"
+    )
+    stall_speed_mps: float = Field(0.02, ge=0.0, le=0.5, description="below this the car counts as stopped (m/s)")
+    stall_grace_s: float = Field(
+        3.0, ge=0.0, le=60.0, description="no stall check this long after reset() (the ESC arms at neutral, 0.5-2 s)"
+    )
+    cpu_temp0_c: float | None = Field(None, description="initial Pi temperature (°C); None = idle steady state")
+
+
+class SimParams(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    vehicle: VehicleParams = Field(default_factory=VehicleParams)
+    render: RenderParams = Field(default_factory=RenderParams)
+    thermal: ThermalParams = Field(default_factory=ThermalParams)
+    segment: SegmentParams = Field(default_factory=SegmentParams)
+    world: WorldParams = Field(default_factory=WorldParams)
