@@ -21,4 +21,4 @@ def make_strategy(cfg: Config) -> Strategy:
         return SimplexStrategy(cfg.simplex, speed_pwm)
     if name == "fw":
         return FixedWeightedStrategy(cfg.fw, speed_pwm)
-    return DynamicWeightedStrategy(speed_pwm)
+    return DynamicWeightedStrategy(speed_pwm, cfg.rl.agent.w_lec_initial, speed_cap_pwm=speed_pwm)

@@ -217,3 +217,14 @@ def test_dw_full_weights_name_the_single_controller() -> None:
     s = DynamicWeightedStrategy(15.60)
     assert s.decide(out(cv(20.0), theta_lec=16.0, rl=RlOutput(1.0, 0.0, 15.6))).source == "lec"
     assert s.decide(out(cv(20.0), theta_lec=16.0, rl=RlOutput(0.0, 1.0, 15.6))).source == "cv"
+
+
+def test_dw_speed_never_exceeds_the_set_speed_cap() -> None:
+    s = DynamicWeightedStrategy(15.60, speed_cap_pwm=15.60)
+    fast = s.decide(out(cv(15.0), theta_lec=15.0, rl=RlOutput(0.9, 0.1, 15.62)))
+    slow = s.decide(out(cv(15.0), theta_lec=15.0, rl=RlOutput(0.9, 0.1, 15.59)))
+    assert (fast.throttle_duty, slow.throttle_duty) == (15.60, 15.59)
+    assert (
+        DynamicWeightedStrategy(15.60).decide(out(cv(15.0), theta_lec=15.0, rl=RlOutput(0.9, 0.1, 15.62))).throttle_duty
+        == 15.62
+    )

@@ -150,7 +150,7 @@ class QLearningAgent:
     def finish(self, lane_count: int) -> None:
         """End a run after its last action (e.g. the car left the track): terminal update, no bootstrap."""
         if self._learning and self._prev_state is not None:
-            self._update(self._prev_state, self._prev_action, self._reward(lane_count), 0.0)
+            self._update(self._prev_state, self._prev_action, self.reward(lane_count), 0.0)
         self._prev_state = None
         self._prev_action = -1
 
@@ -163,7 +163,7 @@ class QLearningAgent:
             row = self.table.q[state].tolist()  # plain floats: 9 of them, faster than numpy reductions
             if self._prev_state is not None:
                 prev, prev_action = self._prev_state, self._prev_action
-                new_q = self._update(prev, prev_action, self._reward(lane_count), max(row))
+                new_q = self._update(prev, prev_action, self.reward(lane_count), max(row))
                 if prev == state:
                     row[prev_action] = new_q
             action = self._epsilon_greedy(row)
@@ -181,8 +181,10 @@ class QLearningAgent:
         w_lec = self._w_levels[self._iw]
         return RlOutput(w_lec=w_lec, w_cv=round(1.0 - w_lec, 10), speed_pwm=self._nu_levels[self._inu])
 
-    def _reward(self, lane_count: int) -> float:
-        """r = ν·(1 − t̂), ν = the set speed chosen by the previous action, in m/s."""
+    def reward(self, lane_count: int) -> float:
+        """r = ν·(1 − t̂) for lanes seen now, ν = the set speed chosen by the previous action, in m/s.
+
+        What the next update will credit; the exploration loop reads it for its learning curve."""
         lanes = 0 if lane_count <= 0 else (2 if lane_count >= 2 else 1)
         return self._speed_mps[self._inu] * (1.0 - self._t_hat[lanes])
 

@@ -9,9 +9,15 @@ from __future__ import annotations
 from collections import Counter
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
 
 from deepnncar.rl.qtable import Discretisation, QTable
+
+if TYPE_CHECKING:
+    from deepnncar.rl.agent import QLearningParams
+    from deepnncar.runtime.lockstep import CycleRecord
 
 SEGMENT_ORDER = ("straight", "near_curve", "in_curve")
 UNVISITED = "-"
@@ -124,3 +130,75 @@ def coverage(table: QTable) -> Coverage:
         visited_states=int(visited_states.sum()),
         total_states=int(visited_states.size),
     )
+
+
+# ----- per-cycle rows from the lockstep simulator, and the tables from them -------------------------------------
+
+
+def cycle_row(record: CycleRecord) -> dict[str, Any]:
+    """One lockstep cycle as a flat JSON-safe row: the weights and ν sent, both steering outputs, the lanes seen and
+    the ground-truth segment (for `segment_weights` / `weights_over_steering`, or a --log FILE.jsonl line)."""
+    out, cmd, truth = record.outputs, record.command, record.truth
+    cv = out.cv
+    return {
+        "t": record.t_s,
+        "label": record.label,
+        "w_lec": cmd.w_lec,
+        "w_cv": cmd.w_cv,
+        "speed_pwm": cmd.throttle_duty,
+        "steering_duty": cmd.steering_duty,
+        "theta_lec": out.theta_lec,
+        "theta_cv": None if cv is None else cv.theta_cv,
+        "lane_count": None if cv is None else cv.lane_count,
+        "stop": cmd.stop,
+        "source": cmd.source,
+        "segment": str(truth.segment),
+        "speed_mps": truth.speed_mps,
+    }
+
+
+def segment_table_from_records(records: Iterable[CycleRecord]) -> list[SegmentWeights]:
+    """The paper's ensemble-weights-per-segment table from lockstep records (format with format_segment_table)."""
+    return segment_weights(cycle_row(r) for r in records)
+
+
+def steering_table_from_records(
+    records: Iterable[CycleRecord], discretisation: Discretisation | None = None
+) -> dict[tuple[float, float], tuple[float, float] | None]:
+    """The paper's weights-over-θ_L×θ_C table from lockstep records (format with format_steering_table)."""
+    return weights_over_steering((cycle_row(r) for r in records), discretisation)
+
+
+# ----- what a learned table does --------------------------------------------------------------------------------
+
+GREEDY_WALK_STEPS = 40  # about 5 s of DW cycles at the paper's 130 ms: W_L crosses its whole range (20 steps)
+
+
+def weights_from_table(
+    table: QTable, params: QLearningParams, steps: int = GREEDY_WALK_STEPS
+) -> dict[tuple[float, float], tuple[float, float] | None]:
+    """The weights the greedy policy settles at per (θ_C, θ_L) cell, like the paper's learned-weights table.
+
+    For each cell, exploit the table from the start state (params.w_lec_initial, params.speed_pwm_initial) with
+    θ_L, θ_C held for `steps` decisions ("the agent starts moving towards the appropriate weights", paper section
+    'Exploitation'), unvisited states following params.unvisited_rule; report the (W_L, W_C) reached. None ("-")
+    where no state of the cell was ever updated during exploration.
+    """
+    from deepnncar.rl.agent import QLearningAgent
+
+    d = table.discretisation
+    visited = table.visited_states().any(axis=(0, 1))  # (n_thl, n_thc)
+    agent = QLearningAgent(params, table, np.random.default_rng(0), learning=False)
+    grid: dict[tuple[float, float], tuple[float, float] | None] = {}
+    for ic, thc in enumerate(d.theta_cv_levels):
+        for il, thl in enumerate(d.theta_lec_levels):
+            if not visited[il, ic]:
+                grid[(thc, thl)] = None
+                continue
+            agent.reset()
+            out = None
+            for _ in range(steps):
+                out = agent.decide(thl, thc, 2)
+            w = agent.w_lec if out is None else out.w_lec
+            grid[(thc, thl)] = (round(w, 2), round(1.0 - w, 2))
+    return grid

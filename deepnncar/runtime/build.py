@@ -34,7 +34,9 @@ def load_agent(cfg: Config, learning: bool = False, seed: int = 0):
     from deepnncar.rl.qtable import load_qtable
 
     table = load_qtable(Path(cfg.rl.qtable))
-    return QLearningAgent(cfg.rl.agent, table, np.random.default_rng(seed), learning=learning)
+    agent = QLearningAgent(cfg.rl.agent, table, np.random.default_rng(seed), learning=learning)
+    agent.reset(speed_pwm=cfg.actuation.speed_to_duty(cfg.run.speed_mps))  # start at the supervisor's set speed
+    return agent
 
 
 def build_pipeline(cfg: Config, lec: object | None = None, agent: object | None = None) -> Pipeline:
