@@ -11,11 +11,14 @@ import time
 from typing import Any
 
 from deepnncar.decision import Command, ControllerOutputs, CvOutput, RlOutput
+from deepnncar.link import link_runs
 from deepnncar.messaging.codec import Message
+from deepnncar.resources.rl_router import RlRouter
 from deepnncar.runtime.process_config import STRATEGY_CONTROLLERS
 from deepnncar.strategies import make_strategy
 
 from .base import ActorContext
+from .link import DmaLinkGate
 
 
 def cv_output(reply: Message | None) -> CvOutput | None:
@@ -47,20 +50,31 @@ def main(ctx: ActorContext) -> None:
     tick = bus.requester("mba.tick")
     cv = bus.requester("cv.steer")
     lec = bus.requester("lec.steer") if "lec" in needs else None
-    rl = bus.requester("rl.decide") if "rl" in needs else None
+    rl = RlRouter(bus, cfg, ctx.runtime_dir, ctx.log) if "rl" in needs else None  # local / fog RL, failover
     vmax = bus.subscriber("rm.vmax")
     commands = bus.publisher("gpio.command")
     traces = bus.publisher("dma.trace")
     speed_pwm_max: float | None = None
+    throttle_floor, throttle_ceiling = cfg.actuation.neutral_throttle_duty, cfg.actuation.throttle_max_duty
+    vmax_fields: dict[str, Any] = {}  # nu_MAX and the T_R behind it, for the trace
     speed_pwm = cfg.actuation.speed_to_duty(cfg.run.speed_mps)
     label = 0
+    gate = DmaLinkGate(ctx) if link_runs(cfg.run.mode, cfg.link) else None  # desk client: modes, e-stop
     while not ctx.stopping:
+        if gate is not None:
+            ctx.heartbeat()
+            action = gate.action()
+            speed_pwm = gate.update_speed(strategy) or speed_pwm
+            if action != "autonomous":  # manual mode, e-stop or lost client: no cycle, GPIO gets the link's word
+                gate.act(action, commands, label)
+                continue
         label += 1
         t_tick = time.monotonic()
         ctx.heartbeat(t_tick)
         cap = vmax.recv_latest(0)
-        if cap is not None:
-            speed_pwm_max = float(cap.fields["speed_pwm_max"])
+        if cap is not None:  # a cap outside [neutral, throttle max] would make an invalid (or reversing) command
+            speed_pwm_max = min(max(float(cap.fields["speed_pwm_max"]), throttle_floor), throttle_ceiling)
+            vmax_fields = {"v_max_mps": cap.fields["v_max_mps"], "pipeline_time_s": cap.fields["pipeline_time_s"]}
         sample = tick.request("tick", {"label": label, "t_tick": t_tick}, rt.tick_deadline_s)
         if sample is None:
             continue  # no fresh sample: send nothing, so GPIO's watchdog goes neutral if this persists
@@ -79,7 +93,6 @@ def main(ctx: ActorContext) -> None:
         rl_reply = None
         if rl is not None and cv_out is not None and theta_lec is not None:
             rl_reply = rl.request(
-                "rl_request",
                 {
                     "label": label,
                     "theta_lec": theta_lec,
@@ -87,8 +100,7 @@ def main(ctx: ActorContext) -> None:
                     "lane_count": cv_out.lane_count,
                     "speed_mps": sample.fields["speed_mps"],
                     "t_request": time.monotonic(),
-                },
-                rt.rl_deadline_s,
+                }
             )
             if rl_reply is None:
                 missed.append("rl")
@@ -117,7 +129,11 @@ def main(ctx: ActorContext) -> None:
                 "t_sent": t_sent,
             },
         )
-        traces.send("trace", trace_fields(label, t_tick, t_sent, sample, cv_reply, lec_reply, rl_reply, cmd, missed))
+        trace = trace_fields(label, t_tick, t_sent, sample, cv_reply, lec_reply, rl_reply, cmd, missed)
+        trace.update(vmax_fields, **(rl.trace_fields(rl_reply) if rl is not None else {}))
+        traces.send("trace", trace)
+        if rl is not None:
+            rl.between_cycles()  # a task move happens here, after this cycle's command went out
 
 
 def trace_fields(

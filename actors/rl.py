@@ -1,10 +1,14 @@
-"""The RL actor: the Q-learning agent's W_L, W_C and nu_SET for each cycle, from that cycle's theta_L and theta_C."""
+"""The RL actor: the Q-learning agent's W_L, W_C and nu_SET for each cycle, from that cycle's theta_L and theta_C.
+
+With the resource manager on, it also answers `rl.control` (export / import the agent state when the task moves to
+a fog device and back). It keeps answering `rl.decide` while the task is away: it is the DMA's failover path.
+"""
 
 from __future__ import annotations
 
 import os
-import time
 
+from deepnncar.resources.rl_service import RlService
 from deepnncar.runtime.build import load_agent
 
 from .base import ActorContext
@@ -14,22 +18,22 @@ POLL_MS = 50
 
 def main(ctx: ActorContext) -> None:
     agent = load_agent(ctx.config, learning=ctx.config.rl.learning, seed=ctx.config.run.seed)
+    service = RlService(agent, os.getpid(), active=True, serve_inactive=True)
     requests = ctx.bus.replier("rl.decide")
-    pid = os.getpid()
+    control = ctx.bus.replier("rl.control") if ctx.config.rm.enabled else None
+    sockets = [requests] if control is None else [requests, control]
     while not ctx.stopping:
-        msg = requests.recv(POLL_MS)
-        if msg is not None:
-            f = msg.fields
-            out = agent.decide(float(f["theta_lec"]), float(f["theta_cv"]), int(f["lane_count"]))
-            requests.reply(
-                "rl_reply",
-                {
-                    "label": f["label"],
-                    "w_lec": out.w_lec,
-                    "w_cv": out.w_cv,
-                    "speed_pwm": out.speed_pwm,
-                    "t_done": time.monotonic(),
-                    "server_pid": pid,
-                },
-            )
+        for sock in ctx.bus.poll(sockets, POLL_MS):
+            msg = sock.recv(0)
+            if msg is None:
+                continue
+            if sock is requests:
+                reply = service.decide(msg.fields)
+                assert reply is not None  # the local actor always serves
+                requests.reply("rl_reply", reply)
+            elif control is not None:
+                fields, arrays = service.control(msg)
+                control.reply("rl_control_reply", fields, arrays)
+                if msg.fields["op"] != "ping":
+                    ctx.log.info("%s: ok=%s active=%s", msg.fields["op"], fields["ok"], fields["active"])
         ctx.heartbeat()

@@ -43,6 +43,8 @@ def main(ctx: ActorContext) -> None:
     pulses = ctx.bus.publisher("world.tacho")
     truth = ctx.bus.publisher("world.truth")
     pwm_in = ctx.bus.puller("world.pwm")
+    # with the resource manager on, the Pi's load is the stack's own CPU use scaled to a Pi 3 (rm.py)
+    rm_load = ctx.bus.puller("world.cpu_load") if cfg.rm.enabled else None
     frame_period = 1.0 / cfg.lockstep.frame_rate_hz
     last = time.monotonic()
     next_frame = last
@@ -66,6 +68,10 @@ def main(ctx: ActorContext) -> None:
             frame_id += 1
             next_frame = max(next_frame + frame_period, now)
         if now >= next_load:
-            world.set_cpu_load(psutil.cpu_percent(interval=None) / 100.0)
+            load_msg = rm_load.recv_latest(0) if rm_load is not None else None
+            if load_msg is not None:
+                world.set_cpu_load(load_msg.fields["load"])
+            elif rm_load is None:
+                world.set_cpu_load(psutil.cpu_percent(interval=None) / 100.0)
             next_load = now + CPU_LOAD_PERIOD_S
         ctx.heartbeat(now)

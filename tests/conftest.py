@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import os
+import shutil
+import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -20,3 +22,12 @@ def private_texture_cache(tmp_path_factory: pytest.TempPathFactory) -> Iterator[
         os.environ.pop("DEEPNNCAR_CACHE", None)
     else:
         os.environ["DEEPNNCAR_CACHE"] = previous
+
+
+@pytest.fixture
+def short_tmp() -> Iterator[Path]:
+    """A short private folder for runs of the stack: its runtime directory goes under it, and ipc socket paths
+    are limited to ~100 bytes, which pytest's own tmp_path can exceed."""
+    path = Path(tempfile.mkdtemp(prefix="dnc-"))
+    yield path
+    shutil.rmtree(path, ignore_errors=True)

@@ -52,8 +52,8 @@ def record_run(tmp_path: Path, strategy: str, seconds: float) -> Path:
     return log
 
 
-def test_cv_stack_and_lockstep_pipeline_agree(tmp_path: Path) -> None:
-    samples, traces = read_run_log(record_run(tmp_path, "cv", 15))
+def test_cv_stack_and_lockstep_pipeline_agree(short_tmp: Path) -> None:
+    samples, traces = read_run_log(record_run(short_tmp, "cv", 15))
     common = sorted(set(samples) & set(traces))
     assert len(common) > 50, f"only {len(common)} cycles recorded"
     cfg = load_config(overrides={"run.strategy": "cv", "run.speed_mps": 0.45})

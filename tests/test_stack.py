@@ -16,6 +16,11 @@ import pytest
 pytestmark = pytest.mark.stack
 
 
+@pytest.fixture
+def tmp_path(short_tmp: Path) -> Path:
+    return short_tmp
+
+
 def private_env(tmp_path: Path) -> dict[str, str]:
     """The runtime directory goes under tmp_path, so the test can see that nothing is left behind."""
     env = {k: v for k, v in os.environ.items() if k != "XDG_RUNTIME_DIR"}
@@ -52,13 +57,20 @@ def up(tmp_path: Path, *args: str, timeout: float = 240) -> tuple[subprocess.Com
     return result, data
 
 
-def deepnncar_processes() -> list[psutil.Process]:
-    found = []
-    for proc in psutil.process_iter(["cmdline"]):
-        cmd = proc.info["cmdline"] or []
-        if any("deepnncar.actors" in part for part in cmd):
-            found.append(proc)
-    return found
+def alive(pids: list[int]) -> list[int]:
+    """The pids that still run (zombies count as gone)."""
+    still = []
+    for pid in pids:
+        try:
+            if psutil.Process(pid).status() != psutil.STATUS_ZOMBIE:
+                still.append(pid)
+        except psutil.NoSuchProcess:
+            continue
+    return still
+
+
+def all_pids(report: dict) -> list[int]:
+    return [pid for actor in report["actors"].values() for pid in actor["pids"]]
 
 
 def test_cv_stack_laps_track1(tmp_path: Path) -> None:
@@ -76,7 +88,7 @@ def test_cv_stack_laps_track1(tmp_path: Path) -> None:
     assert "laps" in result.stdout
     # nothing left behind: no actor processes, no ipc files
     time.sleep(0.5)
-    assert deepnncar_processes() == []
+    assert alive(all_pids(report)) == []
     assert not list(tmp_path.glob("deepnncar-*"))
 
 
@@ -112,7 +124,7 @@ def test_sigterm_shuts_down_in_order_with_neutral_throttle(tmp_path: Path) -> No
     assert data["cycles"] > 0
     assert data["duration_s"] < 30
     time.sleep(0.5)
-    assert deepnncar_processes() == []
+    assert alive(all_pids(data)) == []
     assert not list(tmp_path.glob("deepnncar-*"))
 
 

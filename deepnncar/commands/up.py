@@ -25,12 +25,17 @@ FLAGS = {
     "speed": "run.speed_mps",
     "laps": "run.laps",
     "duration": "run.duration_s",
+    "link": "link.enabled",
+    "listen": "link.bind",
+    "keys": "link.keys_dir",
+    "dataset": "link.dataset_dir",
 }
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser("up", help="run the actor stack (real time)")
-    p.add_argument("--mode", choices=("autonomous",), default="autonomous")
+    p.add_argument("--mode", choices=("autonomous", "data-collection", "livestream"),
+                   help="operating mode at start (default: the config's run.mode, autonomous); the client can switch")
     p.add_argument("--strategy", choices=strategy_choices())
     p.add_argument("--track", help="simulated track: a name in configs/tracks/ or a path")
     p.add_argument("--speed", type=positive_float, help="set speed, m/s")
@@ -40,6 +45,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--record", type=Path, help="log every labelled sample and traced cycle here (for replay)")
     p.add_argument("--log", type=Path, help="append the actors' logs here (default: a temporary file)")
     p.add_argument("--quiet", action="store_true", help="no live status line")
+    p.add_argument("--link", action="store_const", const=True, help="run the desk-client link in autonomous mode too")
+    p.add_argument("--listen", help="link address tcp://HOST:PORT (commands P, telemetry P+1, frames P+2)")
+    p.add_argument("--keys", help="link keys folder: car.key_secret + clients/*.key (see `deepnncar keys`)")
+    p.add_argument("--dataset", help="data-collection mode records here (docs/dataset.md)")
     add_config_options(p)
     p.set_defaults(func=run)
 
@@ -55,6 +64,11 @@ def run(args: argparse.Namespace) -> int:
         cfg = cfg.model_copy(update={"run": cfg.run.model_copy(update={"duration_s": None})})
     if cfg.hal == "sim":
         load_track(resolve_track(cfg.run.track))  # a bad track fails here, in one line, not inside an actor
+    if cfg.rm.enabled and cfg.rm.fog_devices:
+        from deepnncar.resources.fog_link import check_car_keys
+
+        check_car_keys(Path(cfg.rm.keys_dir), list(cfg.rm.fog_devices))  # missing keys: one line, before any actor
+    check_actor_files(cfg)
     if args.report is not None:
         check_writable_file(args.report)
     log_path = args.log or Path(tempfile.gettempdir()) / "deepnncar-up.log"
@@ -76,6 +90,20 @@ def fmt(value: float | None) -> str:
     return "-" if value is None else f"{value:.1f}"
 
 
+def check_actor_files(cfg) -> None:
+    """Load the model and Q-table this run's actors will load, so a bad file is one line and exit 2 here, not an
+    actor that exits and is restarted forever."""
+    from deepnncar.rl.qtable import load_qtable
+    from deepnncar.runtime.build import load_lec
+    from deepnncar.runtime.process_config import STRATEGY_CONTROLLERS
+
+    needs = STRATEGY_CONTROLLERS.get(cfg.run.strategy, frozenset())
+    if "lec" in needs:
+        load_lec(cfg)
+    if "rl" in needs:
+        load_qtable(Path(cfg.rl.qtable))
+
+
 def summary(report: dict) -> str:
     c = report["cycle_ms"]
     f2a = report["frame_to_actuation_ms"]
@@ -87,4 +115,12 @@ def summary(report: dict) -> str:
         f"  T_R p50 {fmt(c['p50'])} ms  p99 {fmt(c['p99'])} ms   frame->actuation p50 {fmt(f2a['p50'])} ms",
         "  actors: " + json.dumps({k: v["restarts"] for k, v in report["actors"].items()}) + " restarts",
     ]
+    off = report.get("offload") or {}
+    if off.get("events") or off.get("v_max_mps_last") is not None:  # resource manager on
+        vmax, t_r = off.get("v_max_mps_last"), off.get("pipeline_time_s_last")
+        vmax_text = "-" if vmax is None else f"{vmax:.3f}"
+        t_r_text = "-" if t_r is None else f"{t_r * 1000:.1f}"
+        lines.append(f"  RM: {len(off['events'])} offload events, nu_MAX {vmax_text} m/s (T_R p90 {t_r_text} ms); "
+                     "RL served by "
+                     + ", ".join(f"{r['host']}[{r['pid']}] x{r['cycles']}" for r in off["served_by"][-4:]))
     return "\n".join(lines)

@@ -53,6 +53,24 @@ ENDPOINTS: tuple[Endpoint, ...] = (
     Endpoint("world.tacho", "pub", "pulses", 50.0, doc="simulated world -> sim tachometer stand-in"),
     Endpoint("world.pwm", "pull", "pwm", None, doc="sim PWM stand-in -> simulated world"),
     Endpoint("world.truth", "pub", "truth", 10.0, doc="simulated world: ground truth and Pi temperature"),
+    # --- resource manager: task offloading (docs/resource-manager.md) ---
+    Endpoint("rm.offload", "pub", "offload", 1.0, doc="resource manager -> DMA: run RL onboard or on a fog device"),
+    Endpoint("rl.control", "rep", "rl_control", None, reply="rl_control_reply",
+             doc="DMA -> local RL actor: export / import the agent state when the task moves"),
+    Endpoint("fog.rl.decide", "rep", "rl_request", None, reply="rl_reply", transport="tcp",
+             doc="DMA asks the fog device's RL agent (CurveZMQ; the fog's --listen port)"),
+    Endpoint("fog.control", "rep", "rl_control", None, reply="rl_control_reply", transport="tcp",
+             doc="RM pings / DMA moves the task to and from a fog device (CurveZMQ; --listen port + 1)"),
+    Endpoint("world.cpu_load", "pull", "cpu_load", 1.0,
+             doc="RM -> simulated world: the stack's CPU load scaled to a Pi 3 (heats the thermal model)"),
+    # --- desk client link (docs/client.md) ---
+    Endpoint("link.control", "pub", "link_control", 20.0, doc="link actor -> DMA: mode, e-stop, the client's command"),
+    Endpoint("link.command", "pull", "client_command", 30.0, transport="tcp",
+             doc="desk client -> car (CurveZMQ, allow-listed clients): command + heartbeat; car binds port P"),
+    Endpoint("link.telemetry", "pub", "telemetry", 10.0, transport="tcp",
+             doc="car -> desk client (CurveZMQ): state and telemetry; car binds port P+1"),
+    Endpoint("link.frames", "pub", "jpeg", 30.0, transport="tcp",
+             doc="car -> desk client (CurveZMQ): JPEG camera frames for the live view; car binds port P+2"),
 )
 
 ENDPOINTS_BY_NAME: dict[str, Endpoint] = {e.name: e for e in ENDPOINTS}

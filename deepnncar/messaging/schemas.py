@@ -183,6 +183,22 @@ def _time(optional: bool = False) -> Float:
 
 
 SEGMENTS = frozenset({"straight", "left", "right", "out"})
+RL_CONTROL_OPS = frozenset({"ping", "import", "export"})
+MODES = frozenset({"autonomous", "data-collection", "livestream"})  # paper 'Operating Modes'
+CLIENT_REQUESTS = frozenset({"", "autonomous", "data-collection", "livestream", "estop", "resume", "record_toggle"})
+
+# QLearningAgent.state() as optional flat fields (present on import requests and export replies)
+_AGENT_STATE: dict[str, Int | Float | Bool | Str | List] = {
+    "w_index": Int(min=0, optional=True), "nu_index": Int(min=0, optional=True),
+    "prev_state": List(Int(min=0), max_len=4, optional=True), "prev_action": Int(min=-1, optional=True),
+    "run_steps": Int(min=0, optional=True), "run_updates": Int(min=0, optional=True),
+    "updates": Int(min=0, optional=True), "decisions": Int(min=0, optional=True),
+    "learning": Bool(optional=True), "shape": List(Int(min=0), max_len=8, optional=True),
+    "table_digest": Str(max_len=64, optional=True),
+}
+# the Q-table (q, visits) when it travels; 0-size arrays when it does not
+_QTABLE_ARRAYS = (ArraySpec("q", "<f8", (None,) * 5, max_bytes=64 * 1024 * 1024),
+                  ArraySpec("visits", "<i8", (None,) * 5, max_bytes=64 * 1024 * 1024))
 
 _SCHEMAS: tuple[Schema, ...] = (
     Schema("error", 1, {"reason": Str(max_len=200), "label": Int(min=0, optional=True)},
@@ -223,7 +239,11 @@ _SCHEMAS: tuple[Schema, ...] = (
                         "steering_duty": Float(min=0.0, max=100.0), "throttle_duty": Float(min=0.0, max=100.0),
                         "speed_mps": Float(min=0.0, max=10.0), "lane_count": Int(min=0, max=2, optional=True),
                         "segment": Str(enum=SEGMENTS, optional=True), "source": Str(),
-                        "missed": List(Str(max_len=64), max_len=16), "frame_id": Int(min=0), "t_capture": _time()}),
+                        "missed": List(Str(max_len=64), max_len=16), "frame_id": Int(min=0), "t_capture": _time(),
+                        # resource manager (optional): who served RL this cycle, an offload event, nu_MAX in force
+                        "rl_host": Str(max_len=64, optional=True), "rl_server_pid": Int(min=0, optional=True),
+                        "rl_event": Str(max_len=200, optional=True), "v_max_mps": Float(min=0.0, optional=True),
+                        "pipeline_time_s": Float(gt=0.0, optional=True)}),
     Schema("vmax", 1, {"speed_pwm_max": Float(), "v_max_mps": Float(min=0.0), "pipeline_time_s": Float(gt=0.0)}),
     Schema("heartbeat", 1, {"name": Str(max_len=64), "pid": Int(min=0), "t": _time(), "rejected": Int(min=0),
                             "handled": Int(min=0)}),
@@ -234,6 +254,52 @@ _SCHEMAS: tuple[Schema, ...] = (
                         "s": Float(), "lateral_offset_m": Float(), "segment": Str(max_len=64), "laps": Int(min=0),
                         "out_of_track": Int(min=0), "interventions": Int(min=0), "distance_m": Float(min=0.0),
                         "temperature_c": Float()}),
+    # --- resource manager (docs/resource-manager.md) ---
+    Schema("rl_control", 1, {"op": Str(enum=RL_CONTROL_OPS), "label": _label(), "t_request": _time(), **_AGENT_STATE},
+           arrays=_QTABLE_ARRAYS,
+           doc="move the RL task: ping, import (agent state + Q-table in, serve from now on), export (out, stop)"),
+    Schema("rl_control_reply", 1, {"op": Str(enum=RL_CONTROL_OPS), "label": _label(), "ok": Bool(),
+                                   "reason": Str(max_len=200, optional=True), "active": Bool(),
+                                   "server_pid": Int(min=0), "t_done": _time(), **_AGENT_STATE},
+           arrays=_QTABLE_ARRAYS, doc="q/visits are empty (0-size) unless the table travels"),
+    Schema("offload", 1, {"state": Str(enum=frozenset({"onboard", "offloaded"})),
+                          "device": Str(max_len=64, optional=True),
+                          "epoch": Int(min=0), "reason": Str(max_len=200), "forecast_c": Float(optional=True),
+                          "temperature_c": Float(optional=True), "t": _time()},
+           doc="RM -> DMA: where the RL task should run; a new epoch is a new decision"),
+    Schema("cpu_load", 1, {"load": Float(min=0.0, max=1.0), "t": _time()},
+           doc="RM -> simulated world: the stack's CPU load scaled to a Pi 3, in [0, 1]"),
+    # --- desk client link (deepnncar/link.py, actors/link.py, deepnncar/client/; docs/client.md) ---
+    Schema("client_command", 1, {"session": Int(min=0, max=UINT32_MAX), "seq": Int(min=0), "t_sent": _time(),
+                                 "steering_duty": Float(min=5.0, max=25.0), "throttle_duty": Float(min=10.0, max=20.0),
+                                 "set_speed_mps": Float(min=0.0, max=1.0), "request": Str(enum=CLIENT_REQUESTS),
+                                 "request_id": Int(min=0)},
+           doc="desk client -> car, >= 30 Hz; each is also the client's heartbeat; a request applies once per "
+               "(session, request_id)"),
+    Schema("link_control", 1, {"mode": Str(enum=MODES), "estop": Bool(), "reason": Str(max_len=64),
+                               "client_alive": Bool(), "steering_duty": Float(min=5.0, max=25.0),
+                               "throttle_duty": Float(min=10.0, max=20.0), "set_speed_mps": Float(min=0.0, max=1.0),
+                               "recording": Bool(), "t_sent": _time()},
+           doc="link actor -> DMA: the mode, the e-stop and the client's drive command"),
+    Schema("telemetry", 1, {"mode": Str(enum=MODES), "estop": Bool(), "reason": Str(max_len=64),
+                            "recording": Bool(), "records": Int(min=0), "client_alive": Bool(), "last_seq": Int(min=0),
+                            "speed_mps": Float(min=0.0, max=10.0), "set_speed_mps": Float(min=0.0, max=1.0),
+                            "theta_lec": Float(min=5.0, max=25.0, optional=True),
+                            "theta_cv": Float(min=10.0, max=20.0, optional=True),
+                            "w_lec": Float(min=0.0, max=1.0, optional=True),
+                            "w_cv": Float(min=0.0, max=1.0, optional=True),
+                            "pipeline_time_ms": Float(min=0.0, optional=True),
+                            "temperature_c": Float(optional=True),
+                            "steering_duty": Float(min=0.0, max=100.0), "throttle_duty": Float(min=0.0, max=100.0),
+                            "steering_duty_range": List(Float(min=0.0, max=100.0), max_len=2),
+                            "neutral_steering_duty": Float(min=0.0, max=100.0),
+                            "neutral_throttle_duty": Float(min=0.0, max=100.0),
+                            "throttle_curve_duty": List(Float(min=0.0, max=100.0), max_len=32),
+                            "throttle_curve_mps": List(Float(min=0.0, max=10.0), max_len=32), "t": _time()},
+           doc="car -> desk client, ~10 Hz: state, telemetry and the car's actuation calibration"),
+    Schema("jpeg", 1, {"frame_id": Int(min=0), "t_capture": _time()},
+           arrays=(ArraySpec("jpeg", "|u1", (None,), max_bytes=2 * 1024 * 1024),),
+           doc="car -> desk client: one JPEG-encoded camera frame (cv2.imencode)"),
 )
 
 SCHEMAS: Mapping[str, Schema] = MappingProxyType({s.name: s for s in _SCHEMAS})

@@ -10,6 +10,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from deepnncar.config import Config
+from deepnncar.link import link_runs
 
 STRATEGY_CONTROLLERS: dict[str, frozenset[str]] = {
     "cv": frozenset({"cv"}),
@@ -36,6 +37,14 @@ def _always(cfg: Config) -> bool:
     return True
 
 
+def _rm(cfg: Config) -> bool:
+    return cfg.rm.enabled
+
+
+def _link(cfg: Config) -> bool:
+    return link_runs(cfg.run.mode, cfg.link)
+
+
 def _needs(controller: str) -> Callable[[Config], bool]:
     def predicate(cfg: Config) -> bool:
         return controller in STRATEGY_CONTROLLERS[cfg.run.strategy]
@@ -52,7 +61,9 @@ ACTORS: tuple[ActorSpec, ...] = (
     ActorSpec("cv", "cv_controller", _needs("cv"), "OpenCV lane-detection controller: theta_C, M-hat, STOP"),
     ActorSpec("lec", "lec", _needs("lec"), "speed-aware DAVE-II: theta_L"),
     ActorSpec("rl", "rl", _needs("rl"), "Q-learning agent: W_L, W_C, nu_SET"),
+    ActorSpec("link", "link", _link, "desk-client link (CurveZMQ tcp): modes, e-stop, recording, live view"),
     ActorSpec("dma", "decision_manager", _always, "decision manager: runs the cycle and blends"),
+    ActorSpec("rm", "rm", _rm, "resource manager: temperature, forecast, fog selection, offload, nu_MAX"),
 )
 
 ACTORS_BY_NAME: dict[str, ActorSpec] = {a.name: a for a in ACTORS}

@@ -6,6 +6,7 @@ from collections import OrderedDict
 from typing import Any
 
 from deepnncar.messaging.codec import Message
+from deepnncar.resources.offload_stats import OffloadStats
 from deepnncar.runtime.stats import percentiles
 
 KEEP_CAPTURES = 64
@@ -14,6 +15,7 @@ KEEP_CAPTURES = 64
 class RunStats:
     def __init__(self, started_at: float = 0.0) -> None:
         self.started_at = started_at  # monotonic time the supervisor started
+        self.offload = OffloadStats()  # resource manager: RL placement, events, nu_MAX
         self.first_actuation_t: float | None = None
         self.last_frame_id: int | None = None
         self.frames_skipped = 0  # camera frames no cycle used: the pipeline fell behind the camera
@@ -61,6 +63,7 @@ class RunStats:
             self.period_s.append(f["t_tick"] - self._last_tick)
         self._last_tick = f["t_tick"]
         self.sources[f["source"]] = self.sources.get(f["source"], 0) + 1
+        self.offload.on_trace(f)
         frame_id = int(f["frame_id"])
         if self.last_frame_id is not None and frame_id > self.last_frame_id:  # (a restarted camera counts from 0)
             self.frames_skipped += frame_id - self.last_frame_id - 1
@@ -104,6 +107,7 @@ class RunStats:
         return (
             f"t {elapsed_s:6.1f}s  laps {self.laps}  out-of-track {self.out_of_track}  speed {speed:4.2f} m/s  "
             f"T_R {t_r_text}  cycles {self.cycles}  missed {self.missed_deadlines}  restarts {restarts}  {temp}"
+            + self.offload.status()
         )
 
     def report(self, elapsed_s: float) -> dict[str, Any]:
@@ -126,4 +130,5 @@ class RunStats:
             "decision_sources": self.sources,
             "rejected_messages": self.rejected,
             "temperature_c": self.temperature_c,
+            "offload": self.offload.report(),
         }

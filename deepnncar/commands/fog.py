@@ -1,0 +1,51 @@
+"""`deepnncar fog --listen tcp://ADDR:PORT --keys DIR`: run on a fog device; hosts the offloaded RL task."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import sys
+from pathlib import Path
+
+from deepnncar.commands.common import add_config_options, config_from_args
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser("fog", help="run the offloaded RL task on a fog device (CurveZMQ)")
+    p.add_argument("--listen", required=True, help="tcp://ADDR:PORT: RL on PORT, control/ping on PORT + 1")
+    p.add_argument("--keys", type=Path, default=Path("keys"), help="key directory from `deepnncar keys`")
+    p.add_argument("--key-name", default="fog", help="this device's key pair in the key directory (NAME.key_secret)")
+    add_config_options(p)
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from deepnncar.actors.base import make_logger
+    from deepnncar.messaging.runtime_dir import create_runtime_dir, remove_runtime_dir
+    from deepnncar.resources.fog_link import fog_addresses
+    from deepnncar.resources.fog_server import FogServer
+
+    fog_addresses(args.listen)  # a bad address fails here, in one line
+    cfg = config_from_args(args, {})
+    log = make_logger("fog")
+    stop = {"now": False}
+
+    def request_stop(signum: int, _frame: object) -> None:
+        stop["now"] = True
+
+    signal.signal(signal.SIGTERM, request_stop)
+    signal.signal(signal.SIGINT, request_stop)
+    runtime_dir = create_runtime_dir()
+    server = None
+    try:
+        server = FogServer(cfg, runtime_dir, args.listen, args.keys, log, args.key_name)
+        decide, control = server.addresses
+        print(f"deepnncar fog: pid {os.getpid()} serving RL on {decide}, control on {control}", flush=True)
+        server.run(lambda: stop["now"])
+        print(f"deepnncar fog: served {server.served} RL decisions", file=sys.stderr)
+    finally:
+        if server is not None:
+            server.close()
+        remove_runtime_dir(runtime_dir)
+    return 0
