@@ -1,0 +1,272 @@
+"""The link actor: the car's end of the desk-client link (docs/client.md).
+
+CurveZMQ over tcp, CURVE server with an allow-list of client public keys (an unknown client's handshake is refused
+by the ZAP handler, so it can neither drive nor watch). Client commands come in on `link.command`; the mode, the
+e-stop and the client's drive command go to the DMA on `link.control`; telemetry and JPEG frames go out to the
+client. In data-collection mode it records image, steering and throttle duty and speed with the DatasetRecorder.
+"""
+
+from __future__ import annotations
+
+import queue
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from deepnncar.decision import Strategy
+from deepnncar.hal.factory import open_thermometer
+from deepnncar.lec.dataset import DatasetRecorder
+from deepnncar.link import LinkLogic, dma_action, key_paths, link_addresses
+from deepnncar.messaging.bus import Bus, Publisher, TcpLink
+from deepnncar.messaging.codec import Message
+from deepnncar.messaging.curve import CurveServer
+
+from .base import ActorContext
+
+POLL_MS = 10
+RECORD_QUEUE = 64  # frames waiting for the disk; beyond it frames are dropped (and counted), the loop never blocks
+
+
+class RecorderThread:
+    """The dataset recorder in its own thread: fsync per record must not delay the 30 Hz command path."""
+
+    def __init__(self, directory: Path, log: Any) -> None:
+        self.directory = directory
+        self.log = log
+        self.records = 0
+        self.dropped = 0
+        self._queue: queue.Queue[tuple[np.ndarray, float, float, float, float] | None] = queue.Queue(RECORD_QUEUE)
+        self._thread = threading.Thread(target=self._run, name="recorder", daemon=True)
+        self._thread.start()
+
+    def put(self, image: np.ndarray, steering_duty: float, throttle_duty: float, speed_mps: float, t: float) -> None:
+        try:
+            self._queue.put_nowait((image, steering_duty, throttle_duty, speed_mps, t))
+        except queue.Full:
+            self.dropped += 1
+
+    def _run(self) -> None:
+        recorder: DatasetRecorder | None = None
+        try:
+            while (item := self._queue.get()) is not None:
+                if recorder is None:
+                    recorder = DatasetRecorder(self.directory)
+                    self.records = recorder.count
+                    self.log.info("recording to %s (%d records already)", self.directory, recorder.count)
+                recorder.write(*item)
+                self.records = recorder.count
+        except Exception as exc:  # a full disk must not kill the link (and with it the e-stop path)
+            self.log.error("recorder stopped: %s", exc)
+        finally:
+            if recorder is not None:
+                recorder.close()
+
+    def close(self) -> None:
+        self._queue.put(None)
+        self._thread.join(timeout=5.0)
+
+
+def tcp_links(bind: str, keys_dir: str) -> dict[str, TcpLink]:
+    secret, allowed = key_paths(keys_dir)
+    server = CurveServer(secret, allowed)
+    commands, telemetry, frames = link_addresses(bind)
+    return {
+        "link.command": TcpLink(commands, server),
+        "link.telemetry": TcpLink(telemetry, server),
+        "link.frames": TcpLink(frames, server),
+    }
+
+
+class Telemetry:
+    """The newest of each on-car stream the client shows."""
+
+    def __init__(self) -> None:
+        self.speed_mps = 0.0
+        self.trace: dict[str, Any] = {}
+        self.steering_duty = 0.0
+        self.throttle_duty = 0.0
+
+    def on(self, msg: Message) -> None:
+        f = msg.fields
+        if msg.type == "speed":
+            self.speed_mps = float(f["speed_mps"])
+        elif msg.type == "trace":
+            self.trace = {k: f.get(k) for k in ("theta_lec", "theta_cv", "w_lec", "w_cv")}
+            self.trace["pipeline_time_ms"] = max(0.0, (f["t_sent"] - f["t_sample"]) * 1000.0)
+        elif msg.type == "actuation":
+            self.steering_duty = float(f["steering_duty"])
+            self.throttle_duty = float(f["throttle_duty"])
+
+
+def main(ctx: ActorContext) -> None:
+    cfg = ctx.config
+    p = cfg.link
+    logic = LinkLogic(p, cfg.actuation, cfg.run.mode, cfg.run.speed_mps)
+    remote = Bus(ctx.runtime_dir, "link.tcp", ctx.log, tcp=tcp_links(p.bind, p.keys_dir))
+    try:
+        run(ctx, logic, remote)
+    finally:
+        remote.close()
+
+
+def run(ctx: ActorContext, logic: LinkLogic, remote: Bus) -> None:
+    cfg = ctx.config
+    p = cfg.link
+    a = cfg.actuation
+    bus = ctx.bus
+    commands = remote.puller("link.command")
+    telemetry_out = remote.publisher("link.telemetry")
+    frames_out = remote.publisher("link.frames")
+    ctx.log.info("listening on %s (+1 telemetry, +2 frames)", commands.address)
+    control = bus.publisher("link.control")
+    images = bus.subscriber("camera.image")
+    feeds = [bus.subscriber("opto.speed"), bus.subscriber("dma.trace"), bus.subscriber("gpio.actuation")]
+    thermometer = open_thermometer(cfg, bus, ctx.log)
+    seen = Telemetry()
+    recorder: RecorderThread | None = None
+    latest: Message | None = None
+    streamed_id = -1
+    next_control = next_telemetry = next_stream = time.monotonic()
+    last_control: tuple[Any, ...] = ()
+    try:
+        while not ctx.stopping:
+            ready = bus.poll([images, *feeds], 0) + remote.poll([commands], POLL_MS)
+            now = time.monotonic()
+            heard = False
+            while (msg := commands.recv(0)) is not None:
+                logic.on_command(msg.fields, now)
+                heard = True
+            for sock in ready:
+                if sock is images:
+                    latest = images.recv_latest(0) or latest
+                elif sock is not commands:
+                    while (m := sock.recv(0)) is not None:
+                        seen.on(m)
+            logic.tick(now)
+            fields = logic.control_fields(now)
+            key = (fields["mode"], fields["estop"], fields["recording"], fields["client_alive"])
+            if key != last_control:
+                ctx.log.info("mode %s, e-stop %s (%s), recording %s, client %s", *key[:2], fields["reason"] or "-",
+                             *key[2:])
+            if heard or key != last_control or now >= next_control:  # changes reach the DMA at once
+                control.send("link_control", fields)
+                last_control = key
+                next_control = now + p.control_period_s
+            if latest is not None and latest.fields["frame_id"] != streamed_id:
+                streamed_id = latest.fields["frame_id"]
+                image = latest.arrays["image"]
+                if fields["recording"] and logic.driving(now):
+                    if recorder is None:
+                        recorder = RecorderThread(Path(p.dataset_dir).expanduser(), ctx.log)
+                    recorder.put(image, seen.steering_duty, seen.throttle_duty, seen.speed_mps, now)
+                if now >= next_stream:
+                    send_frame(frames_out, latest, p.jpeg_quality)
+                    next_stream = max(next_stream + 1.0 / p.stream_hz, now - 0.5 / p.stream_hz)
+            if now >= next_telemetry:
+                temperature = thermometer.read_celsius() if thermometer is not None else None
+                records = recorder.records if recorder is not None else 0
+                telemetry_out.send("telemetry", telemetry_fields(logic, seen, a, now, records, temperature))
+                next_telemetry = now + 1.0 / p.telemetry_hz
+            ctx.heartbeat(now)
+    finally:
+        control.send("link_control", {**logic.control_fields(time.monotonic()), "estop": True, "reason": "link down"})
+        if recorder is not None:
+            recorder.close()
+
+
+def send_frame(frames_out: Publisher, msg: Message, quality: int) -> None:
+    ok, jpeg = cv2.imencode(".jpg", msg.arrays["image"], [cv2.IMWRITE_JPEG_QUALITY, quality])
+    if ok:
+        frames_out.send("jpeg", {"frame_id": msg.fields["frame_id"], "t_capture": msg.fields["t_capture"]},
+                        {"jpeg": jpeg.reshape(-1)})
+
+
+def telemetry_fields(
+    logic: LinkLogic, seen: Telemetry, a: Any, now: float, records: int, temperature: float | None
+) -> dict[str, Any]:
+    s = logic.state
+    return {
+        "mode": s.mode,
+        "estop": s.estop,
+        "reason": s.reason,
+        "recording": s.recording,
+        "records": records,
+        "client_alive": logic.alive(now),
+        "last_seq": s.last_seq,
+        "speed_mps": min(10.0, seen.speed_mps),
+        "set_speed_mps": s.set_speed_mps,
+        **seen.trace,
+        "temperature_c": temperature,
+        "steering_duty": seen.steering_duty,
+        "throttle_duty": seen.throttle_duty,
+        "steering_duty_range": list(a.steering_duty_range),
+        "neutral_steering_duty": a.neutral_steering_duty,
+        "neutral_throttle_duty": a.neutral_throttle_duty,
+        "throttle_curve_duty": [d for d, _ in a.throttle_curve],
+        "throttle_curve_mps": [v for _, v in a.throttle_curve],
+        "t": now,
+    }
+
+
+class DmaLinkGate:
+    """The DMA's view of the link: which action this cycle, and the client's command to forward.
+
+    Used by actors/decision_manager.py when the link runs. In the manual modes the DMA forwards the client's
+    command to GPIO (source "client"); an e-stop or a lost client is a `stop` command in every mode.
+    """
+
+    def __init__(self, ctx: ActorContext) -> None:
+        self.ctx = ctx
+        self.sub = ctx.bus.subscriber("link.control")
+        self.control: dict[str, Any] | None = None
+        self.received_at = 0.0
+        self.set_speed_mps = ctx.config.run.speed_mps
+        self.stale_s = 3 * ctx.config.link.control_period_s
+
+    def _take(self, timeout_ms: int) -> None:
+        msg = self.sub.recv_latest(timeout_ms)
+        if msg is not None:
+            self.control = msg.fields
+            self.received_at = time.monotonic()
+
+    def action(self) -> str:
+        self._take(0)
+        now = time.monotonic()
+        return dma_action(self.control, now - self.received_at, self.stale_s, self.ctx.config.run.mode)
+
+    def update_speed(self, strategy: Strategy) -> float | None:
+        """The client's set speed (D-pad) as nu for the strategy; the new speed_pwm when it changed."""
+        if self.control is None or self.control["set_speed_mps"] == self.set_speed_mps:
+            return None
+        self.set_speed_mps = float(self.control["set_speed_mps"])
+        speed_pwm = self.ctx.config.actuation.speed_to_duty(self.set_speed_mps)
+        if hasattr(strategy, "speed_pwm"):
+            strategy.speed_pwm = speed_pwm
+        return speed_pwm
+
+    def act(self, action: str, commands: Publisher, label: int) -> None:
+        """Send what a non-autonomous cycle sends, then wait for the next control (so the loop never spins)."""
+        a = self.ctx.config.actuation
+        now = time.monotonic()
+        c = self.control or {}
+        forward = action == "forward"
+        if action in ("forward", "stop"):
+            commands.send(
+                "command",
+                {
+                    "label": label,
+                    "steering_duty": c["steering_duty"] if forward else a.neutral_steering_duty,
+                    "throttle_duty": c["throttle_duty"] if forward else a.neutral_throttle_duty,
+                    "stop": not forward,
+                    "w_lec": 0.0,
+                    "w_cv": 0.0,
+                    "source": "client" if forward else "link-stop",
+                    "t_tick": now,
+                    "t_sent": now,
+                },
+            )
+        self._take(int(self.ctx.config.link.control_period_s * 1000))

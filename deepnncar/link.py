@@ -1,0 +1,197 @@
+"""The car side of the desk-client link, pure logic: modes, e-stop, liveness, what the DMA does (docs/client.md).
+
+Paper 'Operating Modes': data collection (the client drives, the car records), autonomous driving, livestream
+tracking (frames to the client). All modes' actors run together; the link actor owns the current mode and tells the
+DMA over `link.control`, so a mode switch from the client is one message, not a restart. GPIO stays the only writer
+of PWM: in the manual modes the DMA forwards the client's command, in every mode an e-stop or a lost link becomes a
+`stop` command, and GPIO's own 250 ms watchdog covers a dead link actor or DMA.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from deepnncar.actuation import ActuationParams, limit_command
+from deepnncar.errors import UserError
+
+Mode = Literal["autonomous", "data-collection", "livestream"]
+MODES: tuple[str, ...] = ("autonomous", "data-collection", "livestream")
+MANUAL_MODES = frozenset({"data-collection", "livestream"})  # the client's sticks drive the car
+DmaAction = Literal["autonomous", "forward", "stop", "idle"]
+
+SERVER_SECRET = "car.key_secret"  # in link.keys_dir
+SERVER_PUBLIC = "car.key"
+ALLOWED_CLIENTS = "desk-clients"  # allow-list of desk clients in link.keys_dir (clients/ is the fog's)
+
+
+class LinkParams(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    enabled: bool = Field(
+        False, description="run the link in autonomous mode too (it always runs in data-collection and livestream)"
+    )
+    bind: str = Field(
+        "tcp://0.0.0.0:5570",
+        description="where the car listens: commands on port P, telemetry on P+1, frames on P+2 (paper 'Operating "
+        "Modes': the client talks to the car over TCP)",
+    )
+    keys_dir: str = Field(
+        "~/.config/deepnncar/keys",
+        description="holds car.key_secret and the allow-list clients/*.key (made by `deepnncar keys`)",
+    )
+    client_timeout_s: float = Field(
+        0.12, gt=0.0, le=0.2,
+        description="a client silent this long has lost the link: neutral (3-4 commands at 30 Hz; leaves 130 ms "
+        "for link -> DMA -> GPIO on a loaded Pi, the issue's bound is 250 ms)",
+    )
+    control_period_s: float = Field(0.05, gt=0.0, le=0.1, description="link.control refresh to the DMA")
+    telemetry_hz: float = Field(10.0, gt=0.0, le=60.0, description="telemetry rate to the client")
+    stream_hz: float = Field(30.0, gt=0.0, le=60.0, description="camera frames to the client (paper: 30 FPS)")
+    jpeg_quality: int = Field(80, ge=10, le=100, description="JPEG quality of streamed frames")
+    dataset_dir: str = Field("datasets/drive", description="data-collection records here (docs/dataset.md), appended")
+
+
+def link_runs(mode: str, params: LinkParams) -> bool:
+    """The link actor runs in the manual modes always, in autonomous mode when enabled."""
+    return mode in MANUAL_MODES or params.enabled
+
+
+def link_addresses(bind: str) -> tuple[str, str, str]:
+    """(commands, telemetry, frames) addresses from "tcp://HOST:PORT": ports P, P+1, P+2."""
+    prefix, sep, port_text = bind.rpartition(":")
+    if not bind.startswith("tcp://") or not sep or not port_text.isdigit() or not 0 < int(port_text) < 65534:
+        raise UserError(bind, "link address must be tcp://HOST:PORT with a port below 65534")
+    port = int(port_text)
+    return f"{prefix}:{port}", f"{prefix}:{port + 1}", f"{prefix}:{port + 2}"
+
+
+def key_paths(keys_dir: str | Path) -> tuple[Path, Path]:
+    """(the car's secret key file, the client allow-list folder)."""
+    base = Path(keys_dir).expanduser()
+    return base / SERVER_SECRET, base / ALLOWED_CLIENTS
+
+
+@dataclass
+class LinkState:
+    """What the car believes about the client and the mode. Mutated only by LinkLogic."""
+
+    mode: str
+    set_speed_mps: float
+    steering_duty: float
+    throttle_duty: float
+    estop: bool = False
+    reason: str = ""
+    recording: bool = False
+    last_heard: float | None = None
+    ever_connected: bool = False
+    lost: bool = False  # a client that was connected went quiet (and has not come back)
+    last_seq: int = 0
+    applied: dict[int, int] = field(default_factory=dict)  # session -> last request_id applied
+
+
+class LinkLogic:
+    """Pure: client commands and the clock in, the state out."""
+
+    def __init__(self, params: LinkParams, actuation: ActuationParams, mode: str, set_speed_mps: float) -> None:
+        if mode not in MODES:
+            raise ValueError(f"unknown mode {mode!r}")
+        self.params = params
+        self.actuation = actuation
+        self.state = LinkState(
+            mode=mode,
+            set_speed_mps=set_speed_mps,
+            steering_duty=actuation.neutral_steering_duty,
+            throttle_duty=actuation.neutral_throttle_duty,
+        )
+
+    def alive(self, now: float) -> bool:
+        last = self.state.last_heard
+        return last is not None and now - last < self.params.client_timeout_s
+
+    def on_command(self, fields: dict[str, Any], now: float) -> None:
+        """A client_command arrived (already schema-checked)."""
+        s = self.state
+        s.last_heard = now
+        s.ever_connected = True
+        s.last_seq = int(fields["seq"])
+        if s.lost:
+            s.lost = False
+            if s.estop and s.reason == "link lost":
+                s.reason = "link lost (client back: press A, X, Y or Start)"
+            elif s.reason == "link lost":
+                s.reason = ""
+        act = limit_command(self.actuation, float(fields["steering_duty"]), float(fields["throttle_duty"]))
+        s.steering_duty, s.throttle_duty = act.steering_duty, act.throttle_duty
+        s.set_speed_mps = float(fields["set_speed_mps"])
+        session, request_id = int(fields["session"]), int(fields["request_id"])
+        if fields["request"] and s.applied.get(session) != request_id:
+            s.applied[session] = request_id
+            self._apply(str(fields["request"]))
+
+    def _apply(self, request: str) -> None:
+        s = self.state
+        if request == "estop":
+            s.estop, s.reason, s.recording = True, "client e-stop", False
+        elif request == "resume":
+            s.estop, s.reason = False, ""
+        elif request == "record_toggle":
+            if s.mode != "data-collection":
+                s.mode, s.recording, s.estop, s.reason = "data-collection", True, False, ""
+            else:
+                s.recording = not s.recording
+        elif request in MODES:
+            s.mode, s.estop, s.reason = request, False, ""
+            s.recording = s.recording and request == "data-collection"
+
+    def tick(self, now: float) -> None:
+        """A client that was connected went quiet: neutral in every mode. In the manual modes that is an RC
+        failsafe (the human's next command drives again); in autonomous mode nobody could stop the car any more,
+        so the stop is latched until the driver presses a mode button or Start."""
+        s = self.state
+        if s.ever_connected and not s.lost and not self.alive(now):
+            s.lost = True
+            if s.mode == "autonomous":
+                s.estop = True
+            if not s.estop or s.mode == "autonomous":
+                s.reason = "link lost"
+
+    def driving(self, now: float) -> bool:
+        """The client's command is what the car does now (manual mode, client alive, no e-stop)."""
+        return self.state.mode in MANUAL_MODES and not self.state.estop and self.alive(now)
+
+    def control_fields(self, now: float) -> dict[str, Any]:
+        s = self.state
+        a = self.actuation
+        drive = self.driving(now)
+        return {
+            "mode": s.mode,
+            "estop": s.estop,
+            "reason": s.reason,
+            "client_alive": self.alive(now),
+            "steering_duty": s.steering_duty if drive else a.neutral_steering_duty,
+            "throttle_duty": s.throttle_duty if drive else a.neutral_throttle_duty,
+            "set_speed_mps": s.set_speed_mps,
+            "recording": s.recording,
+            "t_sent": now,
+        }
+
+
+def dma_action(control: dict[str, Any] | None, age_s: float, stale_s: float, run_mode: str) -> DmaAction:
+    """What the DMA does this cycle, given the newest link.control (None: never heard) and its age.
+
+    A stale control (the link actor died or hangs) drives nothing in the manual modes (GPIO's watchdog goes
+    neutral); in autonomous mode the car keeps the last word it had: driving, or stopped after an e-stop.
+    """
+    if control is None:
+        return "autonomous" if run_mode == "autonomous" else "idle"
+    if control["estop"]:
+        return "stop"
+    if control["mode"] == "autonomous":
+        return "autonomous"
+    if age_s > stale_s:
+        return "idle"
+    return "forward" if control["client_alive"] else "stop"

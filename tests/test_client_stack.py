@@ -1,0 +1,252 @@
+"""The desk client against the simulated car on loopback (real stack, real CurveZMQ tcp, headless pygame).
+
+One `deepnncar up --mode data-collection` for the module; the tests run in file order against it: an unknown
+client is refused; the scripted client drives, records a dataset and B stops the car; a killed client leaves the
+throttle neutral within 250 ms; the livestream shows frames with the lane overlay; autonomous mode + e-stop.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import cv2
+import pytest
+
+from deepnncar.lec.dataset import read_dataset
+from deepnncar.messaging.bus import Bus, TcpLink
+from deepnncar.messaging.curve import CurveClient, generate_keypair
+from deepnncar.messaging.runtime_dir import create_runtime_dir, remove_runtime_dir
+
+pytestmark = pytest.mark.stack
+GUARD_S = 60.0  # bounds a broken test only
+NEUTRAL = 15.0
+
+
+def free_base_port() -> int:
+    """A port P with P, P+1, P+2 free right now."""
+    for _ in range(50):
+        with socket.socket() as s:
+            s.bind(("127.0.0.1", 0))
+            port = s.getsockname()[1]
+        if port > 65000:
+            continue
+        try:
+            for p in (port + 1, port + 2):
+                with socket.socket() as s:
+                    s.bind(("127.0.0.1", p))
+            return port
+        except OSError:
+            continue
+    raise RuntimeError("no free port triple")
+
+
+@dataclass
+class Car:
+    address: str
+    keys: Path
+    runtime_dir: Path
+    dataset: Path
+    tmp: Path
+    actuations: list[tuple[float, dict[str, Any]]] = field(default_factory=list)
+    lock: threading.Lock = field(default_factory=threading.Lock)
+
+    def since(self, t: float) -> list[dict[str, Any]]:
+        with self.lock:
+            return [f for t_recv, f in self.actuations if t_recv >= t]
+
+
+def _watch_actuations(car: Car, stop: threading.Event) -> None:
+    bus = Bus(car.runtime_dir, "test-watch")
+    sub = bus.subscriber("gpio.actuation")
+    try:
+        while not stop.is_set():
+            msg = sub.recv(50)
+            if msg is not None:
+                with car.lock:
+                    car.actuations.append((time.monotonic(), msg.fields))
+    finally:
+        bus.close()
+
+
+@pytest.fixture(scope="module")
+def car(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Car]:
+    tmp = tmp_path_factory.mktemp("client")
+    keys = tmp / "keys"
+    generate_keypair(keys, "car")
+    generate_keypair(keys, "desk")
+    generate_keypair(tmp / "strangers", "intruder")
+    (keys / "desk-clients").mkdir()
+    (keys / "desk-clients" / "desk.key").write_bytes((keys / "desk.key").read_bytes())
+    address = f"tcp://127.0.0.1:{free_base_port()}"
+    env = {k: v for k, v in os.environ.items() if k != "XDG_RUNTIME_DIR"}
+    env["TMPDIR"] = str(tmp)
+    dataset = tmp / "drive"
+    up = subprocess.Popen(
+        [sys.executable, "-m", "deepnncar.cli", "up", "--mode", "data-collection", "--hal", "sim", "--quiet",
+         "--duration", "300", "--listen", address, "--keys", str(keys), "--dataset", str(dataset),
+         "--log", str(tmp / "actors.log")],
+        env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+    )
+    deadline = time.monotonic() + GUARD_S
+    runtime = None
+    while runtime is None and time.monotonic() < deadline:
+        found = [p for p in tmp.glob("deepnncar-*") if (p / "gpio.actuation.sock").exists()]
+        runtime = found[0] if found else None
+        time.sleep(0.1)
+    assert runtime is not None, "the stack did not start"
+    c = Car(address, keys, runtime, dataset, tmp)
+    stop = threading.Event()
+    watcher = threading.Thread(target=_watch_actuations, args=(c, stop), daemon=True)
+    watcher.start()
+    _wait_for_link(c)
+    yield c
+    stop.set()
+    watcher.join(timeout=5)
+    up.send_signal(signal.SIGINT)
+    try:
+        up.wait(timeout=30)
+    except subprocess.TimeoutExpired:
+        up.kill()
+        up.wait()
+
+
+def _wait_for_link(car: Car) -> None:
+    """Until the car's telemetry reaches an allowed client."""
+    rd = create_runtime_dir()
+    curve = CurveClient(car.keys / "desk.key_secret", car.keys / "car.key")
+    tel = car.address.rsplit(":", 1)
+    link = TcpLink(f"{tel[0]}:{int(tel[1]) + 1}", curve)
+    try:
+        with Bus(rd, "test-desk", tcp={"link.telemetry": link}) as bus:
+            assert bus.subscriber("link.telemetry").recv(GUARD_S * 1000) is not None
+    finally:
+        remove_runtime_dir(rd)
+
+
+def client(car: Car, *args: str, script: list[dict[str, Any]] | None = None) -> subprocess.Popen[bytes]:
+    env = dict(os.environ, SDL_VIDEODRIVER="dummy", SDL_AUDIODRIVER="dummy")
+    extra: list[str] = []
+    if script is not None:
+        path = car.tmp / f"script-{time.monotonic_ns()}.jsonl"
+        path.write_text("".join(json.dumps(e) + "\n" for e in script))
+        extra = ["--script", str(path)]
+    return subprocess.Popen(
+        [sys.executable, "-m", "deepnncar.cli", "client", "--car", car.address, "--keys", str(car.keys), *extra,
+         *args], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+    )
+
+
+def finish(proc: subprocess.Popen[bytes]) -> None:
+    _out, err = proc.communicate(timeout=GUARD_S)
+    assert proc.returncode == 0, err.decode()[-2000:]
+
+
+def test_unknown_client_cannot_drive_or_watch(car: Car) -> None:
+    pytest.importorskip("pygame")
+    rd = create_runtime_dir()
+    curve = CurveClient(car.tmp / "strangers" / "intruder.key_secret", car.keys / "car.key")
+    host, port = car.address.rsplit(":", 1)
+    links = {"link.command": TcpLink(car.address, curve), "link.telemetry": TcpLink(f"{host}:{int(port) + 1}", curve)}
+    t0 = time.monotonic()
+    try:
+        with Bus(rd, "intruder", tcp=links) as bus:
+            push = bus.pusher("link.command")
+            tel = bus.subscriber("link.telemetry")
+            got_telemetry = False
+            for seq in range(1, 46):  # 1.5 s at 30 Hz: ask for data-collection with throttle, every message
+                push.send("client_command", {"session": 9, "seq": seq, "t_sent": time.monotonic(),
+                                             "steering_duty": 12.0, "throttle_duty": 15.68, "set_speed_mps": 0.3,
+                                             "request": "data-collection", "request_id": 1})
+                got_telemetry = got_telemetry or tel.recv(33) is not None
+    finally:
+        remove_runtime_dir(rd)
+    assert not got_telemetry
+    assert not [f for f in car.since(t0) if f["reason"] == "command"]  # nothing drove the car
+
+
+def test_client_drives_records_and_b_stops(car: Car) -> None:
+    pytest.importorskip("pygame")
+    shot = car.tmp / "drive.png"
+    summary = car.tmp / "drive.json"
+    t0 = time.monotonic()
+    proc = client(car, "--driver", "lanes", "--duration", "10", "--screenshot", str(shot), "--screenshot-at", "4",
+                  "--summary", str(summary), script=[{"t": 1.0, "button": 2}, {"t": 8.0, "button": 1}])
+    finish(proc)
+    t_end = time.monotonic()
+    seen = json.loads(summary.read_text())
+    assert seen["frames"] > 60 and seen["commands"] >= 30 * 9 and seen["screenshot"]
+    assert seen["telemetry"]["estop"] and seen["telemetry"]["reason"] == "client e-stop"
+    drove = [(t, f) for t, f in car.actuations if t >= t0 and f["reason"] == "command" and f["throttle_duty"] > NEUTRAL]
+    assert len(drove) > 100
+    # B at 8 s of 10: the scripted driver kept its trigger pressed for 2 s more, and the car stayed stopped
+    last_drive = drove[-1][0]
+    assert t_end - last_drive > 1.0
+    assert [f for t, f in car.actuations if t > last_drive and f["reason"] == "stop"], "B did not stop the car"
+    records = read_dataset(car.dataset)
+    assert len(records) > 100
+    assert max(r.throttle_duty for r in records) > NEUTRAL and max(r.speed_mps or 0 for r in records) > 0.1
+    assert len({round(r.steering_duty, 1) for r in records}) >= 2  # it steered
+    assert cv2.imread(str(shot)) is not None and t_end > t0
+
+
+def test_killed_client_leaves_the_throttle_neutral_within_250ms(car: Car) -> None:
+    pytest.importorskip("pygame")
+    t0 = time.monotonic()
+    proc = client(car, "--driver", "lanes", "--duration", "30", script=[{"t": 0.5, "button": 7}])  # Start: resume
+    deadline = t0 + GUARD_S
+    while time.monotonic() < deadline:
+        if len([f for f in car.since(t0) if f["reason"] == "command" and f["throttle_duty"] > NEUTRAL]) > 30:
+            break
+        time.sleep(0.02)
+    last_command = max(t for t, f in car.actuations if f["reason"] == "command")
+    proc.send_signal(signal.SIGKILL)
+    t_kill = time.monotonic()
+    proc.wait(timeout=GUARD_S)
+    neutral_at = None
+    while neutral_at is None and time.monotonic() < t_kill + 5.0:
+        with car.lock:
+            neutral_at = next((t for t, f in car.actuations if t > t_kill and f["throttle_duty"] == NEUTRAL), None)
+        time.sleep(0.01)
+    assert last_command > t0 and neutral_at is not None
+    print(f"\nkill -> neutral {1000 * (neutral_at - t_kill):.0f} ms, last command -> neutral "
+          f"{1000 * (neutral_at - last_command):.0f} ms")
+    assert neutral_at - t_kill <= 0.25
+
+
+def test_livestream_shows_frames_with_the_lane_overlay(car: Car) -> None:
+    pytest.importorskip("pygame")
+    shot = car.tmp / "livestream.png"
+    summary = car.tmp / "livestream.json"
+    finish(client(car, "--duration", "4", "--screenshot", str(shot), "--screenshot-at", "3", "--summary",
+                  str(summary), script=[{"t": 0.3, "button": 3}]))
+    seen = json.loads(summary.read_text())
+    assert seen["telemetry"]["mode"] == "livestream" and seen["frames"] > 30
+    image = cv2.imread(str(shot))
+    view = image[:480, :640]
+    green = ((view[:, :, 0] == 0) & (view[:, :, 1] == 255) & (view[:, :, 2] == 0)).sum()
+    assert green > 100  # the Canny edges drawn over the frame
+
+
+def test_autonomous_mode_and_b_from_the_client(car: Car) -> None:
+    pytest.importorskip("pygame")
+    t0 = time.monotonic()
+    summary = car.tmp / "auto.json"
+    finish(client(car, "--duration", "6", "--summary", str(summary),
+                  script=[{"t": 0.3, "button": 0}, {"t": 4.0, "button": 1}]))
+    t_end = time.monotonic()
+    auto = [t for t, f in car.actuations if t >= t0 and f["reason"] == "command" and f["throttle_duty"] > NEUTRAL]
+    assert len(auto) > 30  # the DMA drove (A), with no throttle from the client
+    assert t_end - auto[-1] > 1.0  # B at 4 s of 6: stopped, and it stayed stopped
+    assert [f for t, f in car.actuations if t > auto[-1] and f["reason"] == "stop"]
+    assert json.loads(summary.read_text())["telemetry"]["theta_cv"] is not None  # the DMA's trace reaches the client
