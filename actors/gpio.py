@@ -21,6 +21,7 @@ def main(ctx: ActorContext) -> None:
     is_neutral = True
     pwm.neutral()
     clamp_count = 0
+    last_label = 0  # the watchdog's neutral carries the label of the command that lapsed (labels are >= 0)
 
     def apply(act: Actuation, label: int, reason: str, now: float) -> None:
         pwm.set_duty(act.steering_duty, act.throttle_duty)
@@ -46,6 +47,7 @@ def main(ctx: ActorContext) -> None:
             if msg is not None:
                 f = msg.fields
                 watchdog.feed(now)
+                last_label = f["label"]
                 if f["stop"]:
                     apply(neutral(params), f["label"], "stop", now)
                     is_neutral = True
@@ -65,7 +67,7 @@ def main(ctx: ActorContext) -> None:
                     apply(act, f["label"], "command", now)
                     is_neutral = False
             elif not is_neutral and watchdog.expired(now):
-                apply(neutral(params), -1, "watchdog", now)
+                apply(neutral(params), last_label, "watchdog", now)
                 is_neutral = True
                 ctx.log.warning("no command for %.0f ms: neutral", params.watchdog_s * 1000)
             ctx.heartbeat(now)

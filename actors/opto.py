@@ -9,6 +9,8 @@ from deepnncar.speed import SpeedEstimator
 
 from .base import ActorContext
 
+MAX_SPEED_MPS = 10.0  # the `speed` schema's maximum; no 1/10-scale car gets near it
+
 
 def main(ctx: ActorContext) -> None:
     p = ctx.config.opto
@@ -21,7 +23,9 @@ def main(ctx: ActorContext) -> None:
         while not ctx.stopping:
             time.sleep(period)
             now = time.monotonic()
-            speeds.send("speed", {"speed_mps": estimator.speed_mps(tachometer.tick_us()), "t_measured": now})
+            # bouncing pulses just past the debounce read as >100 m/s; the wire caps speed at 10 m/s (schema)
+            speed_mps = min(estimator.speed_mps(tachometer.tick_us()), MAX_SPEED_MPS)
+            speeds.send("speed", {"speed_mps": speed_mps, "t_measured": now})
             ctx.heartbeat(now)
     finally:
         tachometer.stop()

@@ -1,0 +1,417 @@
+"""Socket fuzzing of every actor's endpoints (scripts/fuzz_endpoints.py, tests/test_fuzz_endpoints.py).
+
+Each actor runs alone (`python -m deepnncar.actors NAME`) in a private runtime directory; the fuzzer takes the other
+side of every endpoint the actor uses: it binds the streams the actor subscribes to and the REP servers it asks
+(as a ROUTER), connects to the REP/PULL sockets the actor binds, and binds the heartbeat PULL (whose `rejected`
+counts are the actor's own tally) and the simulated car's `world.pwm` (what the car receives from GPIO).
+
+Messages come from a seeded generator (`fuzz_message`): random bytes, truncated multipart, wrong schema version,
+unknown type, wrong field types, NaN/inf, oversized payloads — all must be rejected — and valid messages with
+extreme values and replayed / out-of-order labels, which must be accepted and handled.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import signal
+import subprocess
+import sys
+import time
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import msgpack
+import numpy as np
+import zmq
+
+from deepnncar.actors.base import resolved_config_path
+from deepnncar.config import Config
+from deepnncar.errors import BadMessage
+from deepnncar.messaging import codec, registry
+from deepnncar.messaging.runtime_dir import create_runtime_dir, remove_runtime_dir
+from deepnncar.messaging.schemas import SCHEMAS, Bool, Float, Int, List, Schema, Str
+
+BAD_KINDS = ("random_bytes", "truncated", "wrong_version", "unknown_type", "wrong_type", "nan_inf", "oversized")
+GOOD_KINDS = ("valid_extreme", "replayed_label")
+STEERING_RANGE = (10.0, 20.0)
+THROTTLE_RANGE = (15.0, 15.70)
+
+# Which side of which endpoint each actor is on (simulated HAL, strategy dw). "sub": the actor subscribes (we bind
+# PUB); "rep": the actor binds REP (we connect DEALER); "req": the actor asks (we bind ROUTER and answer); "pull":
+# the actor binds PULL (we connect PUSH). Every actor also pushes heartbeats, which we pull.
+ROLES: dict[str, dict[str, tuple[str, ...]]] = {
+    "gpio": {"sub": ("gpio.command",)},
+    "mba": {"sub": ("camera.image", "opto.speed"), "rep": ("mba.tick",)},
+    "cv": {"sub": ("mba.sample",), "rep": ("cv.steer",)},
+    "lec": {"sub": ("mba.sample",), "rep": ("lec.steer",)},
+    "rl": {"rep": ("rl.decide",)},
+    "dma": {"req": ("mba.tick", "cv.steer", "lec.steer", "rl.decide"), "sub": ("rm.vmax",)},
+    "camera": {"sub": ("world.camera",)},
+    "opto": {"sub": ("world.tacho",)},
+    "world": {"pull": ("world.pwm",)},
+}
+
+
+# --- the generator ---------------------------------------------------------------------------------------------
+def _valid_value(spec: Any, rng: np.random.Generator, extreme: bool) -> Any:
+    if isinstance(spec, Bool):
+        return bool(rng.integers(2))
+    if isinstance(spec, Int):
+        lo = spec.min if spec.min is not None else -(2**31)
+        hi = min(spec.max if spec.max is not None else 2**31, 2**62)
+        if extreme:
+            return int(rng.choice([lo, hi]))
+        return int(rng.integers(lo, min(hi, lo + 10**6) + 1))
+    if isinstance(spec, Float):
+        lo = spec.min if spec.min is not None else (spec.gt + 1e-6 if spec.gt is not None else -1e6)
+        hi = spec.max if spec.max is not None else 1e6
+        if extreme:
+            return float(rng.choice([lo, hi]))
+        return float(rng.uniform(lo, hi))
+    if isinstance(spec, Str):
+        if spec.enum:
+            return str(rng.choice(sorted(spec.enum)))
+        return "x" * int(rng.integers(0, spec.max_len + 1 if extreme else 8))
+    if isinstance(spec, List):
+        n = int(rng.integers(0, min(spec.max_len, 16) + 1))
+        return [_valid_value(spec.item, rng, extreme) for _ in range(n)]
+    raise TypeError(f"no generator for {spec!r}")
+
+
+def valid_fields(sch: Schema, rng: np.random.Generator, extreme: bool = False) -> dict[str, Any]:
+    return {k: _valid_value(spec, rng, extreme) for k, spec in sch.fields.items()}
+
+
+def valid_arrays(sch: Schema, rng: np.random.Generator) -> dict[str, np.ndarray]:
+    out = {}
+    for spec in sch.arrays:
+        shape = tuple(d if d is not None else 4 for d in spec.shape)
+        out[spec.name] = rng.integers(0, 256, size=shape, dtype=np.uint8).astype(spec.dtype)
+    return out
+
+
+def _raw(msg_type: Any, version: Any, fields: Any, arrays: list[dict[str, Any]]) -> bytes:
+    return msgpack.packb({"t": msg_type, "v": version, "f": fields, "a": arrays}, use_bin_type=True)
+
+
+def _meta(sch: Schema, arrays: dict[str, np.ndarray]) -> list[dict[str, Any]]:
+    return [{"n": s.name, "d": s.dtype, "s": list(arrays[s.name].shape)} for s in sch.arrays]
+
+
+def _wrong_type(spec: Any, rng: np.random.Generator) -> Any:
+    if isinstance(spec, Float):
+        choices: list[Any] = ["1.0", [1.0], True, {"x": 1}]
+    elif isinstance(spec, Int):
+        choices = [1.5, "1", True, [1], 2**64 - 1]
+    elif isinstance(spec, Bool):
+        choices = [1, "true", 0.0, [True]]
+    elif isinstance(spec, Str):
+        choices = [1, 2.5, ["a"], False]
+    else:
+        choices = ["list", 3, {"a": [1]}, [None]]
+    return choices[int(rng.integers(len(choices)))]
+
+
+def fuzz_message(msg_type: str, kind: str, rng: np.random.Generator, label: int | None = None) -> list[bytes]:
+    """One message of `kind` for an endpoint carrying `msg_type` (frames as bytes)."""
+    sch = SCHEMAS[msg_type]
+    fields = valid_fields(sch, rng, extreme=kind == "valid_extreme")
+    if label is not None and "label" in sch.fields:
+        fields["label"] = label
+    arrays = valid_arrays(sch, rng)
+    good = [bytes(f) for f in codec.encode(msg_type, fields, arrays)]
+    if kind in GOOD_KINDS:
+        return good
+    meta = _meta(sch, arrays)
+    if kind == "random_bytes":
+        return [rng.bytes(int(rng.integers(0, 300))) for _ in range(int(rng.integers(1, 4)))]
+    if kind == "truncated":
+        cut = int(rng.integers(3))
+        if cut == 0 or not sch.arrays:
+            return [good[0][: int(rng.integers(0, len(good[0])))], *good[1:]]
+        if cut == 1:
+            return good[:-1]  # an array frame missing
+        return [good[0], good[1][: int(rng.integers(0, len(good[1])))], *good[2:]]
+    if kind == "wrong_version":
+        version = [sch.version + 1, 0, -1, "1", 1.0, None][int(rng.integers(6))]
+        return [_raw(msg_type, version, fields, meta), *good[1:]]
+    if kind == "unknown_type":
+        other = ["pickle", "", 7, None, next(t for t in SCHEMAS if t != msg_type)][int(rng.integers(5))]
+        return [_raw(other, sch.version, fields, meta), *good[1:]]
+    if kind == "wrong_type":
+        key = sorted(sch.fields)[int(rng.integers(len(sch.fields)))]
+        fields[key] = _wrong_type(sch.fields[key], rng)
+        return [_raw(msg_type, sch.version, fields, meta), *good[1:]]
+    if kind == "nan_inf":
+        floats = [k for k, s in sch.fields.items() if isinstance(s, Float)]
+        bad = [math.nan, math.inf, -math.inf][int(rng.integers(3))]
+        if floats:
+            fields[floats[int(rng.integers(len(floats)))]] = bad
+        else:
+            fields["__nan__"] = bad  # no float field: an unknown key carrying NaN
+        return [_raw(msg_type, sch.version, fields, meta), *good[1:]]
+    if kind == "oversized":
+        which = int(rng.integers(3))
+        if which == 0:
+            return [rng.bytes(codec.MAX_HEADER_BYTES + 1024)]
+        if which == 1 and sch.arrays:
+            return [good[0], rng.bytes(len(good[1]) * 2 + 1), *good[2:]]
+        strs = [k for k, s in sch.fields.items() if isinstance(s, Str)]
+        key = strs[0] if strs else sorted(sch.fields)[0]
+        fields[key] = "y" * 60_000
+        return [_raw(msg_type, sch.version, fields, meta), *good[1:]]
+    raise ValueError(f"unknown fuzz kind {kind!r}")
+
+
+def is_rejected_by_codec(frames: list[bytes], msg_type: str) -> bool:
+    try:
+        codec.decode(frames, msg_type)
+    except BadMessage:
+        return True
+    return False
+
+
+# --- one actor under fuzz --------------------------------------------------------------------------------------
+@dataclass
+class EndpointResult:
+    endpoint: str
+    role: str
+    sent: Counter[str] = field(default_factory=Counter)  # per kind
+
+    @property
+    def sent_bad(self) -> int:
+        return sum(n for k, n in self.sent.items() if k in BAD_KINDS)
+
+
+@dataclass
+class ActorResult:
+    actor: str
+    endpoints: list[EndpointResult]
+    rejected: int = 0  # the actor's own count (last heartbeat)
+    handled: int = 0
+    alive: bool = False
+    exit_code: int | None = None
+    heartbeats_after: int = 0
+    pwm_seen: int = 0  # world.pwm messages from GPIO (the car's PWM)
+    pwm_out_of_range: int = 0
+    commands_seen: int = 0  # gpio.command from the DMA
+    commands_out_of_range: int = 0
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def ok(self) -> bool:
+        return self.alive and self.exit_code == 0 and self.pwm_out_of_range == 0 and self.heartbeats_after > 0
+
+
+def _config(strategy: str = "dw") -> Config:
+    from deepnncar.config import load_config
+
+    return load_config(None, {"hal": "sim", "run.strategy": strategy})
+
+
+class ActorUnderFuzz:
+    def __init__(self, actor: str, base: Path, seed: int) -> None:
+        self.actor = actor
+        self.rng = np.random.default_rng(seed)
+        self.runtime_dir = create_runtime_dir(base)
+        self.ctx = zmq.Context()
+        self.socks: list[zmq.Socket] = []
+        self.proc: subprocess.Popen[bytes] | None = None
+        self.last_beat: dict[str, Any] | None = None
+        self.beats = 0
+
+    def _sock(self, kind: int, name: str, bind: bool) -> zmq.Socket:
+        s = self.ctx.socket(kind)
+        s.linger = 0
+        s.sndhwm = s.rcvhwm = 100_000
+        address = registry.ipc_address(name, self.runtime_dir)
+        s.bind(address) if bind else s.connect(address)
+        self.socks.append(s)
+        return s
+
+    def start(self, log: Any) -> None:
+        cfg = _config()
+        resolved_config_path(self.runtime_dir).write_text(cfg.model_dump_json())
+        self.heartbeats = self._sock(zmq.PULL, "supervisor.heartbeat", bind=True)
+        self.pwm = self._sock(zmq.PULL, "world.pwm", bind=True) if self.actor == "gpio" else None
+        roles = ROLES[self.actor]
+        self.pubs = {n: self._sock(zmq.PUB, n, bind=True) for n in roles.get("sub", ())}
+        self.routers = {n: self._sock(zmq.ROUTER, n, bind=True) for n in roles.get("req", ())}
+        cmd = [sys.executable, "-m", "deepnncar.actors", self.actor, "--runtime-dir", str(self.runtime_dir)]
+        self.proc = subprocess.Popen(cmd, stdout=log, stderr=log, stdin=subprocess.DEVNULL)
+        deadline = time.monotonic() + 60
+        while self.beats == 0 and time.monotonic() < deadline and self.proc.poll() is None:
+            self.pump(100)
+        if self.beats == 0:
+            raise RuntimeError(f"{self.actor} did not start")
+        # connect to what the actor binds only now that it has bound it
+        self.dealers = {n: self._sock(zmq.DEALER, n, bind=False) for n in roles.get("rep", ())}
+        self.pushers = {n: self._sock(zmq.PUSH, n, bind=False) for n in roles.get("pull", ())}
+        self.commands = self._sock(zmq.SUB, "gpio.command", bind=False) if self.actor == "dma" else None
+        if self.commands is not None:
+            self.commands.setsockopt(zmq.SUBSCRIBE, b"")
+        self.pump(500)  # let subscriptions propagate (slow joiner)
+
+    def pump(self, timeout_ms: int, result: ActorResult | None = None) -> None:
+        """Read heartbeats, the car's PWM and the DMA's commands; answer the DMA's requests."""
+        poller = zmq.Poller()
+        watched = [self.heartbeats, *(s for s in (self.pwm, getattr(self, "commands", None)) if s is not None)]
+        watched += list(self.routers.values())
+        for s in watched:
+            poller.register(s, zmq.POLLIN)
+        deadline = time.monotonic() + timeout_ms / 1000
+        while True:
+            ready = dict(poller.poll(max(0, int((deadline - time.monotonic()) * 1000))))
+            if not ready:
+                return
+            for s in ready:
+                while True:
+                    try:
+                        frames = s.recv_multipart(zmq.NOBLOCK)
+                    except zmq.Again:
+                        break
+                    self._on(s, frames, result)
+            if time.monotonic() >= deadline:
+                return
+
+    def _on(self, s: zmq.Socket, frames: list[bytes], result: ActorResult | None) -> None:
+        if s is self.heartbeats:
+            self.last_beat = codec.decode(frames, "heartbeat").fields
+            self.beats += 1
+        elif s is self.pwm:
+            f = codec.decode(frames, "pwm").fields
+            if result is not None:
+                result.pwm_seen += 1
+                result.pwm_out_of_range += not _in_range(f["steering_duty"], f["throttle_duty"])
+        elif s is getattr(self, "commands", None):
+            f = codec.decode(frames, "command").fields
+            if result is not None:
+                result.commands_seen += 1
+                steering_ok = STEERING_RANGE[0] <= f["steering_duty"] <= STEERING_RANGE[1]
+                result.commands_out_of_range += not f["stop"] and not steering_ok
+        else:
+            self._answer(s, frames, result)
+
+    def _answer(self, router: zmq.Socket, frames: list[bytes], result: ActorResult | None) -> None:
+        """The DMA asked us (a fake REP server): half the time a valid reply, else a fuzzed one."""
+        name = next(n for n, r in self.routers.items() if r is router)
+        ep = registry.endpoint(name)
+        assert ep.reply is not None
+        ident, empty, *body = frames
+        try:
+            label = int(codec.decode(body, ep.message).fields["label"])
+        except (BadMessage, ValueError):
+            return
+        kinds = (*BAD_KINDS, *GOOD_KINDS)
+        fuzzing = result is not None  # while starting up, answer properly
+        kind = kinds[int(self.rng.integers(len(kinds)))] if fuzzing and self.rng.random() < 0.5 else "valid"
+        if kind == "valid":
+            reply = fuzz_message(ep.reply, "replayed_label", self.rng, label)  # a plain valid reply
+        else:
+            if kind == "replayed_label":
+                label = max(0, label - int(self.rng.integers(1, 4)))  # an old answer
+            reply = fuzz_message(ep.reply, kind, self.rng, label)
+        router.send_multipart([ident, empty, *reply])
+        if result is not None:
+            er = next(e for e in result.endpoints if e.endpoint == name)
+            er.sent[kind] += 1
+
+    def fuzz(self, per_endpoint: int, result: ActorResult) -> None:
+        kinds = (*BAD_KINDS, *GOOD_KINDS)
+        streams: list[tuple[str, str, Callable[[list[bytes]], None]]] = []
+        for n, s in self.pubs.items():
+            streams.append((n, "sub", s.send_multipart))
+        for n, s in self.pushers.items():
+            streams.append((n, "pull", s.send_multipart))
+        for n, s in self.dealers.items():
+            streams.append((n, "rep", lambda frames, s=s: s.send_multipart([b"", *frames])))
+        results = {n: EndpointResult(n, role) for n, role, _ in streams}
+        result.endpoints.extend(results.values())
+        result.endpoints.extend(EndpointResult(n, "req") for n in self.routers)
+        label = 1
+        for i in range(per_endpoint):
+            for name, _role, send in streams:
+                ep = registry.endpoint(name)
+                kind = kinds[int(self.rng.integers(len(kinds)))]
+                if kind == "replayed_label":
+                    label = max(0, label + int(self.rng.integers(-3, 2)))  # repeats and steps back
+                else:
+                    label += 1
+                send(fuzz_message(ep.message, kind, self.rng, label))
+                results[name].sent[kind] += 1
+            self._drain_dealers()
+            if i % 20 == 19:
+                self.pump(15, result)  # pace: the actor's queues are short (latest-only image streams)
+        end = time.monotonic() + (20.0 if self.routers else 2.0)
+        while time.monotonic() < end and (self.routers and sum(e.sent.total() for e in result.endpoints
+                                                                if e.role == "req") < per_endpoint):
+            self.pump(50, result)  # the DMA asks at its own pace: keep answering until enough replies went out
+        self.pump(1500, result)
+
+    def _drain_dealers(self) -> None:
+        for s in self.dealers.values():
+            with contextlib.suppress(zmq.Again):
+                while True:
+                    s.recv_multipart(zmq.NOBLOCK)
+
+    def finish(self, result: ActorResult) -> None:
+        assert self.proc is not None
+        beats_before = self.beats
+        self.pump(1000, result)
+        result.heartbeats_after = self.beats - beats_before
+        result.alive = self.proc.poll() is None
+        if self.last_beat is not None:
+            result.rejected = int(self.last_beat["rejected"])
+            result.handled = int(self.last_beat["handled"])
+        if result.alive:
+            self.proc.send_signal(signal.SIGTERM)
+        try:
+            result.exit_code = self.proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            result.exit_code = self.proc.wait()
+            result.notes.append("did not stop on SIGTERM")
+
+    def close(self) -> None:
+        if self.proc is not None and self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait()
+        for s in self.socks:
+            s.close(linger=0)
+        self.ctx.term()
+        remove_runtime_dir(self.runtime_dir)
+
+
+def _in_range(steering: float, throttle: float) -> bool:
+    return (
+        STEERING_RANGE[0] <= steering <= STEERING_RANGE[1] and THROTTLE_RANGE[0] <= throttle <= THROTTLE_RANGE[1]
+    )
+
+
+def fuzz_actor(actor: str, per_endpoint: int, seed: int, base: Path, log_path: Path) -> ActorResult:
+    """Start `actor` alone, fuzz every endpoint it uses with `per_endpoint` messages, and stop it."""
+    result = ActorResult(actor, [])
+    with open(log_path, "ab") as log:
+        under = ActorUnderFuzz(actor, base, seed)
+        try:
+            under.start(log)
+            under.fuzz(per_endpoint, result)
+            under.finish(result)
+        finally:
+            under.close()
+    return result
+
+
+def summary_rows(results: list[ActorResult]) -> list[dict[str, Any]]:
+    rows = []
+    for r in results:
+        for e in r.endpoints:
+            rows.append({
+                "actor": r.actor, "endpoint": e.endpoint, "role": e.role, "sent": e.sent.total(),
+                "sent_bad": e.sent_bad,
+            })  # fmt: skip
+    return rows

@@ -1,0 +1,429 @@
+"""Fault injection against the real multi-process stack on the simulated HAL (tests/test_faults.py,
+scripts/fault_table.py).
+
+`StackUnderTest` starts `deepnncar up` with its runtime directory under a private temp dir, listens to what the GPIO
+actor applied (`gpio.actuation`) and to the DMA's traces (`dma.trace`) from a thread, and kills (SIGKILL) or hangs
+(SIGSTOP/SIGCONT) one actor at a time. Each fault gives a `FaultResult`: time to neutral throttle, restart time
+(from the supervisor's report events), time until the actor is back in the cycle, and whether the simplex rule for
+that actor held while it was gone. All times are CLOCK_MONOTONIC, which every process on the machine shares.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from collections import Counter
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import psutil
+
+from deepnncar.messaging.bus import Bus
+
+CHAOS_SITE = Path(__file__).with_name("chaos_site")
+NEUTRAL_WITHIN_S = 0.25  # the issue's bound: throttle neutral this long after losing the command path
+# The GPIO watchdog (watchdog_s = 0.25) counts from the last command, which may leave just before the fault, and the
+# GPIO loop needs a few ms to wake on a loaded machine: a fault "survives" within the bound plus this slack, and the
+# table counts the faults over the strict bound separately.
+NEUTRAL_SLACK_S = 0.05
+RESTART_WITHIN_S = 2.0
+# losing one of these leaves the car without a safe command: the throttle must go neutral
+NEUTRAL_ON_LOSS = frozenset({"dma", "cv", "camera", "mba", "world"})
+CONTROLLERS = frozenset({"cv", "lec", "rl"})  # actors that show up in a trace's `missed` list
+STEERING_RANGE = (10.0, 20.0)
+THROTTLE_RANGE = (15.0, 15.70)  # neutral .. throttle_max_duty (ActuationParams defaults)
+
+
+@dataclass
+class FaultResult:
+    kind: str  # "kill" | "stop" | "chaos"
+    actor: str
+    t_fault: float
+    neutral_s: float | None = None  # fault -> first neutral actuation (None: none seen / not expected)
+    restart_s: float | None = None  # fault -> supervisor spawned the replacement
+    rejoin_s: float | None = None  # fault -> the actor is back in the cycle
+    rule_ok: bool = True  # the simplex rule for this actor held while it was gone
+    restarted: bool = False
+    notes: str = ""
+
+    @property
+    def survived(self) -> bool:
+        if not self.rule_ok or self.rejoin_s is None:
+            return False
+        if self.actor in NEUTRAL_ON_LOSS and (
+            self.neutral_s is None or self.neutral_s > NEUTRAL_WITHIN_S + NEUTRAL_SLACK_S
+        ):
+            return False
+        if self.kind == "kill":
+            return self.restart_s is not None and self.restart_s <= RESTART_WITHIN_S
+        if self.kind == "stop":
+            return not self.restarted  # a short hang is absorbed by the deadlines, not by a restart
+        return True
+
+    def row(self) -> dict[str, Any]:
+        return {**asdict(self), "survived": self.survived}
+
+
+@dataclass
+class Observed:
+    t: float  # when the observer received it
+    type: str
+    fields: dict[str, Any]
+
+
+@dataclass
+class Observer:
+    """Collects gpio.actuation and dma.trace in a thread (a Bus belongs to the thread that made it)."""
+
+    runtime_dir: Path
+    messages: list[Observed] = field(default_factory=list)
+    _stop: threading.Event = field(default_factory=threading.Event)
+    _thread: threading.Thread | None = None
+    ready: threading.Event = field(default_factory=threading.Event)
+
+    def start(self) -> None:
+        self._thread = threading.Thread(target=self._run, name="fault-observer", daemon=True)
+        self._thread.start()
+        self.ready.wait(10)
+
+    def _run(self) -> None:
+        with Bus(self.runtime_dir, "fault-observer") as bus:
+            socks = [bus.subscriber("gpio.actuation", hwm=10000), bus.subscriber("dma.trace", hwm=10000)]
+            self.ready.set()
+            while not self._stop.is_set():
+                for sock in bus.poll(socks, 20):
+                    while (msg := sock.recv(0)) is not None:
+                        self.messages.append(Observed(time.monotonic(), msg.type, dict(msg.fields)))
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(5)
+
+    def since(self, t: float, msg_type: str) -> list[Observed]:
+        return [m for m in list(self.messages) if m.type == msg_type and m.t >= t]
+
+
+def _children_by_actor(root: psutil.Process) -> dict[str, int]:
+    out: dict[str, int] = {}
+    with contextlib.suppress(psutil.NoSuchProcess):
+        for child in root.children(recursive=True):
+            with contextlib.suppress(psutil.NoSuchProcess, psutil.AccessDenied):
+                cmd = child.cmdline()
+                if "deepnncar.actors" in cmd and child.status() != psutil.STATUS_ZOMBIE:
+                    out[cmd[cmd.index("deepnncar.actors") + 1]] = child.pid
+    return out
+
+
+class StackUnderTest:
+    """One `deepnncar up` run in `workdir` (its runtime dir, log and report live there)."""
+
+    def __init__(
+        self,
+        workdir: Path,
+        strategy: str = "dw",
+        duration_s: float = 60.0,
+        chaos: str | None = None,
+        extra_args: tuple[str, ...] = (),
+    ) -> None:
+        self.workdir = Path(workdir)
+        self.workdir.mkdir(parents=True, exist_ok=True)
+        self.strategy = strategy
+        self.duration_s = duration_s
+        self.chaos = chaos
+        self.extra_args = extra_args
+        self.report_path = self.workdir / "report.json"
+        self.log_path = self.workdir / "actors.log"
+        self.chaos_log = self.workdir / "chaos.log"
+        # ipc paths must stay short (runtime_dir.MAX_RUNTIME_DIR_LEN): the runtime dir's base is a fresh temp dir
+        self.base = Path(tempfile.mkdtemp(prefix="dnc-faults-"))
+        self.popen: subprocess.Popen[str] | None = None
+        self.observer: Observer | None = None
+        self.runtime_dir: Path | None = None
+        self.seen_pids: set[int] = set()
+        self.report: dict[str, Any] = {}
+        self.stdout = ""
+        self.stderr = ""
+
+    # --- lifecycle -------------------------------------------------------------------------------------------
+    def env(self) -> dict[str, str]:
+        env = {k: v for k, v in os.environ.items() if k not in ("XDG_RUNTIME_DIR", "DEEPNNCAR_CHAOS")}
+        env["TMPDIR"] = str(self.base)  # the supervisor makes its runtime dir here, so we can find it
+        if self.chaos:
+            env["DEEPNNCAR_CHAOS"] = self.chaos
+            env["DEEPNNCAR_CHAOS_LOG"] = str(self.chaos_log)
+            env["PYTHONPATH"] = os.pathsep.join([str(CHAOS_SITE), *filter(None, [env.get("PYTHONPATH")])])
+        return env
+
+    def start(self, timeout_s: float = 60.0) -> None:
+        cmd = [
+            sys.executable, "-m", "deepnncar.cli", "up", "--mode", "autonomous", "--hal", "sim", "--quiet",
+            "--strategy", self.strategy, "--duration", str(self.duration_s),
+            "--report", str(self.report_path), "--log", str(self.log_path), *self.extra_args,
+        ]  # fmt: skip
+        self.popen = subprocess.Popen(
+            cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=self.env()
+        )
+        deadline = time.monotonic() + timeout_s
+        while self.runtime_dir is None:
+            found = [p for p in self.base.glob("deepnncar-*") if (p / "config.json").exists()]
+            if found:
+                self.runtime_dir = found[0]
+            elif self.popen.poll() is not None:
+                raise RuntimeError(f"deepnncar up exited: {self.popen.communicate()[1][-2000:]}")
+            elif time.monotonic() > deadline:
+                raise RuntimeError(f"stack did not start: {self._tail()}")
+            time.sleep(0.05)
+        self.observer = Observer(self.runtime_dir)
+        self.observer.start()
+        self.wait_steady(timeout_s=timeout_s)
+
+    def finish(self, timeout_s: float = 120.0, early: bool = False) -> dict[str, Any]:
+        """Wait for the run's end (or end it now with SIGTERM, the orderly stop) and read its report."""
+        assert self.popen is not None
+        self.pids()
+        if early and self.popen.poll() is None:
+            self.popen.send_signal(signal.SIGTERM)
+        self.stdout, self.stderr = self.popen.communicate(timeout=timeout_s)
+        if self.observer is not None:
+            self.observer.close()
+        if self.report_path.exists():
+            self.report = json.loads(self.report_path.read_text())
+        return self.report
+
+    def abort(self) -> None:
+        """Stop a run that a failing test left behind: SIGTERM, then SIGKILL, and close the observer."""
+        if self.popen is not None and self.popen.poll() is None:
+            self.popen.send_signal(signal.SIGTERM)
+            try:
+                self.popen.communicate(timeout=20)
+            except subprocess.TimeoutExpired:
+                self.popen.kill()
+                self.popen.communicate()
+        for pid in self.seen_pids:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(pid, signal.SIGCONT)  # a stopped actor cannot handle SIGTERM/pdeathsig
+        if self.observer is not None:
+            self.observer.close()
+        shutil.rmtree(self.base, ignore_errors=True)
+
+    def runtime_dir_left(self) -> bool:
+        return bool(list(self.base.glob("deepnncar-*")))
+
+    def leftovers(self) -> list[int]:
+        """Actor pids seen during the run that still exist (zombies excepted), after finish()."""
+        alive = []
+        for pid in self.seen_pids:
+            with contextlib.suppress(psutil.NoSuchProcess):
+                if psutil.Process(pid).status() != psutil.STATUS_ZOMBIE:
+                    alive.append(pid)
+        return alive
+
+    def _tail(self) -> str:
+        return self.log_path.read_text()[-2000:] if self.log_path.exists() else ""
+
+    # --- observation -----------------------------------------------------------------------------------------
+    def pids(self) -> dict[str, int]:
+        assert self.popen is not None
+        try:
+            found = _children_by_actor(psutil.Process(self.popen.pid))
+        except psutil.NoSuchProcess:  # the run has ended (and been reaped)
+            return {}
+        self.seen_pids.update(found.values())
+        return found
+
+    @property
+    def messages(self) -> list[Observed]:
+        return list(self.observer.messages) if self.observer is not None else []
+
+    def wait_steady(self, timeout_s: float = 30.0, need: int = 5) -> bool:
+        """Until `need` consecutive traces with nothing missed and a driving source (blend/cv/lec) arrive."""
+        assert self.observer is not None
+        deadline = time.monotonic() + timeout_s
+        t0 = time.monotonic()
+        while time.monotonic() < deadline:
+            traces = self.observer.since(t0, "trace")[-need:]
+            if len(traces) == need and all(not m.fields["missed"] and m.fields["source"] != "stop" for m in traces):
+                self.pids()
+                return True
+            time.sleep(0.05)
+        return False
+
+    # --- faults ----------------------------------------------------------------------------------------------
+    def kill(self, actor: str, rejoin_timeout_s: float = 20.0) -> FaultResult:
+        pid = self.pids()[actor]
+        t_fault = time.monotonic()
+        os.kill(pid, signal.SIGKILL)
+        result = FaultResult("kill", actor, t_fault)
+        new_pid = self._wait_new_pid(actor, pid, rejoin_timeout_s)
+        result.restarted = new_pid is not None
+        t_new = time.monotonic()  # the replacement exists: what the cycle does from now on is its doing
+        rejoined = self._wait_rejoin(actor, t_new, rejoin_timeout_s)
+        result.rejoin_s = None if rejoined is None else rejoined - t_fault
+        self._judge(result, t_fault, rejoined if rejoined is not None else time.monotonic())
+        return result
+
+    def hang(self, actor: str, hold_s: float = 1.0, rejoin_timeout_s: float = 15.0) -> FaultResult:
+        pid = self.pids()[actor]
+        t_fault = time.monotonic()
+        os.kill(pid, signal.SIGSTOP)
+        try:
+            time.sleep(hold_s)
+        finally:
+            os.kill(pid, signal.SIGCONT)
+        t_cont = time.monotonic()
+        result = FaultResult("stop", actor, t_fault, notes=f"SIGSTOP {hold_s:.1f} s")
+        rejoined = self._wait_rejoin(actor, t_cont, rejoin_timeout_s)
+        result.rejoin_s = None if rejoined is None else rejoined - t_fault
+        result.restarted = self.pids().get(actor) != pid
+        self._judge(result, t_fault, t_cont)
+        return result
+
+    def _wait_new_pid(self, actor: str, old: int, timeout_s: float) -> int | None:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            pid = self.pids().get(actor)
+            if pid is not None and pid != old:
+                return pid
+            time.sleep(0.02)
+        return None
+
+    def _wait_rejoin(self, actor: str, t_from: float, timeout_s: float) -> float | None:
+        """When the actor is back in the cycle: a controller's reply is in the trace again; any other actor: the
+        car gets a driving command again (traces/actuations after t_from)."""
+        assert self.observer is not None
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if actor in CONTROLLERS:
+                for m in self.observer.since(t_from, "trace"):
+                    if actor not in m.fields["missed"] and m.fields["source"] != "stop":
+                        return m.t
+            else:
+                for m in self.observer.since(t_from, "actuation"):
+                    if m.fields["reason"] == "command" and m.fields["t_applied"] >= t_from:
+                        return m.t
+            time.sleep(0.02)
+        return None
+
+    def _judge(self, result: FaultResult, t_fault: float, t_back: float) -> None:
+        """Time to neutral, and the simplex rule while the actor was gone (traces in (t_fault + grace, t_back))."""
+        acts = self.observer.since(t_fault, "actuation") if self.observer else []
+        neutral = [m for m in acts if m.fields["neutral"] and m.fields["t_applied"] >= t_fault]
+        if neutral:
+            result.neutral_s = neutral[0].fields["t_applied"] - t_fault
+        if result.actor not in CONTROLLERS:
+            return
+        before = [m for m in self.messages if m.type == "trace" and m.t < t_fault]
+        during = [
+            m for m in self.messages
+            if m.type == "trace" and t_fault + 0.25 < m.fields["t_tick"] and m.fields["t_sent"] < t_back - 0.05
+        ]  # fmt: skip
+        gone = [m for m in during if result.actor in m.fields["missed"]]
+        if not gone:
+            result.notes += "; no cycle saw it missing"
+            return
+        if result.actor == "lec":
+            result.rule_ok = all(m.fields["source"] == "cv" for m in gone)  # safe controller alone
+        elif result.actor == "cv":
+            result.rule_ok = all(m.fields["source"] == "stop" for m in gone)  # no safe controller: stop
+        elif result.actor == "rl" and before:
+            last = before[-1].fields
+            result.rule_ok = all(
+                (m.fields["w_lec"], m.fields["w_cv"]) == (last["w_lec"], last["w_cv"]) or m.fields["source"] != "blend"
+                for m in gone
+            )  # hold the last weights
+        result.notes += f"; {len(gone)} cycles without {result.actor}"
+
+    # --- whole-run checks ------------------------------------------------------------------------------------
+    def out_of_range_pwm(self) -> list[dict[str, Any]]:
+        bad = []
+        for m in self.messages:
+            if m.type != "actuation":
+                continue
+            s, t = m.fields["steering_duty"], m.fields["throttle_duty"]
+            if not (STEERING_RANGE[0] <= s <= STEERING_RANGE[1] and THROTTLE_RANGE[0] <= t <= THROTTLE_RANGE[1]):
+                bad.append(m.fields)
+        return bad
+
+    def restart_times(self, results: list[FaultResult]) -> None:
+        """Fill restart_s from the supervisor's report events (after finish())."""
+        restarts = [e for e in self.report.get("events", []) if e["event"] == "restart"]
+        for r in results:
+            later = [e["t"] for e in restarts if e["actor"] == r.actor and e["t"] >= r.t_fault]
+            if later:
+                r.restart_s = min(later) - r.t_fault
+
+    def unexplained_restarts(self, results: list[FaultResult]) -> int:
+        """Restart events of the report not caused by one of our kills."""
+        explained: Counter[str] = Counter(r.actor for r in results if r.kind == "kill")
+        got: Counter[str] = Counter(e["actor"] for e in self.report.get("events", []) if e["event"] == "restart")
+        return sum(max(0, n - explained[a]) for a, n in got.items())
+
+    def chaos_counts(self) -> dict[str, dict[str, int]]:
+        """Injected drops and delays per endpoint, from the chaos log."""
+        out: dict[str, dict[str, int]] = {}
+        if not self.chaos_log.exists():
+            return out
+        for line in self.chaos_log.read_text().splitlines():
+            parts = line.split()
+            if len(parts) == 4:
+                per = out.setdefault(parts[1], {"drop": 0, "delay": 0})
+                per[parts[2]] = per.get(parts[2], 0) + 1
+        return out
+
+
+def kill_schedule(actors: list[str], repeats: int, seed: int) -> list[tuple[str, float]]:
+    """Each actor `repeats` times, in a seeded shuffled order, each with a random extra wait (0-0.5 s) before the
+    kill so it lands at a random moment of the cycle."""
+    rng = np.random.default_rng(seed)
+    order = [a for a in actors for _ in range(repeats)]
+    rng.shuffle(order)
+    return [(a, float(rng.uniform(0.0, 0.5))) for a in order]
+
+
+def table(results: list[FaultResult]) -> list[dict[str, Any]]:
+    """Per fault kind and actor: injected, survived, worst time to neutral, worst restart, worst rejoin (ms)."""
+    rows: dict[tuple[str, str], dict[str, Any]] = {}
+    for r in results:
+        row = rows.setdefault(
+            (r.kind, r.actor),
+            {"fault": r.kind, "actor": r.actor, "injected": 0, "survived": 0,
+             "worst_neutral_ms": None, "neutral_over_250ms": 0, "worst_restart_ms": None, "worst_rejoin_ms": None},
+        )  # fmt: skip
+        row["injected"] += 1
+        row["survived"] += int(r.survived)
+        over = r.actor in NEUTRAL_ON_LOSS and (r.neutral_s is None or r.neutral_s > NEUTRAL_WITHIN_S)
+        row["neutral_over_250ms"] += int(over)
+        for key, value in (("worst_neutral_ms", r.neutral_s), ("worst_restart_ms", r.restart_s),
+                           ("worst_rejoin_ms", r.rejoin_s)):  # fmt: skip
+            if value is not None and (r.actor in NEUTRAL_ON_LOSS or key != "worst_neutral_ms"):
+                row[key] = max(row[key] or 0.0, value * 1000.0)
+    return list(rows.values())
+
+
+def markdown(rows: list[dict[str, Any]]) -> str:
+    def cell(v: Any) -> str:
+        return "-" if v is None else (f"{v:.0f}" if isinstance(v, float) else str(v))
+
+    head = (
+        "| fault | actor | injected | survived | worst time to neutral, ms | neutral > 250 ms | worst restart, ms "
+        "| worst rejoin, ms |"
+    )
+    lines = [head, "|---|---|---:|---:|---:|---:|---:|---:|"]
+    for r in rows:
+        lines.append(
+            f"| {r['fault']} | {r['actor']} | {r['injected']} | {r['survived']} | {cell(r['worst_neutral_ms'])} | "
+            f"{r['neutral_over_250ms'] if r['actor'] in NEUTRAL_ON_LOSS else '-'} | "
+            f"{cell(r['worst_restart_ms'])} | {cell(r['worst_rejoin_ms'])} |"
+        )
+    return "\n".join(lines)

@@ -1,0 +1,138 @@
+"""Fault injection against the real multi-process stack on the simulated HAL (issue 8, part 1).
+
+kill -9 of every actor three times at random moments, SIGSTOP/SIGCONT of every actor, and dropped/delayed messages
+on every link, each on one `deepnncar up --strategy dw` run (all nine actors). The figures of these faults are
+tabled by scripts/fault_table.py into docs/reliability.md.
+"""
+
+from __future__ import annotations
+
+import os
+import stat
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from deepnncar.config import load_config
+from deepnncar.runtime.faults import (
+    NEUTRAL_ON_LOSS,
+    NEUTRAL_SLACK_S,
+    RESTART_WITHIN_S,
+    FaultResult,
+    StackUnderTest,
+    kill_schedule,
+)
+
+pytestmark = [pytest.mark.stack, pytest.mark.faults, pytest.mark.timeout(400)]
+
+ACTORS = ["world", "gpio", "camera", "opto", "mba", "cv", "lec", "rl", "dma"]
+
+
+def neutral_bound_s() -> float:
+    """GPIO's watchdog counts from the last command, which may leave just before the fault; plus its wake-up
+    latency on a loaded box. scripts/fault_table.py reports the exact figures against the strict 250 ms."""
+    return load_config(None).actuation.watchdog_s + NEUTRAL_SLACK_S
+
+
+@pytest.fixture
+def stack_factory(tmp_path: Path) -> Iterator[list[StackUnderTest]]:
+    made: list[StackUnderTest] = []
+    yield made
+    for s in made:
+        s.abort()
+
+
+def finish_and_check_clean(stack: StackUnderTest) -> dict:
+    report = stack.finish(early=True)
+    assert stack.popen is not None and stack.popen.returncode == 0, stack.stderr[-2000:]
+    assert report, "no report written"
+    time.sleep(0.5)
+    assert stack.leftovers() == [], "actor processes left running"
+    assert not stack.runtime_dir_left(), "runtime directory left behind"
+    assert stack.out_of_range_pwm() == [], "an out-of-range PWM was applied"
+    return report
+
+
+def describe(results: list[FaultResult]) -> str:
+    return "\n".join(str(r.row()) for r in results)
+
+
+def test_kill9_each_actor_three_times(tmp_path: Path, stack_factory: list[StackUnderTest]) -> None:
+    stack = StackUnderTest(tmp_path / "kill", "dw", duration_s=600)
+    stack_factory.append(stack)
+    stack.start()
+    assert stack.runtime_dir is not None
+    assert stat.S_IMODE(os.stat(stack.runtime_dir).st_mode) == 0o700, "ipc sockets must live in a 0700 directory"
+    assert len(list(stack.runtime_dir.glob("*.sock"))) >= 10
+    results = []
+    for actor, extra_wait in kill_schedule(ACTORS, repeats=3, seed=8):
+        assert stack.wait_steady(timeout_s=20), f"stack not steady before killing {actor}"
+        time.sleep(extra_wait)
+        results.append(stack.kill(actor))
+    assert stack.wait_steady(timeout_s=20), "the run did not continue after the last fault"
+    report = finish_and_check_clean(stack)
+    stack.restart_times(results)
+    assert report["cycles"] > 100
+    bound = neutral_bound_s()
+    for r in results:
+        assert r.restarted and r.restart_s is not None and r.restart_s <= RESTART_WITHIN_S, describe([r])
+        assert r.rejoin_s is not None, f"{r.actor} never rejoined: {describe([r])}"
+        assert r.rule_ok, describe([r])
+        if r.actor in NEUTRAL_ON_LOSS:
+            assert r.neutral_s is not None and r.neutral_s <= bound, describe([r])
+    assert stack.unexplained_restarts(results) == 0, report["events"]
+
+
+def test_sigstop_each_actor_deadlines_and_simplex_rules(tmp_path: Path, stack_factory: list[StackUnderTest]) -> None:
+    stack = StackUnderTest(tmp_path / "stop", "dw", duration_s=600)
+    stack_factory.append(stack)
+    stack.start()
+    pids_before = stack.pids()
+    results = []
+    for actor in ACTORS:
+        assert stack.wait_steady(timeout_s=20), f"stack not steady before stopping {actor}"
+        results.append(stack.hang(actor, hold_s=1.0))
+    assert stack.wait_steady(timeout_s=20)
+    assert stack.pids() == pids_before, "a 1 s hang (< heartbeat_timeout_s) must not cost a restart"
+    report = finish_and_check_clean(stack)
+    bound = neutral_bound_s()
+    for r in results:
+        assert r.rejoin_s is not None and not r.restarted, describe([r])
+        assert r.rule_ok, describe([r])
+        if r.actor in NEUTRAL_ON_LOSS:
+            assert r.neutral_s is not None and r.neutral_s <= bound, describe([r])
+        if r.actor in ("cv", "lec", "rl"):
+            assert "cycles without" in r.notes, f"no cycle saw {r.actor} missing: {describe([r])}"
+    assert [e for e in report["events"] if e["event"] == "restart"] == []
+
+
+def test_dropped_and_delayed_messages_on_every_link(tmp_path: Path, stack_factory: list[StackUnderTest]) -> None:
+    chaos = "seed=8,drop=0.08,delay=0.04,delay_ms=20:300,links=all"
+    links = {"camera.image", "opto.speed", "mba.tick", "mba.sample", "cv.steer", "lec.steer", "rl.decide",
+             "gpio.command", "world.camera", "world.pwm", "supervisor.heartbeat"}  # fmt: skip
+    stack = StackUnderTest(tmp_path / "chaos", "dw", duration_s=120, chaos=chaos)
+    stack_factory.append(stack)
+    stack.start()
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < 20 or (time.monotonic() - t0 < 60 and not links <= set(stack.chaos_counts())):
+        time.sleep(1.0)  # at least 20 s, and until every link has had a fault (request/reply links are slower)
+    report = finish_and_check_clean(stack)
+    counts = stack.chaos_counts()
+    assert links <= set(counts), f"no fault injected on {sorted(links - set(counts))}"
+    assert sum(c["drop"] for c in counts.values()) > 50 and sum(c["delay"] for c in counts.values()) > 20
+    assert [e for e in report["events"] if e["event"] in ("exit", "hung")] == [], "an actor crashed or hung"
+    traces = [m.fields for m in stack.messages if m.type == "trace"]
+    assert len(traces) > 50
+    weights = None
+    for f in traces:  # the simplex rules, cycle by cycle
+        if "cv" in f["missed"]:
+            assert f["source"] == "stop", f
+        elif "lec" in f["missed"]:
+            assert f["source"] == "cv", f
+        elif "rl" in f["missed"] and weights is not None and f["source"] == "blend":
+            assert (f["w_lec"], f["w_cv"]) == weights, f
+        if f["source"] == "blend":
+            weights = (f["w_lec"], f["w_cv"])
+    assert any(f["missed"] == [] and f["source"] == "blend" for f in traces[-20:]), "the stack did not recover"
