@@ -31,7 +31,12 @@ class ActuationParams(BaseModel):
         ),
     )
     pwm_frequency_hz: float = Field(100.0, gt=0, description="PWM frequency (paper: 10 ms period, 100 Hz)")
-    watchdog_s: float = Field(0.25, gt=0, le=5, description="neutral when no command arrives within this time")
+    watchdog_s: float = Field(
+        0.20,
+        gt=0,
+        le=5,
+        description="neutral when no command arrives within this time (200 ms: within 250 ms of the fault itself)",
+    )
 
     @model_validator(mode="after")
     def _check(self) -> ActuationParams:

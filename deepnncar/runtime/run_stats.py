@@ -120,6 +120,7 @@ class RunStats:
             "missed_deadlines": self.missed_deadlines,
             "mean_speed_mps": self.mean_speed_mps(),
             "cycle_ms": percentiles(self.pipeline_s, 1000.0),
+            "pipeline_time_ms_samples": [round(t * 1000.0, 3) for t in self.pipeline_s],
             "cycle_period_ms": percentiles(self.period_s, 1000.0),
             "frame_to_actuation_ms": percentiles(self.frame_to_actuation_s, 1000.0),
             "frames_skipped": self.frames_skipped,
