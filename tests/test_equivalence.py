@@ -5,12 +5,10 @@ replaying the samples through the in-process Pipeline must give the traced decis
 
 from __future__ import annotations
 
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
+from stack_helpers import run_up
 
 from deepnncar.config import load_config
 from deepnncar.runtime.build import build_pipeline
@@ -19,34 +17,10 @@ from deepnncar.runtime.recording import read_run_log
 pytestmark = pytest.mark.stack
 
 
-def record_run(tmp_path: Path, strategy: str, seconds: float) -> Path:
-    log = tmp_path / "run.log"
-    env = {k: v for k, v in os.environ.items() if k != "XDG_RUNTIME_DIR"}
-    env["TMPDIR"] = str(tmp_path)
-    result = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "deepnncar.cli",
-            "up",
-            "--hal",
-            "sim",
-            "--quiet",
-            "--strategy",
-            strategy,
-            "--speed",
-            "0.45",
-            "--duration",
-            str(seconds),
-            "--record",
-            str(log),
-            "--log",
-            str(tmp_path / "actors.log"),
-        ],
-        capture_output=True,
-        text=True,
-        timeout=180,
-        env=env,
+def record_run(folder: Path, strategy: str, seconds: float) -> Path:
+    log = folder / "run.log"
+    result = run_up(
+        folder, "--strategy", strategy, "--speed", "0.45", "--duration", str(seconds), "--record", str(log), timeout=180
     )
     assert result.returncode == 0, result.stderr
     return log

@@ -6,12 +6,12 @@ import json
 import os
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
 import psutil
 import pytest
+from stack_helpers import run_up, start_up
 
 pytestmark = pytest.mark.stack
 
@@ -21,40 +21,10 @@ def tmp_path(short_tmp: Path) -> Path:
     return short_tmp
 
 
-def private_env(tmp_path: Path) -> dict[str, str]:
-    """The runtime directory goes under tmp_path, so the test can see that nothing is left behind."""
-    env = {k: v for k, v in os.environ.items() if k != "XDG_RUNTIME_DIR"}
-    env["TMPDIR"] = str(tmp_path)
-    return env
-
-
 def up(tmp_path: Path, *args: str, timeout: float = 240) -> tuple[subprocess.CompletedProcess[str], dict]:
+    result = run_up(tmp_path, "--mode", "autonomous", *args, timeout=timeout)
     report = tmp_path / "r.json"
-    env = private_env(tmp_path)
-    result = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "deepnncar.cli",
-            "up",
-            "--mode",
-            "autonomous",
-            "--hal",
-            "sim",
-            "--quiet",
-            "--report",
-            str(report),
-            "--log",
-            str(tmp_path / "actors.log"),
-            *args,
-        ],
-        capture_output=True,
-        text=True,
-        timeout=timeout,
-        env=env,
-    )
-    data = json.loads(report.read_text()) if report.exists() else {}
-    return result, data
+    return result, json.loads(report.read_text()) if report.exists() else {}
 
 
 def alive(pids: list[int]) -> list[int]:
@@ -93,29 +63,8 @@ def test_cv_stack_laps_track1(tmp_path: Path) -> None:
 
 
 def test_sigterm_shuts_down_in_order_with_neutral_throttle(tmp_path: Path) -> None:
-    env = private_env(tmp_path)
     report = tmp_path / "r.json"
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "deepnncar.cli",
-            "up",
-            "--hal",
-            "sim",
-            "--quiet",
-            "--duration",
-            "60",
-            "--report",
-            str(report),
-            "--log",
-            str(tmp_path / "actors.log"),
-        ],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        env=env,
-    )
+    proc = start_up(tmp_path, "--duration", "60")
     time.sleep(8)
     proc.send_signal(signal.SIGTERM)
     _out, err = proc.communicate(timeout=60)
@@ -136,33 +85,8 @@ def loaded_libraries(pid: int) -> str:
 
 
 def test_lec_stack_drives_without_torch_in_any_process(tmp_path: Path) -> None:
-    env = private_env(tmp_path)
     report = tmp_path / "r.json"
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "deepnncar.cli",
-            "up",
-            "--hal",
-            "sim",
-            "--quiet",
-            "--strategy",
-            "lec",
-            "--speed",
-            "0.4",
-            "--duration",
-            "25",
-            "--report",
-            str(report),
-            "--log",
-            str(tmp_path / "actors.log"),
-        ],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        env=env,
-    )
+    proc = start_up(tmp_path, "--strategy", "lec", "--speed", "0.4", "--duration", "25")
     try:
         time.sleep(12)
         stack = psutil.Process(proc.pid)

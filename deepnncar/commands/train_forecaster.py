@@ -7,14 +7,8 @@ import argparse
 import json
 from pathlib import Path
 
+from deepnncar.commands.common import positive_float
 from deepnncar.errors import UserError
-
-
-def _positive_float(text: str) -> float:
-    value = float(text)
-    if not value > 0:
-        raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
-    return value
 
 
 def _fraction(text: str) -> float:
@@ -43,16 +37,16 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                    help="sample logs (JSON lines) or folders of *.jsonl; with --simulate, the one log file to write")
     p.add_argument("--out", type=Path, default=models_dir() / "forecaster",
                    help="model stem: writes <out>.npz, <out>.json and <out>.png (default models/forecaster)")
-    p.add_argument("--simulate", type=_positive_float, metavar="HOURS",
+    p.add_argument("--simulate", type=positive_float, metavar="HOURS",
                    help="first generate HOURS of simulated samples from the thermal model into --data")
     p.add_argument("--test-data", type=Path, nargs="+",
                    help="held-out logs (default: the last --holdout of the training pairs)")
-    p.add_argument("--simulate-test", type=_positive_float, metavar="HOURS",
+    p.add_argument("--simulate-test", type=positive_float, metavar="HOURS",
                    help="generate HOURS of held-out simulated samples (another seed) into --test-data")
     p.add_argument("--holdout", type=_fraction, default=0.2, help="held-out fraction without --test-data")
     p.add_argument("--epochs", type=int, default=200, help="training epochs (paper: 200)")
-    p.add_argument("--horizon-s", type=_positive_float, default=30.0, help="forecast horizon in s (paper: 30)")
-    p.add_argument("--period-s", type=_positive_float, default=30.0, help="simulated monitoring period in s")
+    p.add_argument("--horizon-s", type=positive_float, default=30.0, help="forecast horizon in s (paper: 30)")
+    p.add_argument("--period-s", type=positive_float, default=30.0, help="simulated monitoring period in s")
     p.add_argument("--features", type=_features, default=list(DEFAULT_FEATURES), help="comma-separated inputs")
     p.add_argument("--activation", choices=("relu", "tanh"), default="relu")
     p.add_argument("--seed", type=int, default=0, help="seed of the simulation and the training")
