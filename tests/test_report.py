@@ -67,8 +67,9 @@ def test_hooks_read_and_validate(tmp_path):
     with pytest.raises(UserError, match="predicted_c"):
         hooks.load_forecast(bad)
     runs = tmp_path / "off.jsonl"
-    runs.write_text('{"offloaded": true, "speed_mps": 0.3, "pipeline_time_ms": 140}\n'
-                    '{"offloaded": false, "speed_mps": 0.4}\n')
+    runs.write_text(
+        '{"offloaded": true, "speed_mps": 0.3, "pipeline_time_ms": 140}\n{"offloaded": false, "speed_mps": 0.4}\n'
+    )
     o = hooks.load_offload_runs(runs)
     assert o["offloaded"]["pipeline_time_ms"] == [140.0] and o["onboard"]["pipeline_time_ms"] == []
     up = tmp_path / "up.json"
@@ -82,8 +83,16 @@ def test_hooks_read_and_validate(tmp_path):
 def test_report_mentions_every_section(cfg, tmp_path):
     f = tmp_path / "forecast.jsonl"
     f.write_text("".join(json.dumps({"actual_c": 60 + i % 3, "predicted_c": 60.5 + i % 3}) + "\n" for i in range(20)))
-    plan = make_plan(tmp_path / "out", quick=True, speeds=(0.45,), strategies=("cv",), ld_frames=30, jobs=1,
-                     ld_tracks=("track1",), forecast=f)
+    plan = make_plan(
+        tmp_path / "out",
+        quick=True,
+        speeds=(0.45,),
+        strategies=("cv",),
+        ld_frames=30,
+        jobs=1,
+        ld_tracks=("track1",),
+        forecast=f,
+    )
     results = build_report(cfg, plan, log=lambda _msg: None)
     text = (tmp_path / "out" / "report.md").read_text()
     for title in SECTIONS:
@@ -103,3 +112,24 @@ def test_report_cli_rejects_missing_file(tmp_path, capsys):
     code = main(["report", "--out", str(tmp_path), "--quick", "--forecast", str(tmp_path / "nope.csv")])
     assert code == 2
     assert "nope.csv" in capsys.readouterr().err
+
+
+def test_quick_report_runs_from_the_command_line(tmp_path):
+    """The CI-sized report, end to end, as a user runs it (all strategies whose inputs ship)."""
+    import subprocess
+    import sys
+
+    out = tmp_path / "d"
+    result = subprocess.run(
+        [sys.executable, "-m", "deepnncar.cli", "report", "--quick", "--out", str(out), "--jobs", "2"],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert result.returncode == 0, result.stderr[-2000:]
+    text = (out / "report.md").read_text()
+    for heading in ("## 1.", "## 2.", "## 5.", "## 7.", "## 9."):
+        assert heading in text
+    assert "Inputs missing:** none" in text
+    assert (out / "results.json").stat().st_size > 0
+    assert list(out.glob("*.png"))
