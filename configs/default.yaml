@@ -74,3 +74,15 @@ fw:                                   # paper 'Fixed-Weighted Simplex Strategy'
   tau_sw: 2.5                         # tau_SW, duty %: not given in the paper (see docs/strategies.md)
   w_lec: 0.8                          # theta_F = 0.8 theta_L + 0.2 theta_C (paper)
   delta_nu: 0.001                     # delta nu, duty % per cycle (paper eq. speed variation)
+
+rm:                                   # resource manager (paper 'Resource Management'); docs/resource-manager.md
+  enabled: false                      # off by default; needs fog devices and keys (deepnncar keys, deepnncar fog)
+  monitor_period_s: 30.0              # resource monitoring period (paper: every 30 s)
+  forecast_horizon_s: 30.0            # the forecaster predicts the temperature 30 s ahead (paper)
+  safe_distance_m: 0.09               # d_S: nu_MAX = d_S / T_R (paper 'Vehicle Speed Adjustment': 0.09 m)
+  fog_ping_period_s: 10.0             # latency ping to every fog device every 10 s (paper 'Fog Device Selection')
+  offload:
+    trigger_c: 70.0                   # offload when the forecast exceeds 70 °C (paper)
+
+link:                                 # the desk client's link (paper 'Operating Modes'); docs/client.md
+  enabled: false                      # also on in data-collection and livestream modes
