@@ -30,13 +30,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"deepnncar {__version__}")
     subparsers = parser.add_subparsers(dest="command", required=True, parser_class=OneLineParser)
     for name in COMMAND_MODULES:
-        try:
-            module = importlib.import_module(f"deepnncar.commands.{name}")
-        except ModuleNotFoundError as exc:
-            if exc.name != f"deepnncar.commands.{name}":
-                raise
-            continue
-        module.add_parser(subparsers)
+        importlib.import_module(f"deepnncar.commands.{name}").add_parser(subparsers)
     return parser
 
 

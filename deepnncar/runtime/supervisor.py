@@ -85,7 +85,8 @@ class Supervisor:
                 self.events.append({"t": now, "event": "exit", "actor": proc.spec.name, "code": code})
                 proc.popen = None
                 first, cap = rt.restart_backoff_s
-                proc.backoff_s = first if now - proc.started_at > 10 * cap else min(cap, max(first, 2 * proc.backoff_s))
+                ran_long = now - proc.started_at > 10 * cap  # a long healthy run starts the backoff over
+                proc.backoff_s = first if ran_long else min(cap, max(first, 2 * proc.backoff_s))
                 proc.restart_at = now + proc.backoff_s
 
     def _shutdown(self) -> None:
