@@ -62,6 +62,8 @@ def run(args: argparse.Namespace) -> int:
     specs = [RunSpec(s, v, t, args.laps) for t in args.track for s in args.strategy for v in args.speed]
     lec = load_lec(cfg) if any(s in ("lec", "simplex", "fw", "dw") for s in args.strategy) else None
     agent_cfg = run_config(cfg, RunSpec("dw", 0.25, args.track[0], 1))
+    if "dw" in args.strategy:
+        load_agent(agent_cfg)  # a bad Q-table fails here, in one line, before the progress bar starts
     rows = []
     with tqdm(total=len(specs) * args.laps, unit="lap", desc="eval") as bar:
         for spec in specs:
