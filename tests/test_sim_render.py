@@ -7,32 +7,13 @@ import math
 import cv2
 import numpy as np
 import pytest
+from sim_shapes import stadium
 
 from deepnncar.paths import tracks_dir
 from deepnncar.sim.params import SimParams
 from deepnncar.sim.render import Renderer, RenderParams
 from deepnncar.sim.track import Track, load_track
 from deepnncar.sim.world import World
-
-
-def stadium(straight: float = 4.0, r: float = 1.0, n: int = 40) -> list[tuple[float, float]]:
-    """A long stadium (CCW), starting at the beginning of the bottom straight, on a big tarp."""
-    pts = []
-    per = 2 * straight + 2 * math.pi * r
-    for k in range(n):
-        d = per * k / n
-        if d < straight:
-            pts.append((1.5 + d, 1.5))
-        elif d < straight + math.pi * r:
-            a = (d - straight) / r
-            pts.append((1.5 + straight + r * math.sin(a), 1.5 + r - r * math.cos(a)))
-        elif d < 2 * straight + math.pi * r:
-            pts.append((1.5 + straight - (d - straight - math.pi * r), 1.5 + 2 * r))
-        else:
-            a = (d - 2 * straight - math.pi * r) / r
-            pts.append((1.5 - r * math.sin(a), 1.5 + r + r * math.cos(a)))
-    return pts
-
 
 FAST = {"texture_m_per_px": 0.01, "floor_margin_m": 1.0}  # coarser texture: quicker to build
 
@@ -114,8 +95,10 @@ def test_motion_blur_grows_with_speed(straight_track: Track) -> None:
     r = Renderer(straight_track, RenderParams(**dict(FAST, noise_sigma=0.0, glare_gain=0.0)))
     rng = np.random.default_rng(0)
     pose = rear_pose(straight_track, 1.5)
-    sharpness = [cv2.Laplacian(cv2.cvtColor(r.render(*pose, v, 0.0, rng), cv2.COLOR_BGR2GRAY), cv2.CV_32F).var()
-                 for v in (0.0, 0.3, 1.0)]
+    sharpness = [
+        cv2.Laplacian(cv2.cvtColor(r.render(*pose, v, 0.0, rng), cv2.COLOR_BGR2GRAY), cv2.CV_32F).var()
+        for v in (0.0, 0.3, 1.0)
+    ]
     assert sharpness[0] > sharpness[1] > sharpness[2]
 
 

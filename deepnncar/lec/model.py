@@ -73,7 +73,7 @@ def layer_table(model: nn.Module | None = None) -> tuple[list[dict[str, Any]], i
         if isinstance(module, nn.Conv2d | nn.Linear):
             hooks.append(module.register_forward_hook(record(name, module)))
     was_training = model.training
-    model.eval()
+    model.train(False)
     with torch.no_grad():
         model(torch.zeros(1, *IMAGE_SHAPE_CHW), torch.zeros(1, 1))
     model.train(was_training)

@@ -153,7 +153,7 @@ def evaluate(model: Any, data: LoadedData, idx: np.ndarray, batch_size: int) -> 
     """Mean squared error in scaled units over idx."""
     import torch
 
-    model.eval()
+    model.train(False)
     total, n = 0.0, 0
     with torch.no_grad():
         for b in _batches(idx, batch_size):
@@ -206,7 +206,7 @@ def train_trial(data: LoadedData, train_idx: np.ndarray, val_idx: np.ndarray, lr
                 break
     assert best_state is not None
     model.load_state_dict(best_state)
-    model.eval()
+    model.train(False)
     history.update(best_epoch=best_epoch, best_val_mse_scaled=best_val, epochs_run=len(history["val_mse_scaled"]))
     return model, history
 
@@ -247,7 +247,7 @@ def export_onnx(model: Any, path: Path) -> None:
     speed = torch.zeros(1, 1)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", DeprecationWarning)  # the legacy exporter warns it is legacy
-        torch.onnx.export(model.eval(), (image, speed), str(tmp), input_names=["image", "speed"],
+        torch.onnx.export(model.train(False), (image, speed), str(tmp), input_names=["image", "speed"],
                           output_names=["theta_lec_scaled"], opset_version=ONNX_OPSET, dynamo=False)
     with open(tmp, "rb") as f:
         os.fsync(f.fileno())
