@@ -36,7 +36,7 @@ def _random_model(directory: Path) -> Path:
     from deepnncar.lec.model import DaveIISpeed, layer_table
     from deepnncar.lec.train import build_metadata, export_onnx
 
-    model = DaveIISpeed().eval()
+    model = DaveIISpeed().train(False)
     path = directory / "bench.onnx"
     export_onnx(model, path)
     path.with_suffix(".json").write_text(json.dumps(build_metadata(*layer_table(model))))

@@ -1,7 +1,7 @@
 """Wire format: frame 0 is a small msgpack header, then one raw frame per array (sent without copying).
 
 Header: ``{"t": type, "v": schema version, "f": {fields}, "a": [{"n": name, "d": dtype, "s": shape}, ...]}``.
-Never pickle. `decode` trusts nothing: every problem becomes `BadMessage` with a short reason.
+Nothing is ever unpickled. `decode` trusts nothing: every problem becomes `BadMessage` with a short reason.
 """
 
 from __future__ import annotations

@@ -140,7 +140,7 @@ def fuzz_message(msg_type: str, kind: str, rng: np.random.Generator, label: int 
         version = [sch.version + 1, 0, -1, "1", 1.0, None][int(rng.integers(6))]
         return [_raw(msg_type, version, fields, meta), *good[1:]]
     if kind == "unknown_type":
-        other = ["pickle", "", 7, None, next(t for t in SCHEMAS if t != msg_type)][int(rng.integers(5))]
+        other = ["no-such-type", "", 7, None, next(t for t in SCHEMAS if t != msg_type)][int(rng.integers(5))]
         return [_raw(other, sch.version, fields, meta), *good[1:]]
     if kind == "wrong_type":
         key = sorted(sch.fields)[int(rng.integers(len(sch.fields)))]
