@@ -71,7 +71,7 @@ def main() -> None:
         from deepnncar.lec.model import DaveIISpeed
 
         torch.set_num_threads(1)
-        net = DaveIISpeed().eval()
+        net = DaveIISpeed().train(False)
         speed = torch.tensor([[speed_feature(15.64)]], dtype=torch.float32)
 
         def run_torch() -> object:
