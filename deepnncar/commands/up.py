@@ -54,21 +54,17 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from deepnncar.config import resolve_track
     from deepnncar.runtime.recording import RunRecorder
     from deepnncar.runtime.supervisor import Supervisor
-    from deepnncar.sim.track import load_track
 
     cfg = config_from_args(args, FLAGS)
     if args.laps is not None and args.duration is None:  # --laps alone: run until the laps are done
         cfg = cfg.model_copy(update={"run": cfg.run.model_copy(update={"duration_s": None})})
-    if cfg.hal == "sim":
-        load_track(resolve_track(cfg.run.track))  # a bad track fails here, in one line, not inside an actor
+    check_in_child(cfg)
     if cfg.rm.enabled and cfg.rm.fog_devices:
         from deepnncar.resources.fog_link import check_car_keys
 
         check_car_keys(Path(cfg.rm.keys_dir), list(cfg.rm.fog_devices))  # missing keys: one line, before any actor
-    check_actor_files(cfg)
     if args.report is not None:
         check_writable_file(args.report)
     log_path = args.log or Path(tempfile.gettempdir()) / "deepnncar-up.log"
@@ -88,6 +84,37 @@ def run(args: argparse.Namespace) -> int:
 
 def fmt(value: float | None) -> str:
     return "-" if value is None else f"{value:.1f}"
+
+
+def check_run_files(cfg_json: str) -> str | None:
+    """Load the track, model and Q-table this run's actors will load; the problem as one line, or None."""
+    from deepnncar.config import Config, resolve_track
+    from deepnncar.errors import UserError
+    from deepnncar.sim.track import load_track
+
+    cfg = Config.model_validate_json(cfg_json)
+    try:
+        if cfg.hal == "sim":
+            load_track(resolve_track(cfg.run.track))
+        check_actor_files(cfg)
+    except UserError as exc:
+        return str(exc)
+    return None
+
+
+def check_in_child(cfg) -> None:
+    """A bad track, model or Q-table fails here, in one line, not inside an actor. The check runs in a short-lived
+    process so SciPy, onnxruntime and the Q-table do not stay resident in the supervisor for the whole drive."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    from deepnncar.errors import UserError
+
+    with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn")) as pool:
+        problem = pool.submit(check_run_files, cfg.model_dump_json()).result()
+    if problem is not None:
+        where, _, what = problem.partition(": ")
+        raise UserError(where, what)
 
 
 def check_actor_files(cfg) -> None:
