@@ -5,7 +5,7 @@ from __future__ import annotations
 import time
 
 from deepnncar.hal.factory import open_tachometer
-from deepnncar.speed import SpeedEstimator
+from deepnncar.speed import estimator_from
 
 from .base import ActorContext
 
@@ -14,7 +14,7 @@ MAX_SPEED_MPS = 10.0  # the `speed` schema's maximum; no 1/10-scale car gets nea
 
 def main(ctx: ActorContext) -> None:
     p = ctx.config.opto
-    estimator = SpeedEstimator(p.wheel_diameter_m, p.pulses_per_rev, p.debounce_us, p.timeout_s, p.window)
+    estimator = estimator_from(p)
     tachometer = open_tachometer(ctx.config, ctx.runtime_dir, ctx.name)
     speeds = ctx.bus.publisher("opto.speed")
     tachometer.start(estimator.on_pulse)

@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 import threading
 from collections import deque
+from typing import Protocol
 
 TICK_MODULUS = 1 << 32
 _HALF_RANGE = 1 << 31
@@ -109,3 +110,18 @@ class SpeedEstimator:
         with self._lock:
             self._intervals.clear()
             self._last_tick = None
+
+
+class EstimatorSettings(Protocol):
+    """The config's `opto` section (deepnncar.config.OptoParams)."""
+
+    wheel_diameter_m: float
+    pulses_per_rev: int
+    debounce_us: int
+    timeout_s: float
+    window: int
+
+
+def estimator_from(p: EstimatorSettings) -> SpeedEstimator:
+    """The opto-coupler's estimator as configured: one place for the actor, lockstep runs and data collection."""
+    return SpeedEstimator(p.wheel_diameter_m, p.pulses_per_rev, p.debounce_us, p.timeout_s, p.window)

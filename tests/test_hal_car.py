@@ -21,6 +21,7 @@ import pigpio
 import pytest
 from pigpio_standin import BR1, FG, HP, MODES, NB, NC, NOIB, PI_NOT_PERMITTED, PigpioStandin
 
+from deepnncar.config import OptoParams
 from deepnncar.errors import UserError
 from deepnncar.hal.car import factory
 from deepnncar.hal.car.camera import VideoCaptureCamera
@@ -29,7 +30,7 @@ from deepnncar.hal.car.pigpio_link import connect_pigpio
 from deepnncar.hal.car.pwm import PigpioPwm, duty_percent_to_hpwm
 from deepnncar.hal.car.tachometer import PigpioTachometer
 from deepnncar.hal.car.thermometer import SysfsThermometer, parse_vcgencmd
-from deepnncar.speed import SpeedEstimator
+from deepnncar.speed import SpeedEstimator, estimator_from
 
 NEUTRAL = 150_000
 WRAP = 1 << 32
@@ -72,7 +73,7 @@ def test_params_defaults_are_the_cars_wiring(monkeypatch: pytest.MonkeyPatch) ->
     assert (p.pigpio_host, p.pigpio_port) == ("localhost", 8888)
     assert (p.throttle_pin, p.steering_pin, p.pwm_frequency_hz) == (18, 19, 100)
     assert (p.steering_neutral_duty, p.throttle_neutral_duty) == (15.0, 15.0)
-    assert (p.tacho_pin, p.wheel_diameter_m, p.pulses_per_rev, p.zero_speed_timeout_s) == (21, 0.080, 1, 1.0)
+    assert p.tacho_pin == 21
     assert (p.camera_width, p.camera_height, p.camera_fps) == (320, 240, 30.0)
     assert p.thermal_zone == "/sys/class/thermal/thermal_zone0/temp"
 
@@ -244,7 +245,7 @@ class PulseSink:
 
 
 def estimator_for(p: CarHalParams) -> SpeedEstimator:
-    return SpeedEstimator(p.wheel_diameter_m, p.pulses_per_rev, p.debounce_us, p.zero_speed_timeout_s)
+    return estimator_from(OptoParams())
 
 
 def test_tachometer_setup_commands(standin: PigpioStandin, params: CarHalParams) -> None:

@@ -36,6 +36,9 @@ def run(args: argparse.Namespace) -> int:
     if cfg.hal != "sim":
         raise UserError("--hal", "collect drives the simulated car only (record on the car with the desk client)")
     tracks = [resolve_track(t) for t in args.track]
+    from deepnncar.speed import estimator_from
+
     collect(tracks, args.frames, args.out, seed=cfg.run.seed, speeds=tuple(args.speeds),
-            progress=not args.no_progress, sim_params=getattr(cfg, "sim", None), actuation=cfg.actuation)
+            progress=not args.no_progress, sim_params=cfg.sim, actuation=cfg.actuation,
+            make_speed_estimator=lambda: estimator_from(cfg.opto))
     return 0

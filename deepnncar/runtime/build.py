@@ -12,13 +12,12 @@ from deepnncar.runtime.pipeline import Pipeline
 from deepnncar.runtime.process_config import STRATEGY_CONTROLLERS
 from deepnncar.sim.track import Track, load_track
 from deepnncar.sim.world import World
-from deepnncar.speed import SpeedEstimator
+from deepnncar.speed import SpeedEstimator, estimator_from
 from deepnncar.strategies import make_strategy
 
 
 def speed_estimator(cfg: Config) -> SpeedEstimator:
-    p = cfg.opto
-    return SpeedEstimator(p.wheel_diameter_m, p.pulses_per_rev, p.debounce_us, p.timeout_s, p.window)
+    return estimator_from(cfg.opto)
 
 
 def load_lec(cfg: Config):

@@ -67,26 +67,13 @@ class CarHalParams(BaseModel):
         15.70, ge=0.0, le=100.0, description="highest throttle the driver passes on, duty %; paper band top 15.70 %"
     )
 
-    # opto-coupler tachometer
+    # opto-coupler tachometer (wheel size, debounce and zero-speed timeout: the shared `opto` section)
     tacho_pin: int = Field(21, ge=0, le=31, description="slot IR opto-coupler on GPIO21 (ANCHORS 'Speed sensor')")
-    wheel_diameter_m: float = Field(
-        0.080, gt=0.0, le=1.0, description="wheel diameter 80 mm, 0.251 m per pulse (ANCHORS 'Speed sensor')"
-    )
-    pulses_per_rev: int = Field(1, ge=1, le=1000, description="one pulse per wheel revolution (ANCHORS 'Speed sensor')")
-    debounce_us: int = Field(
-        5000,
-        ge=0,
-        le=1_000_000,
-        description="ignore pulses closer than this (µs); 5 ms still measures 50 m/s (ANCHORS: 'Debounced')",
-    )
     glitch_filter_us: int = Field(
         100,
         ge=0,
         le=300_000,
         description="pigpio set_glitch_filter steady time on the pin (µs), 0 = off; drops slot-edge chatter",
-    )
-    zero_speed_timeout_s: float = Field(
-        1.0, gt=0.0, le=60.0, description="speed reads 0 after this long without a pulse; 1 s (ANCHORS 'Speed sensor')"
     )
 
     # webcam

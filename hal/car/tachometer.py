@@ -2,12 +2,12 @@
 
 Zero speed: ANCHORS mentions pigpio's callback watchdog (level 2 = TIMEOUT). We do not use it: the `Tachometer`
 protocol carries only pulse ticks, and the simulated tachometer has no watchdog. Instead the opto-coupler actor's
-`deepnncar.speed.SpeedEstimator` reads 0 once `tick_us()` is `zero_speed_timeout_s` past the last pulse, the same way
+`deepnncar.speed.SpeedEstimator` reads 0 once `tick_us()` is `opto.timeout_s` past the last pulse, the same way
 on the car and in the simulator. Watchdog reports (level 2), should another client set one, are ignored.
 
 Debounce is two-stage: pigpiod's glitch filter (`glitch_filter_us`, level must be steady that long; it shifts every
 edge by the same amount, so intervals are unchanged) drops chatter at the slot edge, and the estimator's
-`debounce_us` drops any pulse too close to the previous one.
+`opto.debounce_us` drops any pulse too close to the previous one.
 """
 
 from __future__ import annotations
