@@ -1,20 +1,32 @@
-"""Where the project's shipped files live (configs, tracks, models, Q-tables)."""
+"""Where the project's shipped files live (configs, tracks, models, Q-tables), and where the car's calibration goes.
+
+Two layouts: a checkout (editable install, `pip install -e .`) keeps configs/, models/ and qtables/ beside the
+package; a wheel ships them inside it, as deepnncar/configs, deepnncar/models and deepnncar/qtables (pyproject.toml).
+"""
 
 from __future__ import annotations
 
 import os
 from pathlib import Path
 
+_PACKAGE = Path(__file__).resolve().parent
+CAR_CONFIG = "car.yaml"
+
+
+def _installed() -> bool:
+    return (_PACKAGE / "configs").is_dir()
+
 
 def project_root() -> Path:
     """The folder holding configs/, models/ and qtables/.
 
-    DEEPNNCAR_HOME overrides it; otherwise it is the checkout this package was installed from (editable).
+    DEEPNNCAR_HOME overrides it; otherwise the package itself when installed from a wheel, else the checkout this
+    package was installed from (editable).
     """
     override = os.environ.get("DEEPNNCAR_HOME")
     if override:
         return Path(override)
-    return Path(__file__).resolve().parent.parent
+    return _PACKAGE if _installed() else _PACKAGE.parent
 
 
 def configs_dir() -> Path:
@@ -31,6 +43,18 @@ def models_dir() -> Path:
 
 def qtables_dir() -> Path:
     return project_root() / "qtables"
+
+
+def car_config_path() -> Path:
+    """The car's calibrated config, which `deepnncar calibrate` writes and `deepnncar up --hal car` loads.
+
+    configs/car.yaml of DEEPNNCAR_HOME or of the checkout; an installed wheel keeps it out of site-packages, in
+    $XDG_CONFIG_HOME/deepnncar/car.yaml (~/.config/deepnncar/car.yaml), where reinstalling does not remove it.
+    """
+    if os.environ.get("DEEPNNCAR_HOME") or not _installed():
+        return configs_dir() / CAR_CONFIG
+    base = os.environ.get("XDG_CONFIG_HOME") or str(Path.home() / ".config")
+    return Path(base) / "deepnncar" / CAR_CONFIG
 
 
 def resolve_shipped(name: str | Path) -> Path:

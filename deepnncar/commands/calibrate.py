@@ -13,8 +13,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         description="Run on the car with the stack stopped and the wheels off the ground. Each step: type a duty %% "
                     "to try it, Enter to keep it. The config is written atomically and validated by loading it back.",
     )
-    p.add_argument("--config", type=Path, help="config to start from (default: configs/car.yaml if it exists)")
-    p.add_argument("--out", type=Path, help="where to write (default: configs/car.yaml)")
+    p.add_argument("--config", type=Path,
+                   help="config to start from (default: the car config, configs/car.yaml, if it exists)")
+    p.add_argument("--out", type=Path,
+                   help="where to write (default: configs/car.yaml, which `deepnncar up --hal car` loads)")
     p.add_argument("--dry-run", action="store_true", help="no PWM: print the duties instead (to rehearse)")
     p.set_defaults(func=run)
 
@@ -36,7 +38,7 @@ def run(args: argparse.Namespace) -> int:
     from deepnncar import paths
     from deepnncar.calibration import TRY_LIMITS, base_mapping, run_calibration
 
-    default = paths.configs_dir() / "car.yaml"
+    default = paths.car_config_path()
     base = args.config or (default if default.exists() else None)
     out = args.out or default
     if args.dry_run:
@@ -52,4 +54,6 @@ def run(args: argparse.Namespace) -> int:
         run_calibration(base, out, pwm, input, print)
     finally:
         pwm.close()
+    if out.resolve() == default.resolve():
+        print("`deepnncar up --hal car` loads this file whenever no --config is given.")
     return 0

@@ -17,6 +17,7 @@ from deepnncar.commands.common import (
     strategy_choices,
     write_json_atomic,
 )
+from deepnncar.errors import UserError
 
 FLAGS = {
     "mode": "run.mode",
@@ -29,6 +30,7 @@ FLAGS = {
     "listen": "link.bind",
     "keys": "link.keys_dir",
     "dataset": "link.dataset_dir",
+    "camera": "car.camera_source",
 }
 
 
@@ -49,18 +51,30 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--listen", help="link address tcp://HOST:PORT (commands P, telemetry P+1, frames P+2)")
     p.add_argument("--keys", help="link keys folder: car.key_secret + clients/*.key (see `deepnncar keys`)")
     p.add_argument("--dataset", help="data-collection mode records here (docs/dataset.md)")
+    p.add_argument("--camera", metavar="SOURCE",
+                   help="the car's camera: device index, /dev/videoN, a video file or a stream URL (car HAL only)")
     add_config_options(p)
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
+    from deepnncar.errors import EXIT_USER_ERROR
     from deepnncar.runtime.recording import RunRecorder
     from deepnncar.runtime.supervisor import Supervisor
 
+    args.config = args.config or default_config(args.hal)
     cfg = config_from_args(args, FLAGS)
+    if args.camera is not None and cfg.hal != "car":
+        raise UserError("--camera", "only with --hal car (the simulated HAL renders its own camera view)")
+    if cfg.hal == "car":
+        from deepnncar.hal.car.preflight import check_pigpiod
+
+        check_pigpiod(cfg.car)  # first and in this process: the commonest problem on a new car, told at once
     if args.laps is not None and args.duration is None:  # --laps alone: run until the laps are done
         cfg = cfg.model_copy(update={"run": cfg.run.model_copy(update={"duration_s": None})})
     check_in_child(cfg)
+    if cfg.hal == "car":
+        print(f"deepnncar up: config {args.config}", file=sys.stderr)  # calibrated (car.yaml) or not
     if cfg.rm.enabled and cfg.rm.fog_devices:
         from deepnncar.resources.fog_link import check_car_keys
 
@@ -71,15 +85,24 @@ def run(args: argparse.Namespace) -> int:
     recorder = RunRecorder(args.record) if args.record is not None else None
     try:
         with open(log_path, "ab") as log_file:
-            report = Supervisor(cfg, log_file, None if args.quiet else sys.stderr, recorder).run()
+            supervisor = Supervisor(cfg, log_file, None if args.quiet else sys.stderr, recorder, log_path=log_path)
+            report = supervisor.run()
     finally:
         if recorder is not None:
             recorder.close()
-    report["log"] = str(log_path)
+    report["config"] = str(args.config)
     print(summary(report))
     if args.report is not None:
         write_json_atomic(args.report, report)
-    return 0
+    return EXIT_USER_ERROR if report["failure"] is not None else 0
+
+
+def default_config(hal: str | None) -> Path:
+    """configs/default.yaml; for `--hal car`, the calibrated configs/car.yaml when `deepnncar calibrate` wrote one."""
+    from deepnncar import paths
+
+    car = paths.car_config_path()
+    return car if hal == "car" and car.exists() else paths.configs_dir() / "default.yaml"
 
 
 def fmt(value: float | None) -> str:
@@ -87,7 +110,8 @@ def fmt(value: float | None) -> str:
 
 
 def check_run_files(cfg_json: str) -> str | None:
-    """Load the track, model and Q-table this run's actors will load; the problem as one line, or None."""
+    """Open what this run's actors will open: the track (simulated HAL) or the camera (car HAL), then the model and
+    the Q-table; the first problem as one line, or None."""
     from deepnncar.config import Config, resolve_track
     from deepnncar.errors import UserError
     from deepnncar.sim.track import load_track
@@ -96,6 +120,10 @@ def check_run_files(cfg_json: str) -> str | None:
     try:
         if cfg.hal == "sim":
             load_track(resolve_track(cfg.run.track))
+        else:
+            from deepnncar.hal.car.preflight import check_camera
+
+            check_camera(cfg.car)
         check_actor_files(cfg)
     except UserError as exc:
         return str(exc)
@@ -103,8 +131,9 @@ def check_run_files(cfg_json: str) -> str | None:
 
 
 def check_in_child(cfg) -> None:
-    """A bad track, model or Q-table fails here, in one line, not inside an actor. The check runs in a short-lived
-    process so SciPy, onnxruntime and the Q-table do not stay resident in the supervisor for the whole drive."""
+    """A bad track, model or Q-table, or no camera, fails here, in one line, not inside an actor. The check runs in a
+    short-lived process so SciPy, OpenCV, onnxruntime and the Q-table do not stay resident in the supervisor for the
+    whole drive."""
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
 
@@ -137,11 +166,13 @@ def summary(report: dict) -> str:
     lines = [
         f"strategy {report['strategy']} on {report['track']} ({report['hal']}), {report['duration_s']:.1f} s",
         f"  laps {report['laps']}   out-of-track {report['out_of_track']}   interventions {report['interventions']}",
-        f"  mean speed {report['mean_speed_mps']:.3f} m/s   cycles {report['cycles']}   "
+        f"  mean speed {speed_text(report)}   cycles {report['cycles']}   "
         f"missed deadlines {report['missed_deadlines']}",
         f"  T_R p50 {fmt(c['p50'])} ms  p99 {fmt(c['p99'])} ms   frame->actuation p50 {fmt(f2a['p50'])} ms",
         "  actors: " + json.dumps({k: v["restarts"] for k, v in report["actors"].items()}) + " restarts",
     ]
+    if report.get("temperature_c") is not None:
+        lines.append(f"  temperature {report['temperature_c']:.1f} °C ({report['temperature_source']})")
     off = report.get("offload") or {}
     if off.get("events") or off.get("v_max_mps_last") is not None:  # resource manager on
         vmax, t_r = off.get("v_max_mps_last"), off.get("pipeline_time_s_last")
@@ -150,4 +181,18 @@ def summary(report: dict) -> str:
         lines.append(f"  RM: {len(off['events'])} offload events, nu_MAX {vmax_text} m/s (T_R p90 {t_r_text} ms); "
                      "RL served by "
                      + ", ".join(f"{r['host']}[{r['pid']}] x{r['cycles']}" for r in off["served_by"][-4:]))
+    failure = report.get("failure")
+    if failure is not None:
+        lines.append(f"  stopped: {failure['actor']} exited with status {failure['code']} "
+                     "(a user error; its line is above)")
+    lines.append(f"  config {report.get('config', '-')}   log {report.get('log') or '-'}")
     return "\n".join(lines)
+
+
+def speed_text(report: dict) -> str:
+    """The mean speed with its source; in the simulator the opto-coupler's measured mean beside the ground truth."""
+    text = f"{report['mean_speed_mps']:.3f} m/s ({report['mean_speed_source']})"
+    measured = report.get("measured_mean_speed_mps")
+    if report.get("mean_speed_source") != "measured" and measured is not None:
+        text += f", {measured:.3f} m/s measured"
+    return text

@@ -1,4 +1,8 @@
-"""What a run of the actor stack measured, from the messages it traced: cycles, T_R, laps, speed, restarts."""
+"""What a run of the actor stack measured, from the messages it traced: cycles, T_R, laps, speed, restarts.
+
+Speed and temperature have two possible sources. `measured`: the opto-coupler actor's `opto.speed` and the car's
+thermometer, what a real car has. `ground truth`: the simulated world's `world.truth`. The car HAL reports the
+measured figures; the simulated HAL reports the ground truth first and the measured speed beside it."""
 
 from __future__ import annotations
 
@@ -12,9 +16,13 @@ from deepnncar.runtime.stats import percentiles
 KEEP_CAPTURES = 64
 
 
+MEASURED, GROUND_TRUTH = "measured", "ground truth"
+
+
 class RunStats:
-    def __init__(self, started_at: float = 0.0) -> None:
+    def __init__(self, started_at: float = 0.0, hal: str = "sim") -> None:
         self.started_at = started_at  # monotonic time the supervisor started
+        self.hal = hal
         self.offload = OffloadStats()  # resource manager: RL placement, events, nu_MAX
         self.first_actuation_t: float | None = None
         self.last_frame_id: int | None = None
@@ -29,7 +37,10 @@ class RunStats:
         self.laps = 0
         self.out_of_track = 0
         self.interventions = 0
-        self.temperature_c: float | None = None
+        self.temperature_c: float | None = None  # ground truth (simulated world)
+        self.measured_speeds: list[float] = []  # opto.speed, as published (opto.publish_rate_hz)
+        self.measured_temperature_c: float | None = None  # the car's thermometer
+        self.thermometer: str | None = None  # what the car's thermometer reads (sysfs path, vcgencmd), if any
         self.actuations = 0
         self.neutral_events: dict[str, int] = {}
         self.rejected: dict[str, int] = {}
@@ -49,6 +60,13 @@ class RunStats:
             self._on_actuation(msg.fields)
         elif msg.type == "truth":
             self._on_truth(msg.fields)
+        elif msg.type == "speed":
+            self.measured_speeds.append(float(msg.fields["speed_mps"]))
+
+    def on_temperature(self, celsius: float | None) -> None:
+        """A reading of the car's thermometer (None: no reading this time)."""
+        if celsius is not None:
+            self.measured_temperature_c = celsius
 
     def _on_trace(self, f: dict[str, Any]) -> None:
         label = int(f["label"])
@@ -93,22 +111,61 @@ class RunStats:
         self.temperature_c = float(f["temperature_c"])
         self.speed_samples.append(float(f["speed_mps"]))
 
-    def mean_speed_mps(self) -> float:
+    def ground_truth_mean_speed_mps(self) -> float | None:
         first, last = self._first_truth, self._truth
         if first is None or last is None or last["time_s"] <= first["time_s"]:
-            return 0.0
+            return None
         return (last["distance_m"] - first["distance_m"]) / (last["time_s"] - first["time_s"])
+
+    def measured_mean_speed_mps(self) -> float | None:
+        # the opto actor publishes at a fixed rate, so the mean of its readings is the time average
+        return sum(self.measured_speeds) / len(self.measured_speeds) if self.measured_speeds else None
+
+    def _on_car(self) -> bool:
+        return self.hal == "car"
+
+    def mean_speed_mps(self) -> float:
+        """The run's mean speed: measured on the car, ground truth in the simulator; 0 when nothing arrived."""
+        value = self.measured_mean_speed_mps() if self._on_car() else self.ground_truth_mean_speed_mps()
+        return 0.0 if value is None else value
+
+    def _speed_now(self) -> str:
+        measured = f"{self.measured_speeds[-1]:4.2f}" if self.measured_speeds else "   -"
+        if self._on_car():
+            return f"speed {measured} m/s"
+        truth = f"{self.speed_samples[-1]:4.2f}" if self.speed_samples else "   -"
+        return f"speed {truth} m/s (opto {measured.strip()})"
+
+    def _temperature_now(self) -> float | None:
+        return self.measured_temperature_c if self._on_car() else self.temperature_c
 
     def status_line(self, elapsed_s: float, restarts: int) -> str:
         t_r = percentiles(self.pipeline_s[-300:], 1000.0)["p50"]
         t_r_text = f"{t_r:5.1f} ms" if t_r is not None else "   -   "
-        speed = self.speed_samples[-1] if self.speed_samples else 0.0
-        temp = f"{self.temperature_c:4.1f}°C" if self.temperature_c is not None else "-"
+        celsius = self._temperature_now()
+        temp = f"{celsius:4.1f}°C" if celsius is not None else "-"
         return (
-            f"t {elapsed_s:6.1f}s  laps {self.laps}  out-of-track {self.out_of_track}  speed {speed:4.2f} m/s  "
+            f"t {elapsed_s:6.1f}s  laps {self.laps}  out-of-track {self.out_of_track}  {self._speed_now()}  "
             f"T_R {t_r_text}  cycles {self.cycles}  missed {self.missed_deadlines}  restarts {restarts}  {temp}"
             + self.offload.status()
         )
+
+    def figures(self) -> dict[str, Any]:
+        """Speed and temperature, each with where it came from (`measured` or `ground truth`)."""
+        on_car = self._on_car()
+        temperature = self._temperature_now()
+        return {
+            "mean_speed_mps": self.mean_speed_mps(),
+            "mean_speed_source": MEASURED if on_car else GROUND_TRUTH,
+            "measured_mean_speed_mps": self.measured_mean_speed_mps(),
+            "measured_speed_samples": len(self.measured_speeds),
+            "ground_truth_mean_speed_mps": None if on_car else self.ground_truth_mean_speed_mps(),
+            "temperature_c": temperature,
+            "temperature_source": None if temperature is None else (MEASURED if on_car else GROUND_TRUTH),
+            "measured_temperature_c": self.measured_temperature_c,
+            "thermometer": self.thermometer,
+            "ground_truth_temperature_c": None if on_car else self.temperature_c,
+        }
 
     def report(self, elapsed_s: float) -> dict[str, Any]:
         return {
@@ -118,7 +175,7 @@ class RunStats:
             "interventions": self.interventions,
             "cycles": self.cycles,
             "missed_deadlines": self.missed_deadlines,
-            "mean_speed_mps": self.mean_speed_mps(),
+            **self.figures(),
             "cycle_ms": percentiles(self.pipeline_s, 1000.0),
             "pipeline_time_ms_samples": [round(t * 1000.0, 3) for t in self.pipeline_s],
             "cycle_period_ms": percentiles(self.period_s, 1000.0),
@@ -130,6 +187,5 @@ class RunStats:
             "neutral_events": self.neutral_events,
             "decision_sources": self.sources,
             "rejected_messages": self.rejected,
-            "temperature_c": self.temperature_c,
             "offload": self.offload.report(),
         }

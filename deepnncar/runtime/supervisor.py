@@ -1,24 +1,34 @@
 """The supervisor behind `deepnncar up`: starts the run's actors, watches their heartbeats, restarts a crashed or
-silent actor with backoff, shows a live status line, and shuts down in order (throttle neutral first)."""
+silent actor with backoff, shows a live status line, and shuts down in order (throttle neutral first).
+
+An actor that exits with the user-error status (2: pigpiod down, no camera, a bad file) is not restarted, since a
+restart cannot fix it: the supervisor prints the actor's error line, stops the run and reports the failure, and
+`up` exits 2. Any other crash prints the actor's last line once and restarts it with backoff."""
 
 from __future__ import annotations
 
+import logging
 import os
 import signal
 import subprocess
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, TYPE_CHECKING, Any
 
 from deepnncar.actors.base import resolved_config_path
 from deepnncar.config import Config
+from deepnncar.errors import EXIT_USER_ERROR
 from deepnncar.messaging.bus import Bus
 from deepnncar.messaging.runtime_dir import create_runtime_dir, remove_runtime_dir
+from deepnncar.runtime.actor_output import LogSink, OutputTap
 from deepnncar.runtime.process_config import ActorSpec, actors_for
 from deepnncar.runtime.recording import RunRecorder
 from deepnncar.runtime.run_stats import RunStats
+
+if TYPE_CHECKING:
+    from deepnncar.hal.interfaces import Thermometer
 
 SHUTDOWN_FIRST = ("dma", "gpio")  # stop deciding, then go neutral, then the rest
 TERM_GRACE_S = 2.0
@@ -34,6 +44,16 @@ class ActorProcess:
     restart_at: float | None = None
     backoff_s: float = 0.0
     pids: list[int] = field(default_factory=list)
+    tap: OutputTap | None = None  # the running process's output
+
+
+@dataclass(frozen=True)
+class ActorFailure:
+    """Why a run stopped early: an actor's user error (exit status 2)."""
+
+    actor: str
+    code: int
+    line: str
 
 
 class Supervisor:
@@ -43,22 +63,30 @@ class Supervisor:
         log_file: IO[bytes],
         status_out: IO[str] | None = sys.stderr,
         recorder: RunRecorder | None = None,
+        *,
+        log_path: Path | None = None,
+        errors_out: IO[str] | None = sys.stderr,
     ) -> None:
         self.cfg = cfg
         self.recorder = recorder
-        self.log_file = log_file
+        self.log = LogSink(log_file, log_path)
         self.status_out = status_out
+        self.errors_out = errors_out  # actors' errors, even with the status line off
         self.runtime_dir: Path | None = None
         self.actors: dict[str, ActorProcess] = {}
-        self.stats = RunStats()
+        self.stats = RunStats(hal=cfg.hal)
         self.stop_requested = False
+        self.failure: ActorFailure | None = None
         self.events: list[dict[str, Any]] = []
+        self._told: set[tuple[str, str]] = set()  # (actor, line) already printed on the terminal
 
     # --- processes -------------------------------------------------------------------------------------------
     def _spawn(self, proc: ActorProcess, now: float) -> None:
         assert self.runtime_dir is not None
         cmd = [sys.executable, "-m", "deepnncar.actors", proc.spec.name, "--runtime-dir", str(self.runtime_dir)]
-        proc.popen = subprocess.Popen(cmd, stdout=self.log_file, stderr=self.log_file, stdin=subprocess.DEVNULL)
+        proc.popen = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+        assert proc.popen.stdout is not None
+        proc.tap = OutputTap(proc.spec.name, proc.popen.stdout, self.log)
         proc.started_at = now
         proc.last_beat = None
         proc.restart_at = None
@@ -81,13 +109,46 @@ class Supervisor:
                 proc.popen.wait()
                 code = -signal.SIGKILL
                 self.events.append({"t": now, "event": "hung", "actor": proc.spec.name})
+                self._tell(proc.spec.name, f"no heartbeat for {limit:g} s: killed")
             if code is not None:
                 self.events.append({"t": now, "event": "exit", "actor": proc.spec.name, "code": code})
                 proc.popen = None
-                first, cap = rt.restart_backoff_s
-                ran_long = now - proc.started_at > 10 * cap  # a long healthy run starts the backoff over
-                proc.backoff_s = first if ran_long else min(cap, max(first, 2 * proc.backoff_s))
-                proc.restart_at = now + proc.backoff_s
+                self._reaped(proc, code, now)
+
+    def _reaped(self, proc: ActorProcess, code: int, now: float) -> None:
+        """An actor's process has ended during the run: stop on a user error, else restart it with backoff."""
+        tap, proc.tap = proc.tap, None
+        last_line = tap.finish() if tap is not None else ""
+        if code == EXIT_USER_ERROR:
+            # A restart cannot fix pigpiod being down or a missing camera: stop the run with the actor's line.
+            line = (tap.user_error if tap is not None else None) or last_line or f"{proc.spec.name}: exit status 2"
+            self.failure = ActorFailure(proc.spec.name, code, line)
+            self.events.append({"t": now, "event": "user_error", "actor": proc.spec.name, "line": line})
+            self._say(line)
+            return
+        if code != -signal.SIGKILL:  # a kill (hung, or from outside) has no last words of its own
+            self._tell(proc.spec.name, f"exited with status {code}: {last_line or '(no output)'}")
+        rt = self.cfg.runtime
+        first, cap = rt.restart_backoff_s
+        ran_long = now - proc.started_at > 10 * cap  # a long healthy run starts the backoff over
+        proc.backoff_s = first if ran_long else min(cap, max(first, 2 * proc.backoff_s))
+        proc.restart_at = now + proc.backoff_s
+
+    def _tell(self, actor: str, what: str) -> None:
+        """An actor's error on the terminal, once per distinct line; its restarts show in the status line."""
+        if (actor, what) in self._told:
+            return
+        self._told.add((actor, what))
+        log = f" (log {self.log.path})" if self.log.path is not None else ""
+        self._say(f"deepnncar up: {actor} {what}; restarting{log}")
+
+    def _say(self, line: str) -> None:
+        out = self.errors_out
+        if out is None:
+            return
+        clear = "\r\x1b[K" if self.status_out is not None else ""  # over the live status line
+        out.write(f"{clear}{line}\n")
+        out.flush()
 
     def _shutdown(self) -> None:
         ordered = [n for n in SHUTDOWN_FIRST if n in self.actors]
@@ -96,12 +157,16 @@ class Supervisor:
             popen = self.actors[name].popen
             if popen is None or popen.poll() is not None:
                 continue
+            self.events.append({"t": time.monotonic(), "event": "stop", "actor": name})
             popen.send_signal(signal.SIGTERM)
             try:
                 popen.wait(timeout=TERM_GRACE_S)
             except subprocess.TimeoutExpired:
                 popen.kill()
                 popen.wait()
+        for proc in self.actors.values():
+            if proc.tap is not None:
+                proc.tap.finish()  # the last lines they wrote on the way out reach the log
 
     # --- run -------------------------------------------------------------------------------------------------
     def run(self) -> dict[str, Any]:
@@ -125,11 +190,12 @@ class Supervisor:
 
     def _loop(self, bus: Bus) -> dict[str, Any]:
         heartbeats = bus.puller("supervisor.heartbeat")
-        feeds = [bus.subscriber("dma.trace"), bus.subscriber("gpio.actuation")]
+        feeds = [bus.subscriber("dma.trace"), bus.subscriber("gpio.actuation"), bus.subscriber("opto.speed")]
         if self.cfg.hal == "sim":
             feeds.append(bus.subscriber("world.truth"))
         if self.recorder is not None:
             feeds.append(bus.subscriber("mba.sample"))
+        thermometer = self._car_thermometer()
         t0 = time.monotonic()
         self.stats.started_at = t0
         for spec in actors_for(self.cfg):
@@ -137,7 +203,7 @@ class Supervisor:
             self._spawn(proc, t0)
         run = self.cfg.run
         next_status = t0
-        while not self.stop_requested:
+        while not self.stop_requested and self.failure is None:
             now = time.monotonic()
             for sock in bus.poll([heartbeats, *feeds], 20):
                 while (msg := sock.recv(0)) is not None:
@@ -156,13 +222,33 @@ class Supervisor:
                 break
             if run.duration_s is not None and elapsed >= run.duration_s:
                 break
-            if self.status_out is not None and now >= next_status:
-                self.status_out.write("\r" + self.stats.status_line(elapsed, self._restarts()) + "\x1b[K")
-                self.status_out.flush()
+            if now >= next_status:
+                if thermometer is not None:
+                    self.stats.on_temperature(thermometer.read_celsius())
+                if self.status_out is not None:
+                    self.status_out.write("\r" + self.stats.status_line(elapsed, self._restarts()) + "\x1b[K")
+                    self.status_out.flush()
                 next_status = now + self.cfg.runtime.status_period_s
         if self.status_out is not None:
             self.status_out.write("\n")
         return self.report(time.monotonic() - t0)
+
+    def _car_thermometer(self) -> Thermometer | None:
+        """The car's thermometer, read by the supervisor for the status line and the report (None on the simulated
+        HAL, whose temperature is the world's ground truth, or when the car has no readable sensor)."""
+        if self.cfg.hal != "car":
+            return None
+        from deepnncar.hal.car.factory import open_thermometer
+
+        log = logging.getLogger("deepnncar.supervisor")
+        if not log.handlers:
+            handler = logging.StreamHandler(self.log)  # type: ignore[arg-type]  # LogSink writes text lines
+            handler.setFormatter(logging.Formatter("%(asctime)s supervisor[%(process)d] %(levelname)s %(message)s"))
+            log.addHandler(handler)
+            log.propagate = False
+        thermometer = open_thermometer(self.cfg.car, log)
+        self.stats.thermometer = None if thermometer is None else thermometer.source
+        return thermometer
 
     def _restarts(self) -> int:
         return sum(p.restarts for p in self.actors.values())
@@ -172,6 +258,8 @@ class Supervisor:
         report["strategy"] = self.cfg.run.strategy
         report["hal"] = self.cfg.hal
         report["track"] = self.cfg.run.track
+        report["log"] = None if self.log.path is None else str(self.log.path)
+        report["failure"] = None if self.failure is None else asdict(self.failure)
         report["actors"] = {
             name: {"pid": p.pids[-1] if p.pids else None, "pids": p.pids, "restarts": p.restarts}
             for name, p in self.actors.items()

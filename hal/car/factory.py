@@ -4,17 +4,22 @@ because each lives in its own actor process (GPIO actor: PWM; opto-coupler actor
 from __future__ import annotations
 
 import logging
+from typing import TYPE_CHECKING
 
-from deepnncar.hal.car.camera import VideoCaptureCamera
 from deepnncar.hal.car.params import CarHalParams
 from deepnncar.hal.car.pigpio_link import connect_pigpio, release_pigpio
 from deepnncar.hal.car.pwm import PigpioPwm
 from deepnncar.hal.car.tachometer import PigpioTachometer
 from deepnncar.hal.car.thermometer import SysfsThermometer
 
+if TYPE_CHECKING:
+    from deepnncar.hal.car.camera import VideoCaptureCamera
+
 
 def open_camera(params: CarHalParams) -> VideoCaptureCamera:
     """The webcam; UserError("camera <source>: cannot open ...") when it cannot be opened."""
+    from deepnncar.hal.car.camera import VideoCaptureCamera  # OpenCV only where a camera is opened
+
     return VideoCaptureCamera(params.camera_source, params.camera_width, params.camera_height, params.camera_fps)
 
 
