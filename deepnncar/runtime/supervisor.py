@@ -111,11 +111,12 @@ class Supervisor:
                 self.events.append({"t": now, "event": "hung", "actor": proc.spec.name})
                 self._tell(proc.spec.name, f"no heartbeat for {limit:g} s: killed")
             if code is not None:
-                self.events.append({"t": now, "event": "exit", "actor": proc.spec.name, "code": code})
+                exit_event = {"t": now, "event": "exit", "actor": proc.spec.name, "code": code}
+                self.events.append(exit_event)
                 proc.popen = None
-                self._reaped(proc, code, now)
+                self._reaped(proc, code, now, exit_event)
 
-    def _reaped(self, proc: ActorProcess, code: int, now: float) -> None:
+    def _reaped(self, proc: ActorProcess, code: int, now: float, exit_event: dict[str, Any]) -> None:
         """An actor's process has ended during the run: stop on a user error, else restart it with backoff."""
         tap, proc.tap = proc.tap, None
         last_line = tap.finish() if tap is not None else ""
@@ -123,7 +124,7 @@ class Supervisor:
             # A restart cannot fix pigpiod being down or a missing camera: stop the run with the actor's line.
             line = (tap.user_error if tap is not None else None) or last_line or f"{proc.spec.name}: exit status 2"
             self.failure = ActorFailure(proc.spec.name, code, line)
-            self.events.append({"t": now, "event": "user_error", "actor": proc.spec.name, "line": line})
+            exit_event["user_error"] = line
             self._say(line)
             return
         if code != -signal.SIGKILL:  # a kill (hung, or from outside) has no last words of its own
@@ -133,6 +134,7 @@ class Supervisor:
         ran_long = now - proc.started_at > 10 * cap  # a long healthy run starts the backoff over
         proc.backoff_s = first if ran_long else min(cap, max(first, 2 * proc.backoff_s))
         proc.restart_at = now + proc.backoff_s
+        exit_event["restart_in_s"] = proc.backoff_s
 
     def _tell(self, actor: str, what: str) -> None:
         """An actor's error on the terminal, once per distinct line; its restarts show in the status line."""
