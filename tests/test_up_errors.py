@@ -9,6 +9,7 @@ from __future__ import annotations
 import io
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -138,9 +139,8 @@ def test_camera_flag_needs_the_car_hal(tmp_path: Path) -> None:
     ]
 
 
-def test_up_on_the_car_loads_the_calibrated_car_yaml(tmp_path: Path, closed_port: int) -> None:
-    """configs/car.yaml (as `deepnncar calibrate` writes it) is what `up --hal car` loads without --config; the
-    pigpiod port it names shows in the error. --config still wins."""
+def project_home(tmp_path: Path) -> Path:
+    """A DEEPNNCAR_HOME with the shipped default config, tracks, model and Q-table, and no car config yet."""
     from deepnncar import paths
 
     home = tmp_path / "home"
@@ -148,8 +148,14 @@ def test_up_on_the_car_loads_the_calibrated_car_yaml(tmp_path: Path, closed_port
     for shipped in ("models", "qtables"):
         (home / shipped).symlink_to(paths.project_root() / shipped)
     (home / "configs" / "tracks").symlink_to(paths.tracks_dir())
-    default = paths.configs_dir() / "default.yaml"
-    (home / "configs" / "default.yaml").write_text(default.read_text())
+    shutil.copy2(paths.configs_dir() / "default.yaml", home / "configs" / "default.yaml")
+    return home
+
+
+def test_up_on_the_car_loads_the_calibrated_car_yaml(tmp_path: Path, closed_port: int) -> None:
+    """configs/car.yaml is what `up --hal car` loads without --config; the pigpiod host it names shows in the error.
+    --config still wins."""
+    home = project_home(tmp_path)
     (home / "configs" / "car.yaml").write_text(
         f"hal: car\ncar:\n  pigpio_host: 127.0.0.1\n  pigpio_port: {closed_port}\n")
     env = private_env(tmp_path) | {"DEEPNNCAR_HOME": str(home), "PIGPIO_ADDR": "localhost",
@@ -162,8 +168,28 @@ def test_up_on_the_car_loads_the_calibrated_car_yaml(tmp_path: Path, closed_port
     assert other.returncode == 2
     assert error_lines(other.stderr) == [
         f"deepnncar up: pigpiod at localhost:{closed_port}: not running; start it with: sudo pigpiod"]
-    calibrated = load_config(home / "configs" / "car.yaml")
-    assert calibrated.hal == "car" and calibrated.car.pigpio_port == closed_port
+
+
+def test_calibrate_writes_the_car_config_that_up_loads(tmp_path: Path, standin: PigpioStandin) -> None:
+    home = project_home(tmp_path)
+    env = private_env(tmp_path) | {"DEEPNNCAR_HOME": str(home)}
+    answers = "\n".join(["15.3", "", "", "", "0.0", "", "", ""]) + "\n"  # a trim, then keep; no ESC arming hold
+    done = subprocess.run([sys.executable, "-m", "deepnncar.cli", "calibrate", "--dry-run"], input=answers,
+                          capture_output=True, text=True, timeout=120, env=env, cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    car_yaml = home / "configs" / "car.yaml"
+    assert f"wrote {car_yaml} (validated)" in done.stdout
+    assert "`deepnncar up --hal car` loads this file whenever no --config is given." in done.stdout
+    assert load_config(car_yaml).car.steering_neutral_duty == 15.3
+    camera = write_video(tmp_path / "cam.avi", 5)
+    centre = (19, 100, 153_000)  # the calibrated steering centre, 15.3 %, in hardware_PWM millionths
+    ran = up_until(tmp_path, lambda: centre in standin.hardware_pwm_calls(), "--hal", "car", "--quiet",
+                   *car_sets(standin.port, camera), env=env)
+    assert ran.returncode == 0, ran.stderr
+    assert centre in standin.hardware_pwm_calls()  # the GPIO actor drove with the calibration
+    assert error_lines(ran.stderr)[0] == f"deepnncar up: config {car_yaml}"
+    assert f"config {car_yaml}" in ran.stdout
+    assert json.loads((tmp_path / "r.json").read_text())["config"] == str(car_yaml)
 
 
 # --- an actor's user error, in the supervisor ---------------------------------------------------------------------
