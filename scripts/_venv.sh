@@ -1,5 +1,5 @@
 # Sourced by the scripts: make .venv (Python >= 3.11) and install the project with the given extras, once per
-# change of pyproject.toml. torch is installed first, pinned to the CPU build, when the train extra is asked for:
+# change of pyproject.toml or setup.py. torch is installed first, pinned to the CPU build, when the train extra is asked for:
 # a bare `torch` requirement would pull a multi-GB CUDA build.
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -21,7 +21,7 @@ ensure_venv() {  # ensure_venv EXTRAS (e.g. "dev,train")
     if [ ! -x "$VENV/bin/python" ]; then
         "$(pick_python)" -m venv "$VENV"
     fi
-    local stamp="$VENV/.deepnncar-installed-$(cat "$ROOT/pyproject.toml" | sha256sum | cut -c1-16)-${extras//,/_}"
+    local stamp="$VENV/.deepnncar-installed-$(cat "$ROOT/pyproject.toml" "$ROOT/setup.py" | sha256sum | cut -c1-16)-${extras//,/_}"
     if [ ! -f "$stamp" ]; then
         "$VENV/bin/python" -m pip install -q --upgrade pip >/dev/null
         case ",$extras," in *,train,*) "$VENV/bin/python" -m pip install -q "$TORCH_PIN" ;; esac
