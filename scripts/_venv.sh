@@ -1,6 +1,6 @@
 # Sourced by the scripts: make .venv (Python >= 3.11) and install the project with the given extras, once per
-# change of pyproject.toml or setup.py. torch is installed first, pinned to the CPU build, when the train extra is asked for:
-# a bare `torch` requirement would pull a multi-GB CUDA build.
+# change of pyproject.toml or setup.py. torch is installed first, pinned to the CPU build, when the train extra is
+# asked for: a bare `torch` requirement would pull a multi-GB CUDA build.
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 VENV="$ROOT/.venv"
