@@ -56,6 +56,18 @@ class ActorFailure:
     line: str
 
 
+def why_it_ended(code: int, last_line: str, silent_s: float | None) -> str:
+    """What the terminal is told about an actor that ended during the run (not a user error)."""
+    if silent_s is not None:
+        return f"sent no heartbeat for {silent_s:g} s: killed"
+    if code < 0:  # a signal from outside: the process had no last words of its own
+        try:
+            return f"was killed by {signal.Signals(-code).name}"
+        except ValueError:
+            return f"was killed by signal {-code}"
+    return f"exited with status {code}: {last_line or '(no output)'}"
+
+
 class Supervisor:
     def __init__(
         self,
@@ -104,14 +116,16 @@ class Supervisor:
             code = proc.popen.poll()
             silent_since = proc.last_beat if proc.last_beat is not None else proc.started_at
             limit = rt.heartbeat_timeout_s if proc.last_beat is not None else rt.startup_timeout_s
-            if code is None and now - silent_since > limit:
+            hung = code is None and now - silent_since > limit
+            if hung:
                 proc.popen.kill()  # hung: a heartbeat-less actor is as good as dead
                 proc.popen.wait()
                 code = -signal.SIGKILL
                 self.events.append({"t": now, "event": "hung", "actor": proc.spec.name})
-                self._tell(proc.spec.name, f"no heartbeat for {limit:g} s: killed")
             if code is not None:
                 exit_event = {"t": now, "event": "exit", "actor": proc.spec.name, "code": code}
+                if hung:
+                    exit_event["silent_s"] = limit
                 self.events.append(exit_event)
                 proc.popen = None
                 self._reaped(proc, code, now, exit_event)
@@ -127,8 +141,7 @@ class Supervisor:
             exit_event["user_error"] = line
             self._say(line)
             return
-        if code != -signal.SIGKILL:  # a kill (hung, or from outside) has no last words of its own
-            self._tell(proc.spec.name, f"exited with status {code}: {last_line or '(no output)'}")
+        self._tell(proc.spec.name, why_it_ended(code, last_line, exit_event.get("silent_s")))
         rt = self.cfg.runtime
         first, cap = rt.restart_backoff_s
         ran_long = now - proc.started_at > 10 * cap  # a long healthy run starts the backoff over
