@@ -290,7 +290,8 @@ def test_a_crash_restarts_with_backoff_and_prints_its_last_line_once(tmp_path: P
     env = private_env(tmp_path)
     env["PYTHONPATH"] = os.pathsep.join(p for p in (str(site), env.get("PYTHONPATH", "")) if p)
     log = tmp_path / "actors.log"
-    done = up_until(tmp_path, lambda: text_of(log).count("RuntimeError: injected crash (test)") >= 3,
+    # a 4th crash in the log means the 3rd was reaped and restarted
+    done = up_until(tmp_path, lambda: text_of(log).count("RuntimeError: injected crash (test)") >= 4,
                     "--hal", "sim", "--quiet", env=env)
     assert done.returncode == 0, done.stderr
     report = json.loads((tmp_path / "r.json").read_text())
@@ -303,7 +304,8 @@ def test_a_crash_restarts_with_backoff_and_prints_its_last_line_once(tmp_path: P
     told = [ln for ln in error_lines(done.stderr) if ln.startswith("deepnncar up: opto ")]
     assert told == [f"deepnncar up: opto exited with status 1: RuntimeError: injected crash (test); restarting "
                     f"(log {tmp_path / 'actors.log'})"]
-    assert (tmp_path / "actors.log").read_text().count("RuntimeError: injected crash (test)") == len(exits)
+    crashes = log.read_text().count("RuntimeError: injected crash (test)")
+    assert len(exits) <= crashes <= len(exits) + 1  # the last one may have come after the stop
 
 
 # --- the car's figures ---------------------------------------------------------------------------------------------
