@@ -59,8 +59,6 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from deepnncar.errors import EXIT_USER_ERROR
-    from deepnncar.runtime.recording import RunRecorder
-    from deepnncar.runtime.supervisor import Supervisor
 
     args.config = args.config or default_config(args.hal)
     cfg = config_from_args(args, FLAGS)
@@ -81,6 +79,9 @@ def run(args: argparse.Namespace) -> int:
         check_car_keys(Path(cfg.rm.keys_dir), list(cfg.rm.fog_devices))  # missing keys: one line, before any actor
     if args.report is not None:
         check_writable_file(args.report)
+    from deepnncar.runtime.recording import RunRecorder  # (after the checks: a failing start stays quick)
+    from deepnncar.runtime.supervisor import Supervisor
+
     log_path = args.log or Path(tempfile.gettempdir()) / "deepnncar-up.log"
     recorder = RunRecorder(args.record) if args.record is not None else None
     try:
