@@ -357,3 +357,63 @@ def test_car_status_and_report_use_the_measured_speed_and_temperature(tmp_path: 
     assert "speed 0.50 m/s" in done.stderr  # the status line
     assert "(measured)" in done.stdout and "temperature 47.5 °C (measured)" in done.stdout
     assert f"log {tmp_path / 'actors.log'}" in done.stdout
+
+
+# --- the parts, without a stack ------------------------------------------------------------------------------------
+def test_pigpiod_probe_names_the_daemon_and_the_problem(standin: PigpioStandin, closed_port: int) -> None:
+    from deepnncar.errors import UserError
+    from deepnncar.hal.car.pigpio_link import probe_pigpiod
+
+    probe_pigpiod("127.0.0.1", standin.port)  # listening: no error, and no command sent
+    assert standin.commands() == []
+    with pytest.raises(UserError, match=rf"^pigpiod at 127\.0\.0\.1:{closed_port}: not running; start it with"):
+        probe_pigpiod("127.0.0.1", closed_port)
+    with pytest.raises(UserError, match=r"^pigpiod at no-such-host\.invalid:8888: cannot resolve the host"):
+        probe_pigpiod("no-such-host.invalid", 8888)
+
+
+def test_what_the_terminal_is_told_about_an_ended_actor() -> None:
+    from deepnncar.runtime.supervisor import why_it_ended
+
+    assert why_it_ended(1, "ValueError: x", None) == "exited with status 1: ValueError: x"
+    assert why_it_ended(0, "", None) == "exited with status 0: (no output)"
+    assert why_it_ended(-signal.SIGKILL, "last", None) == "was killed by SIGKILL"
+    assert why_it_ended(-signal.SIGKILL, "last", 2.0) == "sent no heartbeat for 2 s: killed"
+
+
+def _msg(kind: str, **fields: object):
+    from deepnncar.messaging.codec import Message
+
+    return Message(kind, 1, dict(fields))
+
+
+def _truth(t: float, distance: float, speed: float, temp: float):
+    return _msg("truth", time_s=t, distance_m=distance, speed_mps=speed, laps=0, out_of_track=0, interventions=0,
+                temperature_c=temp)
+
+
+def test_run_stats_report_where_each_figure_came_from() -> None:
+    from deepnncar.runtime.run_stats import RunStats
+
+    car = RunStats(hal="car")
+    for v in (0.0, 0.5, 0.5, 0.6):
+        car.on_message(_msg("speed", speed_mps=v, t_measured=0.0), 0.0)
+    car.on_temperature(None)  # no reading this time
+    car.on_temperature(51.2)
+    car.thermometer = "/sys/class/thermal/thermal_zone0/temp"
+    fig = car.figures()
+    assert fig["mean_speed_mps"] == pytest.approx(0.4) and fig["mean_speed_source"] == "measured"
+    assert fig["ground_truth_mean_speed_mps"] is None and fig["measured_speed_samples"] == 4
+    assert fig["temperature_c"] == 51.2 and fig["temperature_source"] == "measured"
+    assert "speed 0.60 m/s" in car.status_line(1.0, 0) and "51.2°C" in car.status_line(1.0, 0)
+
+    sim = RunStats(hal="sim")
+    sim.on_message(_truth(0.0, 0.0, 0.0, 45.0), 0.0)
+    sim.on_message(_truth(2.0, 0.6, 0.3, 45.5), 0.0)
+    sim.on_message(_msg("speed", speed_mps=0.25, t_measured=0.0), 0.0)
+    fig = sim.figures()
+    assert fig["mean_speed_mps"] == pytest.approx(0.3) and fig["mean_speed_source"] == "ground truth"
+    assert fig["measured_mean_speed_mps"] == 0.25 and fig["ground_truth_mean_speed_mps"] == pytest.approx(0.3)
+    assert fig["temperature_c"] == 45.5 and fig["temperature_source"] == "ground truth"
+    assert "speed 0.30 m/s (opto 0.25)" in sim.status_line(1.0, 0)
+    assert RunStats(hal="car").figures()["temperature_source"] is None  # no sensor: no figure, no source
