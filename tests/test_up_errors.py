@@ -187,7 +187,7 @@ def test_calibrate_writes_the_car_config_that_up_loads(tmp_path: Path, standin: 
                    *car_sets(standin.port, camera), env=env)
     assert ran.returncode == 0, ran.stderr
     assert centre in standin.hardware_pwm_calls()  # the GPIO actor drove with the calibration
-    assert error_lines(ran.stderr)[0] == f"deepnncar up: config {car_yaml}"
+    assert error_lines(ran.stderr)[0] == f"deepnncar up: config {car_yaml}, actors' log {tmp_path / 'actors.log'}"
     assert f"config {car_yaml}" in ran.stdout
     assert json.loads((tmp_path / "r.json").read_text())["config"] == str(car_yaml)
 
@@ -356,6 +356,9 @@ def test_car_status_and_report_use_the_measured_speed_and_temperature(tmp_path: 
     assert report["thermometer"] == str(zone)
     assert "speed 0.50 m/s" in done.stderr  # the status line
     assert "(measured)" in done.stdout and "temperature 47.5 °C (measured)" in done.stdout
+    assert report["laps"] is None and report["out_of_track"] is None  # the car has no ground truth
+    assert "laps, out-of-track, interventions: - (simulator ground truth only)" in done.stdout
+    assert "laps" not in done.stderr  # nor does its status line
     assert f"log {tmp_path / 'actors.log'}" in done.stdout
 
 
@@ -405,7 +408,9 @@ def test_run_stats_report_where_each_figure_came_from() -> None:
     assert fig["mean_speed_mps"] == pytest.approx(0.4) and fig["mean_speed_source"] == "measured"
     assert fig["ground_truth_mean_speed_mps"] is None and fig["measured_speed_samples"] == 4
     assert fig["temperature_c"] == 51.2 and fig["temperature_source"] == "measured"
-    assert "speed 0.60 m/s" in car.status_line(1.0, 0) and "51.2°C" in car.status_line(1.0, 0)
+    line = car.status_line(1.0, 0)
+    assert "speed 0.60 m/s" in line and "51.2°C" in line and "laps" not in line
+    assert car.report(1.0)["laps"] is None
 
     sim = RunStats(hal="sim")
     sim.on_message(_truth(0.0, 0.0, 0.0, 45.0), 0.0)

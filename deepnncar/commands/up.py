@@ -71,8 +71,6 @@ def run(args: argparse.Namespace) -> int:
     if args.laps is not None and args.duration is None:  # --laps alone: run until the laps are done
         cfg = cfg.model_copy(update={"run": cfg.run.model_copy(update={"duration_s": None})})
     check_in_child(cfg)
-    if cfg.hal == "car":
-        print(f"deepnncar up: config {args.config}", file=sys.stderr)  # calibrated (car.yaml) or not
     if cfg.rm.enabled and cfg.rm.fog_devices:
         from deepnncar.resources.fog_link import check_car_keys
 
@@ -83,6 +81,8 @@ def run(args: argparse.Namespace) -> int:
     from deepnncar.runtime.supervisor import Supervisor
 
     log_path = args.log or Path(tempfile.gettempdir()) / "deepnncar-up.log"
+    if cfg.hal == "car":  # where to look, before the status line takes over
+        print(f"deepnncar up: config {args.config}, actors' log {log_path}", file=sys.stderr)
     recorder = RunRecorder(args.record) if args.record is not None else None
     try:
         with open(log_path, "ab") as log_file:
@@ -166,7 +166,7 @@ def summary(report: dict) -> str:
     f2a = report["frame_to_actuation_ms"]
     lines = [
         f"strategy {report['strategy']} on {report['track']} ({report['hal']}), {report['duration_s']:.1f} s",
-        f"  laps {report['laps']}   out-of-track {report['out_of_track']}   interventions {report['interventions']}",
+        track_line(report),
         f"  mean speed {speed_text(report)}   cycles {report['cycles']}   "
         f"missed deadlines {report['missed_deadlines']}",
         f"  T_R p50 {fmt(c['p50'])} ms  p99 {fmt(c['p99'])} ms   frame->actuation p50 {fmt(f2a['p50'])} ms",
@@ -188,6 +188,12 @@ def summary(report: dict) -> str:
                      "(a user error; its line is above)")
     lines.append(f"  config {report.get('config', '-')}   log {report.get('log') or '-'}")
     return "\n".join(lines)
+
+
+def track_line(report: dict) -> str:
+    if report["laps"] is None:
+        return "  laps, out-of-track, interventions: - (simulator ground truth only)"
+    return f"  laps {report['laps']}   out-of-track {report['out_of_track']}   interventions {report['interventions']}"
 
 
 def speed_text(report: dict) -> str:

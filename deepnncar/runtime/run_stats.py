@@ -144,8 +144,9 @@ class RunStats:
         t_r_text = f"{t_r:5.1f} ms" if t_r is not None else "   -   "
         celsius = self._temperature_now()
         temp = f"{celsius:4.1f}°C" if celsius is not None else "-"
+        track = "" if self._on_car() else f"laps {self.laps}  out-of-track {self.out_of_track}  "  # ground truth
         return (
-            f"t {elapsed_s:6.1f}s  laps {self.laps}  out-of-track {self.out_of_track}  {self._speed_now()}  "
+            f"t {elapsed_s:6.1f}s  {track}{self._speed_now()}  "
             f"T_R {t_r_text}  cycles {self.cycles}  missed {self.missed_deadlines}  restarts {restarts}  {temp}"
             + self.offload.status()
         )
@@ -167,12 +168,16 @@ class RunStats:
             "ground_truth_temperature_c": None if on_car else self.temperature_c,
         }
 
+    def _track_figures(self) -> dict[str, int | None]:
+        """Laps, out-of-track and interventions come from the simulator's ground truth: null on the car."""
+        if self._on_car():
+            return {"laps": None, "out_of_track": None, "interventions": None}
+        return {"laps": self.laps, "out_of_track": self.out_of_track, "interventions": self.interventions}
+
     def report(self, elapsed_s: float) -> dict[str, Any]:
         return {
             "duration_s": elapsed_s,
-            "laps": self.laps,
-            "out_of_track": self.out_of_track,
-            "interventions": self.interventions,
+            **self._track_figures(),
             "cycles": self.cycles,
             "missed_deadlines": self.missed_deadlines,
             **self.figures(),
