@@ -3,7 +3,8 @@ command, `deepnncar --help`, measured alternately in one run so that the machine
 
     .venv/bin/python scripts/bench_up_errors.py [--runs N]
 
-Needs no pigpiod on localhost:8888 (it checks). Prints wall and CPU seconds (median over the runs) and the ratio."""
+Needs no pigpiod on localhost:8888 (it checks). Prints wall and CPU seconds (median over the runs) and the ratios;
+on a shared machine the CPU ratio is the steadier one."""
 
 from __future__ import annotations
 
@@ -53,6 +54,7 @@ def main() -> int:
     out = {name: {"wall_s_median": statistics.median(w for w, _ in r), "wall_s_max": max(w for w, _ in r),
                   "cpu_s_median": statistics.median(c for _, c in r)} for name, r in rows.items()}
     out["ratio_wall_up_to_help"] = out["up_pigpiod_down"]["wall_s_median"] / out["help"]["wall_s_median"]
+    out["ratio_cpu_up_to_help"] = out["up_pigpiod_down"]["cpu_s_median"] / out["help"]["cpu_s_median"]
     out["load_average_1min"] = os.getloadavg()[0]
     out["runs"] = args.runs
     out["default_pigpiod_address"] = env_ok
