@@ -7,7 +7,7 @@ from deepnncar.decision import Strategy
 
 
 def make_strategy(cfg: Config) -> Strategy:
-    """The configured strategy, starting at the supervisor's set speed."""
+    """The configured strategy; cv/lec/simplex/fw start at the supervisor's set speed (FW then varies it)."""
     from deepnncar.rl.strategy import DynamicWeightedStrategy
     from deepnncar.simplex import CvOnlyStrategy, FixedWeightedStrategy, LecOnlyStrategy, SimplexStrategy
 
@@ -21,4 +21,5 @@ def make_strategy(cfg: Config) -> Strategy:
         return SimplexStrategy(cfg.simplex, speed_pwm)
     if name == "fw":
         return FixedWeightedStrategy(cfg.fw, speed_pwm)
-    return DynamicWeightedStrategy(speed_pwm, cfg.rl.agent.w_lec_initial, speed_cap_pwm=speed_pwm)
+    # DW: the set speed is the agent's ceiling ν_MAX (load_agent); until its first reply, the agent's start ν.
+    return DynamicWeightedStrategy(min(speed_pwm, cfg.rl.agent.speed_pwm_initial), cfg.rl.agent.w_lec_initial)

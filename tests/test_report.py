@@ -9,8 +9,8 @@ import pytest
 from deepnncar.config import load_config
 from deepnncar.errors import UserError
 from deepnncar.report import SECTIONS, build_report, hooks, make_plan
-from deepnncar.report.build import NOT_AVAILABLE, check_inputs, oot_table, smoothness
-from deepnncar.report.runs import for_json, run_one, steering_total_variation
+from deepnncar.report.build import NOT_AVAILABLE, check_inputs, fmt_cell, goals, oot_table, smoothness
+from deepnncar.report.runs import for_json, run_one, steering_total_variation, summarise_seeds
 from deepnncar.runtime.evaluation import RunSpec
 
 
@@ -36,12 +36,52 @@ def test_run_outcome(tiny_run):
 
 def test_tables_from_runs(tiny_run):
     table = oot_table([tiny_run], ["cv", "lec"], [0.45, 0.65], "track1")
-    assert table["cv"][0] == tiny_run["out_of_track"]
+    n = tiny_run["out_of_track"]
+    assert table["cv"][0] == {"mean": n, "min": n, "max": n}
     assert table["cv"][1] is None and table["lec"] == [None, None]  # not run -> no number
     curved = oot_table([tiny_run], ["cv"], [0.45], "track1", segments=("in_curve",))
-    assert curved["cv"][0] == tiny_run["out_of_track_by_segment"].get("in_curve", 0)
+    assert curved["cv"][0]["mean"] == tiny_run["out_of_track_by_segment"].get("in_curve", 0)
     sm = smoothness([tiny_run], "track1")
     assert sm["cv"]["steering_rate_rms_deg_s"] == pytest.approx(tiny_run["steering_rate_rms"])
+
+
+def _row(strategy, speed, track, seed, out, v, curve=0, **kw):
+    return {"strategy": strategy, "speed": speed, "track": track, "seed": seed, "laps": 10, "out_of_track": out,
+            "interventions": 0, "mean_speed_mps": v, "out_of_track_by_segment": {"in_curve": curve}, **kw}
+
+
+def test_seeds_fold_into_mean_and_min_max():
+    rows = [_row("dw", 0.65, "track1", 0, 1, 0.40, curve=1, unvisited_share=0.1),
+            _row("dw", 0.65, "track1", 1, 4, 0.50, curve=3, unvisited_share=0.3),
+            _row("cv", 0.65, "track1", 0, 7, 0.45)]
+    dw, cv = summarise_seeds(rows)
+    assert dw["seeds"] == [0, 1] and dw["out_of_track"] == {"mean": 2.5, "min": 1.0, "max": 4.0}
+    assert dw["curved_out_of_track"] == {"mean": 2.0, "min": 1.0, "max": 3.0}
+    assert dw["mean_speed_mps"]["mean"] == pytest.approx(0.45) and dw["unvisited_share"]["max"] == 0.3
+    assert cv["out_of_track"]["mean"] == 7.0 and "unvisited_share" not in cv
+    table = oot_table(rows, ["dw", "cv"], [0.65], "track1")
+    assert fmt_cell(table["dw"][0]) == "2.5 [1-4]" and fmt_cell(table["cv"][0]) == "7.0"
+
+
+def test_goals_are_judged_on_the_means_and_never_met_vacuously(tmp_path):
+    plan = make_plan(tmp_path, speeds=(0.55, 0.65))
+    rows = []
+    for v in (0.55, 0.65):
+        for s, out, speed in (("dw", 1, 0.45), ("fw", 2, 0.40), ("cv", 5, 0.40), ("lec", 6, 0.42)):
+            rows += [_row(s, v, "track1", 0, out, speed), _row(s, v, "track3", 0, out - 1, speed)]
+    assert [x["met"] for x in goals(rows, plan)] == [True, True, True, True]
+    slower = [dict(r, mean_speed_mps=0.30) if r["strategy"] == "dw" else r for r in rows]
+    assert not goals(slower, plan)[0]["met"]  # DW safer but slower than LEC: the paper's ordering fails
+    worse = [dict(r, out_of_track=3) if (r["strategy"], r["track"]) == ("dw", "track1") else r for r in rows]
+    assert [x["met"] for x in goals(worse, plan)] == [False, True, False, True]
+    assert not any(x["met"] for x in goals([r for r in rows if r["strategy"] != "dw"], plan))
+
+
+def test_run_all_runs_every_seed(cfg):
+    from deepnncar.report.runs import run_all
+
+    runs = run_all(cfg, [RunSpec("cv", 0.45, "track1", 1)], seeds=(3, 4))
+    assert [r["seed"] for r in runs] == [3, 4]
 
 
 def test_total_variation():

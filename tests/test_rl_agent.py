@@ -520,3 +520,45 @@ def test_report_tables_and_coverage() -> None:
     cov = coverage(table)
     assert (cov.visited_pairs, cov.visited_states) == (3, 1)
     assert cov.fraction == pytest.approx(3 / table.visits.size)
+
+
+# ----- the set speed as DW's ceiling nu_MAX ------------------------------------------------------------------------
+
+
+def test_speed_ceiling_bounds_the_agents_nu_and_its_state() -> None:
+    """Greedy 'faster' everywhere: ν climbs to the ceiling and stays there; the state ν is the ν returned."""
+    table = QTable.zeros()
+    faster = next(i for i, (dw, dnu) in enumerate(D.action_steps()) if dw == 0 and dnu > 0)
+    table.q[..., faster] = 1.0
+    table.visits[..., faster] = 1
+    agent = QLearningAgent(QLearningParams(), table, np.random.default_rng(0), learning=False)
+    agent.set_speed_ceiling(15.605)
+    agent.reset(speed_pwm=15.60)
+    seen = [agent.decide(15.0, 15.0, 2).speed_pwm for _ in range(20)]
+    assert seen[0] == pytest.approx(15.601) and max(seen) == pytest.approx(15.605) == agent.speed_pwm
+    agent.reset(speed_pwm=15.62)  # a start above the ceiling is clipped to it
+    assert agent.speed_pwm == pytest.approx(15.605) == agent.speed_ceiling_pwm
+    agent.set_speed_ceiling(None)  # the whole band
+    assert max(agent.decide(15.0, 15.0, 2).speed_pwm for _ in range(30)) == pytest.approx(D.nu_levels[-1])
+
+
+def test_ceiling_travels_with_the_agent_state() -> None:
+    a = QLearningAgent(QLearningParams(), QTable.zeros(), np.random.default_rng(0), learning=False)
+    a.set_speed_ceiling(15.59)
+    b = QLearningAgent(QLearningParams(), QTable.zeros(), np.random.default_rng(0), learning=False)
+    b.load_state(json.loads(json.dumps(a.state())))
+    assert b.speed_ceiling_pwm == pytest.approx(15.59)
+    bad = {**a.state(), "nu_max_index": 99}
+    with pytest.raises(ValueError, match="out of range"):
+        b.load_state(bad)
+
+
+def test_unvisited_decisions_are_counted() -> None:
+    table = QTable.zeros()
+    state = (D.w_index(0.5), D.nu_index(15.60), D.theta_lec_index(15.0), D.theta_cv_index(15.0))
+    table.visits[(*state, D.nop_action)] = 1
+    agent = QLearningAgent(QLearningParams(), table, np.random.default_rng(0), learning=False)
+    agent.reset(0.5, 15.60)
+    agent.decide(15.0, 15.0, 2)  # visited
+    agent.decide(10.0, 20.0, 1)  # never updated
+    assert (agent.decisions, agent.unvisited_decisions) == (2, 1)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import subprocess
 import sys
 from pathlib import Path
@@ -54,6 +55,34 @@ def test_runs_make_exactly_the_asked_decisions_each_credited_once(explored: Expl
         assert run.sim_time_s > 150 * 0.13 - 1e-6  # one 130 ms DW cycle per decision at least
     assert explored.updates == 300 == int(explored.table.visits.sum())
     assert explored.runs[0].start_s != explored.runs[1].start_s
+
+
+def test_exploration_drives_the_nu_it_credits_across_the_whole_band(explored: ExploreResult, cfg: Config) -> None:
+    duty_030 = cfg.actuation.speed_to_duty(0.30)  # the old hidden cap (the run's default set speed)
+    for run in explored.runs:
+        assert run.credited_nu_pwm.shape == run.applied_throttle_pwm.shape == (run.decisions,)
+        np.testing.assert_array_equal(run.applied_throttle_pwm, run.credited_nu_pwm)
+    applied = np.concatenate([r.applied_throttle_pwm for r in explored.runs])
+    assert applied.max() > duty_030 + 0.005  # the car drove well above the old cap...
+    assert applied.min() >= D.nu_levels[0] and applied.max() <= D.nu_levels[-1]  # ...within the throttle band
+
+
+def test_a_cap_on_the_throttle_is_caught(cfg: Config, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Mutation check of the guard: put back the old cap (DW throttle <= the run's set speed, 0.30 m/s); exploration
+    must refuse to credit the ν the car was not allowed to drive."""
+    from deepnncar.rl.explore import ThrottleMismatch
+    from deepnncar.rl.strategy import DynamicWeightedStrategy
+
+    cap = cfg.actuation.speed_to_duty(0.30)
+    original = DynamicWeightedStrategy.decide
+
+    def capped(self: DynamicWeightedStrategy, outputs: ControllerOutputs) -> Command:
+        cmd = original(self, outputs)
+        return dataclasses.replace(cmd, throttle_duty=min(cmd.throttle_duty, cap))
+
+    monkeypatch.setattr(DynamicWeightedStrategy, "decide", capped)
+    with pytest.raises(ThrottleMismatch, match="the reward would credit a speed never driven"):
+        explore(cfg, "track1", runs=1, steps=150, seed=3, lec=ConstantLec(), progress=False)
 
 
 def test_coverage_grows_and_is_reported_per_run(explored: ExploreResult) -> None:

@@ -219,12 +219,20 @@ def test_dw_full_weights_name_the_single_controller() -> None:
     assert s.decide(out(cv(20.0), theta_lec=16.0, rl=RlOutput(0.0, 1.0, 15.6))).source == "cv"
 
 
-def test_dw_speed_never_exceeds_the_set_speed_cap() -> None:
-    s = DynamicWeightedStrategy(15.60, speed_cap_pwm=15.60)
-    fast = s.decide(out(cv(15.0), theta_lec=15.0, rl=RlOutput(0.9, 0.1, 15.62)))
-    slow = s.decide(out(cv(15.0), theta_lec=15.0, rl=RlOutput(0.9, 0.1, 15.59)))
-    assert (fast.throttle_duty, slow.throttle_duty) == (15.60, 15.59)
-    assert (
-        DynamicWeightedStrategy(15.60).decide(out(cv(15.0), theta_lec=15.0, rl=RlOutput(0.9, 0.1, 15.62))).throttle_duty
-        == 15.62
-    )
+def test_dw_applies_the_agents_nu_unchanged() -> None:
+    """No cap in the strategy: the supervisor's set speed is the agent's ceiling (test_rl_agent), so the throttle
+    the car drives is the ν the agent is credited for."""
+    s = DynamicWeightedStrategy(15.60)
+    for nu in (15.62, 15.59, 15.581):
+        assert s.decide(out(cv(15.0), theta_lec=15.0, rl=RlOutput(0.9, 0.1, nu))).throttle_duty == nu
+
+
+def test_make_strategy_dw_starts_at_the_agents_start_below_the_ceiling() -> None:
+    from deepnncar.config import Config
+    from deepnncar.strategies import make_strategy
+
+    base = Config()
+    for speed, start in ((0.65, 15.60), (0.25, base.actuation.speed_to_duty(0.25))):
+        cfg = base.model_copy(update={"run": base.run.model_copy(update={"strategy": "dw", "speed_mps": speed})})
+        strategy = make_strategy(cfg)
+        assert strategy.speed_pwm == pytest.approx(start)

@@ -1,4 +1,9 @@
-"""`deepnncar eval`: lockstep runs of strategies x speeds x tracks, with a progress bar; results.json + a table."""
+"""`deepnncar eval`: lockstep runs of strategies x speeds x tracks x seeds, with a progress bar.
+
+Writes results.json ({"runs": one row per run, "summary": mean and min-max over seeds}) and prints both tables.
+For dw the set speed is the agent's ceiling ν_MAX, not the speed it drives, so every out-of-track figure is printed
+with the strategy's mean speed beside it (as the paper's speed box plot sits beside its out-of-track bars).
+"""
 
 from __future__ import annotations
 
@@ -9,6 +14,7 @@ from deepnncar.commands.common import (
     add_config_options,
     config_from_args,
     float_list,
+    int_list,
     name_list,
     positive_int,
     strategy_choices,
@@ -22,6 +28,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--speed", type=float_list, default=[0.25], help="set speeds in m/s, e.g. 0.25,0.35")
     p.add_argument("--track", type=name_list(), default=["track1"], help="track names or paths, comma-separated")
     p.add_argument("--laps", type=positive_int, default=10)
+    p.add_argument("--seeds", type=int_list, help="world seeds, e.g. 0,1,2,3,4 (default: run.seed); one run each")
     p.add_argument("--out", type=Path, required=True, help="output folder for results.json")
     add_config_options(p)
     p.set_defaults(func=run)
@@ -29,15 +36,43 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 def format_table(rows: list[dict]) -> str:
     head = (
-        f"{'strategy':8} {'track':8} {'speed':>5} {'laps':>4} {'out':>4} {'interv':>6} {'v_mean':>6} {'steer_rms':>9}"
+        f"{'strategy':8} {'track':8} {'speed':>5} {'seed':>4} {'laps':>4} {'out':>4} {'v_mean':>6} {'interv':>6} "
+        f"{'curve':>5} {'steer_rms':>9} {'unvisited':>9}"
     )
     lines = [head, "-" * len(head)]
     for r in rows:
+        share = r.get("unvisited_share")
         lines.append(
-            f"{r['strategy']:8} {r['track']:8} {r['speed']:5.2f} {r['laps']:4d} {r['out_of_track']:4d} "
-            f"{r['interventions']:6d} {r['mean_speed_mps']:6.3f} {r['steering_rate_rms']:9.1f}"
+            f"{r['strategy']:8} {r['track']:8} {r['speed']:5.2f} {r.get('seed', 0):4d} {r['laps']:4d} "
+            f"{r['out_of_track']:4d} {r['mean_speed_mps']:6.3f} {r['interventions']:6d} "
+            f"{r['out_of_track_by_segment'].get('in_curve', 0):5d} {r['steering_rate_rms']:9.1f} "
+            f"{'-' if share is None else f'{share:.1%}':>9}"
         )
     return "\n".join(lines)
+
+
+def format_summary(summary: list[dict]) -> str:
+    """Per track: out-of-track mean [min-max] over seeds @ mean speed, strategies x set speeds."""
+    lines = []
+    for track in dict.fromkeys(e["track"] for e in summary):
+        entries = [e for e in summary if e["track"] == track]
+        speeds = sorted({e["speed"] for e in entries})
+        seeds = max(len(e["seeds"]) for e in entries)
+        lines.append(f"{track}: out-of-track mean [min-max] over {seeds} seed(s) @ mean speed m/s; set speed (DW: "
+                     "ceiling) in the header")
+        lines.append(f"{'strategy':8} " + " ".join(f"{v:>19.2f}" for v in speeds))
+        for strategy in dict.fromkeys(e["strategy"] for e in entries):
+            cells = []
+            for v in speeds:
+                e = next((x for x in entries if x["strategy"] == strategy and x["speed"] == v), None)
+                cells.append(f"{'-':>19}" if e is None else f"{oot_cell(e):>19}")
+            lines.append(f"{strategy:8} " + " ".join(cells))
+    return "\n".join(lines)
+
+
+def oot_cell(e: dict) -> str:
+    o = e["out_of_track"]
+    return f"{o['mean']:.1f} [{o['min']:g}-{o['max']:g}] @{e['mean_speed_mps']['mean']:.2f}"
 
 
 def run(args: argparse.Namespace) -> int:
@@ -45,6 +80,7 @@ def run(args: argparse.Namespace) -> int:
 
     from deepnncar.config import resolve_track
     from deepnncar.errors import UserError
+    from deepnncar.report.runs import dw_extras, summarise_seeds, with_seed
     from deepnncar.runtime.build import load_agent, load_lec
     from deepnncar.runtime.evaluation import RunSpec, evaluate, run_config
     from deepnncar.sim.track import load_track
@@ -59,16 +95,19 @@ def run(args: argparse.Namespace) -> int:
         args.out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise UserError(str(args.out), f"cannot create: {exc.strerror}") from None
+    seeds = args.seeds or [cfg.run.seed]
     specs = [RunSpec(s, v, t, args.laps) for t in args.track for s in args.strategy for v in args.speed]
+    tasks = [(spec, seed) for spec in specs for seed in seeds]
     lec = load_lec(cfg) if any(s in ("lec", "simplex", "fw", "dw") for s in args.strategy) else None
-    agent_cfg = run_config(cfg, RunSpec("dw", 0.25, args.track[0], 1))
     if "dw" in args.strategy:
-        load_agent(agent_cfg)  # a bad Q-table fails here, in one line, before the progress bar starts
+        load_agent(cfg)  # a bad Q-table fails here, in one line, before the progress bar starts
     rows = []
-    with tqdm(total=len(specs) * args.laps, unit="lap", desc="eval") as bar:
-        for spec in specs:
-            bar.set_postfix_str(f"{spec.strategy} {spec.speed_mps:.2f} m/s {spec.track}")
-            agent = load_agent(agent_cfg) if spec.strategy == "dw" else None
+    with tqdm(total=len(tasks) * args.laps, unit="lap", desc="eval") as bar:
+        for spec, seed in tasks:
+            bar.set_postfix_str(f"{spec.strategy} {spec.speed_mps:.2f} m/s {spec.track} seed {seed}")
+            run_cfg = with_seed(cfg, seed)
+            # dw: the set speed of this run is the agent's ceiling nu_MAX (load_agent)
+            agent = load_agent(run_config(run_cfg, spec)) if spec.strategy == "dw" else None
             laps_done = [0]
 
             def on_cycle(record, _done=laps_done, _bar=bar) -> None:
@@ -77,10 +116,22 @@ def run(args: argparse.Namespace) -> int:
                     _bar.update(laps - _done[0])
                     _done[0] = laps
 
-            row, _ = evaluate(cfg, spec, lec=lec, agent=agent, on_cycle=on_cycle)
+            row, _ = evaluate(run_cfg, spec, lec=lec, agent=agent, on_cycle=on_cycle)
             bar.update(max(0, spec.laps - laps_done[0]))
+            row["seed"] = seed
+            if agent is not None:
+                row.update(dw_extras(agent))
             rows.append(row)
-    write_json_atomic(args.out / "results.json", rows)
+    summary = summarise_seeds(rows)
+    write_json_atomic(args.out / "results.json", {"command": command_line(), "runs": rows, "summary": summary})
     print(format_table(rows))
+    print(format_summary(summary))
     print(f"wrote {args.out / 'results.json'}")
     return 0
+
+
+def command_line() -> str:
+    import shlex
+    import sys
+
+    return "deepnncar " + " ".join(shlex.quote(a) for a in sys.argv[1:])

@@ -8,7 +8,14 @@ import shlex
 import sys
 from pathlib import Path
 
-from deepnncar.commands.common import add_config_options, config_from_args, name_list, positive_int
+from deepnncar.commands.common import (
+    add_config_options,
+    config_from_args,
+    float_list,
+    int_list,
+    name_list,
+    positive_int,
+)
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -20,6 +27,11 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--strategy", type=name_list(("cv", "lec", "fw", "dw", "simplex")),
                    help="strategies to run, comma-separated (default: all whose inputs exist)")
     p.add_argument("--jobs", type=positive_int, default=2, help="worker processes for the runs (default 2)")
+    p.add_argument("--seeds", type=int_list, help="world seeds, one run each per strategy x speed x track "
+                   "(default: run.seed alone); tables and figures give mean and min-max over them")
+    p.add_argument("--speed", type=float_list, help="set speeds in m/s (default: the paper's 0.25-0.65)")
+    p.add_argument("--laps", type=positive_int, help="laps per run (default 10; --quick 1)")
+    p.add_argument("--ld-frames", type=positive_int, help="frames for the lane-detection section (default 3000)")
     p.add_argument("--up-report", type=Path, nargs="+", action="extend", default=[], metavar="FILE",
                    help="`deepnncar up --report` JSON files: the T_R section")
     p.add_argument("--forecast", type=Path, help="forecast vs actual temperature (CSV/JSONL: actual_c, predicted_c)")
@@ -47,8 +59,13 @@ def run(args: argparse.Namespace) -> int:
         args.out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise UserError(str(args.out), f"cannot create: {exc.strerror}") from None
+    sizes = {k: v for k, v in (("seeds", tuple(args.seeds or ())), ("speeds", tuple(args.speed or ())),
+                                ("laps", args.laps), ("ld_frames", args.ld_frames)) if v}
+    for speed in args.speed or ():
+        if not 0 < speed <= 1.0:
+            raise UserError("--speed", f"{speed} m/s is outside (0, 1]")
     plan = make_plan(
-        args.out, quick=args.quick, extra_tracks=args.track, jobs=args.jobs,
+        args.out, quick=args.quick, extra_tracks=args.track, jobs=args.jobs, **sizes,
         strategies=tuple(args.strategy) if args.strategy else ALL_STRATEGIES,
         up_reports=tuple(args.up_report), forecast=args.forecast, monitor_log=args.monitor_log,
         offload_runs=args.offload_runs, command="deepnncar " + shlex.join(sys.argv[1:]),

@@ -19,7 +19,7 @@ import numpy as np
 
 from deepnncar.config import Config
 from deepnncar.report import figures, hooks, paper
-from deepnncar.report.runs import for_json, run_all
+from deepnncar.report.runs import for_json, run_all, summarise_seeds
 from deepnncar.runtime.evaluation import RunSpec
 
 NOT_AVAILABLE = "_not available in this report_"
@@ -50,6 +50,7 @@ class ReportPlan:
     ld_tracks: tuple[str, ...] = ("track1", "track2", "track3")
     ld_frames: int = 3000
     jobs: int = 2
+    seeds: tuple[int, ...] = ()  # world seeds; () = run.seed alone
     up_reports: tuple[Path, ...] = ()
     forecast: Path | None = None
     monitor_log: Path | None = None
@@ -58,6 +59,7 @@ class ReportPlan:
 
 
 def make_plan(out_dir: Path, quick: bool = False, extra_tracks: Sequence[str] = (), **kw: Any) -> ReportPlan:
+    """`kw` (speeds, laps, seeds, ...) overrides the full or quick sizes."""
     base = ("track1",) if quick else ("track1", "track3")
     tracks = tuple(dict.fromkeys(base + tuple(extra_tracks)))
     sizes = {"speeds": (0.25, 0.45, 0.65), "laps": 1, "ld_frames": 300} if quick else {}
@@ -95,38 +97,66 @@ def _log(msg: str) -> None:
 
 
 # ---- experiments from the runs ------------------------------------------------------------------------------------
+def _find_all(outcomes: Sequence[dict[str, Any]], strategy: str, speed: float, track: str) -> list[dict[str, Any]]:
+    """The runs of one (strategy, set speed, track): one per seed."""
+    return [o for o in outcomes
+            if o["strategy"] == strategy and round(o["speed"], 2) == round(speed, 2) and o["track"] == track]
+
+
 def _find(outcomes: Sequence[dict[str, Any]], strategy: str, speed: float, track: str) -> dict[str, Any] | None:
-    for o in outcomes:
-        if o["strategy"] == strategy and round(o["speed"], 2) == round(speed, 2) and o["track"] == track:
-            return o
-    return None
+    found = _find_all(outcomes, strategy, speed, track)
+    return found[0] if found else None
+
+
+Cell = dict[str, float] | None  # {"mean", "min", "max"} over seeds, None = not run
+
+
+def _oot_value(o: dict[str, Any], segments: Sequence[str] | None) -> float:
+    if segments is None:
+        return float(o["out_of_track"])
+    return float(sum(int(o["out_of_track_by_segment"].get(g, 0)) for g in segments))
+
+
+def stat_table(outcomes: Sequence[dict[str, Any]], strategies: Sequence[str], speeds: Sequence[float], track: str,
+               value: Callable[[dict[str, Any]], float]) -> dict[str, list[Cell]]:
+    """Per strategy per set speed: mean/min/max over the seeds of value(run)."""
+    from deepnncar.report.runs import spread
+
+    table: dict[str, list[Cell]] = {}
+    for s in strategies:
+        found = [_find_all(outcomes, s, v, track) for v in speeds]
+        table[s] = [spread([value(o) for o in runs]) if runs else None for runs in found]
+    return table
 
 
 def oot_table(outcomes: Sequence[dict[str, Any]], strategies: Sequence[str], speeds: Sequence[float], track: str,
-              segments: Sequence[str] | None = None) -> dict[str, list[int | None]]:
+              segments: Sequence[str] | None = None) -> dict[str, list[Cell]]:
     """Out-of-track counts per strategy per speed on a track (only the given ground-truth segments, if any)."""
-    table: dict[str, list[int | None]] = {}
-    for s in strategies:
-        row: list[int | None] = []
-        for v in speeds:
-            o = _find(outcomes, s, v, track)
-            if o is None:
-                row.append(None)
-            elif segments is None:
-                row.append(int(o["out_of_track"]))
-            else:
-                row.append(sum(int(o["out_of_track_by_segment"].get(g, 0)) for g in segments))
-        table[s] = row
-    return table
+    return stat_table(outcomes, strategies, speeds, track, lambda o: _oot_value(o, segments))
 
 
 def intervention_table(outcomes: Sequence[dict[str, Any]], strategies: Sequence[str], speeds: Sequence[float],
-                       track: str) -> dict[str, list[int | None]]:
-    table: dict[str, list[int | None]] = {}
-    for s in strategies:
-        found = [_find(outcomes, s, v, track) for v in speeds]
-        table[s] = [None if o is None else int(o["interventions"]) for o in found]
-    return table
+                       track: str) -> dict[str, list[Cell]]:
+    return stat_table(outcomes, strategies, speeds, track, lambda o: float(o["interventions"]))
+
+
+def speed_table(outcomes: Sequence[dict[str, Any]], strategies: Sequence[str], speeds: Sequence[float],
+                track: str) -> dict[str, list[Cell]]:
+    """Mean ground-truth speed (distance / time) per run, over seeds."""
+    return stat_table(outcomes, strategies, speeds, track, lambda o: float(o["mean_speed_mps"]))
+
+
+def means(table: dict[str, list[Cell]]) -> dict[str, list[float | None]]:
+    return {s: [None if c is None else c["mean"] for c in row] for s, row in table.items()}
+
+
+def fmt_cell(c: Cell, digits: int = 1) -> str:
+    """mean [min-max]; a single seed prints its value alone."""
+    if c is None:
+        return "-"
+    if c["min"] == c["max"]:
+        return f"{c['mean']:.{digits}f}" if digits else f"{c['mean']:g}"
+    return f"{c['mean']:.{digits}f} [{c['min']:g}-{c['max']:g}]"
 
 
 def _paper_at(values: Sequence[int], speed: float) -> str:
@@ -135,14 +165,18 @@ def _paper_at(values: Sequence[int], speed: float) -> str:
     return "-" if v is None else str(v)
 
 
-def md_oot_table(table: dict[str, list[int | None]], speeds: Sequence[float], ref: dict[str, Sequence[int]]) -> str:
-    head = "| strategy | " + " | ".join(f"{v:.2f} m/s ours (paper)" for v in speeds) + " |"
+def md_oot_table(table: dict[str, list[Cell]], speeds: Sequence[float], ref: dict[str, Sequence[int]],
+                 speed: dict[str, list[Cell]] | None = None) -> str:
+    """Cells `mean [min-max]` over seeds, `@ mean speed` when given, `(paper)` where the paper has a figure."""
+    head = "| strategy | " + " | ".join(f"{v:.2f} m/s" for v in speeds) + " |"
     lines = [head, "|---|" + "---|" * len(speeds)]
     for s, row in table.items():
         cells = []
-        for v, n in zip(speeds, row, strict=True):
-            ours = "-" if n is None else str(n)
-            cells.append(f"{ours} ({_paper_at(ref[s], v)})" if s in ref else ours)
+        for i, (v, c) in enumerate(zip(speeds, row, strict=True)):
+            text = fmt_cell(c)
+            if speed is not None and speed.get(s) and speed[s][i] is not None:
+                text += f" @ {speed[s][i]['mean']:.2f}"  # type: ignore[index]
+            cells.append(f"{text} ({_paper_at(ref[s], v)})" if s in ref else text)
         lines.append(f"| {figures.LABELS.get(s, s)} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
@@ -218,6 +252,7 @@ def section_oot(rep: Report, plan: ReportPlan, outcomes: list[dict[str, Any]], i
     rep.section(SECTIONS[0])
     ran = [s for s in ("cv", "lec") if s in inputs.runnable]
     track = "track1"
+    seeds = _seeds_text(outcomes)
     if not ran or track not in plan.tracks:
         rep.text(NOT_AVAILABLE + " (no cv/lec runs on track1).")
     else:
@@ -226,33 +261,102 @@ def section_oot(rep: Report, plan: ReportPlan, outcomes: list[dict[str, Any]], i
         rep.results["curved_out_of_track"] = {"track": track, "speeds": list(plan.speeds), "in_curve": table,
                                               "near_curve": near, "paper": paper.PAPER_CURVED_OOT}
         rep.text(f"Out-of-track events whose ground-truth segment was `in_curve`, {plan.laps} lap(s) per run on "
-                 f"{track}; cell = ours (paper). Events in `near_curve` are not counted here; they are "
-                 f"{json.dumps(near)}.\n")
+                 f"{track}, {seeds}; cell = mean [min-max] over seeds (paper). Events in `near_curve` are not "
+                 "counted here; their means are " + json.dumps(means(near)) + ".\n")
         rep.text(md_oot_table(table, plan.speeds, paper.PAPER_CURVED_OOT))
         fig = figures.oot_bars(rep.out_dir / "fig1_curved_oot.png", plan.speeds, table, paper.PAPER_CURVED_OOT,
-                               f"out-of-track in curved segments, {track}, {plan.laps} lap(s)/run "
-                               "(paper: CV 0,2,5,8,10; LEC 1,3,3,5,9)", paper.PAPER_SPEEDS_MPS)
-        rep.figure(fig, "Out-of-track occurrences in curved segments vs set speed; bars ours, black marks the "
-                        "paper's figure 'lecperformance' (CV 0,2,5,8,10; LEC 1,3,3,5,9 at 0.25..0.65 m/s).")
+                               f"out-of-track in curved segments, {track}, {plan.laps} lap(s)/run",
+                               paper.PAPER_SPEEDS_MPS)
+        rep.figure(fig, "Out-of-track occurrences in curved segments vs set speed; bars: our mean over seeds, "
+                        "whiskers: min-max; black marks the paper's figure 'lecperformance' (CV 0,2,5,8,10; LEC "
+                        "1,3,3,5,9 at 0.25..0.65 m/s).")
     rep.section(SECTIONS[1])
     rep.results["out_of_track"] = {}
     for track in plan.tracks:
         table = oot_table(outcomes, inputs.runnable, plan.speeds, track)
+        speed = speed_table(outcomes, inputs.runnable, plan.speeds, track)
         ref = paper.PAPER_TRACK1_OOT if track == "track1" else {}
         rep.results["out_of_track"][track] = table
-        note = "cell = ours (paper, figure 'carsimples')" if ref else "the paper reports track 1 only"
-        rep.text(f"\n**{track}**, {plan.laps} lap(s) per run; {note}.\n")
-        rep.text(md_oot_table(table, plan.speeds, ref))
+        rep.results.setdefault("mean_speed_mps", {})[track] = speed
+        note = "(paper, figure 'carsimples')" if ref else "(the paper reports track 1 only)"
+        rep.text(f"\n**{track}**, {plan.laps} lap(s) per run, {seeds}; cell = out-of-track mean [min-max] over "
+                 f"seeds @ the strategy's mean speed in m/s {note}. The column is the supervisor's set speed; for "
+                 "DW it is the ceiling ν_MAX under which the agent picks its own ν.\n")
+        rep.text(md_oot_table(table, plan.speeds, ref, speed=speed))
         stalls = intervention_table(outcomes, inputs.runnable, plan.speeds, track)
         rep.results.setdefault("interventions", {})[track] = stalls
         rep.text(f"Stall interventions on {track} (the car stopped, e.g. on the OpenCV controller's STOP, and the "
-                 "supervisor put it back; not counted as out-of-track above, no paper figure):\n")
+                 "supervisor put it back; not counted as out-of-track above, no paper figure), mean [min-max]:\n")
         rep.text(md_oot_table(stalls, plan.speeds, {}))
+        curved = oot_table(outcomes, inputs.runnable, plan.speeds, track, segments=("in_curve",))
+        rep.results.setdefault("curved_out_of_track_all", {})[track] = curved
+        rep.text(f"Of the out-of-track events on {track}, those in `in_curve` segments, mean [min-max]:\n")
+        rep.text(md_oot_table(curved, plan.speeds, {}))
         fig = figures.oot_bars(rep.out_dir / f"fig2_oot_{Path(track).stem}.png", plan.speeds, table, ref,
                                f"out-of-track vs speed, {track}, {plan.laps} lap(s)/run", paper.PAPER_SPEEDS_MPS)
-        rep.figure(fig, f"Out-of-track occurrences vs set speed on {track}" + (
+        rep.figure(fig, f"Out-of-track occurrences vs set speed on {track}; bars: mean over seeds, whiskers: "
+                        "min-max" + (
             "; black marks: the paper (CV 2,3,10,12,13; LEC 1,3,4,7,12; FW 0,0,1,3,7; DW 0,0,0,1,3)." if ref
             else "; the paper has no figures for this track."))
+        fig = figures.oot_bars(rep.out_dir / f"fig2_speed_{Path(track).stem}.png", plan.speeds, speed, {},
+                               f"mean speed vs set speed, {track}", paper.PAPER_SPEEDS_MPS,
+                               ylabel="mean speed (m/s)")
+        rep.figure(fig, f"Mean speed (distance / time) per run on {track}; bars: mean over seeds, whiskers: min-max. "
+                        "DW's set speed is a ceiling: it may drive slower.")
+    rep.results["goals"] = goals(outcomes, plan)
+    rep.text("\n**The goals of the comparison** (computed from the runs above):\n")
+    for g in rep.results["goals"]:
+        rep.text(f"- {'MET' if g['met'] else 'NOT MET'}: {g['goal']}. {g['detail']}")
+
+
+def _seeds_text(outcomes: Sequence[dict[str, Any]]) -> str:
+    seeds = sorted({o.get("seed") for o in outcomes if o.get("seed") is not None})
+    return f"{len(seeds)} seed(s) ({', '.join(str(s) for s in seeds)})" if seeds else "1 seed"
+
+
+def _mean_at(outcomes: Sequence[dict[str, Any]], strategy: str, speed: float, track: str, key: str) -> float | None:
+    runs = _find_all(outcomes, strategy, speed, track)
+    return float(np.mean([float(o[key]) for o in runs])) if runs else None
+
+
+def goals(outcomes: Sequence[dict[str, Any]], plan: ReportPlan) -> list[dict[str, Any]]:
+    """The issue's goals, each with the means it was judged on (over seeds); a goal whose runs are missing is not
+    met (never met vacuously)."""
+    out = []
+
+    def m(s: str, v: float, t: str, key: str = "out_of_track") -> float | None:
+        return _mean_at(outcomes, s, v, t, key)
+
+    checks = []
+    for v in (0.55, 0.65):
+        o = {s: m(s, v, "track1") for s in ("dw", "fw", "cv", "lec")}
+        sp = {s: m(s, v, "track1", "mean_speed_mps") for s in ("dw", "cv", "lec")}
+        ok = None not in o.values() and None not in sp.values()
+        met = ok and o["dw"] <= o["fw"] < min(o["cv"], o["lec"]) and sp["dw"] >= max(sp["cv"], sp["lec"])
+        checks.append((v, bool(met), o, sp))
+    out.append({
+        "goal": "paper's ordering on track1 at 0.55 and 0.65 m/s: DW <= FW < min(CV, LEC) out-of-track, and DW's mean "
+                "speed >= CV's and LEC's",
+        "met": all(c[1] for c in checks),
+        "detail": "; ".join(f"{v:.2f} m/s: out " + ", ".join(f"{k} {_fmt(x, 1)}" for k, x in o.items()) +
+                            ", speed " + ", ".join(f"{k} {_fmt(x, 3)}" for k, x in sp.items()) +
+                            (" (met)" if met else " (not met)") for v, met, o, sp in checks),
+    })
+    for track, goal, speeds, bound in (
+        ("track3", "on track3 (never explored) DW <= min(CV, LEC) out-of-track at every speed", plan.speeds, None),
+        ("track1", "beyond the paper: DW <= 1 out-of-track at 0.65 m/s on track1", (0.65,), 1.0),
+        ("track3", "beyond the paper: DW <= 1 out-of-track at 0.65 m/s on track3", (0.65,), 1.0),
+    ):
+        parts, met = [], True
+        for v in speeds:
+            dw = m("dw", v, track)
+            ref = bound if bound is not None else min(
+                (x for x in (m("cv", v, track), m("lec", v, track)) if x is not None), default=None)
+            ok = dw is not None and ref is not None and dw <= ref
+            met = met and ok
+            parts.append(f"{v:.2f} m/s: DW {_fmt(dw, 1)} vs {_fmt(ref, 1)}")
+        out.append({"goal": goal, "met": bool(met and speeds), "detail": "; ".join(parts)})
+    return out
 
 
 def section_speed(rep: Report, plan: ReportPlan, outcomes: list[dict[str, Any]]) -> None:
@@ -265,9 +369,10 @@ def section_speed(rep: Report, plan: ReportPlan, outcomes: list[dict[str, Any]])
     if not stats:
         rep.text(NOT_AVAILABLE)
         return
-    rep.text(f"Ground-truth speed at every cycle, pooled over the set speeds {list(plan.speeds)} m/s on {track}. "
-             "For cv/lec/fw/simplex the supervisor's set speed decides; only dw chooses its own speed, so the spread "
-             "of the others reflects the set-speed sweep. Paper: CV and LEC average 0.29-0.39 m/s, DW the highest.\n")
+    rep.text(f"Ground-truth speed at every cycle, pooled over the set speeds {list(plan.speeds)} m/s and the seeds "
+             f"on {track}. For cv/lec/simplex the supervisor's set speed decides and FW varies it by its rule; dw "
+             "picks its own ν under the set speed as a ceiling, so the spread of the others reflects the set-speed "
+             "sweep. Paper: CV and LEC average 0.29-0.39 m/s, DW the highest.\n")
     rep.text("| strategy | mean (m/s) | median | max | paper |\n|---|---|---|---|---|")
     ref = {"cv": "0.29-0.39 avg", "lec": "0.29-0.39 avg", "fw": "higher than CV/LEC", "dw": "highest"}
     for s, st in stats.items():
@@ -468,24 +573,27 @@ def build_report(cfg: Config, plan: ReportPlan, log: Callable[[str], None] = _lo
     for line in inputs.missing:
         log(f"missing input: {line}")
     specs = [RunSpec(s, v, t, plan.laps) for t in plan.tracks for s in inputs.runnable for v in plan.speeds]
-    log(f"{len(specs)} lockstep runs ({', '.join(inputs.runnable)} x {len(plan.speeds)} speeds x "
-        f"{len(plan.tracks)} tracks, {plan.laps} lap(s) each), {plan.jobs} worker(s)")
-    with tqdm(total=len(specs), unit="run", desc="report") as bar:
+    seeds = plan.seeds or (cfg.run.seed,)
+    log(f"{len(specs) * len(seeds)} lockstep runs ({', '.join(inputs.runnable)} x {len(plan.speeds)} speeds x "
+        f"{len(plan.tracks)} tracks x {len(seeds)} seed(s), {plan.laps} lap(s) each), {plan.jobs} worker(s)")
+    with tqdm(total=len(specs) * len(seeds), unit="run", desc="report") as bar:
         def done(spec: RunSpec, outcome: dict[str, Any]) -> None:
-            bar.set_postfix_str(f"{spec.strategy} {spec.speed_mps:.2f} m/s {spec.track}: "
+            bar.set_postfix_str(f"{spec.strategy} {spec.speed_mps:.2f} m/s {spec.track} seed {outcome['seed']}: "
                                 f"{outcome['out_of_track']} out")
             bar.update(1)
 
-        outcomes = run_all(cfg, specs, jobs=plan.jobs, on_done=done)
+        outcomes = run_all(cfg, specs, jobs=plan.jobs, on_done=done, seeds=seeds)
     rep = Report(plan.out_dir)
     mode = "quick (CI-sized)" if plan.quick else "full"
     rep.text("# DeepNNCar: the paper's experiments in the simulator\n")
-    rep.text(f"Generated by `{plan.command or 'deepnncar report'}` ({mode}; lockstep simulator, seed "
-             f"{cfg.run.seed}). Every table shows our figure beside the paper's; figures mark the paper's numbers "
-             "in black. Out-of-track events are counted by the simulator's supervisor (the paper's human).\n")
+    rep.text(f"Generated by `{plan.command or 'deepnncar report'}` ({mode}; lockstep simulator, world seeds "
+             f"{', '.join(str(x) for x in seeds)}). Every table shows our figure beside the paper's; figures mark "
+             "the paper's numbers in black. Out-of-track events are counted by the simulator's supervisor (the "
+             "paper's human).\n")
     rep.text("**Inputs missing:** " + ("; ".join(inputs.missing) if inputs.missing else "none") + ".")
     rep.text(f"Strategies run: {', '.join(inputs.runnable) or 'none'}; tracks {', '.join(plan.tracks)}; "
-             f"set speeds {', '.join(f'{v:.2f}' for v in plan.speeds)} m/s; {plan.laps} lap(s) per run.")
+             f"set speeds {', '.join(f'{v:.2f}' for v in plan.speeds)} m/s (for DW the ceiling ν_MAX under "
+             f"which it picks its own ν); {plan.laps} lap(s) per run; {len(seeds)} seed(s) per cell.")
     section_oot(rep, plan, outcomes, inputs)
     section_speed(rep, plan, outcomes)
     section_pipeline_time(rep, plan)
@@ -499,8 +607,9 @@ def build_report(cfg: Config, plan: ReportPlan, log: Callable[[str], None] = _lo
         "command": plan.command, "quick": plan.quick, "seed": cfg.run.seed, "elapsed_s": elapsed,
         "inputs": {"runnable": inputs.runnable, "missing": inputs.missing},
         "plan": {"tracks": list(plan.tracks), "speeds": list(plan.speeds), "laps": plan.laps,
-                 "ld_frames": plan.ld_frames},
+                 "ld_frames": plan.ld_frames, "seeds": list(seeds)},
         "runs": [for_json(o) for o in outcomes],
+        "summary": summarise_seeds(outcomes),
         "experiments": rep.results,
     }
     _write_text(plan.out_dir / "report.md", rep.markdown())

@@ -41,19 +41,25 @@ def _save(fig: Any, path: Path) -> Path:
     return path
 
 
-def oot_bars(path: Path, speeds: Sequence[float], ours: Mapping[str, Sequence[float | None]],
-             paper: Mapping[str, Sequence[float]], title: str, paper_speeds: Sequence[float]) -> Path:
-    """Grouped bars of our out-of-track counts per strategy and speed; the paper's as black marks of the same hue."""
+def oot_bars(path: Path, speeds: Sequence[float], ours: Mapping[str, Sequence[Mapping[str, float] | None]],
+             paper: Mapping[str, Sequence[float]], title: str, paper_speeds: Sequence[float],
+             ylabel: str = "out-of-track occurrences") -> Path:
+    """Grouped bars of our mean per strategy and speed with min-max error bars over seeds; the paper's as black
+    marks at the same position. `ours` cells are {"mean", "min", "max"} (None: not run)."""
     plt = _plt()
     fig, ax = plt.subplots(figsize=(7.5, 3.6))
     names = list(ours)
     width = 0.8 / max(len(names), 1)
     x = np.arange(len(speeds))
     for k, name in enumerate(names):
-        vals = [np.nan if v is None else v for v in ours[name]]
+        cells = list(ours[name])
+        vals = np.array([np.nan if c is None else c["mean"] for c in cells])
+        lo = np.array([0.0 if c is None else c["mean"] - c["min"] for c in cells])
+        hi = np.array([0.0 if c is None else c["max"] - c["mean"] for c in cells])
         pos = x + (k - (len(names) - 1) / 2) * width
-        bars = ax.bar(pos, vals, width, color=COLOURS.get(name, "grey"), label=f"{LABELS.get(name, name)} (ours)")
-        ax.bar_label(bars, labels=["" if np.isnan(v) else f"{v:g}" for v in vals], fontsize=7)
+        bars = ax.bar(pos, vals, width, color=COLOURS.get(name, "grey"), label=f"{LABELS.get(name, name)} (ours)",
+                      yerr=np.vstack([lo, hi]), error_kw={"elinewidth": 0.8, "capsize": 2, "ecolor": "0.3"})
+        ax.bar_label(bars, labels=["" if np.isnan(v) else f"{v:.1f}" for v in vals], fontsize=6, padding=1)
         if name in paper:
             ref = dict(zip(paper_speeds, paper[name], strict=True))
             ys = [ref.get(round(s, 2), np.nan) for s in speeds]
@@ -61,9 +67,9 @@ def oot_bars(path: Path, speeds: Sequence[float], ours: Mapping[str, Sequence[fl
     if paper:
         ax.scatter([], [], marker="_", s=220, linewidths=2.5, color="black", label="paper (same position)")
     ax.set_xticks(x, [f"{s:.2f}" for s in speeds])
-    ax.set_xlabel("set speed (m/s)")
-    ax.set_ylabel("out-of-track occurrences")
-    ax.set_title(title, fontsize=10)
+    ax.set_xlabel("set speed (m/s; DW: its ceiling)")
+    ax.set_ylabel(ylabel)
+    ax.set_title(title + " (bars: mean over seeds, whiskers: min-max)", fontsize=9)
     ax.grid(axis="y", alpha=0.4)
     ax.legend(fontsize=8, ncol=3, loc="upper left")
     return _save(fig, path)

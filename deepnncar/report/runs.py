@@ -1,7 +1,8 @@
-"""The report's lockstep runs: one per (strategy, set speed, track), each independent, optionally in parallel.
+"""The report's lockstep runs: one per (strategy, set speed, track, seed), each independent, optionally in parallel.
 
 A run's outcome is a plain dict (picklable, JSON-able apart from the per-cycle lists, which `for_json` drops):
 the evaluation row of `deepnncar.runtime.evaluation.evaluate`, plus what the report needs from the cycles.
+`summarise_seeds` folds the runs of one (strategy, speed, track) over seeds into mean and min-max.
 """
 
 from __future__ import annotations
@@ -51,36 +52,61 @@ def summarise_run(cfg: Config, spec: RunSpec, row: dict[str, Any], result: Locks
     return out
 
 
-def run_one(cfg: Config, spec: RunSpec) -> dict[str, Any]:
+def with_seed(cfg: Config, seed: int | None) -> Config:
+    """cfg with run.seed = seed (the world's noise, the latency replay); cfg itself for None."""
+    if seed is None:
+        return cfg
+    return cfg.model_copy(update={"run": cfg.run.model_copy(update={"seed": seed})})
+
+
+def dw_extras(agent: Any) -> dict[str, Any]:
+    """What a dw row adds: the ceiling ν_MAX it ran under and the share of its decisions in never-updated states."""
+    decisions = int(agent.decisions)
+    return {
+        "speed_ceiling_pwm": float(agent.speed_ceiling_pwm),
+        "decisions": decisions,
+        "unvisited_decisions": int(agent.unvisited_decisions),
+        "unvisited_share": (agent.unvisited_decisions / decisions) if decisions else None,
+    }
+
+
+def run_one(cfg: Config, spec: RunSpec, seed: int | None = None) -> dict[str, Any]:
     """One lockstep run (loads the LEC / Q-table it needs from cfg); top level so a spawned worker can call it."""
     from deepnncar.runtime.build import load_agent, load_lec
     from deepnncar.runtime.evaluation import evaluate, run_config
 
+    cfg = with_seed(cfg, seed)
     lec = load_lec(cfg) if spec.strategy in ("lec", "simplex", "fw", "dw") else None
     agent = load_agent(run_config(cfg, spec)) if spec.strategy == "dw" else None
     row, result = evaluate(cfg, spec, lec=lec, agent=agent)
-    return summarise_run(cfg, spec, row, result)
+    out = summarise_run(cfg, spec, row, result)
+    out["seed"] = cfg.run.seed
+    if agent is not None:
+        out.update(dw_extras(agent))
+    return out
 
 
 def run_all(cfg: Config, specs: Sequence[RunSpec], jobs: int = 1,
-            on_done: Callable[[RunSpec, dict[str, Any]], None] | None = None) -> list[dict[str, Any]]:
-    """Every run, in `specs` order; `jobs` > 1 uses that many spawned worker processes (runs are independent)."""
+            on_done: Callable[[RunSpec, dict[str, Any]], None] | None = None,
+            seeds: Sequence[int | None] = (None,)) -> list[dict[str, Any]]:
+    """Every run of `specs` x `seeds`, in that order; `jobs` > 1 uses that many spawned worker processes."""
+    tasks = [(spec, seed) for spec in specs for seed in seeds]
     results: dict[int, dict[str, Any]] = {}
-    if jobs <= 1 or len(specs) <= 1:
-        for i, spec in enumerate(specs):
-            results[i] = run_one(cfg, spec)
+    if jobs <= 1 or len(tasks) <= 1:
+        for i, (spec, seed) in enumerate(tasks):
+            results[i] = run_one(cfg, spec, seed)
             if on_done is not None:
                 on_done(spec, results[i])
     else:
         context = multiprocessing.get_context("spawn")
         with ProcessPoolExecutor(max_workers=jobs, mp_context=context) as pool:
-            futures = {pool.submit(run_one, cfg, spec): i for i, spec in enumerate(specs)}
+            futures = {pool.submit(run_one, cfg, spec, seed): i for i, (spec, seed) in enumerate(tasks)}
             for future in as_completed(futures):
                 i = futures[future]
                 results[i] = future.result()
                 if on_done is not None:
-                    on_done(specs[i], results[i])
-    return [results[i] for i in range(len(specs))]
+                    on_done(tasks[i][0], results[i])
+    return [results[i] for i in range(len(tasks))]
 
 
 def for_json(outcome: dict[str, Any]) -> dict[str, Any]:
@@ -90,4 +116,40 @@ def for_json(outcome: dict[str, Any]) -> dict[str, Any]:
     out["speed_mps_quantiles"] = (
         None if not speeds else [float(q) for q in np.percentile(np.asarray(speeds), [0, 25, 50, 75, 100])]
     )
+    return out
+
+
+SEED_METRICS = ("out_of_track", "interventions", "mean_speed_mps", "curved_out_of_track", "near_curve_out_of_track")
+
+
+def seed_metric(row: dict[str, Any], key: str) -> float:
+    """A row's figure: its own keys, or the out-of-track events of one ground-truth segment class."""
+    if key == "curved_out_of_track":
+        return float(row["out_of_track_by_segment"].get("in_curve", 0))
+    if key == "near_curve_out_of_track":
+        return float(row["out_of_track_by_segment"].get("near_curve", 0))
+    return float(row[key])
+
+
+def spread(values: Sequence[float]) -> dict[str, float]:
+    a = np.asarray(values, dtype=float)
+    return {"mean": float(a.mean()), "min": float(a.min()), "max": float(a.max())}
+
+
+def summarise_seeds(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
+    """One entry per (strategy, speed, track) in first-seen order: seeds, and mean/min/max of SEED_METRICS (and of
+    dw's unvisited share) over them."""
+    groups: dict[tuple[str, float, str], list[dict[str, Any]]] = {}
+    for r in rows:
+        groups.setdefault((r["strategy"], round(float(r["speed"]), 2), r["track"]), []).append(r)
+    out = []
+    for (strategy, speed, track), rs in groups.items():
+        entry: dict[str, Any] = {"strategy": strategy, "speed": speed, "track": track,
+                                 "seeds": [r.get("seed") for r in rs], "laps": [int(r["laps"]) for r in rs]}
+        for key in SEED_METRICS:
+            entry[key] = spread([seed_metric(r, key) for r in rs])
+        shares = [r["unvisited_share"] for r in rs if r.get("unvisited_share") is not None]
+        if shares:
+            entry["unvisited_share"] = spread(shares)
+        out.append(entry)
     return out

@@ -123,7 +123,10 @@ class QLearningAgent:
         self.updates = 0
         self.decisions = 0
         self._greedy_cache: np.ndarray | None = None
+        self._state_updated: np.ndarray | None = None
         self._learning = learning
+        self._inu_max = self._n_nu - 1  # the ceiling nu_MAX as a grid index: the band's top unless set_speed_ceiling
+        self.unvisited_decisions = 0  # greedy decisions in a state never updated in exploration (lifetime)
         self.reset(params.w_lec_initial, params.speed_pwm_initial)
 
     # ----- lifecycle -------------------------------------------------------------------------------------------
@@ -141,11 +144,29 @@ class QLearningAgent:
         w = self.params.w_lec_initial if w_lec is None else w_lec
         nu = self.params.speed_pwm_initial if speed_pwm is None else speed_pwm
         self._iw = self._d.w_index(w)
-        self._inu = self._d.nu_index(nu)
+        self._inu = min(self._d.nu_index(nu), self._inu_max)
         self._prev_state: StateIndex | None = None
         self._prev_action = -1
         self.run_steps = 0
         self.run_updates = 0
+
+    def set_speed_ceiling(self, nu_max_pwm: float | None) -> None:
+        """nu_MAX: the agent never chooses a ν above it (None: the grid's top, the whole throttle band).
+
+        The supervisor's set speed is DW's ceiling, not the speed it drives (paper 'The Learning Approach': the
+        agent picks ν itself). Clipping here rather than in the strategy keeps the agent's state ν equal to the ν the
+        car drives (docs/strategies.md).
+        """
+        top = self._n_nu - 1
+        if nu_max_pwm is not None:
+            below = [i for i, v in enumerate(self._nu_levels) if v <= nu_max_pwm + 1e-9]
+            top = below[-1] if below else 0
+        self._inu_max = top
+        self._inu = min(self._inu, top)
+
+    @property
+    def speed_ceiling_pwm(self) -> float:
+        return self._nu_levels[self._inu_max]
 
     def finish(self, lane_count: int) -> None:
         """End a run after its last action (e.g. the car left the track): terminal update, no bootstrap."""
@@ -175,7 +196,7 @@ class QLearningAgent:
         iw = self._iw + dw
         inu = self._inu + dnu
         self._iw = 0 if iw < 0 else (self._n_w - 1 if iw >= self._n_w else iw)
-        self._inu = 0 if inu < 0 else (self._n_nu - 1 if inu >= self._n_nu else inu)
+        self._inu = 0 if inu < 0 else (self._inu_max if inu > self._inu_max else inu)
         self.run_steps += 1
         self.decisions += 1
         w_lec = self._w_levels[self._iw]
@@ -225,6 +246,9 @@ class QLearningAgent:
     def _greedy(self, state: StateIndex) -> int:
         if self._greedy_cache is None:
             self._greedy_cache = self._build_greedy_cache()
+            self._state_updated = self.table.visited_states()
+        if self._state_updated is not None and not self._state_updated[state]:
+            self.unvisited_decisions += 1
         action = int(self._greedy_cache[state])
         return self._nop if action < 0 else action
 
@@ -252,6 +276,7 @@ class QLearningAgent:
         return {
             "w_index": self._iw,
             "nu_index": self._inu,
+            "nu_max_index": self._inu_max,
             "prev_state": None if self._prev_state is None else list(self._prev_state),
             "prev_action": self._prev_action,
             "run_steps": self.run_steps,
@@ -269,17 +294,18 @@ class QLearningAgent:
             if list(state["shape"]) != list(shape):
                 raise ValueError(f"agent state made for table shape {state['shape']}, this table is {list(shape)}")
             iw, inu = _int(state["w_index"]), _int(state["nu_index"])
+            inu_max = _int(state.get("nu_max_index", shape[1] - 1))
             prev = state["prev_state"]
             prev_state = None if prev is None else tuple(_int(v) for v in prev)
             prev_action = _int(state["prev_action"])
             counters = [_int(state[k]) for k in ("run_steps", "run_updates", "updates", "decisions")]
             learning = state["learning"]
-        except (KeyError, TypeError) as exc:
+        except (KeyError, TypeError, AttributeError) as exc:
             raise ValueError(f"malformed agent state: {exc!r}") from None
         if not isinstance(learning, bool):
             raise ValueError("agent state 'learning' must be a bool")
-        if not (0 <= iw < shape[0] and 0 <= inu < shape[1]):
-            raise ValueError(f"agent state indices out of range: w {iw}, nu {inu}")
+        if not (0 <= iw < shape[0] and 0 <= inu <= inu_max < shape[1]):
+            raise ValueError(f"agent state indices out of range: w {iw}, nu {inu}, nu_max {inu_max}")
         if prev_state is not None:
             if len(prev_state) != 4 or any(not 0 <= v < n for v, n in zip(prev_state, shape[:4], strict=True)):
                 raise ValueError(f"agent state prev_state out of range: {prev_state}")
@@ -287,7 +313,7 @@ class QLearningAgent:
                 raise ValueError(f"agent state prev_action out of range: {prev_action}")
         if any(c < 0 for c in counters):
             raise ValueError("agent state counters must be >= 0")
-        self._iw, self._inu = iw, inu
+        self._iw, self._inu, self._inu_max = iw, inu, inu_max
         self._prev_state = prev_state  # type: ignore[assignment]
         self._prev_action = prev_action if prev_state is not None else -1
         self.run_steps, self.run_updates, self.updates, self.decisions = counters

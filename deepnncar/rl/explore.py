@@ -11,6 +11,11 @@ are seen again (the supervisor put the car back, or it stopped within sight of t
 W_L and ν, without bootstrapping across the gap. Those waiting cycles do not count as decisions. Stall
 interventions (the car stopped at ν = 15.58 % for 2 s and was nudged on) are not terminal: their reward, 0, already
 says "no progress". See docs/strategies.md.
+
+Exploration drives what it credits: the agent has no ceiling but the grid's (the whole throttle band
+[15.58, 15.62] %), the strategy applies its ν unchanged, and every decision's ν is checked against the throttle the
+lockstep applied that cycle; a difference (a cap anywhere on the path) stops exploration with ThrottleMismatch,
+because the reward r = ν·(1 − t̂) would credit a speed the car did not drive.
 """
 
 from __future__ import annotations
@@ -36,6 +41,7 @@ EXPLORE_STRATEGY = "dw"
 # the supervisor after leaving the track takes a few seconds, so this only stops a run that can never finish.
 MAX_SIM_S_PER_STEP = 1.0
 MAX_SIM_SLACK_S = 60.0
+THROTTLE_ATOL = 1e-9  # duty %: the applied throttle is the agent's ν itself, not an approximation of it
 
 
 @dataclass
@@ -51,6 +57,8 @@ class RunStats:
     world_out_of_track: int  # the world's out-of-track count (respawns by the supervisor)
     interventions: int  # stall interventions by the supervisor
     waiting_cycles: int  # cycles at STOP with no lane seen (no decision)
+    credited_nu_pwm: np.ndarray  # ν of each decision, duty % (what its reward is computed from)
+    applied_throttle_pwm: np.ndarray  # throttle the lockstep applied in the cycle of each decision, duty %
     sim_time_s: float
     coverage: Coverage  # of the whole table after this run
 
@@ -85,6 +93,10 @@ def _trailing_mean(values: np.ndarray, window: int) -> np.ndarray:
     idx = np.arange(1, values.size + 1)
     lo = np.maximum(0, idx - window)
     return (c[idx] - c[lo]) / (idx - lo)
+
+
+class ThrottleMismatch(RuntimeError):
+    """The car drove a throttle other than the ν the agent is credited for."""
 
 
 class _RunComplete(Exception):
@@ -207,10 +219,21 @@ def _one_run(
     pipeline = build_pipeline(rcfg, lec=lec, agent=episode)
     lockstep = build_lockstep(rcfg, world, pipeline)
     done = [0]
+    credited: list[float] = []
+    applied: list[float] = []
+    neutral = cfg.actuation.neutral_throttle_duty
 
-    def on_cycle(_record: CycleRecord) -> None:
+    def on_cycle(record: CycleRecord) -> None:
         n = agent.run_steps
-        if n > done[0]:
+        if n > done[0]:  # a decision this cycle: its ν must be what the car drove
+            drove = neutral if record.command.stop else lockstep.speed_pwm
+            credited.append(agent.speed_pwm)
+            applied.append(drove)
+            if abs(drove - agent.speed_pwm) > THROTTLE_ATOL:
+                raise ThrottleMismatch(
+                    f"decision {n} of run seed {world_seed}: the agent's ν is {agent.speed_pwm:.3f} % but the car "
+                    f"drove {drove:.3f} %; the reward would credit a speed never driven"
+                )
             advance(n - done[0])
             done[0] = n
         if n >= steps:
@@ -232,6 +255,8 @@ def _one_run(
         world_out_of_track=truth.out_of_track,
         interventions=truth.interventions,
         waiting_cycles=episode.waiting_cycles,
+        credited_nu_pwm=np.asarray(credited, dtype=np.float64),
+        applied_throttle_pwm=np.asarray(applied, dtype=np.float64),
         sim_time_s=world.time_s - t0,
         coverage=coverage(agent.table),
     )

@@ -10,19 +10,17 @@ class DynamicWeightedStrategy:
     """Blend with the RL agent's latest weights and set speed (paper eq. 'Eqn:DeepNNCar').
 
     No RL reply this cycle: hold the last weights and speed (DESIGN.md). No LEC reply: the CV steers alone at the
-    current set speed. No CV reply or CV STOP: stop. With `speed_cap_pwm`, nu never exceeds the supervisor's set
-    speed (as FW's cap_at_initial), so a speed sweep compares strategies at the speeds it names.
+    current set speed. No CV reply or CV STOP: stop. The agent's ν is applied as it is: the supervisor's set speed
+    is the agent's ceiling ν_MAX (QLearningAgent.set_speed_ceiling), never a cap here, so the throttle the car drives
+    is the ν the agent is credited for (docs/strategies.md).
     """
 
     name = "dynamic_weighted"
     controllers: frozenset[str] = frozenset({"lec", "rl"})
 
-    def __init__(
-        self, speed_pwm_initial: float, w_lec_initial: float = 0.5, speed_cap_pwm: float | None = None
-    ) -> None:
+    def __init__(self, speed_pwm_initial: float, w_lec_initial: float = 0.5) -> None:
         if not 0.0 <= w_lec_initial <= 1.0:
             raise ValueError(f"w_lec_initial {w_lec_initial} outside [0, 1]")
-        self.speed_cap_pwm = speed_cap_pwm
         self.initial = (w_lec_initial, speed_pwm_initial)
         self.w_lec = w_lec_initial
         self.speed_pwm = speed_pwm_initial
@@ -37,7 +35,7 @@ class DynamicWeightedStrategy:
             self.rl_missed += 1
         else:
             self.w_lec = min(1.0, max(0.0, rl.w_lec))
-            self.speed_pwm = rl.speed_pwm if self.speed_cap_pwm is None else min(rl.speed_pwm, self.speed_cap_pwm)
+            self.speed_pwm = rl.speed_pwm
         cv = outputs.cv
         if cv is None or cv.stop:
             return stop_command()

@@ -34,7 +34,9 @@ def load_agent(cfg: Config, learning: bool = False, seed: int = 0):
 
     table = load_qtable(Path(cfg.rl.qtable))
     agent = QLearningAgent(cfg.rl.agent, table, np.random.default_rng(seed), learning=learning)
-    agent.reset(speed_pwm=cfg.actuation.speed_to_duty(cfg.run.speed_mps))  # start at the supervisor's set speed
+    # The supervisor's set speed is DW's ceiling ν_MAX; the agent starts where exploration runs start (below it).
+    agent.set_speed_ceiling(cfg.actuation.speed_to_duty(cfg.run.speed_mps))
+    agent.reset()
     return agent
 
 
