@@ -186,6 +186,22 @@ def test_unvisited_state_rules(rule: str, expected: tuple[float, float]) -> None
     assert (out.w_lec, out.speed_pwm) == expected
 
 
+def test_nearest_state_borrows_across_weights_and_speeds() -> None:
+    """Only a state at another (W_L, ν) was visited: `nearest` (same W_L, ν only) holds, `nearest_state` borrows."""
+    table = QTable.zeros()
+    up_up = D.actions.index((0.05, 0.001))
+    other = D.state_index(0.6, 15.605, 15.0, 15.0)  # 2 W_L steps and 5 ν steps from the query
+    far = D.state_index(0.0, 15.58, 10.0, 10.0)
+    table.q[(*other, up_up)] = 1.0
+    table.visits[(*other, up_up)] = 1
+    table.visits[(*far, NOP)] = 1
+    for rule, expected in (("nearest", (0.5, 15.60)), ("nearest_state", (0.55, 15.601))):
+        agent = QLearningAgent(QLearningParams(unvisited_rule=rule), table, np.random.default_rng(0), learning=False)
+        agent.reset(0.5, 15.60)
+        out = agent.decide(15.0, 15.0, 2)
+        assert (out.w_lec, out.speed_pwm) == expected, rule
+
+
 # ----- learning demonstrably changes decisions ------------------------------------------------------------------
 
 

@@ -256,6 +256,12 @@ def test_cli_writes_table_and_curve_and_refuses_to_overwrite(
     table = load_qtable(out)
     assert int(table.visits.sum()) == 40
     assert out.with_suffix(".png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    import json
+
+    prov = json.loads(out.with_suffix(".json").read_text())
+    assert (prov["runs"], prov["steps"], prov["seed"], prov["updates"]) == (1, 40, 1, 40)
+    assert len(prov["lec_sha256"]) == 64 and len(prov["world_config_sha256"]) == 64
+    assert prov["command"].startswith("deepnncar ") and len(prov["per_run"]) == 1
     stamp = out.stat().st_mtime_ns
     assert main(args) == 2
     assert "exists" in capsys.readouterr().err and out.stat().st_mtime_ns == stamp

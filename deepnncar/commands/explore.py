@@ -1,7 +1,9 @@
 """`deepnncar explore`: Q-learning exploration of the dynamic-weighted strategy in the lockstep simulator.
 
-Writes the Q-table (NAME.npz, atomically) and its learning curve (NAME.png), then prints the coverage of the
-state-action space and the weights the learned table settles at over θ_L × θ_C (the paper's weight table).
+Writes the Q-table (NAME.npz, atomically), its learning curve (NAME.png) and its provenance (NAME.json: the command,
+seed, budget, wall time, the LEC's and the world config's sha256, coverage and the per-run figures behind the curve),
+then prints the coverage of the state-action space and the weights the learned table settles at over θ_L × θ_C
+(the paper's weight table).
 """
 
 from __future__ import annotations
@@ -11,11 +13,18 @@ import os
 import tempfile
 import time
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
-from deepnncar.commands.common import add_config_options, check_writable_file, config_from_args, positive_int
+from deepnncar.commands.common import (
+    add_config_options,
+    check_writable_file,
+    config_from_args,
+    positive_int,
+    write_json_atomic,
+)
 
 if TYPE_CHECKING:
+    from deepnncar.config import Config
     from deepnncar.rl.explore import ExploreResult
 
 LEGEND_RUNS = 8  # more runs than this are drawn faint, with the first and last fifth averaged
@@ -49,7 +58,7 @@ def check_outputs(out: Path, force: bool) -> Path:
     png = out.with_suffix(".png")
     check_writable_file(out)
     if not force:
-        for path in (out, png):
+        for path in (out, png, out.with_suffix(".json")):
             if path.exists():
                 raise UserError(str(path), "exists (use --force to overwrite)")
     return png
@@ -79,6 +88,7 @@ def run(args: argparse.Namespace) -> int:
     wall_s = time.perf_counter() - t0
     save_qtable(args.out, result.table)
     write_learning_curve(result, png, title=f"{args.track}: {args.runs} runs x {args.steps} steps, seed {cfg.run.seed}")
+    write_json_atomic(args.out.with_suffix(".json"), provenance(cfg, args, result, wall_s))
 
     print(format_runs(result))
     cov = coverage(result.table)
@@ -89,8 +99,71 @@ def run(args: argparse.Namespace) -> int:
     print(f"wall time {wall_s:.0f} s, {result.updates} updates")
     print("weights the greedy policy settles at (W_L/W_C) from W_L = 0.5, by θ_C (rows) and θ_L (columns):")
     print(format_steering_table(weights_from_table(result.table, exploration_params(cfg))))
-    print(f"wrote {args.out} and {png}")
+    print(f"wrote {args.out}, {png} and {args.out.with_suffix('.json')}")
     return 0
+
+
+def sha256_file(path: Path) -> str:
+    import hashlib
+
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def world_hash(cfg: Config, track: str) -> str:
+    """sha256 over what the learned pair depends on besides the LEC: the simulator's and the lockstep's config, the
+    actuation (throttle curve), the lane detector's config and the track file."""
+    import hashlib
+    import json
+
+    from deepnncar.config import resolve_track
+
+    parts = {k: getattr(cfg, k).model_dump(mode="json") for k in ("sim", "lockstep", "actuation", "lane_detection")}
+    parts["track_sha256"] = sha256_file(resolve_track(track))
+    return hashlib.sha256(json.dumps(parts, sort_keys=True).encode()).hexdigest()
+
+
+def provenance(cfg: Config, args: argparse.Namespace, result: ExploreResult, wall_s: float) -> dict[str, Any]:
+    import shlex
+    import subprocess
+    import sys
+
+    from deepnncar.rl.report import coverage
+
+    try:
+        commit = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, timeout=10).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        commit = ""
+    cov = coverage(result.table)
+    return {
+        "command": "deepnncar " + shlex.join(sys.argv[1:]),
+        "git_commit": commit or None,
+        "track": args.track,
+        "seed": cfg.run.seed,
+        "runs": args.runs,
+        "steps": args.steps,
+        "resumed_from": None if args.resume is None else str(args.resume),
+        "wall_s": round(wall_s, 1),
+        "updates": result.updates,
+        "lec_model": cfg.lec.model,
+        "lec_sha256": sha256_file(Path(cfg.lec.model)),
+        "world_config_sha256": world_hash(cfg, args.track),
+        "agent_params": cfg.rl.agent.model_dump(mode="json"),
+        "coverage": {"visited_pairs": cov.visited_pairs, "total_pairs": cov.total_pairs,
+                     "visited_states": cov.visited_states, "total_states": cov.total_states},
+        "per_run": [
+            {"start_m": round(r.start_s, 3), "world_seed": r.world_seed, "decisions": r.decisions,
+             "return": round(r.total_reward, 4),
+             "mean_reward": round(float(r.rewards.mean()), 5) if r.rewards.size else None,
+             "episodes_ended": r.episodes_ended, "interventions": r.interventions, "sim_time_s": round(r.sim_time_s, 2),
+             "pairs_after": r.coverage.visited_pairs, "states_after": r.coverage.visited_states,
+             "max_nu_driven_pwm": float(r.applied_throttle_pwm.max()) if r.applied_throttle_pwm.size else None}
+            for r in result.runs
+        ],
+    }
 
 
 def format_runs(result: ExploreResult) -> str:

@@ -428,9 +428,11 @@ def section_weights(rep: Report, plan: ReportPlan, outcomes: list[dict[str, Any]
         if s not in inputs.runnable:
             continue
         rows = segment_weights(blend_records(outcomes, s, track))
-        per[s] = {r.segment: {"w_lec": r.w_lec, "w_cv": r.w_cv, "share": r.share, "cycles": r.cycles} for r in rows}
+        per[s] = {r.segment: {"w_lec": r.w_lec, "w_cv": r.w_cv, "share": r.share, "cycles": r.cycles,
+                              "mean_w_lec": r.mean_w_lec} for r in rows}
         ref = paper.PAPER_SEGMENT_WEIGHTS[s]
-        rep.text(f"\n**{s.upper()}** on {track} (most frequent (W_L, W_C) per ground-truth segment); paper: "
+        rep.text(f"\n**{s.upper()}** on {track}, all set speeds and seeds pooled (most frequent (W_L, W_C) per "
+                 "ground-truth segment, its share of the cycles, and the mean W_L); paper: "
                  + ", ".join(f"{g} {ref[g][0]:.2f}/{ref[g][1]:.2f}" for g in SEGMENT_ORDER) + ".\n")
         rep.text(format_segment_table(rows))
     rep.results["segment_weights"] = {"ours": per, "paper": paper.PAPER_SEGMENT_WEIGHTS}
@@ -447,12 +449,27 @@ def section_weights(rep: Report, plan: ReportPlan, outcomes: list[dict[str, Any]
     if "dw" not in inputs.runnable:
         rep.text(NOT_AVAILABLE + " (needs dw runs).")
         return
+    shares = unvisited_shares(outcomes, plan)
+    rep.results["unvisited_share"] = shares
+    rep.text("Share of DW's decisions made in a state never updated during exploration (there the unvisited-state "
+             "rule decides), mean [min-max] over seeds:\n")
+    rep.text(md_oot_table(shares, plan.speeds, {}))
     grid = weights_over_steering(blend_records(outcomes, "dw", track))
     rep.results["weights_over_steering"] = {f"{k[0]:g},{k[1]:g}": v for k, v in grid.items()}
     rep.text(f"Most frequent W_L/W_C per (θ_C, θ_L) cell while DW drove {track}; \"-\" = never visited (as in the "
              "paper's table 'varyweights', where θ_C=20 row reads 0.95/0.05 for θ_L 14-16 falling to 0.80/0.20 for "
              "θ_L 18-20).\n")
     rep.text(format_steering_table(grid))
+
+
+def unvisited_shares(outcomes: Sequence[dict[str, Any]], plan: ReportPlan) -> dict[str, list[Cell]]:
+    """Per track (rows), the dw runs' share of decisions in never-updated states, in % per set speed."""
+    out: dict[str, list[Cell]] = {}
+    for track in plan.tracks:
+        table = stat_table([o for o in outcomes if o.get("unvisited_share") is not None], ["dw"], plan.speeds, track,
+                           lambda o: 100.0 * float(o["unvisited_share"]))
+        out[f"{track} (%)"] = table["dw"]
+    return out
 
 
 def section_ld(rep: Report, plan: ReportPlan, cfg: Config) -> None:

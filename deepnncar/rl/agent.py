@@ -19,7 +19,7 @@ from deepnncar.decision import RlOutput
 from deepnncar.rl.qtable import QTable
 from deepnncar.units import throttle_duty_to_mps
 
-UnvisitedRule = Literal["hold", "nearest", "cautious"]
+UnvisitedRule = Literal["hold", "nearest", "cautious", "nearest_state"]
 StateIndex = tuple[int, int, int, int]
 
 
@@ -80,7 +80,8 @@ class QLearningParams(BaseModel):
         "hold",
         description="greedy action in a state never updated during exploration: hold (NOP), nearest (the greedy "
         "action of the nearest visited (theta_L, theta_C) at the same W_L, nu; else NOP), cautious (W_L −0.05, "
-        "nu −0.001); paper section 'Exploitation' reports out-of-track events there but gives no rule",
+        "nu −0.001), nearest_state (the greedy action of the nearest visited state over all four coordinates, "
+        "in grid steps; else NOP); paper section 'Exploitation' reports out-of-track events there but gives no rule",
     )
 
     @model_validator(mode="after")
@@ -260,6 +261,8 @@ class QLearningAgent:
             best[best < 0] = self._cautious
         elif rule == "nearest":
             best = _borrow_nearest(best, self._d.theta_lec_levels, self._d.theta_cv_levels)
+        elif rule == "nearest_state":
+            best = _borrow_nearest_state(best)
         return best  # remaining −1 -> NOP
 
     def invalidate_cache(self) -> None:
@@ -362,3 +365,16 @@ def _borrow_nearest(
     found = np.where(visited.any(axis=-1), found, -1)
     out = np.where(flat >= 0, flat, found).astype(np.int8)
     return out.reshape(best.shape)
+
+
+def _borrow_nearest_state(best: np.ndarray) -> np.ndarray:
+    """Fill −1 cells with the greedy action of the nearest visited state over (W_L, ν, θ_L, θ_C), Euclidean in grid
+    steps (scipy's exact distance transform; ties as it breaks them, deterministic). The actions are relative
+    steps, so one learned where W_L or ν differ still says which way to move."""
+    from scipy.ndimage import distance_transform_edt
+
+    unvisited = best < 0
+    if unvisited.all() or not unvisited.any():
+        return best
+    idx = distance_transform_edt(unvisited, return_distances=False, return_indices=True)
+    return best[tuple(idx)].astype(np.int8)

@@ -30,6 +30,7 @@ class SegmentWeights:
     w_cv: float
     share: float  # fraction of the segment's cycles at that pair
     cycles: int
+    mean_w_lec: float = float("nan")  # W_L averaged over the segment's cycles
 
 
 @dataclass(frozen=True)
@@ -76,7 +77,8 @@ def segment_weights(records: Iterable[Mapping[str, Any]]) -> list[SegmentWeights
         c = counters[seg]
         (w_lec, w_cv), n = _most_common(c)
         total = sum(c.values())
-        out.append(SegmentWeights(seg, w_lec, w_cv, n / total, total))
+        mean = sum(w * k for (w, _), k in c.items()) / total
+        out.append(SegmentWeights(seg, w_lec, w_cv, n / total, total, mean))
     return out
 
 
@@ -100,8 +102,9 @@ def weights_over_steering(
 
 
 def format_segment_table(rows: list[SegmentWeights]) -> str:
-    lines = ["| segment | W_L | W_C | share | cycles |", "|---|---|---|---|---|"]
-    lines += [f"| {r.segment} | {r.w_lec:.2f} | {r.w_cv:.2f} | {r.share:.0%} | {r.cycles} |" for r in rows]
+    lines = ["| segment | W_L | W_C | share | cycles | mean W_L |", "|---|---|---|---|---|---|"]
+    lines += [f"| {r.segment} | {r.w_lec:.2f} | {r.w_cv:.2f} | {r.share:.0%} | {r.cycles} | {r.mean_w_lec:.2f} |"
+              for r in rows]
     return "\n".join(lines)
 
 

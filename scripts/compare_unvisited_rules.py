@@ -1,0 +1,91 @@
+"""Which unvisited-state rule should DW exploit with? Compare them on a track the agent never explored.
+
+Usage: python scripts/compare_unvisited_rules.py --out docs/unvisited-rules.json [--track track2]
+       [--rules hold,nearest,cautious,nearest_state] [--speeds 0.25,...,0.65] [--seeds 0,1,2] [--laps 10] [--jobs 2]
+
+Runs dw with the shipped Q-table (rl.qtable) under each rule (`rl.agent.unvisited_rule`), set speed = DW's ceiling,
+and prints per rule: out-of-track mean [min-max] over seeds @ mean speed per set speed, the total, interventions and
+the share of decisions made in never-updated states. Best = fewest out-of-track events in all (mean over seeds
+summed over speeds), ties to more interventions avoided, then to the higher mean speed. Writes every run and the
+summary to --out (JSON).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+from deepnncar.commands.common import float_list, int_list, name_list, positive_int
+from deepnncar.config import load_config
+from deepnncar.report.runs import for_json, run_all, summarise_seeds
+from deepnncar.runtime.evaluation import RunSpec
+
+RULES = ("hold", "nearest", "cautious", "nearest_state")
+
+
+def with_rule(cfg: Any, rule: str) -> Any:
+    agent = cfg.rl.agent.model_copy(update={"unvisited_rule": rule})
+    return cfg.model_copy(update={"rl": cfg.rl.model_copy(update={"agent": agent})})
+
+
+def rank(summary: dict[str, list[dict[str, Any]]]) -> list[tuple[str, float, float, float]]:
+    """(rule, total out-of-track, total interventions, mean speed), best first."""
+    rows = []
+    for rule, entries in summary.items():
+        oot = sum(e["out_of_track"]["mean"] for e in entries)
+        interventions = sum(e["interventions"]["mean"] for e in entries)
+        speed = sum(e["mean_speed_mps"]["mean"] for e in entries) / len(entries)
+        rows.append((rule, oot, interventions, speed))
+    return sorted(rows, key=lambda r: (r[1], r[2], -r[3]))
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--track", default="track2")
+    p.add_argument("--rules", type=name_list(RULES), default=list(RULES))
+    p.add_argument("--speeds", type=float_list, default=[0.25, 0.35, 0.45, 0.55, 0.65])
+    p.add_argument("--seeds", type=int_list, default=[0, 1, 2])
+    p.add_argument("--laps", type=positive_int, default=10)
+    p.add_argument("--jobs", type=positive_int, default=2)
+    p.add_argument("--progress", type=Path, help="append one line per finished run to this file")
+    args = p.parse_args()
+    base = load_config()
+    specs = [RunSpec("dw", v, args.track, args.laps) for v in args.speeds]
+    runs: dict[str, list[dict[str, Any]]] = {}
+    summary: dict[str, list[dict[str, Any]]] = {}
+    t0 = time.monotonic()
+    for rule in args.rules:
+        def done(spec: RunSpec, o: dict[str, Any], _rule: str = rule) -> None:
+            if args.progress is not None:
+                with open(args.progress, "a") as fh:
+                    fh.write(f"{time.monotonic() - t0:.0f}s {_rule} {spec.speed_mps:.2f} seed {o['seed']}: "
+                             f"out {o['out_of_track']} interv {o['interventions']} v {o['mean_speed_mps']:.3f}\n")
+
+        outcomes = run_all(with_rule(base, rule), specs, jobs=args.jobs, seeds=args.seeds, on_done=done)
+        runs[rule] = [for_json(o) for o in outcomes]
+        summary[rule] = summarise_seeds(outcomes)
+        print(f"{rule}: " + "  ".join(
+            f"{e['speed']:.2f}: {e['out_of_track']['mean']:.1f} [{e['out_of_track']['min']:g}-"
+            f"{e['out_of_track']['max']:g}] @{e['mean_speed_mps']['mean']:.2f} "
+            f"unvisited {100 * e.get('unvisited_share', {}).get('mean', 0):.0f}%" for e in summary[rule]), flush=True)
+    ranking = rank(summary)
+    print("rule           out-of-track (sum of means)  interventions  mean speed")
+    for rule, oot, interventions, speed in ranking:
+        print(f"{rule:14} {oot:27.1f} {interventions:14.1f} {speed:11.3f}")
+    print(f"best: {ranking[0][0]}")
+    data = {"track": args.track, "speeds": args.speeds, "seeds": args.seeds, "laps": args.laps,
+            "qtable": base.rl.qtable, "wall_s": round(time.monotonic() - t0, 1), "best": ranking[0][0],
+            "ranking": [{"rule": r, "out_of_track": o, "interventions": i, "mean_speed_mps": v}
+                        for r, o, i, v in ranking],
+            "summary": summary, "runs": runs}
+    args.out.write_text(json.dumps(data, indent=2) + "\n")
+    print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
