@@ -77,11 +77,21 @@ def test_goals_are_judged_on_the_means_and_never_met_vacuously(tmp_path):
     assert not any(x["met"] for x in goals([r for r in rows if r["strategy"] != "dw"], plan))
 
 
-def test_run_all_runs_every_seed(cfg):
-    from deepnncar.report.runs import run_all
+def test_run_all_runs_every_seed_and_reuses_the_cache(cfg, tmp_path, monkeypatch):
+    from deepnncar.report import runs as runs_mod
 
-    runs = run_all(cfg, [RunSpec("cv", 0.45, "track1", 1)], seeds=(3, 4))
-    assert [r["seed"] for r in runs] == [3, 4]
+    cache = runs_mod.RunCache(tmp_path / "cache", cfg)
+    spec = RunSpec("cv", 0.45, "track1", 1)
+    runs = runs_mod.run_all(cfg, [spec], seeds=(3, 4), cache=cache)
+    assert [r["seed"] for r in runs] == [3, 4] and len(list((tmp_path / "cache").glob("*.json"))) == 2
+    calls = []
+    real = runs_mod.run_one
+    monkeypatch.setattr(runs_mod, "run_one", lambda *a: calls.append(a[2]) or real(*a))
+    again = runs_mod.run_all(cfg, [spec], seeds=(3, 4, 5), cache=cache)
+    assert calls == [5] and [r["seed"] for r in again] == [3, 4, 5]  # only the new seed ran
+    assert again[0]["cycles"] == runs[0]["cycles"]
+    other = cfg.model_copy(update={"lockstep": cfg.lockstep.model_copy(update={"frame_rate_hz": 20.0})})
+    assert runs_mod.RunCache(tmp_path / "cache", other).get(spec, 3) is None  # another config: not reused
 
 
 def test_total_variation():

@@ -148,7 +148,7 @@ def provenance(cfg: Config, args: argparse.Namespace, result: ExploreResult, wal
         "resumed_from": None if args.resume is None else str(args.resume),
         "wall_s": round(wall_s, 1),
         "updates": result.updates,
-        "lec_model": cfg.lec.model,
+        "lec_model": os.path.relpath(cfg.lec.model),
         "lec_sha256": sha256_file(Path(cfg.lec.model)),
         "world_config_sha256": world_hash(cfg, args.track),
         "agent_params": cfg.rl.agent.model_dump(mode="json"),

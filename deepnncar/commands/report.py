@@ -31,6 +31,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                    "(default: run.seed alone); tables and figures give mean and min-max over them")
     p.add_argument("--speed", type=float_list, help="set speeds in m/s (default: the paper's 0.25-0.65)")
     p.add_argument("--laps", type=positive_int, help="laps per run (default 10; --quick 1)")
+    p.add_argument("--cache", type=Path, help="folder of finished runs: reused when config, code, LEC and Q-table "
+                   "match, so a sweep can be extended or resumed")
     p.add_argument("--ld-frames", type=positive_int, help="frames for the lane-detection section (default 3000)")
     p.add_argument("--up-report", type=Path, nargs="+", action="extend", default=[], metavar="FILE",
                    help="`deepnncar up --report` JSON files: the T_R section")
@@ -60,7 +62,7 @@ def run(args: argparse.Namespace) -> int:
     except OSError as exc:
         raise UserError(str(args.out), f"cannot create: {exc.strerror}") from None
     sizes = {k: v for k, v in (("seeds", tuple(args.seeds or ())), ("speeds", tuple(args.speed or ())),
-                                ("laps", args.laps), ("ld_frames", args.ld_frames)) if v}
+                                ("laps", args.laps), ("ld_frames", args.ld_frames), ("cache", args.cache)) if v}
     for speed in args.speed or ():
         if not 0 < speed <= 1.0:
             raise UserError("--speed", f"{speed} m/s is outside (0, 1]")

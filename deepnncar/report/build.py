@@ -19,7 +19,7 @@ import numpy as np
 
 from deepnncar.config import Config
 from deepnncar.report import figures, hooks, paper
-from deepnncar.report.runs import for_json, run_all, summarise_seeds
+from deepnncar.report.runs import RunCache, for_json, run_all, summarise_seeds
 from deepnncar.runtime.evaluation import RunSpec
 
 NOT_AVAILABLE = "_not available in this report_"
@@ -51,6 +51,7 @@ class ReportPlan:
     ld_frames: int = 3000
     jobs: int = 2
     seeds: tuple[int, ...] = ()  # world seeds; () = run.seed alone
+    cache: Path | None = None  # folder of finished runs (report.runs.RunCache)
     up_reports: tuple[Path, ...] = ()
     forecast: Path | None = None
     monitor_log: Path | None = None
@@ -599,7 +600,8 @@ def build_report(cfg: Config, plan: ReportPlan, log: Callable[[str], None] = _lo
                                 f"{outcome['out_of_track']} out")
             bar.update(1)
 
-        outcomes = run_all(cfg, specs, jobs=plan.jobs, on_done=done, seeds=seeds)
+        cache = RunCache(plan.cache, cfg) if plan.cache is not None else None
+        outcomes = run_all(cfg, specs, jobs=plan.jobs, on_done=done, seeds=seeds, cache=cache)
     rep = Report(plan.out_dir)
     mode = "quick (CI-sized)" if plan.quick else "full"
     rep.text("# DeepNNCar: the paper's experiments in the simulator\n")

@@ -7,9 +7,13 @@ the evaluation row of `deepnncar.runtime.evaluation.evaluate`, plus what the rep
 
 from __future__ import annotations
 
+import hashlib
+import json
 import multiprocessing
+import os
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -86,26 +90,104 @@ def run_one(cfg: Config, spec: RunSpec, seed: int | None = None) -> dict[str, An
     return out
 
 
+# The code a lockstep run's outcome depends on (the report's own code is not: it only reads outcomes).
+RUN_CODE = ("sim", "runtime", "rl", "lec", "lane_detection.py", "simplex.py", "strategies.py", "decision.py",
+            "actuation.py", "speed.py", "units.py", "config.py")
+
+
+def _sha256_file(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def code_hash() -> str:
+    """sha256 over the source of RUN_CODE."""
+    root = Path(__file__).resolve().parent.parent
+    h = hashlib.sha256()
+    for name in RUN_CODE:
+        path = root / name
+        for f in sorted(path.rglob("*.py")) if path.is_dir() else [path]:
+            h.update(str(f.relative_to(root)).encode())
+            h.update(f.read_bytes())
+    return h.hexdigest()
+
+
+def run_key(cfg: Config, spec: RunSpec, seed: int | None, code: str) -> str:
+    """Names one run's outcome: config, spec, seed, run code, and the LEC / Q-table files the run loads."""
+    from deepnncar.runtime.evaluation import run_config
+
+    run_cfg = run_config(with_seed(cfg, seed), spec)
+    parts: dict[str, Any] = {"cfg": run_cfg.model_dump(mode="json"), "laps": spec.laps, "code": code}
+    if spec.strategy in ("lec", "simplex", "fw", "dw"):
+        parts["lec"] = _sha256_file(Path(cfg.lec.model))
+    if spec.strategy == "dw":
+        parts["qtable"] = _sha256_file(Path(cfg.rl.qtable))
+    return hashlib.sha256(json.dumps(parts, sort_keys=True).encode()).hexdigest()[:32]
+
+
+class RunCache:
+    """Finished outcomes as JSON files named by run_key, so a sweep can be extended (more seeds, more strategies)
+    without re-running what is done, and an interrupted one resumed. JSON only, written atomically."""
+
+    def __init__(self, directory: Path, cfg: Config) -> None:
+        self.dir = directory
+        self.dir.mkdir(parents=True, exist_ok=True)
+        self.cfg = cfg
+        self.code = code_hash()
+
+    def path(self, spec: RunSpec, seed: int | None) -> Path:
+        key = run_key(self.cfg, spec, seed, self.code)
+        return self.dir / f"{spec.strategy}-{Path(spec.track).stem}-{spec.speed_mps:.2f}-s{seed}-{key}.json"
+
+    def get(self, spec: RunSpec, seed: int | None) -> dict[str, Any] | None:
+        try:
+            return json.loads(self.path(spec, seed).read_text())
+        except (OSError, json.JSONDecodeError):
+            return None
+
+    def put(self, spec: RunSpec, seed: int | None, outcome: dict[str, Any]) -> None:
+        path = self.path(spec, seed)
+        tmp = path.with_name(f".{path.name}.tmp")
+        tmp.write_text(json.dumps(outcome))
+        os.replace(tmp, path)
+
+
 def run_all(cfg: Config, specs: Sequence[RunSpec], jobs: int = 1,
             on_done: Callable[[RunSpec, dict[str, Any]], None] | None = None,
-            seeds: Sequence[int | None] = (None,)) -> list[dict[str, Any]]:
-    """Every run of `specs` x `seeds`, in that order; `jobs` > 1 uses that many spawned worker processes."""
+            seeds: Sequence[int | None] = (None,), cache: RunCache | None = None) -> list[dict[str, Any]]:
+    """Every run of `specs` x `seeds`, in that order; `jobs` > 1 uses that many spawned worker processes. With a
+    cache, finished runs are read from it and new ones written to it as they finish."""
     tasks = [(spec, seed) for spec in specs for seed in seeds]
     results: dict[int, dict[str, Any]] = {}
-    if jobs <= 1 or len(tasks) <= 1:
-        for i, (spec, seed) in enumerate(tasks):
-            results[i] = run_one(cfg, spec, seed)
+    todo = []
+    for i, (spec, seed) in enumerate(tasks):
+        hit = cache.get(spec, seed) if cache is not None else None
+        if hit is None:
+            todo.append(i)
+        else:
+            results[i] = hit
             if on_done is not None:
-                on_done(spec, results[i])
+                on_done(spec, hit)
+
+    def finish(i: int, outcome: dict[str, Any]) -> None:
+        results[i] = outcome
+        if cache is not None:
+            cache.put(*tasks[i], outcome)
+        if on_done is not None:
+            on_done(tasks[i][0], outcome)
+
+    if jobs <= 1 or len(todo) <= 1:
+        for i in todo:
+            finish(i, run_one(cfg, *tasks[i]))
     else:
         context = multiprocessing.get_context("spawn")
         with ProcessPoolExecutor(max_workers=jobs, mp_context=context) as pool:
-            futures = {pool.submit(run_one, cfg, spec, seed): i for i, (spec, seed) in enumerate(tasks)}
+            futures = {pool.submit(run_one, cfg, *tasks[i]): i for i in todo}
             for future in as_completed(futures):
-                i = futures[future]
-                results[i] = future.result()
-                if on_done is not None:
-                    on_done(tasks[i][0], results[i])
+                finish(futures[future], future.result())
     return [results[i] for i in range(len(tasks))]
 
 
