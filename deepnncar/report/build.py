@@ -301,7 +301,7 @@ def section_oot(rep: Report, plan: ReportPlan, outcomes: list[dict[str, Any]], i
             else "; the paper has no figures for this track."))
         fig = figures.oot_bars(rep.out_dir / f"fig2_speed_{Path(track).stem}.png", plan.speeds, speed, {},
                                f"mean speed vs set speed, {track}", paper.PAPER_SPEEDS_MPS,
-                               ylabel="mean speed (m/s)")
+                               ylabel="mean speed (m/s)", digits=2)
         rep.figure(fig, f"Mean speed (distance / time) per run on {track}; bars: mean over seeds, whiskers: min-max. "
                         "DW's set speed is a ceiling: it may drive slower.")
     rep.results["goals"] = goals(outcomes, plan)

@@ -43,7 +43,7 @@ def _save(fig: Any, path: Path) -> Path:
 
 def oot_bars(path: Path, speeds: Sequence[float], ours: Mapping[str, Sequence[Mapping[str, float] | None]],
              paper: Mapping[str, Sequence[float]], title: str, paper_speeds: Sequence[float],
-             ylabel: str = "out-of-track occurrences") -> Path:
+             ylabel: str = "out-of-track occurrences", digits: int = 1) -> Path:
     """Grouped bars of our mean per strategy and speed with min-max error bars over seeds; the paper's as black
     marks at the same position. `ours` cells are {"mean", "min", "max"} (None: not run)."""
     plt = _plt()
@@ -59,7 +59,7 @@ def oot_bars(path: Path, speeds: Sequence[float], ours: Mapping[str, Sequence[Ma
         pos = x + (k - (len(names) - 1) / 2) * width
         bars = ax.bar(pos, vals, width, color=COLOURS.get(name, "grey"), label=f"{LABELS.get(name, name)} (ours)",
                       yerr=np.vstack([lo, hi]), error_kw={"elinewidth": 0.8, "capsize": 2, "ecolor": "0.3"})
-        ax.bar_label(bars, labels=["" if np.isnan(v) else f"{v:.1f}" for v in vals], fontsize=6, padding=1)
+        ax.bar_label(bars, labels=["" if np.isnan(v) else f"{v:.{digits}f}" for v in vals], fontsize=6, padding=1)
         if name in paper:
             ref = dict(zip(paper_speeds, paper[name], strict=True))
             ys = [ref.get(round(s, 2), np.nan) for s in speeds]
@@ -71,7 +71,7 @@ def oot_bars(path: Path, speeds: Sequence[float], ours: Mapping[str, Sequence[Ma
     ax.set_ylabel(ylabel)
     ax.set_title(title + " (bars: mean over seeds, whiskers: min-max)", fontsize=9)
     ax.grid(axis="y", alpha=0.4)
-    ax.legend(fontsize=8, ncol=3, loc="upper left")
+    ax.legend(fontsize=7, ncol=3, loc="best")
     return _save(fig, path)
 
 
