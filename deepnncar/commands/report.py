@@ -33,6 +33,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--laps", type=positive_int, help="laps per run (default 10; --quick 1)")
     p.add_argument("--cache", type=Path, help="folder of finished runs: reused when config, code, LEC and Q-table "
                    "match, so a sweep can be extended or resumed")
+    p.add_argument("--cached-only", action="store_true", help="run nothing: build from the --cache runs alone "
+                   "(a partial sweep; cells with fewer seeds say n=k)")
     p.add_argument("--ld-frames", type=positive_int, help="frames for the lane-detection section (default 3000)")
     p.add_argument("--up-report", type=Path, nargs="+", action="extend", default=[], metavar="FILE",
                    help="`deepnncar up --report` JSON files: the T_R section")
@@ -62,7 +64,10 @@ def run(args: argparse.Namespace) -> int:
     except OSError as exc:
         raise UserError(str(args.out), f"cannot create: {exc.strerror}") from None
     sizes = {k: v for k, v in (("seeds", tuple(args.seeds or ())), ("speeds", tuple(args.speed or ())),
-                                ("laps", args.laps), ("ld_frames", args.ld_frames), ("cache", args.cache)) if v}
+                                ("laps", args.laps), ("ld_frames", args.ld_frames), ("cache", args.cache),
+                                ("cached_only", args.cached_only)) if v}
+    if args.cached_only and args.cache is None:
+        raise UserError("--cached-only", "needs --cache DIR")
     for speed in args.speed or ():
         if not 0 < speed <= 1.0:
             raise UserError("--speed", f"{speed} m/s is outside (0, 1]")

@@ -52,6 +52,7 @@ class ReportPlan:
     jobs: int = 2
     seeds: tuple[int, ...] = ()  # world seeds; () = run.seed alone
     cache: Path | None = None  # folder of finished runs (report.runs.RunCache)
+    cached_only: bool = False  # build from the cache's runs alone (a partial sweep; missing cells say "-")
     up_reports: tuple[Path, ...] = ()
     forecast: Path | None = None
     monitor_log: Path | None = None
@@ -151,13 +152,13 @@ def means(table: dict[str, list[Cell]]) -> dict[str, list[float | None]]:
     return {s: [None if c is None else c["mean"] for c in row] for s, row in table.items()}
 
 
-def fmt_cell(c: Cell, digits: int = 1) -> str:
-    """mean [min-max]; a single seed prints its value alone."""
+def fmt_cell(c: Cell, digits: int = 1, seeds: int | None = None) -> str:
+    """mean [min-max]; a single seed prints its value alone; `n=k` when fewer runs than `seeds` made the cell."""
     if c is None:
         return "-"
-    if c["min"] == c["max"]:
-        return f"{c['mean']:.{digits}f}" if digits else f"{c['mean']:g}"
-    return f"{c['mean']:.{digits}f} [{c['min']:g}-{c['max']:g}]"
+    text = f"{c['mean']:.{digits}f}" if c["min"] == c["max"] else f"{c['mean']:.{digits}f} [{c['min']:g}-{c['max']:g}]"
+    n = int(c.get("n", 0))
+    return text + (f" (n={n})" if seeds is not None and 0 < n < seeds else "")
 
 
 def _paper_at(values: Sequence[int], speed: float) -> str:
@@ -167,14 +168,14 @@ def _paper_at(values: Sequence[int], speed: float) -> str:
 
 
 def md_oot_table(table: dict[str, list[Cell]], speeds: Sequence[float], ref: dict[str, Sequence[int]],
-                 speed: dict[str, list[Cell]] | None = None) -> str:
+                 speed: dict[str, list[Cell]] | None = None, seeds: int | None = None) -> str:
     """Cells `mean [min-max]` over seeds, `@ mean speed` when given, `(paper)` where the paper has a figure."""
     head = "| strategy | " + " | ".join(f"{v:.2f} m/s" for v in speeds) + " |"
     lines = [head, "|---|" + "---|" * len(speeds)]
     for s, row in table.items():
         cells = []
         for i, (v, c) in enumerate(zip(speeds, row, strict=True)):
-            text = fmt_cell(c)
+            text = fmt_cell(c, seeds=seeds)
             if speed is not None and speed.get(s) and speed[s][i] is not None:
                 text += f" @ {speed[s][i]['mean']:.2f}"  # type: ignore[index]
             cells.append(f"{text} ({_paper_at(ref[s], v)})" if s in ref else text)
@@ -264,7 +265,7 @@ def section_oot(rep: Report, plan: ReportPlan, outcomes: list[dict[str, Any]], i
         rep.text(f"Out-of-track events whose ground-truth segment was `in_curve`, {plan.laps} lap(s) per run on "
                  f"{track}, {seeds}; cell = mean [min-max] over seeds (paper). Events in `near_curve` are not "
                  "counted here; their means are " + json.dumps(means(near)) + ".\n")
-        rep.text(md_oot_table(table, plan.speeds, paper.PAPER_CURVED_OOT))
+        rep.text(md_oot_table(table, plan.speeds, paper.PAPER_CURVED_OOT, seeds=_n_seeds(plan)))
         fig = figures.oot_bars(rep.out_dir / "fig1_curved_oot.png", plan.speeds, table, paper.PAPER_CURVED_OOT,
                                f"out-of-track in curved segments, {track}, {plan.laps} lap(s)/run",
                                paper.PAPER_SPEEDS_MPS)
@@ -283,16 +284,16 @@ def section_oot(rep: Report, plan: ReportPlan, outcomes: list[dict[str, Any]], i
         rep.text(f"\n**{track}**, {plan.laps} lap(s) per run, {seeds}; cell = out-of-track mean [min-max] over "
                  f"seeds @ the strategy's mean speed in m/s {note}. The column is the supervisor's set speed; for "
                  "DW it is the ceiling ν_MAX under which the agent picks its own ν.\n")
-        rep.text(md_oot_table(table, plan.speeds, ref, speed=speed))
+        rep.text(md_oot_table(table, plan.speeds, ref, speed=speed, seeds=_n_seeds(plan)))
         stalls = intervention_table(outcomes, inputs.runnable, plan.speeds, track)
         rep.results.setdefault("interventions", {})[track] = stalls
         rep.text(f"Stall interventions on {track} (the car stopped, e.g. on the OpenCV controller's STOP, and the "
                  "supervisor put it back; not counted as out-of-track above, no paper figure), mean [min-max]:\n")
-        rep.text(md_oot_table(stalls, plan.speeds, {}))
+        rep.text(md_oot_table(stalls, plan.speeds, {}, seeds=_n_seeds(plan)))
         curved = oot_table(outcomes, inputs.runnable, plan.speeds, track, segments=("in_curve",))
         rep.results.setdefault("curved_out_of_track_all", {})[track] = curved
         rep.text(f"Of the out-of-track events on {track}, those in `in_curve` segments, mean [min-max]:\n")
-        rep.text(md_oot_table(curved, plan.speeds, {}))
+        rep.text(md_oot_table(curved, plan.speeds, {}, seeds=_n_seeds(plan)))
         fig = figures.oot_bars(rep.out_dir / f"fig2_oot_{Path(track).stem}.png", plan.speeds, table, ref,
                                f"out-of-track vs speed, {track}, {plan.laps} lap(s)/run", paper.PAPER_SPEEDS_MPS)
         rep.figure(fig, f"Out-of-track occurrences vs set speed on {track}; bars: mean over seeds, whiskers: "
@@ -308,6 +309,10 @@ def section_oot(rep: Report, plan: ReportPlan, outcomes: list[dict[str, Any]], i
     rep.text("\n**The goals of the comparison** (computed from the runs above):\n")
     for g in rep.results["goals"]:
         rep.text(f"- {'MET' if g['met'] else 'NOT MET'}: {g['goal']}. {g['detail']}")
+
+
+def _n_seeds(plan: ReportPlan) -> int:
+    return len(plan.seeds) or 1
 
 
 def _seeds_text(outcomes: Sequence[dict[str, Any]]) -> str:
@@ -454,7 +459,7 @@ def section_weights(rep: Report, plan: ReportPlan, outcomes: list[dict[str, Any]
     rep.results["unvisited_share"] = shares
     rep.text("Share of DW's decisions made in a state never updated during exploration (there the unvisited-state "
              "rule decides), mean [min-max] over seeds:\n")
-    rep.text(md_oot_table(shares, plan.speeds, {}))
+    rep.text(md_oot_table(shares, plan.speeds, {}, seeds=_n_seeds(plan)))
     grid = weights_over_steering(blend_records(outcomes, "dw", track))
     rep.results["weights_over_steering"] = {f"{k[0]:g},{k[1]:g}": v for k, v in grid.items()}
     rep.text(f"Most frequent W_L/W_C per (θ_C, θ_L) cell while DW drove {track}; \"-\" = never visited (as in the "
@@ -601,7 +606,8 @@ def build_report(cfg: Config, plan: ReportPlan, log: Callable[[str], None] = _lo
             bar.update(1)
 
         cache = RunCache(plan.cache, cfg) if plan.cache is not None else None
-        outcomes = run_all(cfg, specs, jobs=plan.jobs, on_done=done, seeds=seeds, cache=cache)
+        outcomes = run_all(cfg, specs, jobs=plan.jobs, on_done=done, seeds=seeds, cache=cache,
+                           cached_only=plan.cached_only)
     rep = Report(plan.out_dir)
     mode = "quick (CI-sized)" if plan.quick else "full"
     rep.text("# DeepNNCar: the paper's experiments in the simulator\n")
@@ -612,7 +618,9 @@ def build_report(cfg: Config, plan: ReportPlan, log: Callable[[str], None] = _lo
     rep.text("**Inputs missing:** " + ("; ".join(inputs.missing) if inputs.missing else "none") + ".")
     rep.text(f"Strategies run: {', '.join(inputs.runnable) or 'none'}; tracks {', '.join(plan.tracks)}; "
              f"set speeds {', '.join(f'{v:.2f}' for v in plan.speeds)} m/s (for DW the ceiling ν_MAX under "
-             f"which it picks its own ν); {plan.laps} lap(s) per run; {len(seeds)} seed(s) per cell.")
+             f"which it picks its own ν); {plan.laps} lap(s) per run; {len(seeds)} seed(s) per cell"
+             + (" planned; built from the runs in the cache alone, a cell with fewer says n=k and `-` = not run."
+                if plan.cached_only else "."))
     section_oot(rep, plan, outcomes, inputs)
     section_speed(rep, plan, outcomes)
     section_pipeline_time(rep, plan)

@@ -157,9 +157,11 @@ class RunCache:
 
 def run_all(cfg: Config, specs: Sequence[RunSpec], jobs: int = 1,
             on_done: Callable[[RunSpec, dict[str, Any]], None] | None = None,
-            seeds: Sequence[int | None] = (None,), cache: RunCache | None = None) -> list[dict[str, Any]]:
+            seeds: Sequence[int | None] = (None,), cache: RunCache | None = None,
+            cached_only: bool = False) -> list[dict[str, Any]]:
     """Every run of `specs` x `seeds`, in that order; `jobs` > 1 uses that many spawned worker processes. With a
-    cache, finished runs are read from it and new ones written to it as they finish."""
+    cache, finished runs are read from it and new ones written to it as they finish; `cached_only` runs nothing
+    and returns the cached runs alone (a partial sweep, cells without runs left out)."""
     tasks = [(spec, seed) for spec in specs for seed in seeds]
     results: dict[int, dict[str, Any]] = {}
     todo = []
@@ -179,6 +181,8 @@ def run_all(cfg: Config, specs: Sequence[RunSpec], jobs: int = 1,
         if on_done is not None:
             on_done(tasks[i][0], outcome)
 
+    if cached_only:
+        todo = []
     if jobs <= 1 or len(todo) <= 1:
         for i in todo:
             finish(i, run_one(cfg, *tasks[i]))
@@ -188,7 +192,7 @@ def run_all(cfg: Config, specs: Sequence[RunSpec], jobs: int = 1,
             futures = {pool.submit(run_one, cfg, *tasks[i]): i for i in todo}
             for future in as_completed(futures):
                 finish(futures[future], future.result())
-    return [results[i] for i in range(len(tasks))]
+    return [results[i] for i in range(len(tasks)) if i in results]
 
 
 def for_json(outcome: dict[str, Any]) -> dict[str, Any]:
@@ -215,7 +219,7 @@ def seed_metric(row: dict[str, Any], key: str) -> float:
 
 def spread(values: Sequence[float]) -> dict[str, float]:
     a = np.asarray(values, dtype=float)
-    return {"mean": float(a.mean()), "min": float(a.min()), "max": float(a.max())}
+    return {"mean": float(a.mean()), "min": float(a.min()), "max": float(a.max()), "n": int(a.size)}
 
 
 def summarise_seeds(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
