@@ -37,7 +37,7 @@ def test_run_outcome(tiny_run):
 def test_tables_from_runs(tiny_run):
     table = oot_table([tiny_run], ["cv", "lec"], [0.45, 0.65], "track1")
     n = tiny_run["out_of_track"]
-    assert table["cv"][0] == {"mean": n, "min": n, "max": n}
+    assert table["cv"][0] == {"mean": n, "min": n, "max": n, "n": 1}
     assert table["cv"][1] is None and table["lec"] == [None, None]  # not run -> no number
     curved = oot_table([tiny_run], ["cv"], [0.45], "track1", segments=("in_curve",))
     assert curved["cv"][0]["mean"] == tiny_run["out_of_track_by_segment"].get("in_curve", 0)
@@ -55,12 +55,13 @@ def test_seeds_fold_into_mean_and_min_max():
             _row("dw", 0.65, "track1", 1, 4, 0.50, curve=3, unvisited_share=0.3),
             _row("cv", 0.65, "track1", 0, 7, 0.45)]
     dw, cv = summarise_seeds(rows)
-    assert dw["seeds"] == [0, 1] and dw["out_of_track"] == {"mean": 2.5, "min": 1.0, "max": 4.0}
-    assert dw["curved_out_of_track"] == {"mean": 2.0, "min": 1.0, "max": 3.0}
+    assert dw["seeds"] == [0, 1] and dw["out_of_track"] == {"mean": 2.5, "min": 1.0, "max": 4.0, "n": 2}
+    assert dw["curved_out_of_track"] == {"mean": 2.0, "min": 1.0, "max": 3.0, "n": 2}
     assert dw["mean_speed_mps"]["mean"] == pytest.approx(0.45) and dw["unvisited_share"]["max"] == 0.3
     assert cv["out_of_track"]["mean"] == 7.0 and "unvisited_share" not in cv
     table = oot_table(rows, ["dw", "cv"], [0.65], "track1")
     assert fmt_cell(table["dw"][0]) == "2.5 [1-4]" and fmt_cell(table["cv"][0]) == "7.0"
+    assert fmt_cell(table["cv"][0], seeds=2) == "7.0 (n=1)" and fmt_cell(None) == "-"
 
 
 def test_goals_are_judged_on_the_means_and_never_met_vacuously(tmp_path):
