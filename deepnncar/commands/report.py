@@ -24,6 +24,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--quick", action="store_true", help="a CI-sized version: 1 lap, 3 speeds, track1 (minutes)")
     p.add_argument("--track", nargs="+", action="extend", default=[], metavar="NAME",
                    help="extra tracks (names or paths) besides track1 and track3")
+    p.add_argument("--tracks", type=name_list(), help="tracks to run instead of track1,track3 (comma-separated)")
     p.add_argument("--strategy", type=name_list(("cv", "lec", "fw", "dw", "simplex")),
                    help="strategies to run, comma-separated (default: all whose inputs exist)")
     p.add_argument("--jobs", type=positive_int, default=2, help="worker processes for the runs (default 2)")
@@ -54,7 +55,7 @@ def run(args: argparse.Namespace) -> int:
     from deepnncar.sim.track import load_track
 
     cfg = config_from_args(args, {})
-    for track in args.track:
+    for track in [*args.track, *(args.tracks or ())]:
         load_track(resolve_track(track))  # a bad track fails now, not after an hour of runs
     for path in [*args.up_report, args.forecast, args.monitor_log, args.offload_runs]:
         if path is not None and not path.is_file():
@@ -65,7 +66,7 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(str(args.out), f"cannot create: {exc.strerror}") from None
     sizes = {k: v for k, v in (("seeds", tuple(args.seeds or ())), ("speeds", tuple(args.speed or ())),
                                 ("laps", args.laps), ("ld_frames", args.ld_frames), ("cache", args.cache),
-                                ("cached_only", args.cached_only)) if v}
+                                ("cached_only", args.cached_only), ("tracks", tuple(args.tracks or ()))) if v}
     if args.cached_only and args.cache is None:
         raise UserError("--cached-only", "needs --cache DIR")
     for speed in args.speed or ():

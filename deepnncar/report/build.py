@@ -62,8 +62,8 @@ class ReportPlan:
 
 def make_plan(out_dir: Path, quick: bool = False, extra_tracks: Sequence[str] = (), **kw: Any) -> ReportPlan:
     """`kw` (speeds, laps, seeds, ...) overrides the full or quick sizes."""
-    base = ("track1",) if quick else ("track1", "track3")
-    tracks = tuple(dict.fromkeys(base + tuple(extra_tracks)))
+    base = kw.pop("tracks", None) or (("track1",) if quick else ("track1", "track3"))
+    tracks = tuple(dict.fromkeys(tuple(base) + tuple(extra_tracks)))
     sizes = {"speeds": (0.25, 0.45, 0.65), "laps": 1, "ld_frames": 300} if quick else {}
     return ReportPlan(out_dir=out_dir, quick=quick, tracks=tracks, **{**sizes, **kw})
 
