@@ -187,3 +187,12 @@ def test_quick_report_runs_from_the_command_line(tmp_path):
     assert "Inputs missing:** none" in text
     assert (out / "results.json").stat().st_size > 0
     assert list(out.glob("*.png"))
+
+
+def test_eval_summary_puts_the_mean_speed_beside_every_out_of_track_figure():
+    from deepnncar.commands.eval import format_summary
+
+    rows = [_row("dw", 0.65, "track1", 0, 1, 0.40), _row("dw", 0.65, "track1", 1, 3, 0.50),
+            _row("cv", 0.65, "track1", 0, 7, 0.45)]
+    text = format_summary(summarise_seeds(rows))
+    assert "dw" in text and "2.0 [1-3] @0.45" in text and "7.0 [7-7] @0.45" in text
