@@ -1,6 +1,7 @@
 """`deepnncar eval`: lockstep runs of strategies x speeds x tracks x seeds, with a progress bar.
 
-Writes results.json ({"runs": one row per run, "summary": mean and min-max over seeds}) and prints both tables.
+Writes results.json (one row per run) and summary.json (the command, and per strategy x speed x track the mean and
+min-max over seeds), and prints both tables.
 For dw the set speed is the agent's ceiling ν_MAX, not the speed it drives, so every out-of-track figure is printed
 with the strategy's mean speed beside it (as the paper's speed box plot sits beside its out-of-track bars).
 """
@@ -123,10 +124,11 @@ def run(args: argparse.Namespace) -> int:
                 row.update(dw_extras(agent))
             rows.append(row)
     summary = summarise_seeds(rows)
-    write_json_atomic(args.out / "results.json", {"command": command_line(), "runs": rows, "summary": summary})
+    write_json_atomic(args.out / "results.json", rows)
+    write_json_atomic(args.out / "summary.json", {"command": command_line(), "summary": summary})
     print(format_table(rows))
     print(format_summary(summary))
-    print(f"wrote {args.out / 'results.json'}")
+    print(f"wrote {args.out / 'results.json'} and {args.out / 'summary.json'}")
     return 0
 
 
