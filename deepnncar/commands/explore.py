@@ -103,16 +103,6 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def sha256_file(path: Path) -> str:
-    import hashlib
-
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for chunk in iter(lambda: fh.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
-
-
 def world_hash(cfg: Config, track: str) -> str:
     """sha256 over what the learned pair depends on besides the LEC: the simulator's and the lockstep's config, the
     actuation (throttle curve), the lane detector's config and the track file."""
@@ -120,6 +110,7 @@ def world_hash(cfg: Config, track: str) -> str:
     import json
 
     from deepnncar.config import resolve_track
+    from deepnncar.report.runs import sha256_file
 
     parts = {k: getattr(cfg, k).model_dump(mode="json") for k in ("sim", "lockstep", "actuation", "lane_detection")}
     parts["track_sha256"] = sha256_file(resolve_track(track))
@@ -131,6 +122,7 @@ def provenance(cfg: Config, args: argparse.Namespace, result: ExploreResult, wal
     import subprocess
     import sys
 
+    from deepnncar.report.runs import sha256_file
     from deepnncar.rl.report import coverage
 
     try:

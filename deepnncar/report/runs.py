@@ -95,7 +95,7 @@ RUN_CODE = ("sim", "runtime", "rl", "lec", "lane_detection.py", "simplex.py", "s
             "actuation.py", "speed.py", "units.py", "config.py")
 
 
-def _sha256_file(path: Path) -> str:
+def sha256_file(path: Path) -> str:
     h = hashlib.sha256()
     with open(path, "rb") as fh:
         for chunk in iter(lambda: fh.read(1 << 20), b""):
@@ -122,9 +122,9 @@ def run_key(cfg: Config, spec: RunSpec, seed: int | None, code: str) -> str:
     run_cfg = run_config(with_seed(cfg, seed), spec)
     parts: dict[str, Any] = {"cfg": run_cfg.model_dump(mode="json"), "laps": spec.laps, "code": code}
     if spec.strategy in ("lec", "simplex", "fw", "dw"):
-        parts["lec"] = _sha256_file(Path(cfg.lec.model))
+        parts["lec"] = sha256_file(Path(cfg.lec.model))
     if spec.strategy == "dw":
-        parts["qtable"] = _sha256_file(Path(cfg.rl.qtable))
+        parts["qtable"] = sha256_file(Path(cfg.rl.qtable))
     return hashlib.sha256(json.dumps(parts, sort_keys=True).encode()).hexdigest()[:32]
 
 
