@@ -196,3 +196,16 @@ def test_eval_summary_puts_the_mean_speed_beside_every_out_of_track_figure():
             _row("cv", 0.65, "track1", 0, 7, 0.45)]
     text = format_summary(summarise_seeds(rows))
     assert "dw" in text and "2.0 [1-3] @0.45" in text and "7.0 [7-7] @0.45" in text
+
+
+def test_failure_inheritance_reads_who_steered_before_each_event():
+    from deepnncar.report.build import failure_inheritance
+
+    def rec(w, oot, lanes=2, stop=False):
+        return {"w_lec": w, "w_cv": 1 - w, "stop": stop, "lane_count": lanes, "out_of_track": oot, "segment": "s"}
+
+    recs = [rec(0.9, 0)] * 5 + [rec(0.9, 1)] + [rec(0.1, 1)] * 4 + [rec(0.1, 1, lanes=1), rec(0.1, 2)]
+    got = failure_inheritance([{"strategy": "dw", "track": "track3", "blend_records": recs},
+                               {"strategy": "fw", "track": "track3", "blend_records": recs}])
+    assert got == {"track3": {"events": 2, "lec_led": 1, "mean_w_lec_before": pytest.approx(0.5),
+                              "lanes_seen_last_cycle": {"2": 1, "1": 1}}}

@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import os
 import time
+from collections import Counter
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -442,6 +443,17 @@ def section_weights(rep: Report, plan: ReportPlan, outcomes: list[dict[str, Any]
                  + ", ".join(f"{g} {ref[g][0]:.2f}/{ref[g][1]:.2f}" for g in SEGMENT_ORDER) + ".\n")
         rep.text(format_segment_table(rows))
     rep.results["segment_weights"] = {"ours": per, "paper": paper.PAPER_SEGMENT_WEIGHTS}
+    inherit = failure_inheritance(outcomes)
+    rep.results["dw_failure_inheritance"] = inherit
+    if inherit:
+        rep.text(f"**Who steered when DW left the track** (all its runs; mean W_L over the {BEFORE_EVENT_CYCLES} "
+                 "cycles before each event: LEC-led when >= 0.5; and the lanes the OpenCV controller reported in the "
+                 "last cycle before, the only signal the reward r = ν(1 − t̂) has):\n")
+        rep.text("| track | events | LEC-led | mean W_L before | lanes seen in the last cycle (count) |\n"
+                 "|---|---|---|---|---|")
+        for t, a in inherit.items():
+            rep.row(f"| {t} | {a['events']} | {a['lec_led']} | {_fmt(a['mean_w_lec_before'])} | "
+                    f"{json.dumps(a['lanes_seen_last_cycle'])} |")
     if not per:
         rep.text(NOT_AVAILABLE + " (needs fw/dw runs).")
     else:
@@ -476,6 +488,35 @@ def unvisited_shares(outcomes: Sequence[dict[str, Any]], plan: ReportPlan) -> di
                            lambda o: 100.0 * float(o["unvisited_share"]))
         out[f"{track} (%)"] = table["dw"]
     return out
+
+
+BEFORE_EVENT_CYCLES = 5  # cycles before an out-of-track event that say who was steering (~0.65 s at 130 ms)
+
+
+def failure_inheritance(outcomes: Sequence[dict[str, Any]], strategy: str = "dw") -> dict[str, dict[str, Any]]:
+    """Per track: DW's out-of-track events, who was steering in the cycles before each (mean W_L: LEC-led when
+    >= 0.5), and what the OpenCV controller's lane count, the only thing the reward r = ν(1 - t̂) sees, said in the
+    last cycle before (2 lanes: the reward saw nothing wrong)."""
+    out: dict[str, dict[str, Any]] = {}
+    for o in outcomes:
+        if o["strategy"] != strategy:
+            continue
+        recs = o.get("blend_records") or []
+        acc = out.setdefault(o["track"], {"events": 0, "lec_led": 0, "w_lec_before": [], "lanes_before": Counter()})
+        for i in range(1, len(recs)):
+            if recs[i].get("out_of_track") is None or recs[i]["out_of_track"] <= recs[i - 1]["out_of_track"]:
+                continue
+            before = [r for r in recs[max(0, i - BEFORE_EVENT_CYCLES):i] if not r["stop"]]
+            if not before:
+                continue
+            w = float(np.mean([r["w_lec"] for r in before]))
+            acc["events"] += 1
+            acc["lec_led"] += int(w >= 0.5)
+            acc["w_lec_before"].append(w)
+            acc["lanes_before"][str(before[-1].get("lane_count"))] += 1
+    return {t: {"events": a["events"], "lec_led": a["lec_led"],
+                "mean_w_lec_before": float(np.mean(a["w_lec_before"])) if a["w_lec_before"] else None,
+                "lanes_seen_last_cycle": dict(a["lanes_before"])} for t, a in out.items()}
 
 
 def section_ld(rep: Report, plan: ReportPlan, cfg: Config) -> None:

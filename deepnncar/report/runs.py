@@ -42,6 +42,8 @@ def blend_record(r: CycleRecord) -> dict[str, Any]:
         "theta_cv": None if r.outputs.cv is None else r.outputs.cv.theta_cv,
         "segment": str(r.truth.segment),
         "stop": r.command.stop,
+        "lane_count": None if r.outputs.cv is None else r.outputs.cv.lane_count,
+        "out_of_track": r.truth.out_of_track,  # the world's count at the frame: where it rises, the car left
     }
 
 
