@@ -20,6 +20,7 @@ from deepnncar.lane_detection import LaneDetectionParams
 from deepnncar.link import LinkParams
 from deepnncar.resources.rm_params import RmRuntimeParams
 from deepnncar.rl.agent import QLearningParams
+from deepnncar.sim.latency import DEFAULT_PIPELINE_COLUMNS
 from deepnncar.sim.params import SimParams
 from deepnncar.simplex import FixedWeightedParams, SimplexParams
 
@@ -70,14 +71,36 @@ class LockstepParams(BaseModel):
         ),
     )
 
+    pipeline_time: Literal["measured", "constant"] = Field(
+        "measured",
+        description=(
+            "measured: each cycle's T_R replayed from the real car's log (pipeline_time_file, docs/simulator.md); "
+            "constant: pipeline_time_ms every cycle"
+        ),
+    )
+    pipeline_time_file: str = Field(
+        "data/real-car/pipeline.csv", description="per-cycle T_R (ms) measured on the real DeepNNCar's RPi3"
+    )
+    pipeline_time_columns: dict[str, str] = Field(
+        DEFAULT_PIPELINE_COLUMNS, description="the file's column per strategy (SS, CNN, AMSimplex, RLSimplex)"
+    )
+    hold_pipeline_time: bool = Field(
+        False,
+        description=(
+            "simulated HAL in real time (deepnncar up): GPIO holds each command until its cycle's sampled T_R has "
+            "passed since the tick, so the stack runs at the Pi's timing"
+        ),
+    )
+
     @model_validator(mode="after")
     def _check(self) -> LockstepParams:
-        missing = sorted(set(STRATEGIES) - set(self.pipeline_time_ms))
-        unknown = sorted(set(self.pipeline_time_ms) - set(STRATEGIES))
-        if missing or unknown:
-            raise ValueError(f"pipeline_time_ms needs exactly the strategies {list(STRATEGIES)}")
+        for key in ("pipeline_time_ms", "pipeline_time_columns"):
+            table = getattr(self, key)
+            if set(table) != set(STRATEGIES):
+                raise ValueError(f"{key} needs exactly the strategies {list(STRATEGIES)}")
         if any(not 0 <= v <= 2000 for v in self.pipeline_time_ms.values()):
             raise ValueError("pipeline_time_ms values must be within [0, 2000]")
+        self.pipeline_time_file = str(paths.resolve_shipped(self.pipeline_time_file))
         return self
 
 

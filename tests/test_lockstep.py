@@ -2,13 +2,18 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
+import numpy as np
 import pytest
 
 from deepnncar.config import load_config
 from deepnncar.decision import Command, ControllerOutputs
+from deepnncar.errors import UserError
 from deepnncar.lane_detection import LaneDetector
-from deepnncar.runtime.build import build_lockstep, build_world
+from deepnncar.runtime.build import build_lockstep, build_world, pipeline_time_sampler
 from deepnncar.runtime.pipeline import Pipeline
+from deepnncar.sim.latency import load_pipeline_times
 
 
 class TurnRight:
@@ -20,7 +25,7 @@ class TurnRight:
 
 
 def run(pipeline_ms: float, seconds: float):
-    cfg = load_config(overrides={"lockstep.pipeline_time_ms.cv": pipeline_ms})
+    cfg = load_config(overrides={"lockstep.pipeline_time_ms.cv": pipeline_ms, "lockstep.pipeline_time": "constant"})
     world = build_world(cfg)
     seen: list[tuple[float, float]] = []
     lockstep = build_lockstep(cfg, world, Pipeline(TurnRight(), LaneDetector(cfg.lane_detection)))
@@ -40,7 +45,7 @@ def test_cycle_rate_follows_the_pipeline_time(pipeline_ms: float, cycles_per_s: 
 
 
 def test_command_takes_effect_only_after_the_pipeline_time() -> None:
-    cfg = load_config()
+    cfg = load_config(overrides={"lockstep.pipeline_time": "constant"})
     world = build_world(cfg)
     at_decision: list[float] = []
 
@@ -55,3 +60,48 @@ def test_command_takes_effect_only_after_the_pipeline_time() -> None:
     assert at_decision[0] == 0.0  # the first frame is decided while the car still has the old (neutral) command
     assert at_decision[1] == pytest.approx(30.0)
     assert applied and all(dt == pytest.approx(0.084, abs=1e-6) for dt in applied)  # applied T_R after its frame
+
+
+@pytest.mark.parametrize(("strategy", "column"), [("cv", "SS"), ("lec", "CNN"), ("fw", "AMSimplex"),
+                                                   ("simplex", "AMSimplex"), ("dw", "RLSimplex")])
+def test_measured_pipeline_times_follow_the_real_cars_log(strategy: str, column: str) -> None:
+    cfg = load_config(overrides={"run.strategy": strategy})
+    logged = load_pipeline_times(Path(cfg.lockstep.pipeline_time_file))[column]
+    sampler = pipeline_time_sampler(cfg)
+    drawn = np.array([sampler.next_s() for _ in range(3000)]) * 1000.0
+    qs = [10, 25, 50, 75, 90, 99]
+    assert np.percentile(drawn, qs) == pytest.approx(np.percentile(logged, qs), rel=0.03)
+    assert drawn.mean() == pytest.approx(logged.mean(), rel=0.02)
+    # a replay keeps the log's cycle-to-cycle correlation (0.5 at lag 1 for SS and CNN)
+    def lag1(x: np.ndarray) -> float:
+        d = x - x.mean()
+        return float((d[:-1] * d[1:]).mean() / d.var())
+    assert lag1(drawn) == pytest.approx(lag1(logged), abs=0.05)
+
+
+def test_seeds_start_the_replay_at_different_cycles() -> None:
+    firsts = set()
+    for seed in range(5):
+        cfg = load_config(overrides={"run.strategy": "lec", "run.seed": seed})
+        firsts.add(tuple(pipeline_time_sampler(cfg).next_s() for _ in range(3)))
+    assert len(firsts) == 5
+
+
+def test_lockstep_charges_each_cycle_its_sampled_pipeline_time() -> None:
+    cfg = load_config(overrides={"run.strategy": "cv"})
+    world = build_world(cfg)
+    expected = pipeline_time_sampler(cfg)
+    lockstep = build_lockstep(cfg, world, Pipeline(TurnRight(), LaneDetector(cfg.lane_detection)))
+    charged: list[float] = []
+    lockstep.run(None, 3.0, lambda r: charged.append(world.time_s - r.t_s))
+    assert len(charged) > 20
+    assert charged == pytest.approx([expected.next_s() for _ in charged], abs=1e-6)
+    assert len({round(c, 4) for c in charged}) > 10  # not a constant
+
+
+def test_bad_pipeline_time_file_is_one_line(tmp_path: Path) -> None:
+    bad = tmp_path / "pipeline.csv"
+    bad.write_text("SS,CNN\n80,x\n")
+    cfg = load_config(overrides={"lockstep.pipeline_time_file": str(bad)})
+    with pytest.raises(UserError, match="line 2, column CNN"):
+        pipeline_time_sampler(cfg)

@@ -1,4 +1,5 @@
-"""Kinematic bicycle, servo/motor lag, throttle curve."""
+"""Kinematic bicycle, servo/motor lag, throttle curve; and the real car's effects (grip, understeer, deadband,
+backlash, cornering drag, battery)."""
 
 from __future__ import annotations
 
@@ -8,6 +9,10 @@ import numpy as np
 import pytest
 
 from deepnncar.sim.vehicle import Vehicle, VehicleParams
+
+# the kinematic car with every real-car effect switched off
+IDEAL = VehicleParams(servo_deadband_deg=0.0, steering_backlash_deg=0.0, understeer_deg_per_g=0.0,
+                      cornering_drag=0.0, battery_sag_v_per_min=0.0)
 
 
 def drive(v: Vehicle, seconds: float, dt: float = 0.005) -> list[tuple[float, float]]:
@@ -20,7 +25,7 @@ def drive(v: Vehicle, seconds: float, dt: float = 0.005) -> list[tuple[float, fl
 
 @pytest.mark.parametrize(("duty", "sign"), [(20.0, -1.0), (10.0, 1.0), (17.5, -1.0)])
 def test_turning_radius_is_wheelbase_over_tan_delta(duty: float, sign: float) -> None:
-    p = VehicleParams()
+    p = IDEAL
     v = Vehicle(p)
     v.set_pwm(duty, 15.62)
     drive(v, 3.0)  # settle servo and motor
@@ -51,7 +56,7 @@ def test_paper_steering_convention() -> None:
 @pytest.mark.parametrize(("duty", "speed"), [(15.0, 0.0), (15.50, 0.0), (15.58, 0.0), (15.60, 0.325),
                                              (15.62, 0.65), (15.66, 0.825), (15.70, 1.0)])
 def test_throttle_curve(duty: float, speed: float) -> None:
-    v = Vehicle(VehicleParams())
+    v = Vehicle(IDEAL)
     v.set_pwm(15.0, duty)
     assert v.target_speed == pytest.approx(speed)
     drive(v, 4.0)
@@ -59,7 +64,7 @@ def test_throttle_curve(duty: float, speed: float) -> None:
 
 
 def test_servo_and_motor_lag() -> None:
-    p = VehicleParams()
+    p = IDEAL
     v = Vehicle(p)
     v.set_pwm(20.0, 15.62)
     v.step(0.005)
@@ -75,10 +80,129 @@ def test_servo_and_motor_lag() -> None:
 
 
 def test_distance_matches_speed() -> None:
-    v = Vehicle(VehicleParams())
+    v = Vehicle(IDEAL)
     v.set_pwm(15.0, 15.70)
     drive(v, 3.0)
     total = sum(v.step(0.005) for _ in range(200))
     assert total == pytest.approx(1.0, rel=1e-3)
     assert v.state.x > 1.0  # straight ahead along +x
     assert v.state.y == pytest.approx(0.0, abs=1e-9)
+
+
+def circle_radius(pts: np.ndarray) -> float:
+    a = np.column_stack([2 * pts[:, 0], 2 * pts[:, 1], np.ones(len(pts))])
+    b = (pts ** 2).sum(axis=1)
+    cx, cy, c = np.linalg.lstsq(a, b, rcond=None)[0]
+    return math.sqrt(c + cx * cx + cy * cy)
+
+
+def test_grip_limits_lateral_acceleration() -> None:
+    # full lock at 1 m/s asks for v^2 / R = 1 / 0.58 = 1.7 m/s^2; a tarp with mu 0.1 gives at most 0.98
+    p = IDEAL.model_copy(update={"grip_mu": 0.1})
+    v = Vehicle(p)
+    v.set_pwm(20.0, 15.70)
+    drive(v, 4.0)
+    speed = v.state.speed
+    radius = circle_radius(np.array(drive(v, 3.0)))
+    assert speed == pytest.approx(1.0, abs=0.01)
+    assert speed * speed / radius == pytest.approx(0.1 * 9.81, rel=0.02)  # slides along the grip limit
+    assert abs(v.lateral_acceleration) <= 0.1 * 9.81 + 1e-9
+    grippy = Vehicle(IDEAL)
+    grippy.set_pwm(20.0, 15.70)
+    drive(grippy, 4.0)
+    assert circle_radius(np.array(drive(grippy, 3.0))) == pytest.approx(p.min_turn_radius_m, rel=0.01)
+
+
+def test_understeer_widens_the_turn_with_speed() -> None:
+    p = IDEAL.model_copy(update={"understeer_deg_per_g": 20.0})
+    radii = {}
+    for duty in (15.60, 15.70):
+        v = Vehicle(p)
+        v.set_pwm(17.5, duty)
+        drive(v, 4.0)
+        speed = v.state.speed
+        radii[duty] = circle_radius(np.array(drive(v, 3.0)))
+        k_rad = math.radians(20.0)
+        want = (p.wheelbase_m + k_rad * speed ** 2 / 9.81) / math.tan(math.radians(15.0))
+        assert radii[duty] == pytest.approx(want, rel=0.01)
+    assert radii[15.70] > radii[15.60] * 1.05
+
+
+def test_servo_deadband_ignores_small_steps() -> None:
+    p = IDEAL.model_copy(update={"servo_deadband_deg": 0.5})
+    v = Vehicle(p)
+    v.set_pwm(15.0 + 0.4 / 6.0, 15.0)  # 0.4 deg, inside the deadband
+    drive(v, 1.0)
+    assert v.state.servo_deg == 0.0
+    v.set_pwm(15.0 + 3.0 / 6.0, 15.0)  # 3 deg: moves, and stops within the deadband of the target
+    drive(v, 1.0)
+    assert 3.0 - 0.5 <= v.state.servo_deg < 3.0
+    assert v.state.steer_deg == v.state.servo_deg  # no backlash here
+
+
+def test_backlash_leaves_the_wheels_where_the_play_ends() -> None:
+    p = IDEAL.model_copy(update={"steering_backlash_deg": 2.0})
+    results = {}
+    for side in (20.0, 10.0):
+        v = Vehicle(p)
+        v.set_pwm(side, 15.0)
+        drive(v, 1.0)
+        assert abs(v.state.steer_deg) == pytest.approx(30.0 - 1.0, abs=1e-3)  # lags the horn by half the play
+        v.set_pwm(15.0, 15.0)  # back to centre: the horn reaches 0, the wheels stop half the play short
+        drive(v, 1.0)
+        assert v.state.servo_deg == pytest.approx(0.0, abs=1e-3)
+        results[side] = v.state.steer_deg
+    assert results[20.0] == pytest.approx(1.0, abs=1e-3)
+    assert results[10.0] == pytest.approx(-1.0, abs=1e-3)
+
+
+def test_reversing_inside_the_play_does_not_move_the_wheels() -> None:
+    p = IDEAL.model_copy(update={"steering_backlash_deg": 2.0})
+    v = Vehicle(p)
+    v.set_pwm(15.0 + 6.0 / 6.0, 15.0)  # +6 deg
+    drive(v, 1.0)
+    wheels = v.state.steer_deg
+    v.set_pwm(15.0 + 4.5 / 6.0, 15.0)  # the horn backs off 1.5 deg: within the 2 deg play
+    drive(v, 1.0)
+    assert v.state.steer_deg == pytest.approx(wheels)
+
+
+def test_battery_voltage_changes_speed_at_a_fixed_pwm() -> None:
+    speeds = {}
+    for volts in (7.8, 8.4, 9.0):
+        v = Vehicle(IDEAL, battery_v=volts)
+        v.set_pwm(15.0, 15.60)
+        drive(v, 4.0)
+        speeds[volts] = v.state.speed
+    assert speeds[8.4] == pytest.approx(0.325, abs=1e-3)  # the paper's map holds at the nominal voltage
+    assert speeds[9.0] / speeds[7.8] == pytest.approx(9.0 / 7.8, rel=1e-3)
+
+
+def test_battery_sags_while_driving() -> None:
+    p = IDEAL.model_copy(update={"battery_sag_v_per_min": 0.5})
+    v = Vehicle(p, battery_v=8.4)
+    v.set_pwm(15.0, 15.60)
+    drive(v, 3.0)
+    early = v.state.speed
+    drive(v, 60.0)
+    assert v.state.battery_v == pytest.approx(8.4 - 0.5 * 63.0 / 60.0, abs=1e-3)
+    assert v.state.speed == pytest.approx(early * v.state.battery_v / (8.4 - 0.5 * 3.0 / 60.0), rel=0.01)
+
+
+def test_cornering_drag_slows_the_car_in_turns() -> None:
+    p = IDEAL.model_copy(update={"cornering_drag": 0.4})
+    v = Vehicle(p)
+    v.set_pwm(20.0, 15.62)
+    drive(v, 4.0)
+    assert v.state.speed == pytest.approx(0.65 * 0.6, rel=1e-3)
+    v.set_pwm(15.0, 15.62)
+    drive(v, 4.0)
+    assert v.state.speed == pytest.approx(0.65, rel=1e-3)
+
+
+def test_grip_limits_acceleration() -> None:
+    p = IDEAL.model_copy(update={"grip_mu": 0.05, "motor_tau_s": 0.01})
+    v = Vehicle(p)
+    v.set_pwm(15.0, 15.70)
+    drive(v, 0.5)
+    assert v.state.speed == pytest.approx(0.05 * 9.81 * 0.5, rel=0.02)

@@ -24,7 +24,7 @@ def test_pulses_per_wheel_revolution(track: Track) -> None:
     w = World(track, SimParams(), seed=0, t0_us=1_000_000)
     w.apply_pwm(15.0, 15.70)  # 1 m/s
     w.step(3.0)
-    w.truth()
+    speed = w.truth().speed_mps  # 1 m/s at the nominal 8.4 V; this run's pack voltage scales it
     d0 = w.truth().distance_m
     ticks: list[int] = []
     for _ in range(60):
@@ -33,7 +33,7 @@ def test_pulses_per_wheel_revolution(track: Track) -> None:
     per = 0.0800 * math.pi
     assert abs(len(ticks) - travelled / per) <= 1.0
     gaps = [b - a for a, b in itertools.pairwise(ticks)]
-    assert all(g == pytest.approx(per / 1.0 * 1e6, rel=0.01) for g in gaps)  # µs between pulses at 1 m/s
+    assert all(g == pytest.approx(per / speed * 1e6, rel=0.01) for g in gaps)  # µs between pulses
     assert all(1_000_000 + 3_000_000 <= t <= w.time_us for t in ticks)
 
 
@@ -124,3 +124,28 @@ def test_truth_fields_on_shipped_track() -> None:
     assert t.s == 0.0 and t.laps == 0 and t.speed_mps == 0.0
     assert t.segment in ("straight", "near_curve", "in_curve")
     assert t.lateral_offset_m == 0.0
+
+
+def test_battery_charge_is_drawn_per_run_within_its_range(track: Track) -> None:
+    params = SimParams()
+    lo, hi = params.vehicle.battery_v_range
+    volts = [World(track, params, seed=seed).vehicle.state.battery_v for seed in range(8)]
+    assert all(lo <= v <= hi for v in volts)
+    assert len(set(volts)) == len(volts)  # differs from seed to seed
+    assert World(track, params, seed=3).vehicle.state.battery_v == volts[3]  # and repeats with the seed
+
+
+def test_camera_shows_the_car_as_it_was_frame_age_ago(track: Track) -> None:
+    params = SimParams()
+    params.world.frame_age_s = 0.1
+    w = World(track, params, seed=0)
+    w.apply_pwm(15.0, 15.70)
+    w.step(2.0)
+    before = w.vehicle.state.x, w.vehicle.state.y
+    w.step(0.1)
+    pose = w.camera_pose()
+    assert w.time_us - pose.time_us == pytest.approx(100_000, abs=5_000)  # one physics sub-step of slack
+    assert (pose.x, pose.y) == pytest.approx(before, abs=0.006)
+    assert math.dist((pose.x, pose.y), (w.vehicle.state.x, w.vehicle.state.y)) > 0.08  # ~0.1 m at ~1 m/s
+    w.reset()  # the supervisor lifting the car is seen at once: no pose from before the reset
+    assert w.camera_pose().time_us == w.time_us

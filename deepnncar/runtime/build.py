@@ -5,11 +5,15 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
+
 from deepnncar.config import Config, resolve_track
+from deepnncar.errors import UserError
 from deepnncar.lane_detection import LaneDetector
 from deepnncar.runtime.lockstep import Lockstep
 from deepnncar.runtime.pipeline import Pipeline
 from deepnncar.runtime.process_config import STRATEGY_CONTROLLERS
+from deepnncar.sim.latency import ConstantPipelineTime, PipelineTimeSampler, load_pipeline_times
 from deepnncar.sim.track import Track, load_track
 from deepnncar.sim.world import World
 from deepnncar.speed import SpeedEstimator, estimator_from
@@ -27,8 +31,6 @@ def load_lec(cfg: Config):
 
 
 def load_agent(cfg: Config, learning: bool = False, seed: int = 0):
-    import numpy as np
-
     from deepnncar.rl.agent import QLearningAgent
     from deepnncar.rl.qtable import load_qtable
 
@@ -57,12 +59,28 @@ def build_world(cfg: Config, track: Track | None = None) -> World:
     return World(track or load_track(resolve_track(cfg.run.track)), cfg.sim, seed=cfg.run.seed)
 
 
+PIPELINE_TIME_STREAM = 0x7E5  # the T_R sampler's own random stream, apart from the world's (same run.seed)
+
+
+def pipeline_time_sampler(cfg: Config, seed: int | None = None) -> PipelineTimeSampler | ConstantPipelineTime:
+    """The strategy's T_R per cycle: replayed from the real car's log, or the constant of pipeline_time_ms."""
+    lp, strategy = cfg.lockstep, cfg.run.strategy
+    if lp.pipeline_time == "constant":
+        return ConstantPipelineTime(lp.pipeline_time_ms[strategy] / 1000.0)
+    columns = load_pipeline_times(Path(lp.pipeline_time_file))
+    column = lp.pipeline_time_columns[strategy]
+    if column not in columns:
+        raise UserError(lp.pipeline_time_file, f"no column {column!r} (lockstep.pipeline_time_columns.{strategy})")
+    rng = np.random.default_rng([cfg.run.seed if seed is None else seed, PIPELINE_TIME_STREAM])
+    return PipelineTimeSampler(columns[column], rng)
+
+
 def build_lockstep(cfg: Config, world: World, pipeline: Pipeline) -> Lockstep:
     return Lockstep(
         world=world,
         pipeline=pipeline,
         actuation=cfg.actuation,
         speed_estimator=speed_estimator(cfg),
-        pipeline_time_s=cfg.lockstep.pipeline_time_ms[cfg.run.strategy] / 1000.0,
+        pipeline_time=pipeline_time_sampler(cfg),
         frame_rate_hz=cfg.lockstep.frame_rate_hz,
     )

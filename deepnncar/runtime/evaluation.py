@@ -8,6 +8,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
+
 from deepnncar.config import Config
 from deepnncar.runtime.build import build_lockstep, build_pipeline, build_world
 from deepnncar.runtime.lockstep import CycleRecord, LockstepResult
@@ -74,5 +76,13 @@ def metrics(cfg: Config, spec: RunSpec, result: LockstepResult) -> dict[str, Any
         "switches_per_min": switches(records) * 60.0 / elapsed,
         "cycles": len(records),
         "sim_time_s": elapsed,
-        "pipeline_time_ms": cfg.lockstep.pipeline_time_ms[spec.strategy],
+        **pipeline_time_stats(records),
     }
+
+
+def pipeline_time_stats(records: list[CycleRecord]) -> dict[str, float | None]:
+    """The T_R charged to the run's cycles (ms): mean and p99."""
+    if not records:
+        return {"pipeline_time_ms": None, "pipeline_time_p99_ms": None}
+    ms = np.array([r.pipeline_time_s for r in records]) * 1000.0
+    return {"pipeline_time_ms": float(ms.mean()), "pipeline_time_p99_ms": float(np.percentile(ms, 99))}

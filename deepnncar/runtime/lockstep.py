@@ -1,8 +1,9 @@
 """The simulator's fast clock: the pipeline and the world in one process, in lockstep, faster than real time.
 
 Each cycle takes the next fresh camera frame, runs the pipeline on it, and applies the command T_R later: the
-on-car pipeline time (by default the paper's RPi3 figure for the strategy) is charged as actuation delay, and the
-next cycle starts only after it, as the DMA does on the car.
+on-car pipeline time is charged as actuation delay, and the next cycle starts only after it, as the DMA does on the
+car. T_R comes from a sampler: by default each cycle's value is replayed from the real car's measured log for the
+strategy (deepnncar.sim.latency); the camera's frame age is the world's (World.render shows the car as it was).
 """
 
 from __future__ import annotations
@@ -10,6 +11,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Protocol
 
 from deepnncar.actuation import ActuationParams, limit_command, neutral
 from deepnncar.decision import Command, ControllerOutputs
@@ -18,6 +20,10 @@ from deepnncar.sim.world import GroundTruth, World
 from deepnncar.speed import SpeedEstimator
 
 TICK_WRAP = 1 << 32
+
+
+class PipelineTime(Protocol):
+    def next_s(self) -> float: ...
 
 
 @dataclass(frozen=True)
@@ -29,6 +35,7 @@ class CycleRecord:
     outputs: ControllerOutputs
     command: Command
     truth: GroundTruth  # at the frame's time
+    pipeline_time_s: float = 0.0  # the T_R charged to this cycle (s)
 
 
 @dataclass
@@ -46,14 +53,14 @@ class Lockstep:
         pipeline: Pipeline,
         actuation: ActuationParams,
         speed_estimator: SpeedEstimator,
-        pipeline_time_s: float,
+        pipeline_time: PipelineTime,
         frame_rate_hz: float,
     ) -> None:
         self.world = world
         self.pipeline = pipeline
         self.actuation = actuation
         self.speed = speed_estimator
-        self.pipeline_time_s = pipeline_time_s
+        self.pipeline_time = pipeline_time
         self.frame_period_s = 1.0 / frame_rate_hz
         self.label = 0
         self.speed_pwm = actuation.neutral_throttle_duty
@@ -95,7 +102,8 @@ class Lockstep:
             self.label += 1
             speed_mps = self.speed.speed_mps(self.world.time_us % TICK_WRAP)
             outputs, cmd = self.pipeline.cycle(self.label, self.world.render(), speed_mps, self.speed_pwm)
-            self._advance(self.pipeline_time_s)  # the car keeps going on the old command for T_R
+            t_r = self.pipeline_time.next_s()
+            self._advance(t_r)  # the car keeps going on the old command for T_R
             act = (
                 neutral(self.actuation)
                 if cmd.stop
@@ -104,7 +112,7 @@ class Lockstep:
             self.world.apply_pwm(act.steering_duty, act.throttle_duty)
             if not cmd.stop:
                 self.speed_pwm = act.throttle_duty
-            record = CycleRecord(t_frame - start, self.label, outputs, cmd, truth)
+            record = CycleRecord(t_frame - start, self.label, outputs, cmd, truth, t_r)
             if keep_records:
                 result.records.append(record)
             if on_cycle is not None:

@@ -64,6 +64,15 @@ class WorldParams(BaseModel):
         3.0, ge=0.0, le=60.0, description="no stall check this long after reset() (the ESC arms at neutral, 0.5-2 s)"
     )
     cpu_temp0_c: float | None = Field(None, description="initial Pi temperature (°C); None = idle steady state")
+    frame_age_s: float = Field(
+        0.10,
+        ge=0.0,
+        le=0.5,
+        description=(
+            "camera frame age: a frame shows the car as it was this long before the frame is handed out "
+            "(exposure, USB transfer, frames queued by cv2.VideoCapture); fitted, docs/simulator.md 'Latency'"
+        ),
+    )
 
 
 class SimParams(BaseModel):

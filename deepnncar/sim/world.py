@@ -7,6 +7,7 @@ monotonic clock (pass `t0_us`); lockstep runs call it directly.
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -16,6 +17,16 @@ from deepnncar.sim.render import Renderer
 from deepnncar.sim.thermal import Thermal
 from deepnncar.sim.track import CurveDirection, Segment, Track
 from deepnncar.sim.vehicle import Vehicle
+
+
+@dataclass(frozen=True)
+class _Pose:
+    time_us: int
+    x: float  # rear axle
+    y: float
+    heading: float
+    speed: float
+    yaw_rate: float
 
 
 @dataclass(frozen=True)
@@ -41,12 +52,15 @@ class World:
     def __init__(self, track: Track, params: SimParams, seed: int, t0_us: int = 0) -> None:
         self.params = params
         self.track = track if track.segment_params == params.segment else track.with_segment_params(params.segment)
-        self.vehicle = Vehicle(params.vehicle)
+        self._rng = np.random.default_rng(seed)
+        # the pack's charge differs from run to run; the seed draws it
+        self.vehicle = Vehicle(params.vehicle, battery_v=float(self._rng.uniform(*params.vehicle.battery_v_range)))
         self._renderer: Renderer | None = None  # built on the first render(): physics-only runs skip it
         wp = params.world
         t0_c = wp.cpu_temp0_c if wp.cpu_temp0_c is not None else params.thermal.steady_state_c(0.0)
         self.thermal = Thermal(params.thermal, t0_c)
-        self._rng = np.random.default_rng(seed)
+        # poses of the last frame_age_s (one per physics sub-step), so a frame can show the car as it was
+        self._history: deque[_Pose] = deque(maxlen=int(wp.frame_age_s / wp.max_substep_s) + 3)
         self._t0_us = int(t0_us)
         self._elapsed_us = 0
         self._cpu_load = 0.0
@@ -83,6 +97,7 @@ class World:
         x, y, heading = self.track.pose_at(s0)
         self.vehicle.place(x, y, heading, 0.0)
         self.vehicle.state.steer_deg = 0.0
+        self.vehicle.state.servo_deg = 0.0
         self.vehicle.set_pwm(15.0, 15.0)
         self._s = s0
         self._progress = s0  # unwrapped forward progress from the start line
@@ -93,6 +108,7 @@ class World:
         self._stopped_us = 0
         self._grace_until_us = self._elapsed_us + int(self.params.world.stall_grace_s * 1e6)
         self._lateral = 0.0
+        self._restart_history()
 
     def apply_pwm(self, steering_duty: float, throttle_duty: float) -> None:
         """Targets for the servo and the motor (duty-cycle percent, as on the car's GPIO)."""
@@ -116,8 +132,20 @@ class World:
         return ticks
 
     def render(self) -> np.ndarray:
-        st = self.vehicle.state
-        return self.renderer.render(st.x, st.y, st.heading, st.speed, self.vehicle.yaw_rate, self._rng)
+        """The camera frame handed out now: it shows the car as it was frame_age_s ago (or since it was last
+        placed, if that is more recent: the supervisor lifting the car is seen at once)."""
+        pose = self.camera_pose()
+        return self.renderer.render(pose.x, pose.y, pose.heading, pose.speed, pose.yaw_rate, self._rng)
+
+    def camera_pose(self) -> _Pose:
+        """The newest recorded pose at least frame_age_s old, else the oldest one kept."""
+        want_us = self.time_us - round(self.params.world.frame_age_s * 1e6)
+        chosen = self._history[0]
+        for pose in reversed(self._history):
+            if pose.time_us <= want_us:
+                chosen = pose
+                break
+        return chosen
 
     def truth(self) -> GroundTruth:
         st = self.vehicle.state
@@ -146,6 +174,7 @@ class World:
         start_us = self.time_us
         dist = self.vehicle.step(dt)
         self._elapsed_us += sub_us
+        self._record_pose()
         self._distance += dist
         self._tachometer(dist, start_us, sub_us, ticks)
         self._track_progress()
@@ -192,6 +221,15 @@ class World:
         self._s = s_new
         self._lateral = 0.0
         self._stopped_us = 0
+        self._restart_history()
+
+    def _record_pose(self) -> None:
+        st = self.vehicle.state
+        self._history.append(_Pose(self.time_us, st.x, st.y, st.heading, st.speed, self.vehicle.yaw_rate))
+
+    def _restart_history(self) -> None:
+        self._history.clear()
+        self._record_pose()
 
     def _watch_stall(self, sub_us: int) -> None:
         wp = self.params.world

@@ -1,0 +1,82 @@
+"""The on-car pipeline time T_R, as measured on the real DeepNNCar (scope-lab-vu/deep-nn-car): per-cycle samples on
+the RPi3 for each controller set (`data/real-car/pipeline.csv`, docs/simulator.md "Latency").
+
+A sampler replays the measured sequence from a seeded random start and wraps around at the end. Replaying, not
+drawing independently, keeps both the distribution and the cycle-to-cycle correlation of the log (lag-1
+autocorrelation 0.5 for the OpenCV controller and the CNN: a slow cycle tends to follow a slow cycle).
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from deepnncar.errors import UserError
+
+# which logged column stands for which strategy (paper 'Inference Times'): the OpenCV controller alone (SS), the
+# LEC alone (CNN), the fixed-weighted strategy (AMSimplex; simplex runs the same two controllers), dynamic (RLSimplex)
+DEFAULT_PIPELINE_COLUMNS: dict[str, str] = {
+    "cv": "SS", "lec": "CNN", "simplex": "AMSimplex", "fw": "AMSimplex", "dw": "RLSimplex",
+}
+
+
+def load_pipeline_times(path: Path) -> dict[str, np.ndarray]:
+    """Column name -> T_R samples in ms. A missing file, a bad header or a bad cell is one UserError line."""
+    try:
+        with open(path, newline="") as f:
+            rows = list(csv.reader(f))
+    except OSError as exc:
+        raise UserError(str(path), f"cannot read: {exc.strerror}") from None
+    if len(rows) < 2 or not all(name.strip() for name in rows[0]):
+        raise UserError(str(path), "needs a header row of column names and at least one row of samples")
+    header = [name.strip() for name in rows[0]]
+    columns: dict[str, list[float]] = {name: [] for name in header}
+    for line, row in enumerate(rows[1:], start=2):
+        for name, cell in zip(header, row, strict=False):
+            if not cell.strip():
+                continue
+            try:
+                value = float(cell)
+            except ValueError:
+                raise UserError(str(path), f"line {line}, column {name}: {cell!r} is not a number") from None
+            if not (math.isfinite(value) and 0.0 < value <= 2000.0):
+                raise UserError(str(path), f"line {line}, column {name}: {value} ms is outside (0, 2000]")
+            columns[name].append(value)
+    return {name: np.asarray(values, dtype=float) for name, values in columns.items() if values}
+
+
+class PipelineTimeSampler:
+    """T_R per cycle: replays `samples_ms` from a random start (seeded), wrapping around."""
+
+    def __init__(self, samples_ms: Sequence[float] | np.ndarray, rng: np.random.Generator) -> None:
+        self._samples_s = np.asarray(samples_ms, dtype=float) / 1000.0
+        if self._samples_s.size == 0:
+            raise ValueError("no pipeline-time samples")
+        self._index = int(rng.integers(self._samples_s.size))
+
+    def next_s(self) -> float:
+        value = float(self._samples_s[self._index])
+        self._index = (self._index + 1) % self._samples_s.size
+        return value
+
+    @property
+    def mean_s(self) -> float:
+        return float(self._samples_s.mean())
+
+
+class ConstantPipelineTime:
+    """The same T_R every cycle (the paper's mean figures; tests that need exact timing)."""
+
+    def __init__(self, pipeline_time_s: float) -> None:
+        self._value = float(pipeline_time_s)
+
+    def next_s(self) -> float:
+        return self._value
+
+    @property
+    def mean_s(self) -> float:
+        return self._value

@@ -1,0 +1,52 @@
+"""Benchmark the lockstep simulator: simulated seconds per wall second (x real time) for cv and lec on a track.
+
+Usage: python scripts/bench_lockstep.py [--strategy cv,lec] [--track track1] [--speed 0.45] [--seconds 60]
+       [--repeat 3]
+
+Run it side by side with an older checkout (e.g. PYTHONPATH=OLD_SRC python scripts/bench_lockstep.py) in one shell
+command, alternating, so both see the same machine load; compare the ratios, not the absolute figures.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+from deepnncar.config import load_config
+from deepnncar.runtime.build import build_lockstep, build_pipeline, build_world, load_lec
+from deepnncar.runtime.evaluation import RunSpec, run_config
+
+
+def one(strategy: str, track: str, speed: float, seconds: float, lec: object | None) -> tuple[float, int]:
+    cfg = run_config(load_config(), RunSpec(strategy, speed, track, 1))
+    world = build_world(cfg)
+    world.render()  # texture build and camera maps are start-up, not lockstep speed
+    lockstep = build_lockstep(cfg, world, build_pipeline(cfg, lec=lec))
+    t0 = time.perf_counter()
+    result = lockstep.run(None, seconds, keep_records=True)
+    wall = time.perf_counter() - t0
+    return seconds / wall, len(result.records)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--strategy", default="cv,lec")
+    ap.add_argument("--track", default="track1")
+    ap.add_argument("--speed", type=float, default=0.45)
+    ap.add_argument("--seconds", type=float, default=60.0, help="simulated seconds per run")
+    ap.add_argument("--repeat", type=int, default=3)
+    args = ap.parse_args()
+    cfg = load_config()
+    lec = load_lec(cfg)
+    for strategy in args.strategy.split(","):
+        ratios = []
+        for _ in range(args.repeat):
+            ratio, cycles = one(strategy, args.track, args.speed, args.seconds, lec)
+            ratios.append(ratio)
+        ratios.sort()
+        print(f"{strategy:4s} {args.track} {args.speed:.2f} m/s: {ratios[len(ratios) // 2]:6.1f} x real time "
+              f"(median of {args.repeat}, min {ratios[0]:.1f}, max {ratios[-1]:.1f}; {cycles} cycles/run)")
+
+
+if __name__ == "__main__":
+    main()
