@@ -6,6 +6,7 @@ import time
 
 from deepnncar.actuation import Actuation, CommandWatchdog, limit_command, neutral
 from deepnncar.hal.factory import open_pwm
+from deepnncar.sim.latency import CommandHold, sampler_from
 
 from .base import ActorContext
 
@@ -22,6 +23,7 @@ def main(ctx: ActorContext) -> None:
     pwm.neutral()
     clamp_count = 0
     last_label = 0  # the watchdog's neutral carries the label of the command that lapsed (labels are >= 0)
+    hold = hold_from(ctx)
 
     def apply(act: Actuation, label: int, reason: str, now: float) -> None:
         pwm.set_duty(act.steering_duty, act.throttle_duty)
@@ -46,6 +48,10 @@ def main(ctx: ActorContext) -> None:
             now = time.monotonic()
             if msg is not None:
                 f = msg.fields
+                watchdog.feed(now)
+                if hold is not None and not wait_for_release(ctx, hold, f["t_tick"]):
+                    continue  # ticked while the Pi would still be busy with the held cycle
+                now = time.monotonic()
                 watchdog.feed(now)
                 last_label = f["label"]
                 if f["stop"]:
@@ -74,3 +80,22 @@ def main(ctx: ActorContext) -> None:
     finally:
         pwm.neutral()
         pwm.close()
+
+
+def hold_from(ctx: ActorContext) -> CommandHold | None:
+    """`deepnncar up --hold-pipeline-time` (simulated HAL only): T_R sampled like the lockstep simulator's."""
+    cfg = ctx.config
+    if cfg.hal != "sim" or not cfg.lockstep.hold_pipeline_time:
+        return None
+    return CommandHold(sampler_from(cfg.lockstep, cfg.run.strategy, cfg.run.seed))
+
+
+def wait_for_release(ctx: ActorContext, hold: CommandHold, t_tick: float) -> bool:
+    """Sleep until the command ticked at t_tick may act (heartbeating); False if it is to be dropped."""
+    release = hold.release_time(t_tick)
+    if release is None:
+        return False
+    while not ctx.stopping and (left := release - time.monotonic()) > 0:
+        time.sleep(min(left, POLL_S))
+        ctx.heartbeat(time.monotonic())
+    return True

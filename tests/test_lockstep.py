@@ -105,3 +105,23 @@ def test_bad_pipeline_time_file_is_one_line(tmp_path: Path) -> None:
     cfg = load_config(overrides={"lockstep.pipeline_time_file": str(bad)})
     with pytest.raises(UserError, match="line 2, column CNN"):
         pipeline_time_sampler(cfg)
+
+
+def test_command_hold_delays_each_command_by_its_sampled_pipeline_time() -> None:
+    from deepnncar.sim.latency import CommandHold, ConstantPipelineTime, PipelineTimeSampler
+
+    hold = CommandHold(ConstantPipelineTime(0.084))
+    assert hold.release_time(10.0) == pytest.approx(10.084)
+    assert hold.release_time(10.05) is None  # ticked while the held cycle would still run on the Pi
+    assert hold.release_time(10.09) == pytest.approx(10.174)
+    samples = [60.0, 120.0, 90.0]
+    replay = CommandHold(PipelineTimeSampler(samples, np.random.default_rng(0)))
+    t, delays = 0.0, []
+    for _ in range(6):
+        release = replay.release_time(t)
+        assert release is not None
+        delays.append(round((release - t) * 1000.0, 6))
+        t = release + 0.001
+    assert sorted(set(delays)) == sorted(samples)  # each command held for one logged T_R
+    start = samples.index(delays[0])
+    assert delays == [samples[(start + i) % 3] for i in range(6)]  # in the log's order, wrapping around

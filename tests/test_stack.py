@@ -103,3 +103,17 @@ def test_lec_stack_drives_without_torch_in_any_process(tmp_path: Path) -> None:
     data = json.loads(report.read_text())
     assert data["decision_sources"].get("lec", 0) > 0.9 * data["cycles"]
     assert data["mean_speed_mps"] > 0.3 and data["interventions"] == 0
+
+
+def test_hold_pipeline_time_delays_actuation_to_the_pis_timing(tmp_path: Path) -> None:
+    result, report = up(tmp_path, "--strategy", "cv", "--track", "track1", "--speed", "0.45", "--laps", "1",
+                        "--hold-pipeline-time")
+    assert result.returncode == 0, result.stderr + (tmp_path / "actors.log").read_text()[-3000:]
+    # frame -> actuation includes the held T_R (the real car's SS log: p50 83.6 ms); without the hold the
+    # stack acts within a few ms here
+    assert report["laps"] >= 1
+    # each command waits for a T_R from the real car's SS log (p50 83.6 ms) counted from the DMA's tick; the frame
+    # may arrive up to one frame period (33 ms) after the tick. Without the hold the stack acts within a few ms.
+    assert report["frame_to_actuation_ms"]["p50"] >= 83.6 - 33.4
+    # one command acts per held cycle (~10 per second); the DMA's cycles in between are dropped
+    assert report["actuations"] <= 0.6 * report["cycles"]

@@ -29,6 +29,7 @@ FLAGS = {
     "listen": "link.bind",
     "keys": "link.keys_dir",
     "dataset": "link.dataset_dir",
+    "hold_pipeline_time": "lockstep.hold_pipeline_time",
 }
 
 
@@ -49,17 +50,23 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--listen", help="link address tcp://HOST:PORT (commands P, telemetry P+1, frames P+2)")
     p.add_argument("--keys", help="link keys folder: car.key_secret + clients/*.key (see `deepnncar keys`)")
     p.add_argument("--dataset", help="data-collection mode records here (docs/dataset.md)")
+    p.add_argument("--hold-pipeline-time", action="store_const", const=True,
+                   help="simulated HAL: hold each command until a T_R sampled from the real car's log has passed "
+                        "(docs/simulator.md)")
     add_config_options(p)
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
+    from deepnncar.errors import UserError
     from deepnncar.runtime.recording import RunRecorder
     from deepnncar.runtime.supervisor import Supervisor
 
     cfg = config_from_args(args, FLAGS)
     if args.laps is not None and args.duration is None:  # --laps alone: run until the laps are done
         cfg = cfg.model_copy(update={"run": cfg.run.model_copy(update={"duration_s": None})})
+    if cfg.lockstep.hold_pipeline_time and cfg.hal != "sim":
+        raise UserError("--hold-pipeline-time", "only with the simulated HAL (--hal sim)")
     check_in_child(cfg)
     if cfg.rm.enabled and cfg.rm.fog_devices:
         from deepnncar.resources.fog_link import check_car_keys

@@ -5,15 +5,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import numpy as np
-
 from deepnncar.config import Config, resolve_track
-from deepnncar.errors import UserError
 from deepnncar.lane_detection import LaneDetector
 from deepnncar.runtime.lockstep import Lockstep
 from deepnncar.runtime.pipeline import Pipeline
 from deepnncar.runtime.process_config import STRATEGY_CONTROLLERS
-from deepnncar.sim.latency import ConstantPipelineTime, PipelineTimeSampler, load_pipeline_times
+from deepnncar.sim.latency import ConstantPipelineTime, PipelineTimeSampler, sampler_from
 from deepnncar.sim.track import Track, load_track
 from deepnncar.sim.world import World
 from deepnncar.speed import SpeedEstimator, estimator_from
@@ -31,6 +28,8 @@ def load_lec(cfg: Config):
 
 
 def load_agent(cfg: Config, learning: bool = False, seed: int = 0):
+    import numpy as np
+
     from deepnncar.rl.agent import QLearningAgent
     from deepnncar.rl.qtable import load_qtable
 
@@ -59,20 +58,9 @@ def build_world(cfg: Config, track: Track | None = None) -> World:
     return World(track or load_track(resolve_track(cfg.run.track)), cfg.sim, seed=cfg.run.seed)
 
 
-PIPELINE_TIME_STREAM = 0x7E5  # the T_R sampler's own random stream, apart from the world's (same run.seed)
-
-
 def pipeline_time_sampler(cfg: Config, seed: int | None = None) -> PipelineTimeSampler | ConstantPipelineTime:
     """The strategy's T_R per cycle: replayed from the real car's log, or the constant of pipeline_time_ms."""
-    lp, strategy = cfg.lockstep, cfg.run.strategy
-    if lp.pipeline_time == "constant":
-        return ConstantPipelineTime(lp.pipeline_time_ms[strategy] / 1000.0)
-    columns = load_pipeline_times(Path(lp.pipeline_time_file))
-    column = lp.pipeline_time_columns[strategy]
-    if column not in columns:
-        raise UserError(lp.pipeline_time_file, f"no column {column!r} (lockstep.pipeline_time_columns.{strategy})")
-    rng = np.random.default_rng([cfg.run.seed if seed is None else seed, PIPELINE_TIME_STREAM])
-    return PipelineTimeSampler(columns[column], rng)
+    return sampler_from(cfg.lockstep, cfg.run.strategy, cfg.run.seed if seed is None else seed)
 
 
 def build_lockstep(cfg: Config, world: World, pipeline: Pipeline) -> Lockstep:

@@ -12,10 +12,16 @@ import csv
 import math
 from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from deepnncar.errors import UserError
+
+if TYPE_CHECKING:
+    from deepnncar.config import LockstepParams
+
+PIPELINE_TIME_STREAM = 0x7E5  # the T_R sampler's own random stream, apart from the world's (same run.seed)
 
 # which logged column stands for which strategy (paper 'Inference Times'): the OpenCV controller alone (SS), the
 # LEC alone (CNN), the fixed-weighted strategy (AMSimplex; simplex runs the same two controllers), dynamic (RLSimplex)
@@ -80,3 +86,31 @@ class ConstantPipelineTime:
     @property
     def mean_s(self) -> float:
         return self._value
+
+
+def sampler_from(params: LockstepParams, strategy: str, seed: int) -> PipelineTimeSampler | ConstantPipelineTime:
+    """The strategy's T_R per cycle from the config's lockstep section: the measured log, or its constant."""
+    if params.pipeline_time == "constant":
+        return ConstantPipelineTime(params.pipeline_time_ms[strategy] / 1000.0)
+    columns = load_pipeline_times(Path(params.pipeline_time_file))
+    column = params.pipeline_time_columns[strategy]
+    if column not in columns:
+        raise UserError(params.pipeline_time_file, f"no column {column!r} (lockstep.pipeline_time_columns.{strategy})")
+    return PipelineTimeSampler(columns[column], np.random.default_rng([seed, PIPELINE_TIME_STREAM]))
+
+
+class CommandHold:
+    """`deepnncar up --hold-pipeline-time` on the simulated HAL: each command waits until its cycle's sampled T_R
+    has passed since its tick, so the stack acts at the Pi's timing. A command whose tick falls inside a cycle still
+    being held is dropped: on the Pi that cycle would not have started yet (the DMA starts a cycle after the last)."""
+
+    def __init__(self, sampler: PipelineTimeSampler | ConstantPipelineTime) -> None:
+        self._sampler = sampler
+        self._busy_until = -math.inf
+
+    def release_time(self, t_tick: float) -> float | None:
+        """When to apply the command ticked at t_tick (same clock), or None to drop it."""
+        if t_tick < self._busy_until:
+            return None
+        self._busy_until = t_tick + self._sampler.next_s()
+        return self._busy_until

@@ -1,0 +1,198 @@
+"""Fit the simulated world's free parameters against the paper's two single-controller baselines, and nothing else.
+
+Targets (paper 'Experiments on Weighted Simplex Performance', figure 'carsimples', and 'Performance of the
+Controllers', figure 'lecperformance'): out-of-track in 10 laps of track 1 for CV and LEC at 0.25-0.65 m/s, overall
+and in the curved segments. The fixed-weighted, dynamic-weighted and simplex figures never enter the fit: they are
+what the fitted world is for testing. docs/simulator.md "Calibration" gives the parameters, the result and the gap.
+
+Search: a coarse grid (one seed), then a local refinement around the best point (one seed), then the final value
+at --seeds seeds; every evaluation is appended to OUT/progress.jsonl as it finishes, so the fit can be watched and
+an interrupted fit keeps what it learned. Objective: sum of |ours - paper| over the ten overall cells plus
+--curved-weight times the same over the ten curved cells.
+
+Usage: python scripts/fit_world.py --out docs/fit [--jobs 2] [--laps 10] [--seeds 0,1,2] [--coarse-laps 5]
+       [--set KEY=VALUE ...]
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import multiprocessing
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from deepnncar.commands.common import parse_set
+from deepnncar.report.paper import PAPER_CURVED_OOT, PAPER_SPEEDS_MPS, PAPER_TRACK1_OOT
+
+STRATEGIES = ("cv", "lec")  # the paper's two baselines; nothing blended ever enters the fit
+TRACK = "track1"
+
+
+@dataclass(frozen=True)
+class FreeParameter:
+    key: str  # dotted config key
+    name: str
+    unit: str
+    bounds: tuple[float, float]  # the physically plausible range (docs/simulator.md)
+    coarse: tuple[float, ...]  # the coarse grid
+
+
+# At most three, each a physical quantity that the reference data cannot pin down (docs/simulator.md).
+FREE_PARAMETERS: tuple[FreeParameter, ...] = (
+    FreeParameter("sim.world.frame_age_s", "camera frame age", "s", (0.03, 0.40), (0.05, 0.15, 0.25, 0.35)),
+    FreeParameter("sim.render.glare_gain", "specular glare strength", "", (0.5, 3.0), (1.0, 2.0)),
+)
+
+_LEC: Any = None
+
+
+def _init_worker() -> None:
+    global _LEC
+    from deepnncar.config import load_config
+    from deepnncar.runtime.build import load_lec
+
+    _LEC = load_lec(load_config())
+
+
+def run_cell(overrides: dict[str, Any], strategy: str, speed: float, seed: int, laps: int) -> dict[str, Any]:
+    """One lockstep run; its overall and curved out-of-track count."""
+    from deepnncar.config import load_config
+    from deepnncar.runtime.evaluation import RunSpec, evaluate
+
+    cfg = load_config(overrides={**overrides, "run.seed": seed})
+    row, _ = evaluate(cfg, RunSpec(strategy, speed, TRACK, laps), lec=_LEC if strategy == "lec" else None)
+    return {"strategy": strategy, "speed": speed, "seed": seed, "laps": row["laps"], "out_of_track":
+            row["out_of_track"], "curved": row["out_of_track_by_segment"].get("in_curve", 0),
+            "mean_speed_mps": row["mean_speed_mps"], "interventions": row["interventions"]}
+
+
+def cell_table(rows: list[dict[str, Any]], laps: int) -> dict[str, Any]:
+    """Mean over seeds per (strategy, speed), scaled to 10 laps; min and max over seeds; residuals to the paper."""
+    table: dict[str, Any] = {}
+    scale = 10.0 / laps
+    for strategy in STRATEGIES:
+        cells = []
+        for i, speed in enumerate(PAPER_SPEEDS_MPS):
+            mine = [r for r in rows if r["strategy"] == strategy and r["speed"] == speed]
+            overall = [r["out_of_track"] * scale for r in mine]
+            curved = [r["curved"] * scale for r in mine]
+            mean = sum(overall) / len(overall)
+            cmean = sum(curved) / len(curved)
+            cells.append({"speed": speed, "overall": mean, "overall_min": min(overall), "overall_max": max(overall),
+                          "paper": PAPER_TRACK1_OOT[strategy][i], "residual": mean - PAPER_TRACK1_OOT[strategy][i],
+                          "curved": cmean, "curved_paper": PAPER_CURVED_OOT[strategy][i],
+                          "curved_residual": cmean - PAPER_CURVED_OOT[strategy][i],
+                          "mean_speed_mps": sum(r["mean_speed_mps"] for r in mine) / len(mine),
+                          "seeds": sorted(r["seed"] for r in mine)})
+        table[strategy] = cells
+    return table
+
+
+def goal(table: dict[str, Any]) -> dict[str, Any]:
+    """The issue's goal on the ten overall cells."""
+    res = [c["residual"] for s in STRATEGIES for c in table[s]]
+    rising = {s: table[s][-1]["overall"] - table[s][0]["overall"] for s in STRATEGIES}
+    return {"max_abs_residual": max(abs(r) for r in res), "sum_abs_residual": sum(abs(r) for r in res),
+            "rise_0.65_minus_0.25": rising,
+            "met": all(abs(r) <= 4 for r in res) and sum(abs(r) for r in res) <= 15 and min(rising.values()) >= 6}
+
+
+def objective(table: dict[str, Any], curved_weight: float) -> float:
+    return sum(abs(c["residual"]) + curved_weight * abs(c["curved_residual"]) for s in STRATEGIES for c in table[s])
+
+
+class Fit:
+    def __init__(self, args: argparse.Namespace, pool: ProcessPoolExecutor) -> None:
+        self.args = args
+        self.pool = pool
+        self.base = parse_set(args.set or [])
+        self.progress = args.out / "progress.jsonl"
+        self.evaluations: list[dict[str, Any]] = []
+        self.t0 = time.perf_counter()
+
+    def evaluate(self, values: tuple[float, ...], seeds: list[int], laps: int, stage: str) -> dict[str, Any]:
+        overrides = {**self.base, **{p.key: v for p, v in zip(FREE_PARAMETERS, values, strict=True)}}
+        jobs = [self.pool.submit(run_cell, overrides, s, v, seed, laps)
+                for seed in seeds for s in STRATEGIES for v in PAPER_SPEEDS_MPS]
+        rows = [j.result() for j in jobs]
+        table = cell_table(rows, laps)
+        entry = {"stage": stage, "values": dict(zip([p.key for p in FREE_PARAMETERS], values, strict=True)),
+                 "seeds": seeds, "laps": laps, "objective": objective(table, self.args.curved_weight),
+                 "goal": goal(table), "table": table, "runs": rows,
+                 "elapsed_s": round(time.perf_counter() - self.t0, 1)}
+        self.evaluations.append(entry)
+        with open(self.progress, "a") as f:
+            f.write(json.dumps(entry) + "\n")
+        print(f"[{entry['elapsed_s']:7.0f} s] {stage:6s} {entry['values']} J={entry['objective']:.1f} "
+              f"sum|res|={entry['goal']['sum_abs_residual']:.1f} max|res|={entry['goal']['max_abs_residual']:.1f}",
+              flush=True)
+        return entry
+
+    def over_budget(self) -> bool:
+        return time.perf_counter() - self.t0 > self.args.max_minutes * 60.0
+
+    def refine(self, best: dict[str, Any]) -> dict[str, Any]:
+        """Half a coarse step either side of the best point, one parameter at a time."""
+        center = tuple(best["values"][p.key] for p in FREE_PARAMETERS)
+        for i, p in enumerate(FREE_PARAMETERS):
+            step = (p.coarse[1] - p.coarse[0]) / 2.0 if len(p.coarse) > 1 else 0.0
+            for v in (center[i] - step, center[i] + step):
+                if step == 0.0 or not p.bounds[0] <= v <= p.bounds[1] or self.over_budget():
+                    continue
+                trial = tuple(round(v, 4) if j == i else c for j, c in enumerate(center))
+                entry = self.evaluate(trial, [self.args.seeds[0]], self.args.laps, "refine")
+                if entry["objective"] < best["objective"]:
+                    best = entry
+            center = tuple(best["values"][q.key] for q in FREE_PARAMETERS)
+        return best
+
+    def run(self) -> dict[str, Any]:
+        a = self.args
+        coarse = [self.evaluate(values, [a.seeds[0]], a.coarse_laps, "coarse")
+                  for values in itertools.product(*(p.coarse for p in FREE_PARAMETERS))]
+        best = min(coarse, key=lambda e: e["objective"])
+        if not a.no_refine:
+            best = self.refine(best)
+        values = tuple(best["values"][p.key] for p in FREE_PARAMETERS)
+        final = self.evaluate(values, a.seeds, a.laps, "final")
+        return {"paper": {"track1": {s: PAPER_TRACK1_OOT[s] for s in STRATEGIES},
+                          "curved": {s: PAPER_CURVED_OOT[s] for s in STRATEGIES}, "speeds": PAPER_SPEEDS_MPS},
+                "free_parameters": [{"key": p.key, "name": p.name, "unit": p.unit, "bounds": p.bounds,
+                                     "coarse_grid": p.coarse} for p in FREE_PARAMETERS],
+                "fixed_overrides": self.base, "fitted": final["values"], "objective": final["objective"],
+                "curved_weight": a.curved_weight, "goal": final["goal"], "table": final["table"],
+                "runs": final["runs"], "evaluations": len(self.evaluations),
+                "fit_wall_time_s": round(time.perf_counter() - self.t0, 1), "jobs": a.jobs,
+                "command": " ".join(["python", *sys.argv])}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--out", type=Path, required=True, help="folder for progress.jsonl and fit.json")
+    ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--laps", type=int, default=10, help="laps per run in the refinement and the final evaluation")
+    ap.add_argument("--coarse-laps", type=int, default=5, help="laps per run on the coarse grid (scaled to 10)")
+    ap.add_argument("--seeds", type=lambda s: [int(x) for x in s.split(",")], default=[0, 1, 2])
+    ap.add_argument("--curved-weight", type=float, default=0.5)
+    ap.add_argument("--max-minutes", type=float, default=60.0, help="stop refining after this; the final still runs")
+    ap.add_argument("--no-refine", action="store_true")
+    ap.add_argument("--set", action="append", help="fixed config KEY=VALUE for every run (not a free parameter)")
+    args = ap.parse_args()
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "progress.jsonl").unlink(missing_ok=True)
+    ctx = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(args.jobs, mp_context=ctx, initializer=_init_worker) as pool:
+        result = Fit(args, pool).run()
+    (args.out / "fit.json").write_text(json.dumps(result, indent=1) + "\n")
+    print(json.dumps({"fitted": result["fitted"], "goal": result["goal"],
+                      "fit_wall_time_s": result["fit_wall_time_s"]}, indent=1))
+
+
+if __name__ == "__main__":
+    main()
