@@ -127,12 +127,14 @@ class Vehicle:
         s = self.state
         return s.x + half * math.cos(s.heading), s.y + half * math.sin(s.heading)
 
-    def curvature(self, speed: float) -> float:
-        """Path curvature (1/m, CCW positive) at this speed: the bicycle's tan(delta)/L, less understeer
-        (steady-state: kappa = tan(delta) / (L + K v^2 / g)), and never more than the tyres' grip allows."""
+    def curvature(self, speed: float, steer_deg: float | None = None) -> float:
+        """Path curvature (1/m, CCW positive) at this speed and wheel angle (default: the current one): the
+        bicycle's tan(delta)/L, less understeer (steady state: kappa = tan(delta) / (L + K v^2 / g)), and never
+        more than the tyres' grip allows."""
         p = self.params
+        delta = self.state.steer_deg if steer_deg is None else steer_deg
         k_rad = math.radians(p.understeer_deg_per_g)
-        kappa = math.tan(math.radians(-self.state.steer_deg)) / (p.wheelbase_m + k_rad * speed * speed / GRAVITY)
+        kappa = math.tan(math.radians(-delta)) / (p.wheelbase_m + k_rad * speed * speed / GRAVITY)
         a_max = p.grip_mu * GRAVITY
         if speed * speed * abs(kappa) > a_max:  # past the grip limit the front slides: the car runs wide
             kappa = math.copysign(a_max / (speed * speed), kappa)

@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -19,14 +20,13 @@ from deepnncar.sim.track import CurveDirection, Segment, Track
 from deepnncar.sim.vehicle import Vehicle
 
 
-@dataclass(frozen=True)
-class _Pose:
+class _Pose(NamedTuple):
     time_us: int
     x: float  # rear axle
     y: float
     heading: float
     speed: float
-    yaw_rate: float
+    steer_deg: float  # wheel angle (the yaw rate for motion blur follows from it)
 
 
 @dataclass(frozen=True)
@@ -135,7 +135,8 @@ class World:
         """The camera frame handed out now: it shows the car as it was frame_age_s ago (or since it was last
         placed, if that is more recent: the supervisor lifting the car is seen at once)."""
         pose = self.camera_pose()
-        return self.renderer.render(pose.x, pose.y, pose.heading, pose.speed, pose.yaw_rate, self._rng)
+        yaw_rate = pose.speed * self.vehicle.curvature(pose.speed, pose.steer_deg)
+        return self.renderer.render(pose.x, pose.y, pose.heading, pose.speed, yaw_rate, self._rng)
 
     def camera_pose(self) -> _Pose:
         """The newest recorded pose at least frame_age_s old, else the oldest one kept."""
@@ -225,7 +226,7 @@ class World:
 
     def _record_pose(self) -> None:
         st = self.vehicle.state
-        self._history.append(_Pose(self.time_us, st.x, st.y, st.heading, st.speed, self.vehicle.yaw_rate))
+        self._history.append(_Pose(self.time_us, st.x, st.y, st.heading, st.speed, st.steer_deg))
 
     def _restart_history(self) -> None:
         self._history.clear()
