@@ -46,9 +46,14 @@ lane_detection:                       # paper 'OpenCV Controller' / 'Lane Detect
 
 lockstep:
   frame_rate_hz: 30.0                 # camera 30 FPS (paper 'Sensors')
-  # T_R charged as actuation delay in lockstep runs, ms: the paper's RPi3 inference times ('Inference Times'):
-  # CV ~80-84, LEC ~87, FW ~120-126, DW ~130 (logged pipeline times: CV 84, LEC 87, FW 126, DW 130).
+  # T_R charged as actuation delay in lockstep runs (paper 'Inference Times'). measured: each cycle's T_R is
+  # replayed from the per-cycle log of the real car's RPi3 (docs/simulator.md "Latency"); constant: the means below.
+  pipeline_time: measured
+  pipeline_time_file: data/real-car/pipeline.csv   # measured on the real DeepNNCar (scope-lab-vu/deep-nn-car)
+  pipeline_time_columns: {cv: SS, lec: CNN, simplex: AMSimplex, fw: AMSimplex, dw: RLSimplex}
+  # the paper's RPi3 figures: CV ~80-84, LEC ~87, FW ~120-126, DW ~130 (logged means: 84, 87, 126, 130)
   pipeline_time_ms: {cv: 84.0, lec: 87.0, simplex: 126.0, fw: 126.0, dw: 130.0}
+  hold_pipeline_time: false           # deepnncar up --hal sim --hold-pipeline-time: act at the Pi's T_R in real time
 
 opto:                                 # IR opto-coupler speed sensor (paper 'Sensors'; original code)
   wheel_diameter_m: 0.080             # 80 mm wheel: 0.251 m per pulse
