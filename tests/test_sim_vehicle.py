@@ -206,3 +206,31 @@ def test_grip_limits_acceleration() -> None:
     v.set_pwm(15.0, 15.70)
     drive(v, 0.5)
     assert v.state.speed == pytest.approx(0.05 * 9.81 * 0.5, rel=0.02)
+
+
+def test_wrinkles_deflect_the_wheels_by_their_rms_over_their_spacing() -> None:
+    p = IDEAL.model_copy(update={"wrinkle_steer_deg": 1.0, "wrinkle_length_m": 0.3})
+    v = Vehicle(p, rng=np.random.default_rng(0))
+    v.set_pwm(15.0, 15.70)  # 1 m/s straight ahead
+    drive(v, 2.0)
+    samples = []
+    for _ in range(4000):  # 200 m, sampled every 5 cm
+        drive(v, 0.05)
+        samples.append(v.state.wrinkle_deg)
+    w = np.array(samples)
+    assert w.std() == pytest.approx(1.0, rel=0.1)
+    lag = 6  # 0.30 m apart: correlation e^-1
+    corr = float(np.corrcoef(w[:-lag], w[lag:])[0, 1])
+    assert corr == pytest.approx(math.exp(-1.0), abs=0.1)
+    assert v.effective_steer_deg == pytest.approx(v.state.steer_deg + v.state.wrinkle_deg)
+
+
+def test_wrinkles_need_motion_and_a_wrinkled_tarp() -> None:
+    p = IDEAL.model_copy(update={"wrinkle_steer_deg": 1.0})
+    parked = Vehicle(p, rng=np.random.default_rng(0))
+    drive(parked, 1.0)  # standing still: nothing rolls over a wrinkle
+    assert parked.state.wrinkle_deg == 0.0
+    flat = Vehicle(IDEAL, rng=np.random.default_rng(0))  # wrinkle_steer_deg 0
+    flat.set_pwm(15.0, 15.70)
+    drive(flat, 2.0)
+    assert flat.state.wrinkle_deg == 0.0

@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from deepnncar.units import steering_duty_to_deg, throttle_duty_to_mps
@@ -64,6 +65,13 @@ class VehicleParams(BaseModel):
     battery_sag_v_per_min: float = Field(
         0.03, ge=0.0, le=2.0, description="voltage lost per minute of driving (V/min)"
     )
+    wrinkle_steer_deg: float = Field(
+        0.0, ge=0.0, le=5.0,
+        description="rms deflection of the front wheels by the tarp's wrinkles (deg); fitted, docs/simulator.md",
+    )
+    wrinkle_length_m: float = Field(
+        0.3, gt=0.0, le=5.0, description="distance over which that deflection decorrelates: the wrinkles' spacing (m)"
+    )
 
     @model_validator(mode="after")
     def _check_battery(self) -> VehicleParams:
@@ -89,6 +97,7 @@ class VehicleState:
     speed: float  # m/s, rear axle, >= 0
     steer_deg: float  # actual wheel angle, paper convention: + = right
     servo_deg: float = 0.0  # the servo horn's angle; the wheels follow it through the linkage's backlash
+    wrinkle_deg: float = 0.0  # the wheels' deflection by the tarp's wrinkles, on top of steer_deg
     battery_v: float = 8.4  # pack voltage under load
 
 
@@ -98,10 +107,13 @@ GRAVITY = 9.81  # m/s^2
 class Vehicle:
     """`set_pwm` sets the servo/motor targets; `step` integrates one (small) time step."""
 
-    def __init__(self, params: VehicleParams, battery_v: float | None = None) -> None:
+    def __init__(
+        self, params: VehicleParams, battery_v: float | None = None, rng: np.random.Generator | None = None
+    ) -> None:
         self.params = params
         v0 = params.battery_nominal_v if battery_v is None else battery_v
-        self.state = VehicleState(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, v0)
+        self.state = VehicleState(0.0, 0.0, 0.0, 0.0, 0.0, battery_v=v0)
+        self._rng = rng  # draws the wrinkles' deflection; None: a flat tarp
         self.target_steer_deg = 0.0
         self.target_speed = 0.0  # steady speed of the commanded duty at the nominal voltage, straight ahead
 
@@ -132,13 +144,18 @@ class Vehicle:
         bicycle's tan(delta)/L, less understeer (steady state: kappa = tan(delta) / (L + K v^2 / g)), and never
         more than the tyres' grip allows."""
         p = self.params
-        delta = self.state.steer_deg if steer_deg is None else steer_deg
+        delta = self.effective_steer_deg if steer_deg is None else steer_deg
         k_rad = math.radians(p.understeer_deg_per_g)
         kappa = math.tan(math.radians(-delta)) / (p.wheelbase_m + k_rad * speed * speed / GRAVITY)
         a_max = p.grip_mu * GRAVITY
         if speed * speed * abs(kappa) > a_max:  # past the grip limit the front slides: the car runs wide
             kappa = math.copysign(a_max / (speed * speed), kappa)
         return kappa
+
+    @property
+    def effective_steer_deg(self) -> float:
+        """The wheels' angle on the tarp: the linkage's, plus the wrinkles' deflection."""
+        return self.state.steer_deg + self.state.wrinkle_deg
 
     @property
     def yaw_rate(self) -> float:
@@ -171,6 +188,7 @@ class Vehicle:
             s.battery_v = max(0.0, s.battery_v - p.battery_sag_v_per_min * dt / 60.0)
         v = 0.5 * (v0 + s.speed)
         dist = v * dt
+        self._roll_over_wrinkles(dist)
         # bicycle at the rear axle, midpoint heading
         omega = v * self.curvature(v)
         mid = s.heading + 0.5 * omega * dt
@@ -190,3 +208,14 @@ class Vehicle:
             s.servo_deg += min(max(want, -max_move), max_move)
         half_play = p.steering_backlash_deg / 2.0
         s.steer_deg = min(max(s.steer_deg, s.servo_deg - half_play), s.servo_deg + half_play)
+
+    def _roll_over_wrinkles(self, dist: float) -> None:
+        """The wrinkles' deflection: an Ornstein-Uhlenbeck process in distance rolled (rms wrinkle_steer_deg,
+        decorrelating over wrinkle_length_m), so it changes as fast as the car drives over them."""
+        p, s = self.params, self.state
+        if self._rng is None or p.wrinkle_steer_deg <= 0.0 or dist <= 0.0:
+            return
+        keep = math.exp(-dist / p.wrinkle_length_m)
+        s.wrinkle_deg = s.wrinkle_deg * keep + p.wrinkle_steer_deg * math.sqrt(1.0 - keep * keep) * float(
+            self._rng.standard_normal()
+        )

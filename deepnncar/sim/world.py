@@ -29,6 +29,9 @@ class _Pose(NamedTuple):
     steer_deg: float  # wheel angle (the yaw rate for motion blur follows from it)
 
 
+WRINKLE_STREAM = 0x3A7  # the wrinkles' own random stream (same seed), apart from the camera's noise
+
+
 @dataclass(frozen=True)
 class GroundTruth:
     time_s: float  # world clock (time_us / 1e6)
@@ -54,7 +57,11 @@ class World:
         self.track = track if track.segment_params == params.segment else track.with_segment_params(params.segment)
         self._rng = np.random.default_rng(seed)
         # the pack's charge differs from run to run; the seed draws it
-        self.vehicle = Vehicle(params.vehicle, battery_v=float(self._rng.uniform(*params.vehicle.battery_v_range)))
+        self.vehicle = Vehicle(
+            params.vehicle,
+            battery_v=float(self._rng.uniform(*params.vehicle.battery_v_range)),
+            rng=np.random.default_rng([seed, WRINKLE_STREAM]),
+        )
         self._renderer: Renderer | None = None  # built on the first render(): physics-only runs skip it
         wp = params.world
         t0_c = wp.cpu_temp0_c if wp.cpu_temp0_c is not None else params.thermal.steady_state_c(0.0)
@@ -98,6 +105,7 @@ class World:
         self.vehicle.place(x, y, heading, 0.0)
         self.vehicle.state.steer_deg = 0.0
         self.vehicle.state.servo_deg = 0.0
+        self.vehicle.state.wrinkle_deg = 0.0
         self.vehicle.set_pwm(15.0, 15.0)
         self._s = s0
         self._progress = s0  # unwrapped forward progress from the start line
@@ -226,7 +234,7 @@ class World:
 
     def _record_pose(self) -> None:
         st = self.vehicle.state
-        self._history.append(_Pose(self.time_us, st.x, st.y, st.heading, st.speed, st.steer_deg))
+        self._history.append(_Pose(self.time_us, st.x, st.y, st.heading, st.speed, self.vehicle.effective_steer_deg))
 
     def _restart_history(self) -> None:
         self._history.clear()
