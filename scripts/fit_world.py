@@ -5,10 +5,10 @@ Controllers', figure 'lecperformance'): out-of-track in 10 laps of track 1 for C
 and in the curved segments. The fixed-weighted, dynamic-weighted and simplex figures never enter the fit: they are
 what the fitted world is for testing. docs/simulator.md "Calibration" gives the parameters, the result and the gap.
 
-Search: a coarse grid (one seed), then a local refinement around the best point (one seed), then the final value
-at --seeds seeds; every evaluation is appended to OUT/progress.jsonl as it finishes, so the fit can be watched and
-an interrupted fit keeps what it learned. Objective: sum of |ours - paper| over the ten overall cells plus
---curved-weight times the same over the ten curved cells.
+Search: coordinate descent over each parameter's coarse grid (one seed, --coarse-laps laps per run), then the
+final value at --seeds seeds of --laps laps. Every evaluation is appended to OUT/progress.jsonl as it finishes,
+so the fit can be watched and an interrupted fit keeps what it learned. Objective: the sum of |ours - paper| over
+the ten overall cells plus --curved-weight times the same over the ten curved cells (in_curve events).
 
 Usage: python scripts/fit_world.py --out docs/fit [--jobs 2] [--laps 10] [--seeds 0,1,2] [--coarse-laps 5]
        [--set KEY=VALUE ...]
@@ -17,7 +17,6 @@ Usage: python scripts/fit_world.py --out docs/fit [--jobs 2] [--laps 10] [--seed
 from __future__ import annotations
 
 import argparse
-import itertools
 import json
 import multiprocessing
 import sys
@@ -43,10 +42,11 @@ class FreeParameter:
     coarse: tuple[float, ...]  # the coarse grid
 
 
-# At most three, each a physical quantity that the reference data cannot pin down (docs/simulator.md).
+# At most three, each a physical quantity that the reference data cannot pin down (docs/simulator.md). The glare's
+# strength was one on the first camera; the camera matched to the real frame fixes it from that frame, so it is no
+# longer free (docs/simulator.md "Calibration").
 FREE_PARAMETERS: tuple[FreeParameter, ...] = (
-    FreeParameter("sim.world.frame_age_s", "camera frame age", "s", (0.03, 0.40), (0.05, 0.15, 0.25, 0.35)),
-    FreeParameter("sim.render.glare_gain", "specular glare strength", "", (0.5, 3.0), (1.0, 2.0)),
+    FreeParameter("sim.world.frame_age_s", "camera frame age", "s", (0.03, 0.40), (0.2, 0.3, 0.4)),
 )
 
 _LEC: Any = None
@@ -137,29 +137,34 @@ class Fit:
     def over_budget(self) -> bool:
         return time.perf_counter() - self.t0 > self.args.max_minutes * 60.0
 
-    def refine(self, best: dict[str, Any]) -> dict[str, Any]:
-        """Half a coarse step either side of the best point, one parameter at a time."""
-        center = tuple(best["values"][p.key] for p in FREE_PARAMETERS)
-        for i, p in enumerate(FREE_PARAMETERS):
-            step = (p.coarse[1] - p.coarse[0]) / 2.0 if len(p.coarse) > 1 else 0.0
-            for v in (center[i] - step, center[i] + step):
-                if step == 0.0 or not p.bounds[0] <= v <= p.bounds[1] or self.over_budget():
-                    continue
-                trial = tuple(round(v, 4) if j == i else c for j, c in enumerate(center))
-                entry = self.evaluate(trial, [self.args.seeds[0]], self.args.laps, "refine")
-                if entry["objective"] < best["objective"]:
-                    best = entry
-            center = tuple(best["values"][q.key] for q in FREE_PARAMETERS)
+    def search(self) -> dict[str, Any]:
+        """Coordinate descent: each parameter in turn over its coarse grid, the others at their best so far; every
+        point is scored on all twenty cells (one seed, --coarse-laps laps per run)."""
+        a = self.args
+        values = {p.key: p.coarse[0] for p in FREE_PARAMETERS}
+        seen: dict[tuple[float, ...], dict[str, Any]] = {}
+        best: dict[str, Any] | None = None
+        for _ in range(a.sweeps):
+            for p in FREE_PARAMETERS:
+                for v in p.coarse:
+                    point = tuple(v if q.key == p.key else values[q.key] for q in FREE_PARAMETERS)
+                    if point in seen or self.over_budget():
+                        continue
+                    seen[point] = self.evaluate(point, [a.seeds[0]], a.coarse_laps, "coarse")
+                    if best is None or seen[point]["objective"] < best["objective"]:
+                        best = seen[point]
+                assert best is not None
+                values = dict(best["values"])
+        assert best is not None
         return best
 
     def run(self) -> dict[str, Any]:
         a = self.args
-        coarse = [self.evaluate(values, [a.seeds[0]], a.coarse_laps, "coarse")
-                  for values in itertools.product(*(p.coarse for p in FREE_PARAMETERS))]
-        best = min(coarse, key=lambda e: e["objective"])
-        if not a.no_refine:
-            best = self.refine(best)
-        values = tuple(best["values"][p.key] for p in FREE_PARAMETERS)
+        if a.no_search:  # the final evaluation only, at each parameter's first grid value
+            values = tuple(p.coarse[0] for p in FREE_PARAMETERS)
+        else:
+            best = self.search()
+            values = tuple(best["values"][p.key] for p in FREE_PARAMETERS)
         final = self.evaluate(values, a.seeds, a.laps, "final")
         return {"paper": {"track1": {s: PAPER_TRACK1_OOT[s] for s in STRATEGIES},
                           "curved": {s: PAPER_CURVED_OOT[s] for s in STRATEGIES}, "speeds": PAPER_SPEEDS_MPS},
@@ -168,22 +173,46 @@ class Fit:
                 "fixed_overrides": self.base, "fitted": final["values"], "objective": final["objective"],
                 "curved_weight": a.curved_weight, "goal": final["goal"], "table": final["table"],
                 "runs": final["runs"], "evaluations": len(self.evaluations),
+                "search": [{k: e[k] for k in ("stage", "values", "seeds", "laps", "objective", "goal", "elapsed_s")}
+                           for e in self.evaluations],
                 "fit_wall_time_s": round(time.perf_counter() - self.t0, 1), "jobs": a.jobs,
                 "command": " ".join(["python", *sys.argv])}
+
+
+def set_grids(items: list[str]) -> None:
+    global FREE_PARAMETERS
+    grids = {}
+    for item in items:
+        key, _, values = item.partition("=")
+        grids[key] = tuple(float(v) for v in values.split(","))
+    unknown = set(grids) - {p.key for p in FREE_PARAMETERS}
+    if unknown:
+        raise SystemExit(f"--grid: {sorted(unknown)} is not a free parameter")
+    params = []
+    for p in FREE_PARAMETERS:
+        grid = grids.get(p.key, p.coarse)
+        if not all(p.bounds[0] <= v <= p.bounds[1] for v in grid):
+            raise SystemExit(f"--grid {p.key}: values must lie within {p.bounds}")
+        params.append(FreeParameter(p.key, p.name, p.unit, p.bounds, grid))
+    FREE_PARAMETERS = tuple(params)
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--out", type=Path, required=True, help="folder for progress.jsonl and fit.json")
     ap.add_argument("--jobs", type=int, default=2)
-    ap.add_argument("--laps", type=int, default=10, help="laps per run in the refinement and the final evaluation")
+    ap.add_argument("--laps", type=int, default=10, help="laps per run in the final evaluation")
     ap.add_argument("--coarse-laps", type=int, default=5, help="laps per run on the coarse grid (scaled to 10)")
     ap.add_argument("--seeds", type=lambda s: [int(x) for x in s.split(",")], default=[0, 1, 2])
     ap.add_argument("--curved-weight", type=float, default=0.5)
     ap.add_argument("--max-minutes", type=float, default=60.0, help="stop refining after this; the final still runs")
-    ap.add_argument("--no-refine", action="store_true")
+    ap.add_argument("--no-search", action="store_true", help="only the final evaluation, at the first grid values")
+    ap.add_argument("--sweeps", type=int, default=1, help="coordinate-descent passes over the parameters")
+    ap.add_argument("--grid", action="append", default=[],
+                    help="override a parameter's coarse grid: KEY=V1,V2,... (within its bounds)")
     ap.add_argument("--set", action="append", help="fixed config KEY=VALUE for every run (not a free parameter)")
     args = ap.parse_args()
+    set_grids(args.grid)
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "progress.jsonl").unlink(missing_ok=True)
     ctx = multiprocessing.get_context("spawn")
