@@ -86,14 +86,12 @@ def ld_class(out: CvOutput) -> tuple[str, str | None]:
 
 
 def roi_look_ahead_m(render: Any, ld: Any, wheelbase_m: float) -> float:
-    """Ground distance (m) from the car's centre to where the centre row of the LD's ROI looks (flat floor)."""
-    import math
+    """Ground distance (m) from the car's centre to where the centre row of the LD's ROI looks (flat floor), through
+    the camera's lens model (deepnncar.sim.camera)."""
+    from deepnncar.sim.camera import ground_distance_at_row
 
     row = (ld.roi_rows[0] + ld.roi_rows[1]) / 2.0 * render.height / ld.frame_size[1]  # in camera pixels
-    focal = render.width / 2.0 / math.tan(math.radians(render.hfov_deg) / 2.0)
-    below = math.radians(render.mount_pitch_deg) + math.atan((row - render.height / 2.0) / focal)
-    ground = render.mount_height_m / math.tan(below) if below > 0 else float("inf")
-    return ground + render.mount_forward_m - wheelbase_m / 2.0
+    return ground_distance_at_row(render, row) + render.mount_forward_m - wheelbase_m / 2.0
 
 
 def truth_class(segment: str, near_curve_as: str) -> str:

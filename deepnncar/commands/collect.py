@@ -1,4 +1,4 @@
-"""`deepnncar collect`: record LEC training data with the pure-pursuit expert driving the simulated car."""
+"""`deepnncar collect`: record LEC training data in the simulator, driven by a modelled person or the expert."""
 
 from __future__ import annotations
 
@@ -11,11 +11,13 @@ from deepnncar.commands.common import add_config_options, config_from_args, name
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
         "collect",
-        help="record a driving dataset in the simulator (expert driver)",
+        help="record a driving dataset in the simulator (human-like or expert driver)",
         description="Record frames + labels into DIR (docs/dataset.md). DIR must be new, empty, or an existing "
                     "dataset of this format, which is appended to; any other non-empty folder is refused.",
     )
-    p.add_argument("--driver", choices=("expert",), default="expert", help="who drives: the pure-pursuit expert")
+    p.add_argument("--driver", choices=("human", "expert"), default="human",
+                   help="who drives: a person at the desk client (reaction delay, stick noise, uneven speed; the "
+                        "label is their stick) or the pure-pursuit expert on ground truth (default human)")
     p.add_argument("--track", type=name_list(), default=["track1", "track2"], help="track names or paths, e.g. "
                    "track1,track2; frames are split evenly between them")
     p.add_argument("--frames", type=positive_int, required=True, help="frames to record (30 per simulated second)")
@@ -40,5 +42,5 @@ def run(args: argparse.Namespace) -> int:
 
     collect(tracks, args.frames, args.out, seed=cfg.run.seed, speeds=tuple(args.speeds),
             progress=not args.no_progress, sim_params=cfg.sim, actuation=cfg.actuation,
-            make_speed_estimator=lambda: estimator_from(cfg.opto))
+            make_speed_estimator=lambda: estimator_from(cfg.opto), driver=args.driver)
     return 0

@@ -1,7 +1,10 @@
 """Collect LEC training data in the simulator, in-process and in lockstep at the camera's 30 Hz.
 
-The pure-pursuit expert drives from ground truth. Now and then the car perturbs itself with a short steering offset
-so the data shows the car off the centreline and the expert's correction; the recorded label is always the expert's
+Two drivers. `human` (the default) is a person at the desk client (deepnncar.sim.human: reaction delay, a lagging,
+wobbling thumb, the stick's dead zone, an uneven trigger); the label is what their stick commanded, as the paper's
+data was labelled, and their own delay and wobble take the car off the centreline. `expert` is the pure-pursuit
+expert, which drives from ground truth: now and then the car perturbs itself with a short steering offset so the
+data shows the car off the centreline and the expert's correction; its recorded label is always the expert's
 steering for that frame, never the perturbed command. The set speed changes every few seconds within `speeds`, and
 the recorded speed is what the opto-coupler measures (deepnncar.speed.SpeedEstimator on the simulated pulses), as
 the LEC sees it on the car. After an out-of-track event the world's supervisor puts the car back (counted in the log).
@@ -80,23 +83,45 @@ class _Driver:
         return label, applied, perturbed
 
 
+class _HumanAtDesk:
+    """deepnncar.sim.human.HumanDriver behind the _Driver interface: label = applied = the stick's command."""
+
+    def __init__(self, human: Any, curve: Sequence[Any], dt: float) -> None:
+        self.human = human
+        self.curve = curve
+        self.dt = dt
+
+    def throttle_duty(self, t: float) -> float:
+        return throttle_mps_to_duty(self.human.speed_mps(t, self.dt), self.curve)
+
+    def commands(self, truth: Any, dt: float) -> tuple[float, float, bool]:
+        stick = float(self.human.steering_duty(truth, dt))
+        return stick, stick, False
+
+
+DRIVERS = ("human", "expert")
+
+
 def collect(tracks: Sequence[str | Path], frames: int, out_dir: str | Path, seed: int = 0,
             speeds: tuple[float, float] = (0.25, 0.65), progress: bool = True,
             params: CollectParams | None = None, sim_params: Any = None,
             actuation: ActuationParams | None = None,
             make_speed_estimator: Callable[[], SpeedEstimator] | None = None,
-            log: Callable[[str], None] = print) -> int:
+            log: Callable[[str], None] = print, driver: str = "human", human: Any = None) -> int:
     """Record `frames` frames split evenly over `tracks` (track file paths) into out_dir; returns records written.
 
     out_dir may be new, empty, or an existing dataset of our format (appended to); anything else is refused.
     """
     from deepnncar.sim.expert import ExpertParams, PurePursuitExpert
+    from deepnncar.sim.human import HumanDriver, HumanParams
     from deepnncar.sim.params import SimParams
     from deepnncar.sim.track import load_track
     from deepnncar.sim.world import World
 
     params = params or CollectParams()
     actuation = actuation or ActuationParams()
+    if driver not in DRIVERS:
+        raise UserError("--driver", f"must be one of {', '.join(DRIVERS)}, got {driver!r}")
     if frames < 1:
         raise UserError("collect", f"--frames must be >= 1, got {frames}")
     if not tracks:
@@ -120,18 +145,24 @@ def collect(tracks: Sequence[str | Path], frames: int, out_dir: str | Path, seed
         for k, (track, n_frames) in enumerate(zip(loaded, _split_frames(frames, len(loaded)), strict=True)):
             world = World(track, sim_params, seed=seed + k)
             world.reset(s=float(rng.uniform(0.0, track.length_m)) if params.random_start else None)
-            expert = PurePursuitExpert(track, ExpertParams(vehicle=vehicle))
-            driver = _Driver(expert, params, speeds, curve, actuation.steering_duty_range, rng)
+            if driver == "human":
+                person = HumanDriver(track, human or HumanParams(), ExpertParams(vehicle=vehicle), speeds,
+                                     actuation.steering_duty_range, rng)
+                driving: Any = _HumanAtDesk(person, curve, dt)
+            else:
+                expert = PurePursuitExpert(track, ExpertParams(vehicle=vehicle))
+                driving = _Driver(expert, params, speeds, curve, actuation.steering_duty_range, rng)
             estimator = make_speed_estimator()
             for _ in range(n_frames):
                 truth = world.truth()
                 image = world.render()
                 speed_mps = estimator.speed_mps(int(world.time_us) % TICK_WRAP)
-                throttle = driver.throttle_duty(truth.time_s)
-                label, applied, perturbed = driver.commands(truth, dt)
+                throttle = driving.throttle_duty(truth.time_s)
+                label, applied, perturbed = driving.commands(truth, dt)
                 recorder.write(image, label, throttle, speed_mps, truth.time_s, track=track.name,
                                truth_speed_mps=float(truth.speed_mps), lateral_offset_m=float(truth.lateral_offset_m),
-                               segment=str(truth.segment), perturbed=perturbed, applied_steering_duty=applied)
+                               segment=str(truth.segment), perturbed=perturbed, applied_steering_duty=applied,
+                               driver=driver)
                 written += 1
                 bar.update(1)
                 world.apply_pwm(applied, throttle)

@@ -3,6 +3,8 @@ config, so this must not pull in OpenCV or SciPy (the renderer and the track spl
 
 from __future__ import annotations
 
+from typing import Literal
+
 from pydantic import BaseModel, ConfigDict, Field
 
 from deepnncar.sim.thermal import ThermalParams
@@ -14,27 +16,67 @@ DEFAULT_LIGHTS: tuple[tuple[float, float, float], ...] = tuple(
 
 
 class RenderParams(BaseModel):
+    """The webcam, the tarp's look and the lab's lamps. Values measured on the real DeepNNCar's frame (scope-lab-vu/
+    deep-nn-car) are marked 'frame0'; how each was read off it is in docs/simulator.md ("The camera")."""
+
     model_config = ConfigDict(extra="forbid")
 
     width: int = Field(320, ge=16, le=1920, description="image width (px), webcam 320x240, section 'DeepNNCar'")
     height: int = Field(240, ge=16, le=1080, description="image height (px)")
-    hfov_deg: float = Field(100.0, gt=10.0, lt=170.0, description="horizontal field of view (deg)")
-    mount_height_m: float = Field(0.30, gt=0.02, le=2.0, description="camera height above the floor (m)")
-    mount_pitch_deg: float = Field(30.0, ge=0.0, lt=89.0, description="camera pitch below horizontal (deg)")
+    lens: Literal["fisheye", "pinhole"] = Field(
+        "fisheye", description="lens model: OpenCV's Kannala-Brandt fisheye, or distortion-free (docs/simulator.md)"
+    )
+    distortion: tuple[float, float, float, float] = Field(
+        (0.0, 0.0, 0.0, 0.0), description="fisheye k1..k4 (all 0 = equidistant, r = f * theta)"
+    )
+    hfov_deg: float = Field(120.0, gt=10.0, lt=170.0, description="horizontal field of view across the width (deg)")
+    mount_height_m: float = Field(0.22, gt=0.02, le=2.0, description="lens height above the floor (m)")
+    mount_pitch_deg: float = Field(52.0, ge=0.0, lt=89.0, description="optical axis below horizontal (deg)")
     mount_forward_m: float = Field(0.30, ge=-0.5, le=1.0, description="camera ahead of the rear axle (m)")
+    bumper_box_m: tuple[float, float, float, float, float, float] | None = Field(
+        (-0.015, 0.0, -0.10, 0.16, -0.19, -0.17),
+        description="the front bumper as a box relative to the lens: forward, left, up ranges (m); None = none",
+    )
+    bumper_bgr: tuple[float, float, float] = Field((28.0, 30.0, 34.0), description="bumper colour as imaged")
+    vignette_radius_px: float = Field(
+        205.0, gt=0.0, le=4000.0, description="radius where the image circle's illumination has halved (px)"
+    )
+    vignette_sharpness: float = Field(12.0, ge=0.0, le=100.0, description="how fast it falls there (0 = none)")
+    exposure_gain: float = Field(1.0, gt=0.0, le=10.0, description="scales everything the sensor sees")
+    tarp_bgr: tuple[float, float, float] = Field((75.0, 60.0, 34.0), description="blue tarp as imaged, frame0")
+    tape_bgr: tuple[float, float, float] = Field((192.0, 215.0, 222.0), description="white tape as imaged, frame0")
+    floor_bgr: tuple[float, float, float] = Field((40.0, 52.0, 70.0), description="lab floor as imaged")
+    lamp_bgr: tuple[float, float, float] = Field(
+        (0.80, 0.95, 1.0), description="colour of the lamps' glare (frame0: warm white)"
+    )
     texture_m_per_px: float = Field(0.005, gt=0.0005, le=0.05, description="tarp texture resolution (m/px)")
     floor_margin_m: float = Field(2.0, ge=0.0, le=20.0, description="lab floor drawn around the tarp (m)")
     wall_distance_m: float = Field(5.0, gt=0.5, le=50.0, description="ground farther than this shows the lab wall")
     exposure_s: float = Field(0.03, ge=0.0, le=0.2, description="exposure time for motion blur (s)")
-    noise_sigma: float = Field(3.0, ge=0.0, le=50.0, description="sensor noise std dev (grey levels)")
+    noise_sigma: float = Field(1.0, ge=0.0, le=50.0, description="sensor noise std dev (grey levels), frame0")
+    sharpen_amount: float = Field(
+        0.5, ge=0.0, le=5.0, description="the webcam's own unsharp mask (frame0: dark halos at the tape's edges)"
+    )
     lights: tuple[tuple[float, float, float], ...] = Field(
         DEFAULT_LIGHTS, description="ceiling lamps [x, y, z] in tarp coordinates (m); a track file may override"
     )
     glare_gain: float = Field(1.0, ge=0.0, le=10.0, description="specular glare strength (1 = can wash out tape)")
-    glare_shininess: float = Field(250.0, ge=1.0, le=10_000.0, description="specular lobe exponent of the tarp")
+    glare_shininess: float = Field(150.0, ge=1.0, le=10_000.0, description="specular lobe exponent of the tarp")
+    crinkle_slope: float = Field(
+        0.30, ge=0.0, le=2.0, description="rms slope of the tarp's small crinkles at wrinkle_strength 1"
+    )
+    crinkle_cell_m: float = Field(0.05, gt=0.005, le=1.0, description="size of the crinkles (m)")
     light_unevenness: float = Field(0.12, ge=0.0, le=0.5, description="relative spread of the diffuse light")
     wrinkle_strength: float = Field(1.0, ge=0.0, le=5.0, description="wrinkle shading and crease strength")
     glare_downsample: int = Field(4, ge=1, le=16, description="glare is computed on a grid this much coarser")
+
+
+# What _build_texture reads: the texture cache's key (deepnncar.sim.render.cached_texture) holds these, and a test
+# checks the list against what the builder actually touches.
+TEXTURE_FIELDS = (
+    "texture_m_per_px", "floor_margin_m", "tarp_bgr", "tape_bgr", "floor_bgr", "light_unevenness",
+    "crinkle_slope", "crinkle_cell_m",
+)
 
 
 class SegmentParams(BaseModel):

@@ -1,17 +1,16 @@
-"""The car's webcam: a pinhole camera looking at a top-down texture of the tarp.
+"""The car's webcam: a fisheye lens looking steeply down at a top-down texture of the tarp.
 
 Built once per track: the texture (blue tarp, white tape of the track's widths, floor around the tarp, wrinkles as
-low-frequency shading and fold creases, uneven light from the ceiling lamps) and, per camera pixel, the ground point
-it sees in the car frame. Per frame: transform those ground points by the car's pose into texture coordinates and
-`cv2.remap`; add view-dependent glare (specular highlights of the ceiling lamps at the mirror point between camera
-and lamp, so they move with the car); blur with speed and yaw rate; add sensor noise from a precomputed bank.
+low-frequency shading and fold creases, uneven light from the ceiling lamps, and the slopes of the tarp's small
+crinkles) and, per camera pixel, the floor point it sees in the car frame (deepnncar.sim.camera: OpenCV's fisheye
+model). Per frame: transform those floor points by the car's pose into texture coordinates and `cv2.remap`; add the
+lamps' specular glare, per pixel from the crinkles' normals, so it breaks into many small glints that move with the
+car; blur with speed and yaw rate; draw the car's bumper; darken by the lens's vignetting and scale by the exposure;
+add sensor noise from a precomputed bank.
 
-Camera mount (defaults, see RenderParams): 0.30 m above the floor, 0.30 m ahead of the rear axle (the front of the
-chassis, on a short mast), pitched 30° down, a 100° wide-angle lens. Centred on a straight of a 0.70 m lane, the two
-tapes then run as diagonals from the frame's bottom corners through the paper's lane-detector ROIs (rows 30-60 of
-the 200x66 squashed frame, columns 0-60 and 139-199), which is the view the original code's ROI layout implies.
-With a 62° lens the tapes only reached the top rows of those ROIs (see docs/simulator.md). Not tuned to any
-controller's results.
+Mount and lens (defaults in RenderParams; docs/simulator.md, "The camera", says how each was read off the real car's
+frame): 0.22 m above the floor on the mast at the front, pitched 52 degrees down, a 120-degree equidistant fisheye.
+Not tuned to any controller's results.
 """
 
 from __future__ import annotations
@@ -28,13 +27,14 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from deepnncar.sim.params import RenderParams
+from deepnncar.sim.camera import camera_to_car, floor_points, focal_px, pixel_rays
+from deepnncar.sim.params import TEXTURE_FIELDS, RenderParams
 from deepnncar.sim.track import Track
 
 
 @dataclass(frozen=True)
 class _Geometry:
-    """Per-pixel ground points (car frame, relative to the camera's foot) for the rows that see the floor."""
+    """Per-pixel floor points (car frame, relative to the lens's foot) for the rows that see the floor."""
 
     row0: int  # first image row drawn from the floor; rows above show the wall
     bands: tuple[tuple[int, int, int], ...]  # (first row, end row, mip level), rows relative to row0
@@ -42,12 +42,14 @@ class _Geometry:
     gy: np.ndarray  # (rows, width) float32, m left
     low_gx: np.ndarray  # coarse grid for glare
     low_gy: np.ndarray
-    low_v: np.ndarray  # (3, rows, cols) unit vectors from the coarse ground points to the camera
-    fx: float
-    blur_px_per_m: float  # image motion (px) per metre of forward travel, at the middle of the floor rows
+    low_v: np.ndarray  # (3, rows, cols) unit vectors from the coarse floor points to the camera
+    fx: float  # px per radian near the optical axis
+    blur_px_per_m: float  # image motion (px) per metre of forward travel, in the lane detector's ROI rows
+    shade: np.ndarray  # (height, width, 1) float32: exposure x vignetting
+    bumper: np.ndarray | None  # (height, width) bool: pixels that see the car's bumper
 
 
-TEXTURE_VERSION = 1  # bump when _build_texture changes what it draws
+TEXTURE_VERSION = 2  # bump when _build_texture changes what it draws
 
 
 class Renderer:
@@ -62,7 +64,7 @@ class Renderer:
         wrinkle = look.wrinkle_strength if look.wrinkle_strength is not None else params.wrinkle_strength
         seed = look.wrinkle_seed if look.wrinkle_seed is not None else zlib.crc32(track.name.encode())
         self.geometry = _camera_geometry(params)
-        self.texture, self.gloss = cached_texture(track, params, self.lights, wrinkle, seed)
+        self.texture, self.gloss, self.slope = cached_texture(track, params, self.lights, wrinkle, seed)
         # mip levels against aliasing of far tape (remap samples a single texel neighbourhood)
         self.mips = [self.texture]
         for _ in range(max(level for _, _, level in self.geometry.bands)):
@@ -72,6 +74,7 @@ class Renderer:
         self.floor_bgr = tuple(float(c) for c in self.texture[0, 0])
         self.wall = _build_wall(self.geometry, params, np.random.default_rng(seed + 1))
         self.noise_pos, self.noise_neg = _noise_bank(params, np.random.default_rng(seed + 2))
+        self.lamp_bgr = np.array(params.lamp_bgr, np.float32)
 
     def render(
         self, x_rear: float, y_rear: float, heading: float, speed_mps: float, yaw_rate: float, rng: np.random.Generator
@@ -116,11 +119,17 @@ class Renderer:
         ky = 1 + round(abs(speed_mps) * p.exposure_s * g.blur_px_per_m)
         if kx > 1 or ky > 1:
             frame = cv2.blur(frame, (kx, ky))
+        if g.bumper is not None:  # rides with the camera: never motion-blurred
+            frame[g.bumper] = np.array(p.bumper_bgr, np.uint8)
+        frame = cv2.multiply(frame, g.shade, dtype=cv2.CV_8U) if g.shade is not None else frame
         if p.noise_sigma > 0:
             oy = int(rng.integers(0, self.noise_pos.shape[0] - p.height + 1))
             ox = int(rng.integers(0, self.noise_pos.shape[1] - p.width + 1))
             cv2.add(frame, self.noise_pos[oy : oy + p.height, ox : ox + p.width], dst=frame)
             cv2.subtract(frame, self.noise_neg[oy : oy + p.height, ox : ox + p.width], dst=frame)
+        if p.sharpen_amount > 0:  # the webcam's processing sharpens its output: frame + a (frame - blurred)
+            soft = cv2.GaussianBlur(frame, (0, 0), 1.0)
+            frame = cv2.addWeighted(frame, 1.0 + p.sharpen_amount, soft, -p.sharpen_amount, 0.0)
         return frame
 
     def _draw_wall(self, frame: np.ndarray, heading: float) -> None:
@@ -136,61 +145,60 @@ class Renderer:
     def _add_glare(
         self, frame: np.ndarray, map_x: np.ndarray, map_y: np.ndarray, cam_x: float, cam_y: float, c: float, s: float
     ) -> None:
-        """Specular highlights of the lamps: half-vector lobe on the coarse grid, upsampled, times the gloss."""
+        """Specular glints of the lamps: per pixel, the half vector between lamp and camera (from the coarse grid)
+        against the crinkled tarp's normal, through a Phong lobe, times the gloss. A flat tarp gives one highlight at
+        each lamp's mirror point; the crinkles scatter it into many small glints."""
         p, g = self.params, self.geometry
         if self.glare_gain <= 0 or len(self.lights) == 0:
             return
         h = p.mount_height_m
+        rows = frame.shape[0] - g.row0
+        size = (p.width, rows)
+        slope = cv2.remap(self.slope, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+        sx_w, sy_w = slope[..., 0], slope[..., 1]
+        # world slopes -> car frame; the normal is (-sx, -sy, 1) / |.|
+        sx = c * sx_w + s * sy_w
+        sy = c * sy_w - s * sx_w
+        inv_n = 1.0 / np.sqrt(1.0 + sx * sx + sy * sy)
+        max_tilt_cos = float(inv_n.min())  # no pixel's normal is tilted further than this
         total: np.ndarray | None = None
         for lx_w, ly_w, lz in self.lights:
             dx, dy = lx_w - cam_x, ly_w - cam_y
-            lx, ly = c * dx + s * dy, -s * dx + c * dy  # lamp in the car frame
-            mx, my = lx * h / (h + lz), ly * h / (h + lz)  # mirror point on the floor
-            if not (0.1 < mx < p.wall_distance_m and abs(my) < mx * 1.5 + 0.5):
-                continue
+            lx, ly = c * dx + s * dy, -s * dx + c * dy  # lamp in the car frame, relative to the lens's foot
             ux, uy = lx - g.low_gx, ly - g.low_gy
             inv = 1.0 / np.sqrt(ux * ux + uy * uy + lz * lz)
-            hx = g.low_v[0] + ux * inv
-            hy = g.low_v[1] + uy * inv
-            hz = g.low_v[2] + lz * inv
-            cos_h = hz / np.sqrt(hx * hx + hy * hy + hz * hz)
+            half = np.stack([g.low_v[0] + ux * inv, g.low_v[1] + uy * inv, g.low_v[2] + lz * inv], axis=-1)
+            half /= np.linalg.norm(half, axis=-1, keepdims=True)
+            if float(half[..., 2].max()) < max_tilt_cos * 0.97:
+                continue  # even the steepest crinkle cannot mirror this lamp into the camera
+            up = cv2.resize(half.astype(np.float32), size, interpolation=cv2.INTER_LINEAR)
+            cos_h = (up[..., 2] - up[..., 0] * sx - up[..., 1] * sy) * inv_n
+            np.maximum(cos_h, 0.0, out=cos_h)
             # brightness falls with the lamp's distance along the reflected path (inverse square, 3 m reference)
             path2 = lx * lx + ly * ly + (h + lz) ** 2
-            lobe = cos_h**p.glare_shininess * (9.0 / path2)
-            total = lobe if total is None else total + lobe
+            lobe = cv2.pow(cos_h, p.glare_shininess) * np.float32(9.0 / path2)
+            total = lobe if total is None else cv2.add(total, lobe)
         if total is None:
             return
-        rows = frame.shape[0] - g.row0
-        up = cv2.resize(total.astype(np.float32), (p.width, rows), interpolation=cv2.INTER_LINEAR)
         gloss = cv2.remap(self.gloss, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0.3)
-        glare = cv2.multiply(up, gloss, scale=255.0 * 1.6 * self.glare_gain)
-        glare8 = cv2.cvtColor(np.clip(glare, 0, 255).astype(np.uint8), cv2.COLOR_GRAY2BGR)
-        cv2.add(frame[g.row0 :], glare8, dst=frame[g.row0 :])
+        glare = cv2.multiply(total, gloss, scale=255.0 * 1.6 * self.glare_gain)
+        glare3 = cv2.merge([glare * float(k) for k in self.lamp_bgr])
+        lit = cv2.add(frame[g.row0 :].astype(np.float32), glare3)
+        frame[g.row0 :] = np.clip(lit, 0, 255).astype(np.uint8)
 
 
 def _camera_geometry(p: RenderParams) -> _Geometry:
-    fx = (p.width / 2.0) / math.tan(math.radians(p.hfov_deg) / 2.0)
-    cx, cy = p.width / 2.0, p.height / 2.0
-    pitch = math.radians(p.mount_pitch_deg)
-    h = p.mount_height_m
-
-    def ground(u: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        xc, yc = (u - cx) / fx, (v - cy) / fx  # camera frame ray (x right, y down, z forward = 1)
-        fwd = math.cos(pitch) - yc * math.sin(pitch)
-        up = -yc * math.cos(pitch) - math.sin(pitch)
-        t = np.where(up < 0, h / np.maximum(-up, 1e-9), 1e9)
-        return t * fwd, t * -xc, up
-
+    fx = focal_px(p)
     vv = np.arange(p.height) + 0.5
-    _, _, up_col = ground(np.full(p.height, cx), vv)
-    gx_col, _, _ = ground(np.full(p.height, cx), vv)
-    floor_rows = np.flatnonzero((up_col < 0) & (gx_col <= p.wall_distance_m))
+    gx_col, _, sees_col = floor_points(p, np.full(p.height, p.width / 2.0), vv)
+    floor_rows = np.flatnonzero(sees_col)
     row0 = int(floor_rows[0]) if len(floor_rows) else p.height
     uu, vg = np.meshgrid(np.arange(p.width) + 0.5, np.arange(row0, p.height) + 0.5)
-    gx, gy, _ = ground(uu, vg)
+    gx, gy, _ = floor_points(p, uu, vg)
+    h = p.mount_height_m
     ds = p.glare_downsample
     lu, lv = np.meshgrid(np.arange(0, p.width, ds) + ds / 2, np.arange(row0, p.height, ds) + ds / 2)
-    lgx, lgy, _ = ground(lu, lv)
+    lgx, lgy, _ = floor_points(p, lu, lv)
     vec = np.stack([-lgx, -lgy, np.full_like(lgx, h)])
     vec /= np.linalg.norm(vec, axis=0, keepdims=True)
     # texels per pixel along the row (the larger of the row step and the column step) picks the mip level
@@ -205,10 +213,46 @@ def _camera_geometry(p: RenderParams) -> _Geometry:
             bands[-1] = (bands[-1][0], i + 1, int(lv))
         else:
             bands.append((i, i + 1, int(lv)))
-    mid = (row0 + p.height) // 2
-    dist = gx_col[mid], gx_col[min(mid + 1, p.height - 1)]
-    blur = 1.0 / max(abs(dist[0] - dist[1]), 1e-6)
-    return _Geometry(row0, tuple(bands), gx.astype(np.float32), gy.astype(np.float32), lgx, lgy, vec, fx, blur)
+    # image motion per metre of travel, taken in the lane detector's ROI band (rows 30-60 of 66, i.e. 45-91 %)
+    mid = min(max(round(p.height * 0.68), row0), p.height - 2)
+    blur = 1.0 / max(abs(gx_col[mid] - gx_col[mid + 1]), 1e-6)
+    return _Geometry(
+        row0, tuple(bands), gx.astype(np.float32), gy.astype(np.float32), lgx, lgy, vec, fx, blur,
+        _shade_map(p), _bumper_mask(p),
+    )
+
+
+def _shade_map(p: RenderParams) -> np.ndarray | None:
+    """Exposure x vignetting, (height, width, 3) float32. The real webcam's frame is evenly lit out to about 170 px
+    from the centre and falls to black in the corners: the lens's image circle (mechanical vignetting), modelled as
+    1 / (1 + (r / r_half)^n). None when it is all ones."""
+    if p.vignette_sharpness <= 0 and p.exposure_gain == 1.0:
+        return None
+    yy, xx = np.mgrid[0 : p.height, 0 : p.width].astype(np.float32) + 0.5
+    r = np.hypot(xx - p.width / 2.0, yy - p.height / 2.0)
+    gain = np.float32(p.exposure_gain) / (1.0 + (r / p.vignette_radius_px) ** p.vignette_sharpness)
+    return cv2.merge([gain, gain, gain]).astype(np.float32)
+
+
+def _bumper_mask(p: RenderParams) -> np.ndarray | None:
+    """Pixels whose ray from the lens passes through the bumper's box (slab test), or None without a bumper."""
+    if p.bumper_box_m is None:
+        return None
+    f0, f1, l0, l1, z0, z1 = p.bumper_box_m
+    uu, vv = np.meshgrid(np.arange(p.width) + 0.5, np.arange(p.height) + 0.5)
+    d = camera_to_car(p, pixel_rays(p, uu, vv))
+    t_near = np.zeros(d.shape[:2])
+    t_far = np.full(d.shape[:2], np.inf)
+    for axis, (lo, hi) in enumerate(((f0, f1), (l0, l1), (z0, z1))):
+        comp = d[..., axis]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ta, tb = lo / comp, hi / comp
+        inside = lo <= 0.0 <= hi  # the lens lies between the slab's planes
+        near = np.where(np.abs(comp) > 1e-12, np.minimum(ta, tb), np.where(inside, -np.inf, np.inf))
+        far = np.where(np.abs(comp) > 1e-12, np.maximum(ta, tb), np.where(inside, np.inf, -np.inf))
+        t_near, t_far = np.maximum(t_near, near), np.minimum(t_far, far)
+    mask = t_near <= t_far
+    return mask if mask.any() else None
 
 
 def _smooth_noise(shape: tuple[int, int], cell_px: float, rng: np.random.Generator) -> np.ndarray:
@@ -229,16 +273,18 @@ def texture_cache_dir() -> Path:
 
 def cached_texture(
     track: Track, p: RenderParams, lights: np.ndarray, wrinkle: float, seed: int
-) -> tuple[np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """_build_texture, memoised on disk: building one takes seconds, and every world process and lockstep run of
-    the same track needs the same one. The key covers everything the texture depends on."""
+    the same track needs the same one. The key covers everything the texture depends on (TEXTURE_FIELDS of the
+    render parameters, not the per-frame ones, so fitting e.g. the glare gain does not rebuild it)."""
+    render = p.model_dump(mode="json")
     key_src = json.dumps(
         {
             "v": TEXTURE_VERSION,
             "centerline": np.round(track.sample(0.05), 6).tolist(),
             "widths": [track.lane_width, track.line_width],
             "tarp": list(track.tarp),
-            "render": p.model_dump(mode="json"),
+            "render": {name: render[name] for name in TEXTURE_FIELDS},
             "lights": lights.tolist(),
             "wrinkle": wrinkle,
             "seed": seed,
@@ -248,25 +294,26 @@ def cached_texture(
     path = texture_cache_dir() / f"{hashlib.sha256(key_src.encode()).hexdigest()[:24]}.npz"
     try:
         with np.load(path, allow_pickle=False) as cached:
-            return cached["texture"], cached["gloss"]
+            return cached["texture"], cached["gloss"], cached["slope"]
     except (OSError, KeyError, ValueError):
         pass  # not cached yet, or a damaged entry: build it again
-    texture, gloss = _build_texture(track, p, lights, wrinkle, np.random.default_rng(seed))
+    texture, gloss, slope = _build_texture(track, p, lights, wrinkle, np.random.default_rng(seed))
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
         with os.fdopen(fd, "wb") as fh:
-            np.savez(fh, texture=texture, gloss=gloss)
+            np.savez(fh, texture=texture, gloss=gloss, slope=slope)
         os.replace(tmp, path)
     except OSError:
         pass  # a read-only home is fine: we just build it every time
-    return texture, gloss
+    return texture, gloss, slope
 
 
 def _build_texture(
     track: Track, p: RenderParams, lights: np.ndarray, wrinkle: float, rng: np.random.Generator
-) -> tuple[np.ndarray, np.ndarray]:
-    """Top-down BGR uint8 texture of tarp + tape + floor, and its gloss (float32, 0..1)."""
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Top-down BGR uint8 texture of tarp + tape + floor, its gloss (float32, 0..1) and the crinkles' slopes
+    (float32 (h, w, 2): dz/dx, dz/dy in tarp coordinates)."""
     res, m = p.texture_m_per_px, p.floor_margin_m
     tw, th = track.tarp
     w_px, h_px = math.ceil((tw + 2 * m) / res), math.ceil((th + 2 * m) / res)
@@ -290,9 +337,9 @@ def _build_texture(
         cv2.polylines(tape, [pts_i], True, 255, max(1, round(track.line_width / res)), cv2.LINE_AA, shift)
     tape_f = tape.astype(np.float32) / 255.0
 
-    floor = np.array([118.0, 124.0, 128.0], np.float32)  # grey lab floor (BGR)
-    tarp = np.array([168.0, 98.0, 32.0], np.float32)  # blue tarp
-    tape_c = np.array([244.0, 248.0, 248.0], np.float32)  # white tape
+    floor = np.array(p.floor_bgr, np.float32)
+    tarp = np.array(p.tarp_bgr, np.float32)
+    tape_c = np.array(p.tape_bgr, np.float32)
     shape = (h_px, w_px)
     floor_n = 1.0 + 0.04 * _smooth_noise(shape, 0.3 / res, rng) + 0.03 * rng.standard_normal(shape).astype(np.float32)
     tarp_n = 1.0 + 0.015 * rng.standard_normal(shape).astype(np.float32)
@@ -307,7 +354,22 @@ def _build_texture(
     hf = _smooth_noise(shape, 0.03 / res, rng)
     gloss_tarp = np.clip(0.75 + 0.25 * hf * min(1.0, wrinkle) + 0.3 * (shading - 1.0), 0.0, 1.0)
     gloss = on_tarp * ((1 - tape_f) * gloss_tarp + tape_f * 0.8) + (1 - on_tarp) * 0.3
-    return texture, gloss.astype(np.float32)
+    slope = _crinkle_slopes(shape, res, p.crinkle_cell_m, p.crinkle_slope * wrinkle, rng) * on_tarp[..., None]
+    return texture, gloss.astype(np.float32), slope.astype(np.float32)
+
+
+def _crinkle_slopes(
+    shape: tuple[int, int], res: float, cell_m: float, rms: float, rng: np.random.Generator
+) -> np.ndarray:
+    """Slopes (dz/dx, dz/dy) of the tarp's small crinkles: smooth random bumps at two scales (cell_m and 2.5 x
+    cell_m), scaled to the given rms slope. Each bump's facet mirrors a lamp into the camera over a small patch."""
+    if rms <= 0:
+        return np.zeros((*shape, 2), np.float32)
+    height = _smooth_noise(shape, cell_m / res, rng) + 0.8 * _smooth_noise(shape, 2.5 * cell_m / res, rng)
+    gy_rows, gx_cols = np.gradient(height)  # per texel; rows run towards -y
+    sx, sy = gx_cols / res, -gy_rows / res
+    scale = rms / (float(np.sqrt(np.mean(sx * sx + sy * sy))) + 1e-9)
+    return np.stack([sx * scale, sy * scale], axis=-1).astype(np.float32)
 
 
 def _wrinkle_shading(

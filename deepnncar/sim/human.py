@@ -1,0 +1,101 @@
+"""A person driving the simulated car from the desk client: the driver the paper's training data came from.
+
+The paper's LEC was trained on frames recorded while a person drove the car with a gamepad ("Operating Modes",
+data-collection), so its labels are that person's stick, not a perfect controller. This model of the person:
+
+- sees the car late: the livestream's latency plus a human's reaction time (`reaction_s`), so each decision is made
+  on the car's state that long ago;
+- aims along the track as a pure-pursuit driver would (they look ahead along the lane), from that stale view;
+- moves the thumb with a lag (`hand_lag_s`) and an unsteady hand: an Ornstein-Uhlenbeck wobble (`stick_noise_duty`,
+  `stick_noise_tau_s`) on top of the intended position;
+- reads 0 inside the stick's dead zone (the desk client's `deadzone`, docs/client.md);
+- holds the trigger unevenly: a target speed redrawn every few seconds, and a slow wobble of the trigger around it.
+
+The label written to the dataset is what the stick commanded (what the desk client records), never the ground
+truth's ideal steering. Randomness only from the rng handed in.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from deepnncar.sim.expert import ExpertParams, PurePursuitExpert
+from deepnncar.sim.track import Track
+from deepnncar.sim.world import GroundTruth
+
+
+class HumanParams(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    reaction_s: float = Field(
+        0.35, ge=0.0, le=2.0, description="livestream latency (~0.1 s) + human reaction to a visual cue (~0.25 s)"
+    )
+    lookahead_m: float = Field(0.55, gt=0.05, le=3.0, description="where along the lane the person aims (m)")
+    lookahead_gain_s: float = Field(0.5, ge=0.0, le=5.0, description="extra aim distance per m/s (s)")
+    hand_lag_s: float = Field(0.12, ge=0.0, le=2.0, description="thumb's first-order lag (s)")
+    stick_noise_duty: float = Field(0.6, ge=0.0, le=5.0, description="std of the hand's wobble, duty %")
+    stick_noise_tau_s: float = Field(0.4, gt=0.0, le=10.0, description="correlation time of the wobble (s)")
+    deadzone: float = Field(0.08, ge=0.0, lt=0.5, description="stick dead zone, fraction of full deflection")
+    speed_hold_s: tuple[float, float] = Field((3.0, 8.0), description="each target speed is held this long")
+    trigger_noise_mps: float = Field(0.04, ge=0.0, le=0.5, description="std of the trigger's wobble (m/s)")
+    trigger_noise_tau_s: float = Field(1.0, gt=0.0, le=10.0, description="correlation time of that wobble (s)")
+
+
+class HumanDriver:
+    """Steering and speed from a person at the desk; call `steering_duty` then `speed_mps` once per frame."""
+
+    def __init__(self, track: Track, params: HumanParams, expert: ExpertParams, speeds: tuple[float, float],
+                 steering_range: tuple[float, float], rng: np.random.Generator) -> None:
+        self.p = params
+        self.aim = PurePursuitExpert(track, expert.model_copy(
+            update={"lookahead_m": params.lookahead_m, "lookahead_gain_s": params.lookahead_gain_s}))
+        self.speeds = speeds
+        self.steering_range = steering_range
+        self.rng = rng
+        self._seen: deque[GroundTruth] = deque()
+        self._stick = (steering_range[0] + steering_range[1]) / 2.0  # the thumb's position, duty %
+        self._wobble = 0.0
+        self._target_mps = 0.0
+        self._trigger = 0.0
+        self._next_speed_change_s = -1.0
+
+    def _stale_view(self, truth: GroundTruth) -> GroundTruth:
+        """The newest state at least reaction_s old (the first one until then)."""
+        self._seen.append(truth)
+        while len(self._seen) > 1 and truth.time_s - self._seen[1].time_s >= self.p.reaction_s:
+            self._seen.popleft()
+        return self._seen[0]
+
+    @staticmethod
+    def _ou(x: float, sigma: float, tau: float, dt: float, rng: np.random.Generator) -> float:
+        a = math.exp(-dt / tau)
+        return a * x + sigma * math.sqrt(1.0 - a * a) * float(rng.standard_normal())
+
+    def steering_duty(self, truth: GroundTruth, dt: float) -> float:
+        """The stick's steering this frame, duty %: what the desk client sends and records."""
+        p = self.p
+        lo, hi = self.steering_range
+        centre, span = (lo + hi) / 2.0, (hi - lo) / 2.0
+        intended = self.aim.steering_duty(self._stale_view(truth))
+        follow = 1.0 - math.exp(-dt / p.hand_lag_s) if p.hand_lag_s > 0 else 1.0
+        self._stick += follow * (intended - self._stick)
+        self._wobble = self._ou(self._wobble, p.stick_noise_duty, p.stick_noise_tau_s, dt, self.rng)
+        deflection = max(-1.0, min(1.0, (self._stick + self._wobble - centre) / span))
+        if abs(deflection) < p.deadzone:
+            deflection = 0.0
+        return centre + deflection * span
+
+    def speed_mps(self, time_s: float, dt: float) -> float:
+        """The speed the trigger asks for this frame (m/s), within the collection's speed range."""
+        p = self.p
+        if time_s >= self._next_speed_change_s:
+            self._target_mps = float(self.rng.uniform(*self.speeds))
+            self._next_speed_change_s = time_s + float(self.rng.uniform(*p.speed_hold_s))
+        self._trigger = self._ou(self._trigger, p.trigger_noise_mps, p.trigger_noise_tau_s, dt, self.rng)
+        lo, hi = self.speeds
+        return max(lo, min(hi, self._target_mps + self._trigger))
+
