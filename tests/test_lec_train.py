@@ -100,7 +100,7 @@ def test_collect_then_train_then_predict(tmp_path: Path) -> None:
     if not track.exists():
         pytest.skip("configs/tracks/track1.yaml not shipped yet")
     data = tmp_path / "sim"
-    n = collect([track], 240, data, seed=1, progress=False, log=lambda _s: None)
+    n = collect([track], 240, data, seed=1, progress=False, log=lambda _s: None, driver="expert")
     assert n == 240
     records = read_dataset(data)
     assert len(records) == 240

@@ -67,8 +67,12 @@ def test_tape_lines_land_in_lane_detector_rois_on_a_straight(straight_track: Tra
 
 
 def test_glare_sits_at_the_mirror_point_and_moves_with_the_car(straight_track: Track) -> None:
-    lamp_ahead = ((1.5 + 0.3 + 0.1 + 5.0, 1.5, 2.7),)  # 5 m ahead of the camera at s = 0.1 (heading +x)
-    base = dict(FAST, noise_sigma=0.0, lights=lamp_ahead, light_unevenness=0.0)
+    from deepnncar.sim.camera import project_car_points
+
+    lamp_ahead = ((1.5 + 0.3 + 0.1 + 3.0, 1.5, 2.7),)  # 3 m ahead of the camera at s = 0.1 (heading +x)
+    # a flat tarp (no wrinkles, so no crinkles): one highlight, at the lamp's mirror point
+    base = dict(FAST, noise_sigma=0.0, lights=lamp_ahead, light_unevenness=0.0, wrinkle_strength=0.0,
+                vignette_sharpness=0.0, sharpen_amount=0.0)
     lit = Renderer(straight_track, RenderParams(**base))
     dark = Renderer(straight_track, RenderParams(**dict(base, glare_gain=0.0)))
     rng = np.random.default_rng(0)
@@ -83,12 +87,11 @@ def test_glare_sits_at_the_mirror_point_and_moves_with_the_car(straight_track: T
         assert abs(col - 160) < 20  # straight ahead, like the lamp
     assert rows[1] > rows[0]  # lamp nearer -> mirror point nearer the camera -> lower in the frame
     p = RenderParams()
-    f = 160 / math.tan(math.radians(p.hfov_deg / 2))
     for s, row in zip((0.1, 0.6), rows, strict=True):
         cam_x = rear_pose(straight_track, s)[0] + p.mount_forward_m
         mirror = (lamp_ahead[0][0] - cam_x) * p.mount_height_m / (p.mount_height_m + 2.7)
-        angle = math.atan2(p.mount_height_m, mirror) - math.radians(p.mount_pitch_deg)
-        assert row == pytest.approx(120 + f * math.tan(angle), abs=25)
+        expected = project_car_points(p, np.array([[mirror, 0.0, -p.mount_height_m]]))[0, 1]
+        assert row == pytest.approx(expected, abs=12)
 
 
 def test_motion_blur_grows_with_speed(straight_track: Track) -> None:

@@ -31,13 +31,31 @@ TAPE_MIN_AREA = 40  # px of the 200x66 frame; the real frame's glints cover at m
 
 @dataclass(frozen=True)
 class Pose:
-    """Where the simulated car stands for the comparison."""
+    """Where the simulated car stands for the comparison, heading along the centreline."""
 
     track: str
     s: float  # arc length of the centre of the car (m)
     lateral_offset_m: float  # + = left of the centreline
-    speed_mps: float
-    yaw_rate: float  # rad/s (+ = left)
+    speed_mps: float  # the moving frame's speed; its yaw rate is speed x the centreline's curvature
+
+
+# Like frame0: mid-way through a right turn (track 1's second curve, |kappa| 1.4 1/m), the outer tape sweeping
+# across the top left, the inner one in the right-hand edge; 6 cm right of the centreline.
+DEFAULT_POSE = Pose("track1", 3.25, -0.06, 0.65)
+
+
+def pose_renderer(track: Any, pose: Pose, lit: Any, bare: Any, wheelbase_m: float) -> Any:
+    """`render(glare, speed_mps, rng)` at the pose: `lit` and `bare` are Renderers with and without glare."""
+    x, y, h = track.pose_at(pose.s)
+    x, y = x - pose.lateral_offset_m * math.sin(h), y + pose.lateral_offset_m * math.cos(h)
+    half = wheelbase_m / 2.0
+    x_rear, y_rear = x - half * math.cos(h), y - half * math.sin(h)
+    kappa = track.curvature_at(pose.s)
+
+    def render(glare: bool, speed_mps: float, rng: np.random.Generator) -> np.ndarray:
+        return (lit if glare else bare).render(x_rear, y_rear, h, speed_mps, speed_mps * kappa, rng)
+
+    return render
 
 
 def squashed_grey(frame_bgr: np.ndarray, ld: LaneDetectionParams) -> np.ndarray:
@@ -101,8 +119,10 @@ def real_stats(frames: dict[str, np.ndarray], ld: LaneDetectionParams) -> dict[s
     return out
 
 
-def sim_stats(render: Any, ld: LaneDetectionParams, speed_mps: float, seed: int = 0) -> dict[str, Any]:
-    """Statistics of the simulated frame. `render(glare: bool, speed_mps: float, rng)` draws it at the pose."""
+def sim_stats(
+    render: Any, ld: LaneDetectionParams, speed_mps: float, seed: int = 0
+) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+    """Statistics of the simulated frame, and the frames. `render(glare, speed_mps, rng)` draws it at the pose."""
     rest = render(True, 0.0, np.random.default_rng(seed))
     bare = render(False, 0.0, np.random.default_rng(seed))
     moving = render(True, speed_mps, np.random.default_rng(seed))
@@ -165,3 +185,44 @@ def side_by_side(real: np.ndarray, sims: dict[str, np.ndarray], ld: LaneDetectio
     for c in cols:
         row += [c, gap]
     return np.hstack(row[:-1])
+
+
+def radial_profile(frame_bgr: np.ndarray, overlay_rows: int = OVERLAY_ROWS, step_px: int = 15) -> list[dict[str, Any]]:
+    """Median HSV value of the tarp (grey < 150: no tape, no glints) in rings around the frame's centre, below the
+    overlay rows, relative to the rings inside 90 px: the vignetting's shape."""
+    hsv = cv2.cvtColor(frame_bgr, cv2.COLOR_BGR2HSV)
+    grey = cv2.cvtColor(frame_bgr, cv2.COLOR_BGR2GRAY)
+    h, w = grey.shape
+    yy, xx = np.mgrid[0:h, 0:w]
+    r = np.hypot(xx + 0.5 - w / 2.0, yy + 0.5 - h / 2.0)
+    tarp = (yy >= overlay_rows) & (grey < 150)
+    centre = float(np.median(hsv[..., 2][tarp & (r < 90)]))
+    out = []
+    for r0 in range(0, math.ceil(r.max()), step_px):
+        ring = tarp & (r >= r0) & (r < r0 + step_px)
+        if ring.sum() >= 20:
+            out.append({"r_px": r0 + step_px / 2.0, "pixels": int(ring.sum()),
+                        "relative_v": float(np.median(hsv[..., 2][ring])) / centre})
+    return out
+
+
+def fit_vignetting(profile: list[dict[str, Any]]) -> tuple[float, float]:
+    """Least-squares (r_half, n) of 1 / (1 + (r / r_half)^n) to a radial profile, weighted by pixel count."""
+    from scipy.optimize import curve_fit
+
+    r = np.array([b["r_px"] for b in profile])
+    v = np.array([b["relative_v"] for b in profile])
+    wts = np.array([b["pixels"] for b in profile], float)
+    (r_half, n), _ = curve_fit(lambda x, a, b: 1.0 / (1.0 + (x / a) ** b), r, v, p0=(190.0, 20.0),
+                               sigma=1.0 / np.sqrt(wts), bounds=((50.0, 1.0), (1000.0, 100.0)))
+    return float(r_half), float(n)
+
+
+def tarp_median(frame_bgr: np.ndarray, overlay_rows: int = OVERLAY_ROWS, radius_px: float = 80.0) -> list[float]:
+    """Median BGR of the tarp (grey < 150) within radius_px of the centre, below the overlay rows: what the tarp's
+    colour was read from."""
+    grey = cv2.cvtColor(frame_bgr, cv2.COLOR_BGR2GRAY)
+    h, w = grey.shape
+    yy, xx = np.mgrid[0:h, 0:w]
+    mask = (yy >= overlay_rows) & (grey < 150) & (np.hypot(xx + 0.5 - w / 2.0, yy + 0.5 - h / 2.0) < radius_px)
+    return [float(c) for c in np.median(frame_bgr[mask], axis=0)]

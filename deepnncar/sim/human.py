@@ -66,7 +66,8 @@ class HumanDriver:
     def _stale_view(self, truth: GroundTruth) -> GroundTruth:
         """The newest state at least reaction_s old (the first one until then)."""
         self._seen.append(truth)
-        while len(self._seen) > 1 and truth.time_s - self._seen[1].time_s >= self.p.reaction_s:
+        late = self.p.reaction_s - 1e-3  # 1 ms slack: frame clocks step in whole µs (33333 µs at 30 Hz)
+        while len(self._seen) > 1 and truth.time_s - self._seen[1].time_s >= late:
             self._seen.popleft()
         return self._seen[0]
 

@@ -39,9 +39,9 @@ class RenderParams(BaseModel):
     )
     bumper_bgr: tuple[float, float, float] = Field((28.0, 30.0, 34.0), description="bumper colour as imaged")
     vignette_radius_px: float = Field(
-        205.0, gt=0.0, le=4000.0, description="radius where the image circle's illumination has halved (px)"
+        193.0, gt=0.0, le=4000.0, description="radius where the image circle's illumination has halved (px), frame0"
     )
-    vignette_sharpness: float = Field(12.0, ge=0.0, le=100.0, description="how fast it falls there (0 = none)")
+    vignette_sharpness: float = Field(46.0, ge=0.0, le=100.0, description="how fast it falls there (0 = none), frame0")
     exposure_gain: float = Field(1.0, gt=0.0, le=10.0, description="scales everything the sensor sees")
     tarp_bgr: tuple[float, float, float] = Field((75.0, 60.0, 34.0), description="blue tarp as imaged, frame0")
     tape_bgr: tuple[float, float, float] = Field((192.0, 215.0, 222.0), description="white tape as imaged, frame0")

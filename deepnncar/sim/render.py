@@ -153,38 +153,35 @@ class Renderer:
             return
         h = p.mount_height_m
         rows = frame.shape[0] - g.row0
-        size = (p.width, rows)
-        slope = cv2.remap(self.slope, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+        # the glints are evaluated on every second pixel and row, then upsampled: a glint spans several pixels, and
+        # the lane detector sees the frame squashed to 200x66 anyway
+        mx, my = np.ascontiguousarray(map_x[::2, ::2]), np.ascontiguousarray(map_y[::2, ::2])
+        size = (mx.shape[1], mx.shape[0])
+        slope = cv2.remap(self.slope, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
         sx_w, sy_w = slope[..., 0], slope[..., 1]
         # world slopes -> car frame; the normal is (-sx, -sy, 1) / |.|
         sx = c * sx_w + s * sy_w
         sy = c * sy_w - s * sx_w
         inv_n = 1.0 / np.sqrt(1.0 + sx * sx + sy * sy)
-        max_tilt_cos = float(inv_n.min())  # no pixel's normal is tilted further than this
-        total: np.ndarray | None = None
-        for lx_w, ly_w, lz in self.lights:
+        total = np.zeros(size[::-1], np.float32)
+        for lx_w, ly_w, lz in self.lights.tolist():  # Python floats: numpy scalars would promote to float64
             dx, dy = lx_w - cam_x, ly_w - cam_y
             lx, ly = c * dx + s * dy, -s * dx + c * dy  # lamp in the car frame, relative to the lens's foot
             ux, uy = lx - g.low_gx, ly - g.low_gy
-            inv = 1.0 / np.sqrt(ux * ux + uy * uy + lz * lz)
-            half = np.stack([g.low_v[0] + ux * inv, g.low_v[1] + uy * inv, g.low_v[2] + lz * inv], axis=-1)
-            half /= np.linalg.norm(half, axis=-1, keepdims=True)
-            if float(half[..., 2].max()) < max_tilt_cos * 0.97:
-                continue  # even the steepest crinkle cannot mirror this lamp into the camera
-            up = cv2.resize(half.astype(np.float32), size, interpolation=cv2.INTER_LINEAR)
-            cos_h = (up[..., 2] - up[..., 0] * sx - up[..., 1] * sy) * inv_n
-            np.maximum(cos_h, 0.0, out=cos_h)
+            inv = 1.0 / np.sqrt(ux * ux + uy * uy + np.float32(lz * lz))
+            half = cv2.merge([g.low_v[0] + ux * inv, g.low_v[1] + uy * inv, g.low_v[2] + np.float32(lz) * inv])
+            half /= np.sqrt((half * half).sum(axis=-1, keepdims=True))
+            up = cv2.resize(half, size, interpolation=cv2.INTER_LINEAR)
+            cos_h = cv2.multiply(cv2.subtract(up[..., 2], cv2.add(cv2.multiply(up[..., 0], sx),
+                                                                   cv2.multiply(up[..., 1], sy))), inv_n)
             # brightness falls with the lamp's distance along the reflected path (inverse square, 3 m reference)
-            path2 = lx * lx + ly * ly + (h + lz) ** 2
-            lobe = cv2.pow(cos_h, p.glare_shininess) * np.float32(9.0 / path2)
-            total = lobe if total is None else cv2.add(total, lobe)
-        if total is None:
-            return
-        gloss = cv2.remap(self.gloss, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0.3)
+            weight = 9.0 / (lx * lx + ly * ly + (h + lz) ** 2)
+            cv2.scaleAdd(cv2.pow(cv2.max(cos_h, 0.0), p.glare_shininess), weight, total, dst=total)
+        gloss = cv2.remap(self.gloss, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0.3)
         glare = cv2.multiply(total, gloss, scale=255.0 * 1.6 * self.glare_gain)
-        glare3 = cv2.merge([glare * float(k) for k in self.lamp_bgr])
-        lit = cv2.add(frame[g.row0 :].astype(np.float32), glare3)
-        frame[g.row0 :] = np.clip(lit, 0, 255).astype(np.uint8)
+        glare = cv2.resize(glare, (p.width, rows), interpolation=cv2.INTER_LINEAR)
+        glare8 = cv2.merge([cv2.convertScaleAbs(glare, alpha=float(k)) for k in self.lamp_bgr])  # rounds, saturates
+        cv2.add(frame[g.row0 :], glare8, dst=frame[g.row0 :])
 
 
 def _camera_geometry(p: RenderParams) -> _Geometry:
@@ -199,6 +196,7 @@ def _camera_geometry(p: RenderParams) -> _Geometry:
     ds = p.glare_downsample
     lu, lv = np.meshgrid(np.arange(0, p.width, ds) + ds / 2, np.arange(row0, p.height, ds) + ds / 2)
     lgx, lgy, _ = floor_points(p, lu, lv)
+    lgx, lgy = lgx.astype(np.float32), lgy.astype(np.float32)
     vec = np.stack([-lgx, -lgy, np.full_like(lgx, h)])
     vec /= np.linalg.norm(vec, axis=0, keepdims=True)
     # texels per pixel along the row (the larger of the row step and the column step) picks the mip level

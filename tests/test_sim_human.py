@@ -1,0 +1,84 @@
+"""The person at the desk client who drives the data collection: reaction delay, stick noise, dead zone, speed."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from deepnncar.paths import tracks_dir
+from deepnncar.sim.expert import ExpertParams, PurePursuitExpert
+from deepnncar.sim.human import HumanDriver, HumanParams
+from deepnncar.sim.params import SimParams
+from deepnncar.sim.track import load_track
+from deepnncar.sim.world import World
+
+DT = 1.0 / 30.0
+
+
+def drive(params: HumanParams, frames: int, seed: int = 0):
+    """Drive track 1 with the human; returns (truths, the human's steering, the human's speed requests)."""
+    track = load_track(tracks_dir() / "track1.yaml")
+    world = World(track, SimParams(), seed=0)
+    human = HumanDriver(track, params, ExpertParams(), (0.25, 0.65), (10.0, 20.0), np.random.default_rng(seed))
+    truths, steer, speed = [], [], []
+    for _ in range(frames):
+        truth = world.truth()
+        truths.append(truth)
+        steer.append(human.steering_duty(truth, DT))
+        speed.append(human.speed_mps(truth.time_s, DT))
+        world.apply_pwm(steer[-1], 15.61)
+        world.step(DT)
+    return track, truths, np.array(steer), np.array(speed)
+
+
+def test_the_person_acts_on_what_they_saw_reaction_time_ago() -> None:
+    exact = HumanParams(reaction_s=0.3, hand_lag_s=0.0, stick_noise_duty=0.0, deadzone=0.0)
+    track, truths, steer, _ = drive(exact, 150)
+    aim = PurePursuitExpert(track, ExpertParams(lookahead_m=exact.lookahead_m, lookahead_gain_s=exact.lookahead_gain_s))
+    delay = round(0.3 / DT)  # 9 frames
+    stale = np.array([aim.steering_duty(truths[k - delay]) for k in range(delay, len(truths))])
+    now = np.array([aim.steering_duty(truths[k]) for k in range(delay, len(truths))])
+    assert steer[delay:] == pytest.approx(stale, abs=1e-9)
+    assert np.abs(steer[delay:] - now).max() > 0.2  # and that is not what a ground-truth expert would do now
+
+
+def test_the_stick_wobbles_around_the_intended_position() -> None:
+    *_, steer, _ = drive(HumanParams(deadzone=0.0), 60)
+    *_, steer_clean, _ = drive(HumanParams(deadzone=0.0, stick_noise_duty=0.0), 60)
+    wobble = steer - steer_clean  # the paths part slowly: over the first 2 s the difference is mostly the wobble
+    assert 0.1 < np.std(wobble) < 1.5
+    assert steer.min() >= 10.0 and steer.max() <= 20.0
+
+
+def test_small_deflections_read_zero_in_the_dead_zone() -> None:
+    _, _, steer, _ = drive(HumanParams(deadzone=0.3, stick_noise_duty=0.0), 200)
+    centred = np.isclose(steer, 15.0)
+    assert centred.any()
+    assert np.all(centred | (np.abs(steer - 15.0) >= 0.3 * 5.0 - 1e-9))
+
+
+def test_the_trigger_is_uneven_within_the_speed_range() -> None:
+    _, _, _, speed = drive(HumanParams(), 900)
+    assert speed.min() >= 0.25 and speed.max() <= 0.65
+    assert np.std(np.diff(speed)) > 0.0  # it wobbles frame to frame, not only at the target changes
+    assert len(np.unique(np.round(speed, 3))) > 50
+
+
+def test_collect_with_the_human_records_the_stick_as_label(tmp_path) -> None:
+    from deepnncar.lec.collect import collect
+    from deepnncar.lec.dataset import read_dataset
+
+    n = collect([tracks_dir() / "track1.yaml"], 90, tmp_path / "d", seed=2, progress=False, log=lambda _s: None)
+    assert n == 90
+    records = read_dataset(tmp_path / "d")
+    assert all(r.extra["driver"] == "human" and not r.extra["perturbed"] for r in records)
+    assert all(r.extra["applied_steering_duty"] == r.steering_duty for r in records)
+    assert len({round(r.throttle_duty, 5) for r in records}) > 10  # uneven speed
+
+
+def test_collect_rejects_an_unknown_driver(tmp_path) -> None:
+    from deepnncar.errors import UserError
+    from deepnncar.lec.collect import collect
+
+    with pytest.raises(UserError, match="--driver"):
+        collect([tracks_dir() / "track1.yaml"], 10, tmp_path / "d", driver="robot", progress=False)
