@@ -151,3 +151,16 @@ def test_texture_key_holds_every_render_field_the_builder_reads(monkeypatch, tmp
     assert len(list((tmp_path / "textures").glob("*.npz"))) == 1
     render_mod.cached_texture(track, p.model_copy(update={"tarp_bgr": (80.0, 60.0, 30.0)}), np.zeros((0, 3)), 1.0, 0)
     assert len(list((tmp_path / "textures").glob("*.npz"))) == 2
+
+
+def test_forward_motion_blurs_the_near_floor_more_than_the_far_floor() -> None:
+    from deepnncar.sim.render import _motion_blur
+
+    g = Renderer(load_track(tracks_dir() / "track1.yaml"), RenderParams(**FAST)).geometry
+    assert g.blur_px_per_m[200] > 5 * g.blur_px_per_m[20]  # image motion per metre, near vs far floor
+    img = np.zeros((240, 320, 3), np.uint8)
+    img[20, 50] = img[200, 150] = 255
+    ky = np.where(np.arange(240) < 120, 3, 9)
+    out = _motion_blur(img, 1, ky)
+    assert np.count_nonzero(out[:120, 50, 0]) == 3 and np.count_nonzero(out[120:, 150, 0]) == 9
+    assert np.count_nonzero(_motion_blur(img, 5, ky)[20, :, 0]) == 5  # and the yaw's blur along the rows

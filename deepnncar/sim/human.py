@@ -37,7 +37,9 @@ class HumanParams(BaseModel):
     lookahead_m: float = Field(0.55, gt=0.05, le=3.0, description="where along the lane the person aims (m)")
     lookahead_gain_s: float = Field(0.5, ge=0.0, le=5.0, description="extra aim distance per m/s (s)")
     hand_lag_s: float = Field(0.12, ge=0.0, le=2.0, description="thumb's first-order lag (s)")
-    stick_noise_duty: float = Field(0.6, ge=0.0, le=5.0, description="std of the hand's wobble, duty %")
+    stick_noise_duty: float = Field(
+        0.25, ge=0.0, le=5.0, description="std of the hand's wobble, duty % (5 % of the throw; see docs/lec.md)"
+    )
     stick_noise_tau_s: float = Field(0.4, gt=0.0, le=10.0, description="correlation time of the wobble (s)")
     deadzone: float = Field(0.08, ge=0.0, lt=0.5, description="stick dead zone, fraction of full deflection")
     speed_hold_s: tuple[float, float] = Field((3.0, 8.0), description="each target speed is held this long")

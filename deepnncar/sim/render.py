@@ -44,7 +44,7 @@ class _Geometry:
     low_gy: np.ndarray
     low_v: np.ndarray  # (3, rows, cols) unit vectors from the coarse floor points to the camera
     fx: float  # px per radian near the optical axis
-    blur_px_per_m: float  # image motion (px) per metre of forward travel, in the lane detector's ROI rows
+    blur_px_per_m: np.ndarray  # (height,) image motion (px) per metre of forward travel, row by row
     shade: np.ndarray  # (height, width, 1) float32: exposure x vignetting
     bumper: np.ndarray | None  # (height, width) bool: pixels that see the car's bumper
 
@@ -115,10 +115,8 @@ class Renderer:
                 )
         self._draw_wall(frame, heading)
         self._add_glare(frame, map_x, map_y, cam_x, cam_y, c, s)
-        kx = 1 + round(abs(yaw_rate) * p.exposure_s * g.fx)
-        ky = 1 + round(abs(speed_mps) * p.exposure_s * g.blur_px_per_m)
-        if kx > 1 or ky > 1:
-            frame = cv2.blur(frame, (kx, ky))
+        frame = _motion_blur(frame, 1 + round(abs(yaw_rate) * p.exposure_s * g.fx),
+                             1 + np.rint(abs(speed_mps) * p.exposure_s * g.blur_px_per_m).astype(int))
         if g.bumper is not None:  # rides with the camera: never motion-blurred
             frame[g.bumper] = np.array(p.bumper_bgr, np.uint8)
         frame = cv2.multiply(frame, g.shade, dtype=cv2.CV_8U) if g.shade is not None else frame
@@ -211,13 +209,29 @@ def _camera_geometry(p: RenderParams) -> _Geometry:
             bands[-1] = (bands[-1][0], i + 1, int(lv))
         else:
             bands.append((i, i + 1, int(lv)))
-    # image motion per metre of travel, taken in the lane detector's ROI band (rows 30-60 of 66, i.e. 45-91 %)
-    mid = min(max(round(p.height * 0.68), row0), p.height - 2)
-    blur = 1.0 / max(abs(gx_col[mid] - gx_col[mid + 1]), 1e-6)
+    # image motion per metre of forward travel, row by row (centre column): the near floor streaks, the far one less
+    step = np.abs(np.diff(gx_col, append=gx_col[-1] + (gx_col[-1] - gx_col[-2])))
+    blur = np.where(sees_col, 1.0 / np.maximum(step, 1e-6), 0.0)
+    blur[:row0] = blur[row0] if row0 < p.height else 0.0  # the wall: as the farthest floor row
     return _Geometry(
         row0, tuple(bands), gx.astype(np.float32), gy.astype(np.float32), lgx, lgy, vec, fx, blur,
         _shade_map(p), _bumper_mask(p),
     )
+
+
+def _motion_blur(frame: np.ndarray, kx: int, ky_rows: np.ndarray) -> np.ndarray:
+    """Box blur over the exposure: kx px along the rows (yaw), and per row ky_rows[r] px down the columns (forward
+    travel moves near floor points faster across the image than far ones). Rows with the same ky share one blur."""
+    if kx <= 1 and ky_rows.max() <= 1:
+        return frame
+    out = np.empty_like(frame)
+    height = frame.shape[0]
+    edges = np.flatnonzero(np.diff(ky_rows)) + 1
+    for r0, r1 in zip(np.r_[0, edges], np.r_[edges, height], strict=True):
+        ky = int(ky_rows[r0])
+        a, b = max(0, r0 - ky), min(height, r1 + ky)  # the kernel's reach beyond the band
+        out[r0:r1] = cv2.blur(frame[a:b], (kx, ky))[r0 - a : r0 - a + (r1 - r0)] if (kx > 1 or ky > 1) else frame[r0:r1]
+    return out
 
 
 def _shade_map(p: RenderParams) -> np.ndarray | None:
