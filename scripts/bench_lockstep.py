@@ -3,6 +3,7 @@
 Usage: python scripts/bench_lockstep.py [--strategy cv,lec] [--track track1] [--speed 0.45] [--seconds 60]
        [--repeat 3]
 
+Prints simulated seconds per wall second and per CPU second of the process (less sensitive to a loaded machine).
 Run it side by side with an older checkout (e.g. PYTHONPATH=OLD_SRC python scripts/bench_lockstep.py) in one shell
 command, alternating, so both see the same machine load; compare the ratios, not the absolute figures.
 """
@@ -17,15 +18,15 @@ from deepnncar.runtime.build import build_lockstep, build_pipeline, build_world,
 from deepnncar.runtime.evaluation import RunSpec, run_config
 
 
-def one(strategy: str, track: str, speed: float, seconds: float, lec: object | None) -> tuple[float, int]:
+def one(strategy: str, track: str, speed: float, seconds: float, lec: object | None) -> tuple[float, float, int]:
     cfg = run_config(load_config(), RunSpec(strategy, speed, track, 1))
     world = build_world(cfg)
     world.render()  # texture build and camera maps are start-up, not lockstep speed
     lockstep = build_lockstep(cfg, world, build_pipeline(cfg, lec=lec))
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     result = lockstep.run(None, seconds, keep_records=True)
-    wall = time.perf_counter() - t0
-    return seconds / wall, len(result.records)
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    return seconds / wall, seconds / cpu, len(result.records)
 
 
 def main() -> None:
@@ -39,13 +40,17 @@ def main() -> None:
     cfg = load_config()
     lec = load_lec(cfg)
     for strategy in args.strategy.split(","):
-        ratios = []
+        ratios, cpu_ratios = [], []
         for _ in range(args.repeat):
-            ratio, cycles = one(strategy, args.track, args.speed, args.seconds, lec)
+            ratio, cpu_ratio, cycles = one(strategy, args.track, args.speed, args.seconds, lec)
             ratios.append(ratio)
+            cpu_ratios.append(cpu_ratio)
         ratios.sort()
-        print(f"{strategy:4s} {args.track} {args.speed:.2f} m/s: {ratios[len(ratios) // 2]:6.1f} x real time "
-              f"(median of {args.repeat}, min {ratios[0]:.1f}, max {ratios[-1]:.1f}; {cycles} cycles/run)")
+        cpu_ratios.sort()
+        mid = len(ratios) // 2
+        print(f"{strategy:4s} {args.track} {args.speed:.2f} m/s: {ratios[mid]:6.1f} x real time "
+              f"(median of {args.repeat}, min {ratios[0]:.1f}, max {ratios[-1]:.1f}); "
+              f"per CPU second {cpu_ratios[mid]:6.1f} x; {cycles} cycles/run")
 
 
 if __name__ == "__main__":
