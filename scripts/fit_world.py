@@ -7,8 +7,9 @@ what the fitted world is for testing. docs/simulator.md "Calibration" gives the 
 
 Search: coordinate descent over each parameter's coarse grid (one seed, --coarse-laps laps per run), then the
 final value at --seeds seeds of --laps laps. Every evaluation is appended to OUT/progress.jsonl as it finishes,
-so the fit can be watched and an interrupted fit keeps what it learned. Objective: the sum of |ours - paper| over
-the ten overall cells plus --curved-weight times the same over the ten curved cells (in_curve events).
+and every run to OUT/runs.jsonl, so the fit can be watched and an interrupted fit keeps what it learned.
+Objective: the sum of |ours - paper| over the ten overall cells plus --curved-weight times the same over the ten
+curved cells (in_curve events).
 
 Usage: python scripts/fit_world.py --out docs/fit [--jobs 2] [--laps 10] [--seeds 0,1,2] [--coarse-laps 5]
        [--set KEY=VALUE ...]
@@ -21,7 +22,7 @@ import json
 import multiprocessing
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -120,7 +121,12 @@ class Fit:
         overrides = {**self.base, **{p.key: v for p, v in zip(FREE_PARAMETERS, values, strict=True)}}
         jobs = [self.pool.submit(run_cell, overrides, s, v, seed, laps)
                 for seed in seeds for s in STRATEGIES for v in PAPER_SPEEDS_MPS]
-        rows = [j.result() for j in jobs]
+        rows = []
+        for job in as_completed(jobs):  # each run as it finishes, so a cut-short fit keeps its runs
+            rows.append(job.result())
+            with open(self.args.out / "runs.jsonl", "a") as f:
+                f.write(json.dumps({"stage": stage, "values": dict(zip([p.key for p in FREE_PARAMETERS], values,
+                                    strict=True)), **rows[-1]}) + "\n")
         table = cell_table(rows, laps)
         entry = {"stage": stage, "values": dict(zip([p.key for p in FREE_PARAMETERS], values, strict=True)),
                  "seeds": seeds, "laps": laps, "objective": objective(table, self.args.curved_weight),
@@ -215,6 +221,7 @@ def main() -> None:
     set_grids(args.grid)
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "progress.jsonl").unlink(missing_ok=True)
+    (args.out / "runs.jsonl").unlink(missing_ok=True)
     ctx = multiprocessing.get_context("spawn")
     with ProcessPoolExecutor(args.jobs, mp_context=ctx, initializer=_init_worker) as pool:
         result = Fit(args, pool).run()

@@ -107,7 +107,7 @@ class WorldParams(BaseModel):
     )
     cpu_temp0_c: float | None = Field(None, description="initial Pi temperature (°C); None = idle steady state")
     frame_age_s: float = Field(
-        0.10,
+        0.30,
         ge=0.0,
         le=0.5,
         description=(
