@@ -203,9 +203,40 @@ def set_grids(items: list[str]) -> None:
     FREE_PARAMETERS = tuple(params)
 
 
+def markdown(rows: list[dict[str, Any]], laps: int) -> str:
+    """The residual table (overall and curved, mean and min-max over seeds) of a set of runs, as markdown."""
+    table = cell_table(rows, laps)
+    g = goal(table)
+    lines = ["| strategy | m/s | out-of-track, mean (min-max) over seeds | paper | residual | curved (in_curve), "
+             "mean | paper | residual | mean speed m/s | seeds |", "|---|---|---|---|---|---|---|---|---|---|"]
+    for s in STRATEGIES:
+        for c in table[s]:
+            lines.append(f"| {s} | {c['speed']:.2f} | {c['overall']:.1f} ({c['overall_min']:g}-{c['overall_max']:g}) "
+                         f"| {c['paper']} | {c['residual']:+.1f} | {c['curved']:.1f} | {c['curved_paper']} | "
+                         f"{c['curved_residual']:+.1f} | {c['mean_speed_mps']:.2f} | {len(c['seeds'])} |")
+    lines.append("")
+    lines.append(f"max |residual| {g['max_abs_residual']:.1f} (goal <= 4), sum |residual| {g['sum_abs_residual']:.1f} "
+                 f"(goal <= 15), rise 0.25 -> 0.65 m/s: cv {g['rise_0.65_minus_0.25']['cv']:+.1f}, lec "
+                 f"{g['rise_0.65_minus_0.25']['lec']:+.1f} (goal >= 6); goal met: {g['met']}")
+    return "\n".join(lines)
+
+
+def summarize(path: Path) -> None:
+    """Print the residual table of OUT/runs.jsonl (a finished or a cut-short fit): the last stage's runs."""
+    runs = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+    last = runs[-1]
+    mine = [r for r in runs if r["stage"] == last["stage"] and r["values"] == last["values"]]
+    laps = max(r["laps"] for r in mine)
+    cells = {(r["strategy"], r["speed"]) for r in mine}
+    print(f"{last['stage']} at {last['values']}: {len(mine)} runs, {len(cells)} of 10 cells")
+    if len(cells) == 2 * len(PAPER_SPEEDS_MPS):
+        print(markdown(mine, laps))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--out", type=Path, required=True, help="folder for progress.jsonl and fit.json")
+    ap.add_argument("--out", type=Path, help="folder for progress.jsonl, runs.jsonl and fit.json")
+    ap.add_argument("--summarize", type=Path, help="only print the residual table of a runs.jsonl")
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--laps", type=int, default=10, help="laps per run in the final evaluation")
     ap.add_argument("--coarse-laps", type=int, default=5, help="laps per run on the coarse grid (scaled to 10)")
@@ -218,6 +249,11 @@ def main() -> None:
                     help="override a parameter's coarse grid: KEY=V1,V2,... (within its bounds)")
     ap.add_argument("--set", action="append", help="fixed config KEY=VALUE for every run (not a free parameter)")
     args = ap.parse_args()
+    if args.summarize is not None:
+        summarize(args.summarize)
+        return
+    if args.out is None:
+        ap.error("--out is required")
     set_grids(args.grid)
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "progress.jsonl").unlink(missing_ok=True)
@@ -226,6 +262,7 @@ def main() -> None:
     with ProcessPoolExecutor(args.jobs, mp_context=ctx, initializer=_init_worker) as pool:
         result = Fit(args, pool).run()
     (args.out / "fit.json").write_text(json.dumps(result, indent=1) + "\n")
+    print(markdown(result["runs"], args.laps))
     print(json.dumps({"fitted": result["fitted"], "goal": result["goal"],
                       "fit_wall_time_s": result["fit_wall_time_s"]}, indent=1))
 
