@@ -25,6 +25,8 @@ def deepnncar(*args: str, cwd: Path | None = None) -> subprocess.CompletedProces
         (["up", "--set", "run.speed_mps=9"], "key run.speed_mps"),
         (["up", "--set", "nonsense"], "--set: expected KEY=VALUE"),
         (["up", "--config", "/nonexistent/x.yaml"], "/nonexistent/x.yaml: no such file"),
+        (["up", "--hal", "car", "--hold-pipeline-time"], "--hold-pipeline-time: only with the simulated HAL"),
+        (["up", "--set", "lockstep.pipeline_time=sometimes"], "key lockstep.pipeline_time"),
         (["eval", "--strategy", "cv,bogus", "--out", "d"], "unknown bogus"),
         (["eval", "--speed", "0.25,abc", "--out", "d"], "--speed"),
         (["eval", "--speed", "1.5", "--out", "d"], "outside (0, 1]"),
