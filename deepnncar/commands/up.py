@@ -31,6 +31,7 @@ FLAGS = {
     "keys": "link.keys_dir",
     "dataset": "link.dataset_dir",
     "camera": "car.camera_source",
+    "hold_pipeline_time": "lockstep.hold_pipeline_time",
 }
 
 
@@ -53,6 +54,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--dataset", help="data-collection mode records here (docs/dataset.md)")
     p.add_argument("--camera", metavar="SOURCE",
                    help="the car's camera: device index, /dev/videoN, a video file or a stream URL (car HAL only)")
+    p.add_argument("--hold-pipeline-time", action="store_const", const=True,
+                   help="simulated HAL: hold each command until a T_R sampled from the real car's log has passed "
+                        "(docs/simulator.md)")
     add_config_options(p)
     p.set_defaults(func=run)
 
@@ -70,6 +74,8 @@ def run(args: argparse.Namespace) -> int:
         check_pigpiod(cfg.car)  # first and in this process: the commonest problem on a new car, told at once
     if args.laps is not None and args.duration is None:  # --laps alone: run until the laps are done
         cfg = cfg.model_copy(update={"run": cfg.run.model_copy(update={"duration_s": None})})
+    if cfg.lockstep.hold_pipeline_time and cfg.hal != "sim":
+        raise UserError("--hold-pipeline-time", "only with the simulated HAL (--hal sim)")
     check_in_child(cfg)
     if cfg.rm.enabled and cfg.rm.fog_devices:
         from deepnncar.resources.fog_link import check_car_keys
