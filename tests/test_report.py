@@ -93,6 +93,8 @@ def test_run_all_runs_every_seed_and_reuses_the_cache(cfg, tmp_path, monkeypatch
     assert again[0]["cycles"] == runs[0]["cycles"]
     other = cfg.model_copy(update={"lockstep": cfg.lockstep.model_copy(update={"frame_rate_hz": 20.0})})
     assert runs_mod.RunCache(tmp_path / "cache", other).get(spec, 3) is None  # another config: not reused
+    rule = cfg.model_copy(update={"rl": cfg.rl.model_copy(update={"qtable": "elsewhere.npz"})})
+    assert runs_mod.RunCache(tmp_path / "cache", rule).get(spec, 3) is not None  # cv does not read rl.*
     partial = runs_mod.run_all(cfg, [spec, RunSpec("cv", 0.25, "track1", 1)], seeds=(3, 9), cache=cache,
                                cached_only=True)
     assert calls == [5] and [(r["speed"], r["seed"]) for r in partial] == [(0.45, 3)]  # nothing ran

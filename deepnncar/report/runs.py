@@ -121,8 +121,10 @@ def run_key(cfg: Config, spec: RunSpec, seed: int | None, code: str) -> str:
     """Names one run's outcome: config, spec, seed, run code, and the LEC / Q-table files the run loads."""
     from deepnncar.runtime.evaluation import run_config
 
-    run_cfg = run_config(with_seed(cfg, seed), spec)
-    parts: dict[str, Any] = {"cfg": run_cfg.model_dump(mode="json"), "laps": spec.laps, "code": code}
+    dump = run_config(with_seed(cfg, seed), spec).model_dump(mode="json")
+    if spec.strategy != "dw":
+        dump.pop("rl")  # the agent's settings (e.g. the unvisited-state rule) cannot change a run without it
+    parts: dict[str, Any] = {"cfg": dump, "laps": spec.laps, "code": code}
     if spec.strategy in ("lec", "simplex", "fw", "dw"):
         parts["lec"] = sha256_file(Path(cfg.lec.model))
     if spec.strategy == "dw":
