@@ -164,3 +164,21 @@ def test_forward_motion_blurs_the_near_floor_more_than_the_far_floor() -> None:
     out = _motion_blur(img, 1, ky)
     assert np.count_nonzero(out[:120, 50, 0]) == 3 and np.count_nonzero(out[120:, 150, 0]) == 9
     assert np.count_nonzero(_motion_blur(img, 5, ky)[20, :, 0]) == 5  # and the yaw's blur along the rows
+
+
+def test_camera_compare_command_writes_the_table_and_rejects_bad_input(tmp_path, capsys) -> None:
+    import json
+
+    from deepnncar.cli import main
+
+    out = tmp_path / "cc.json"
+    assert main(["camera-compare", "--set", "sim.render.texture_m_per_px=0.01", "--out", str(out)]) == 0
+    result = json.loads(out.read_text())
+    assert set(result["goals"]) == {"v_mean", "s_mean", "bright_roi", "laplacian_var"}
+    assert result["real"]["v_mean"] == pytest.approx(106.6, abs=0.1)  # frame0, below the overlay rows
+    assert result["sim"]["laplacian_var_moving"] < result["sim"]["laplacian_var"]
+    capsys.readouterr()
+    assert main(["camera-compare", "--reference", str(tmp_path / "none")]) == 2
+    assert main(["camera-compare", "--s", "99"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 2 and "frame0.png" in err[0] and "--s" in err[1]

@@ -159,7 +159,8 @@ def load_real_frames(folder: Path) -> dict[str, np.ndarray]:
     """frame0.png (required), frame1.png and frame2.png (if present) from the reference folder."""
     frames = {}
     for name in ("frame0", "frame1", "frame2"):
-        img = cv2.imread(str(folder / f"{name}.png"), cv2.IMREAD_COLOR)
+        path = folder / f"{name}.png"
+        img = cv2.imread(str(path), cv2.IMREAD_COLOR) if path.is_file() else None  # no OpenCV warning if absent
         if img is not None:
             frames[name] = img
     return frames
