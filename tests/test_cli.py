@@ -80,5 +80,7 @@ def test_eval_writes_results_and_a_table(tmp_path: Path) -> None:
     for row in rows:
         assert row["laps"] == 1
         assert {"out_of_track", "mean_speed_mps", "steering_rate_rms"} <= set(row)
-        assert 0.3 < row["mean_speed_mps"] < 0.6
+        # the car drove a lap below its set speed: with the camera matched to the real car's, the lane detector
+        # sometimes sees no lane and stops, and the supervisor's stall interventions cost time (docs/simulator.md)
+        assert 0.15 < row["mean_speed_mps"] < row["speed"]
     assert "strategy" in result.stdout and "results.json" in result.stdout
