@@ -115,13 +115,20 @@ class Fit:
         self.base = parse_set(args.set or [])
         self.progress = args.out / "progress.jsonl"
         self.evaluations: list[dict[str, Any]] = []
+        self.reuse: list[dict[str, Any]] = []
+        if args.reuse is not None:  # runs of an unchanged part of the world (e.g. CV when only the LEC changed)
+            self.reuse = [json.loads(line) for line in args.reuse.read_text().splitlines() if line.strip()]
         self.t0 = time.perf_counter()
 
     def evaluate(self, values: tuple[float, ...], seeds: list[int], laps: int, stage: str) -> dict[str, Any]:
         overrides = {**self.base, **{p.key: v for p, v in zip(FREE_PARAMETERS, values, strict=True)}}
+        named = dict(zip([p.key for p in FREE_PARAMETERS], values, strict=True))
+        reused = [r for r in self.reuse if r["values"] == named and r["laps"] == laps and r["seed"] in seeds
+                  and r["strategy"] in self.args.reuse_strategies]
+        done = {(r["strategy"], r["speed"], r["seed"]) for r in reused}
         jobs = [self.pool.submit(run_cell, overrides, s, v, seed, laps)
-                for seed in seeds for s in STRATEGIES for v in PAPER_SPEEDS_MPS]
-        rows = []
+                for seed in seeds for s in STRATEGIES for v in PAPER_SPEEDS_MPS if (s, v, seed) not in done]
+        rows = [{k: r[k] for k in r if k not in ("stage", "values")} for r in reused]
         for job in as_completed(jobs):  # each run as it finishes, so a cut-short fit keeps its runs
             rows.append(job.result())
             with open(self.args.out / "runs.jsonl", "a") as f:
@@ -243,6 +250,8 @@ def main() -> None:
     ap.add_argument("--seeds", type=lambda s: [int(x) for x in s.split(",")], default=[0, 1, 2])
     ap.add_argument("--curved-weight", type=float, default=0.5)
     ap.add_argument("--max-minutes", type=float, default=60.0, help="stop refining after this; the final still runs")
+    ap.add_argument("--reuse", type=Path, help="a runs.jsonl whose runs of --reuse-strategies are taken, not re-run")
+    ap.add_argument("--reuse-strategies", type=lambda t: t.split(","), default=[])
     ap.add_argument("--no-search", action="store_true", help="only the final evaluation, at the first grid values")
     ap.add_argument("--sweeps", type=int, default=1, help="coordinate-descent passes over the parameters")
     ap.add_argument("--grid", action="append", default=[],
