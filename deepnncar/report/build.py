@@ -485,7 +485,7 @@ def unvisited_shares(outcomes: Sequence[dict[str, Any]], plan: ReportPlan) -> di
     out: dict[str, list[Cell]] = {}
     for track in plan.tracks:
         table = stat_table([o for o in outcomes if o.get("unvisited_share") is not None], ["dw"], plan.speeds, track,
-                           lambda o: 100.0 * float(o["unvisited_share"]))
+                           lambda o: round(100.0 * float(o["unvisited_share"]), 1))
         out[f"{track} (%)"] = table["dw"]
     return out
 
