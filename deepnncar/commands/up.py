@@ -66,6 +66,8 @@ def run(args: argparse.Namespace) -> int:
 
     args.config = args.config or default_config(args.hal)
     cfg = config_from_args(args, FLAGS)
+    if cfg.lockstep.hold_pipeline_time and cfg.hal != "sim":
+        raise UserError("--hold-pipeline-time", "only with the simulated HAL (--hal sim)")
     if args.camera is not None and cfg.hal != "car":
         raise UserError("--camera", "only with --hal car (the simulated HAL renders its own camera view)")
     if cfg.hal == "car":
@@ -74,8 +76,6 @@ def run(args: argparse.Namespace) -> int:
         check_pigpiod(cfg.car)  # first and in this process: the commonest problem on a new car, told at once
     if args.laps is not None and args.duration is None:  # --laps alone: run until the laps are done
         cfg = cfg.model_copy(update={"run": cfg.run.model_copy(update={"duration_s": None})})
-    if cfg.lockstep.hold_pipeline_time and cfg.hal != "sim":
-        raise UserError("--hold-pipeline-time", "only with the simulated HAL (--hal sim)")
     check_in_child(cfg)
     if cfg.rm.enabled and cfg.rm.fog_devices:
         from deepnncar.resources.fog_link import check_car_keys
