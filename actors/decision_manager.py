@@ -59,7 +59,8 @@ def main(ctx: ActorContext) -> None:
     vmax_fields: dict[str, Any] = {}  # nu_MAX and the T_R behind it, for the trace
     speed_pwm = cfg.actuation.speed_to_duty(cfg.run.speed_mps)
     label = 0
-    gate = DmaLinkGate(ctx) if link_runs(cfg.run.mode, cfg.link) else None  # desk client: modes, e-stop
+    link = link_runs(cfg.run.mode, cfg.link, cfg.web.enabled)
+    gate = DmaLinkGate(ctx) if link else None  # desk client or web: modes, e-stop
     while not ctx.stopping:
         if gate is not None:
             ctx.heartbeat()

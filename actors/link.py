@@ -20,7 +20,7 @@ import numpy as np
 from deepnncar.decision import Strategy
 from deepnncar.hal.factory import open_thermometer
 from deepnncar.lec.dataset import DatasetRecorder
-from deepnncar.link import LinkLogic, dma_action, key_paths, link_addresses
+from deepnncar.link import LinkLogic, desk_link_on, dma_action, key_paths, link_addresses
 from deepnncar.messaging.bus import Bus, Publisher, TcpLink
 from deepnncar.messaging.codec import Message
 from deepnncar.messaging.curve import CurveServer
@@ -106,6 +106,10 @@ def main(ctx: ActorContext) -> None:
     cfg = ctx.config
     p = cfg.link
     logic = LinkLogic(p, cfg.actuation, cfg.run.mode, cfg.run.speed_mps)
+    if not desk_link_on(p, cfg.web.enabled):
+        ctx.log.info("no desk keys in %s: desk link off, web commands only", p.keys_dir)
+        run(ctx, logic, None)
+        return
     remote = Bus(ctx.runtime_dir, "link.tcp", ctx.log, tcp=tcp_links(p.bind, p.keys_dir))
     try:
         run(ctx, logic, remote)
@@ -113,15 +117,20 @@ def main(ctx: ActorContext) -> None:
         remote.close()
 
 
-def run(ctx: ActorContext, logic: LinkLogic, remote: Bus) -> None:
+def run(ctx: ActorContext, logic: LinkLogic, remote: Bus | None) -> None:
+    """The link's loop; `remote` is the desk side (None: web only). Desk and web commands go through the one
+    LinkLogic, whose lease lets one client drive at a time (deepnncar/lease.py)."""
     cfg = ctx.config
     p = cfg.link
     a = cfg.actuation
     bus = ctx.bus
-    commands = remote.puller("link.command")
-    telemetry_out = remote.publisher("link.telemetry")
-    frames_out = remote.publisher("link.frames")
-    ctx.log.info("listening on %s (+1 telemetry, +2 frames)", commands.address)
+    sources = [bus.puller("web.command")] if cfg.web.enabled else []
+    telemetry_out = frames_out = None
+    if remote is not None:
+        sources.append(remote.puller("link.command"))
+        telemetry_out = remote.publisher("link.telemetry")
+        frames_out = remote.publisher("link.frames")
+        ctx.log.info("listening on %s (+1 telemetry, +2 frames)", sources[-1].address)
     control = bus.publisher("link.control")
     images = bus.subscriber("camera.image")
     feeds = [bus.subscriber("opto.speed"), bus.subscriber("dma.trace"), bus.subscriber("gpio.actuation")]
@@ -134,16 +143,17 @@ def run(ctx: ActorContext, logic: LinkLogic, remote: Bus) -> None:
     last_control: tuple[Any, ...] = ()
     try:
         while not ctx.stopping:
-            ready = bus.poll([images, *feeds], 0) + remote.poll([commands], POLL_MS)
+            ready = bus.poll([images, *feeds], 0) + poll_commands(bus, remote, sources)
             now = time.monotonic()
             heard = False
-            while (msg := commands.recv(0)) is not None:
-                logic.on_command(msg.fields, now)
-                heard = True
+            for source in sources:
+                while (msg := source.recv(0)) is not None:
+                    logic.on_command(msg.fields, now)
+                    heard = True
             for sock in ready:
                 if sock is images:
                     latest = images.recv_latest(0) or latest
-                elif sock is not commands:
+                elif sock not in sources:
                     while (m := sock.recv(0)) is not None:
                         seen.on(m)
             logic.tick(now)
@@ -163,10 +173,10 @@ def run(ctx: ActorContext, logic: LinkLogic, remote: Bus) -> None:
                     if recorder is None:
                         recorder = RecorderThread(Path(p.dataset_dir).expanduser(), ctx.log)
                     recorder.put(image, seen.steering_duty, seen.throttle_duty, seen.speed_mps, now)
-                if now >= next_stream:
+                if frames_out is not None and now >= next_stream:
                     send_frame(frames_out, latest, p.jpeg_quality)
                     next_stream = max(next_stream + 1.0 / p.stream_hz, now - 0.5 / p.stream_hz)
-            if now >= next_telemetry:
+            if telemetry_out is not None and now >= next_telemetry:
                 temperature = thermometer.read_celsius() if thermometer is not None else None
                 records = recorder.records if recorder is not None else 0
                 telemetry_out.send("telemetry", telemetry_fields(logic, seen, a, now, records, temperature))
@@ -176,6 +186,14 @@ def run(ctx: ActorContext, logic: LinkLogic, remote: Bus) -> None:
         control.send("link_control", {**logic.control_fields(time.monotonic()), "estop": True, "reason": "link down"})
         if recorder is not None:
             recorder.close()
+
+
+def poll_commands(bus: Bus, remote: Bus | None, sources: list[Any]) -> list[Any]:
+    """Wait up to POLL_MS for a command from either side (desk sockets belong to the remote Bus)."""
+    local = [s for s in sources if s.bus is bus]
+    if remote is None:
+        return bus.poll(local, POLL_MS)
+    return bus.poll(local, 0) + remote.poll([s for s in sources if s.bus is remote], POLL_MS)
 
 
 def send_frame(frames_out: Publisher, msg: Message, quality: int) -> None:
@@ -208,6 +226,7 @@ def telemetry_fields(
         "neutral_throttle_duty": a.neutral_throttle_duty,
         "throttle_curve_duty": [d for d, _ in a.throttle_curve],
         "throttle_curve_mps": [v for _, v in a.throttle_curve],
+        "driver": logic.driver(now),
         "t": now,
     }
 

@@ -22,6 +22,7 @@ from deepnncar.resources.rm_params import RmRuntimeParams
 from deepnncar.rl.agent import QLearningParams
 from deepnncar.sim.params import SimParams
 from deepnncar.simplex import FixedWeightedParams, SimplexParams
+from deepnncar.web.params import WebParams
 
 StrategyName = Literal["cv", "lec", "simplex", "fw", "dw"]
 STRATEGIES: tuple[str, ...] = ("cv", "lec", "simplex", "fw", "dw")
@@ -135,6 +136,7 @@ class Config(BaseModel):
     car: CarHalParams = CarHalParams()
     rm: RmRuntimeParams = RmRuntimeParams()  # resource manager (docs/resource-manager.md)
     link: LinkParams = LinkParams()  # desk client link (docs/client.md)
+    web: WebParams = WebParams()  # web dashboard (docs/web.md)
 
 
 def _format_error(source: str, err: ValidationError) -> str:

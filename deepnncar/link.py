@@ -17,11 +17,13 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from deepnncar.actuation import ActuationParams, limit_command
 from deepnncar.errors import UserError
+from deepnncar.lease import Lease
 
 Mode = Literal["autonomous", "data-collection", "livestream"]
 MODES: tuple[str, ...] = ("autonomous", "data-collection", "livestream")
 MANUAL_MODES = frozenset({"data-collection", "livestream"})  # the client's sticks drive the car
 DmaAction = Literal["autonomous", "forward", "stop", "idle"]
+LOST_REASONS = frozenset({"link lost", "driver let go"})
 
 SERVER_SECRET = "car.key_secret"  # in link.keys_dir
 SERVER_PUBLIC = "car.key"
@@ -55,9 +57,15 @@ class LinkParams(BaseModel):
     dataset_dir: str = Field("datasets/drive", description="data-collection records here (docs/dataset.md), appended")
 
 
-def link_runs(mode: str, params: LinkParams) -> bool:
-    """The link actor runs in the manual modes always, in autonomous mode when enabled."""
-    return mode in MANUAL_MODES or params.enabled
+def link_runs(mode: str, params: LinkParams, web_enabled: bool = False) -> bool:
+    """The link actor runs in the manual modes always, in autonomous mode when enabled or when the web dashboard
+    runs (the web's commands reach the DMA through it)."""
+    return mode in MANUAL_MODES or params.enabled or web_enabled
+
+
+def desk_link_on(params: LinkParams, web_enabled: bool) -> bool:
+    """The CurveZMQ desk side opens unless the web dashboard runs and there are no desk keys (web only)."""
+    return not web_enabled or key_paths(params.keys_dir)[0].exists()
 
 
 def link_addresses(bind: str) -> tuple[str, str, str]:
@@ -86,7 +94,6 @@ class LinkState:
     estop: bool = False
     reason: str = ""
     recording: bool = False
-    last_heard: float | None = None
     ever_connected: bool = False
     lost: bool = False  # a client that was connected went quiet (and has not come back)
     last_seq: int = 0
@@ -94,7 +101,12 @@ class LinkState:
 
 
 class LinkLogic:
-    """Pure: client commands and the clock in, the state out."""
+    """Pure: client commands and the clock in, the state out.
+
+    One driver at a time: the first client (session) to send a command takes the lease and keeps it with every
+    command; another client's commands are ignored until the driver sends `release` or is silent for
+    `client_timeout_s`. A watcher's e-stop still applies: anyone connected may stop the car, only the driver drives.
+    """
 
     def __init__(self, params: LinkParams, actuation: ActuationParams, mode: str, set_speed_mps: float) -> None:
         if mode not in MODES:
@@ -107,30 +119,56 @@ class LinkLogic:
             steering_duty=actuation.neutral_steering_duty,
             throttle_duty=actuation.neutral_throttle_duty,
         )
+        self.lease = Lease(params.client_timeout_s)
 
     def alive(self, now: float) -> bool:
-        last = self.state.last_heard
-        return last is not None and now - last < self.params.client_timeout_s
+        """A driver holds the lease (it spoke within client_timeout_s and has not let go)."""
+        return self.lease.holder(now) is not None
 
-    def on_command(self, fields: dict[str, Any], now: float) -> None:
-        """A client_command arrived (already schema-checked)."""
+    def driver(self, now: float) -> int | None:
+        """The driving client's session, None when nobody drives."""
+        holder = self.lease.holder(now)
+        return None if holder is None else int(holder)
+
+    def on_command(self, fields: dict[str, Any], now: float) -> bool:
+        """A client_command arrived (already schema-checked). False: not from the driver, so only an e-stop in it
+        counted."""
         s = self.state
-        s.last_heard = now
+        session, request_id, request = int(fields["session"]), int(fields["request_id"]), str(fields["request"])
+        if request == "release" and s.applied.get(session) != request_id:
+            s.applied[session] = request_id
+            if self.lease.release(session, now):
+                self._let_go()
+            return False
+        if not self.lease.acquire(session, now):
+            if request == "estop" and s.applied.get(session) != request_id:
+                s.applied[session] = request_id
+                self._apply(request)
+            return False
         s.ever_connected = True
         s.last_seq = int(fields["seq"])
         if s.lost:
             s.lost = False
-            if s.estop and s.reason == "link lost":
-                s.reason = "link lost (client back: press A, X, Y or Start)"
-            elif s.reason == "link lost":
+            if s.estop and s.reason in LOST_REASONS:
+                s.reason = f"{s.reason} (client back: press A, X, Y or Start)"
+            elif s.reason in LOST_REASONS:
                 s.reason = ""
         act = limit_command(self.actuation, float(fields["steering_duty"]), float(fields["throttle_duty"]))
         s.steering_duty, s.throttle_duty = act.steering_duty, act.throttle_duty
         s.set_speed_mps = float(fields["set_speed_mps"])
-        session, request_id = int(fields["session"]), int(fields["request_id"])
-        if fields["request"] and s.applied.get(session) != request_id:
+        if request and s.applied.get(session) != request_id:
             s.applied[session] = request_id
-            self._apply(str(fields["request"]))
+            self._apply(request)
+        return True
+
+    def _let_go(self) -> None:
+        """The driver released the lease: neutral, as for a lost link (latched in autonomous mode)."""
+        s = self.state
+        s.lost = True
+        if s.mode == "autonomous":
+            s.estop = True
+        if not s.estop or s.mode == "autonomous":
+            s.reason = "driver let go"
 
     def _apply(self, request: str) -> None:
         s = self.state
@@ -176,6 +214,7 @@ class LinkLogic:
             "throttle_duty": s.throttle_duty if drive else a.neutral_throttle_duty,
             "set_speed_mps": s.set_speed_mps,
             "recording": s.recording,
+            "driver": self.driver(now),
             "t_sent": now,
         }
 

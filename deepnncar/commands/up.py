@@ -49,6 +49,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--listen", help="link address tcp://HOST:PORT (commands P, telemetry P+1, frames P+2)")
     p.add_argument("--keys", help="link keys folder: car.key_secret + clients/*.key (see `deepnncar keys`)")
     p.add_argument("--dataset", help="data-collection mode records here (docs/dataset.md)")
+    p.add_argument("--web", nargs="?", const="", metavar="[HOST:]PORT",
+                   help="serve the web dashboard (default 127.0.0.1:8887; off loopback it needs the printed token)")
     add_config_options(p)
     p.set_defaults(func=run)
 
@@ -60,6 +62,11 @@ def run(args: argparse.Namespace) -> int:
     cfg = config_from_args(args, FLAGS)
     if args.laps is not None and args.duration is None:  # --laps alone: run until the laps are done
         cfg = cfg.model_copy(update={"run": cfg.run.model_copy(update={"duration_s": None})})
+    if args.web is not None or cfg.web.enabled:
+        from deepnncar.web.params import page_url, prepare
+
+        cfg = cfg.model_copy(update={"web": prepare(cfg.web, args.web)})
+        print(f"web dashboard: {page_url(cfg.web)}", flush=True)  # the token is shown here, once
     check_in_child(cfg)
     if cfg.rm.enabled and cfg.rm.fog_devices:
         from deepnncar.resources.fog_link import check_car_keys

@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Literal
 
 Pattern = Literal["pub", "rep", "pull"]
-Transport = Literal["ipc", "tcp"]
+Transport = Literal["ipc", "tcp", "http"]  # http: served by aiohttp, not ZeroMQ
 
 
 @dataclass(frozen=True)
@@ -71,6 +71,13 @@ ENDPOINTS: tuple[Endpoint, ...] = (
              doc="car -> desk client (CurveZMQ): state and telemetry; car binds port P+1"),
     Endpoint("link.frames", "pub", "jpeg", 30.0, transport="tcp",
              doc="car -> desk client (CurveZMQ): JPEG camera frames for the live view; car binds port P+2"),
+    Endpoint("supervisor.status", "pub", "supervisor_status", 2.0, doc="supervisor -> web: restarts per actor"),
+    # --- web dashboard (docs/web.md) ---
+    Endpoint("web.command", "pull", "client_command", 30.0,
+             doc="web actor -> link actor: the driving browser's commands (each one also its heartbeat)"),
+    Endpoint("web.http", "rep", "web_input", 30.0, transport="http",
+             doc="browser <-> web actor (aiohttp, --web HOST:PORT): the page, GET /api/state, and /ws (web_input "
+                 "JSON in; telemetry JSON and JPEG frames out); a token on every request off loopback"),
 )
 
 ENDPOINTS_BY_NAME: dict[str, Endpoint] = {e.name: e for e in ENDPOINTS}

@@ -185,7 +185,9 @@ def _time(optional: bool = False) -> Float:
 SEGMENTS = frozenset({"straight", "left", "right", "out"})
 RL_CONTROL_OPS = frozenset({"ping", "import", "export"})
 MODES = frozenset({"autonomous", "data-collection", "livestream"})  # paper 'Operating Modes'
-CLIENT_REQUESTS = frozenset({"", "autonomous", "data-collection", "livestream", "estop", "resume", "record_toggle"})
+CLIENT_REQUESTS = frozenset({"", "autonomous", "data-collection", "livestream", "estop", "resume", "record_toggle",
+                             "release"})  # release: the driver lets go of the lease (deepnncar/lease.py)
+WEB_REQUESTS = CLIENT_REQUESTS | {"pause", "play"}  # pause / play: the replay's controls
 
 # QLearningAgent.state() as optional flat fields (present on import requests and export replies)
 _AGENT_STATE: dict[str, Int | Float | Bool | Str | List] = {
@@ -279,8 +281,9 @@ _SCHEMAS: tuple[Schema, ...] = (
     Schema("link_control", 1, {"mode": Str(enum=MODES), "estop": Bool(), "reason": Str(max_len=64),
                                "client_alive": Bool(), "steering_duty": Float(min=5.0, max=25.0),
                                "throttle_duty": Float(min=10.0, max=20.0), "set_speed_mps": Float(min=0.0, max=1.0),
-                               "recording": Bool(), "t_sent": _time()},
-           doc="link actor -> DMA: the mode, the e-stop and the client's drive command"),
+                               "recording": Bool(), "driver": Int(min=0, max=UINT32_MAX, optional=True),
+                               "t_sent": _time()},
+           doc="link actor -> DMA (and web): the mode, the e-stop, the client's drive command, who drives"),
     Schema("telemetry", 1, {"mode": Str(enum=MODES), "estop": Bool(), "reason": Str(max_len=64),
                             "recording": Bool(), "records": Int(min=0), "client_alive": Bool(), "last_seq": Int(min=0),
                             "speed_mps": Float(min=0.0, max=10.0), "set_speed_mps": Float(min=0.0, max=1.0),
@@ -295,8 +298,21 @@ _SCHEMAS: tuple[Schema, ...] = (
                             "neutral_steering_duty": Float(min=0.0, max=100.0),
                             "neutral_throttle_duty": Float(min=0.0, max=100.0),
                             "throttle_curve_duty": List(Float(min=0.0, max=100.0), max_len=32),
-                            "throttle_curve_mps": List(Float(min=0.0, max=10.0), max_len=32), "t": _time()},
+                            "throttle_curve_mps": List(Float(min=0.0, max=10.0), max_len=32),
+                            "driver": Int(min=0, max=UINT32_MAX, optional=True), "t": _time()},
            doc="car -> desk client, ~10 Hz: state, telemetry and the car's actuation calibration"),
+    Schema("supervisor_status", 1, {"actors": List(Str(max_len=64), max_len=64),
+                                    "restarts": List(Int(min=0), max_len=64), "t": _time()},
+           doc="supervisor -> web: restarts per actor (actors[i] restarted restarts[i] times)"),
+    # --- web dashboard (deepnncar/web/, actors/web.py; docs/web.md) ---
+    Schema("web_input", 1, {"seq": Int(min=0), "key": Str(max_len=16, optional=True), "down": Bool(optional=True),
+                            "pad_axes": List(Float(min=-1.0, max=1.0), max_len=8, optional=True),
+                            "pad_buttons": List(Float(min=0.0, max=1.0), max_len=24, optional=True),
+                            "request": Str(enum=WEB_REQUESTS, optional=True),
+                            "set_speed_mps": Float(min=0.0, max=1.0, optional=True),
+                            "seek_s": Float(min=0.0, optional=True)},
+           doc="browser -> web actor over its WebSocket (JSON), >= 30 Hz while the page is open: a key event, the "
+               "pad's state, a control button, or only the heartbeat"),
     Schema("jpeg", 1, {"frame_id": Int(min=0), "t_capture": _time()},
            arrays=(ArraySpec("jpeg", "|u1", (None,), max_bytes=2 * 1024 * 1024),),
            doc="car -> desk client: one JPEG-encoded camera frame (cv2.imencode)"),

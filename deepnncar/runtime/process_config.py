@@ -42,7 +42,11 @@ def _rm(cfg: Config) -> bool:
 
 
 def _link(cfg: Config) -> bool:
-    return link_runs(cfg.run.mode, cfg.link)
+    return link_runs(cfg.run.mode, cfg.link, cfg.web.enabled)
+
+
+def _web(cfg: Config) -> bool:
+    return cfg.web.enabled
 
 
 def _needs(controller: str) -> Callable[[Config], bool]:
@@ -64,6 +68,7 @@ ACTORS: tuple[ActorSpec, ...] = (
     ActorSpec("link", "link", _link, "desk-client link (CurveZMQ tcp): modes, e-stop, recording, live view"),
     ActorSpec("dma", "decision_manager", _always, "decision manager: runs the cycle and blends"),
     ActorSpec("rm", "rm", _rm, "resource manager: temperature, forecast, fog selection, offload, nu_MAX"),
+    ActorSpec("web", "web", _web, "web dashboard (aiohttp): live view, telemetry, map, browser driving"),
 )
 
 ACTORS_BY_NAME: dict[str, ActorSpec] = {a.name: a for a in ACTORS}

@@ -54,6 +54,8 @@ def read_run_log(path: Path) -> tuple[dict[int, RecordedSample], dict[int, dict[
     samples: dict[int, RecordedSample] = {}
     traces: dict[int, dict[str, Any]] = {}
     for entry in _entries(path):
+        if entry["kind"] not in ("sample", "trace"):
+            continue  # world.truth, kept for the replay's track map
         label = int(entry["fields"]["label"])
         if entry["kind"] == "sample":
             img = entry["image"]

@@ -130,6 +130,7 @@ class Supervisor:
             feeds.append(bus.subscriber("world.truth"))
         if self.recorder is not None:
             feeds.append(bus.subscriber("mba.sample"))
+        status = bus.publisher("supervisor.status")  # restarts per actor, for the web dashboard
         t0 = time.monotonic()
         self.stats.started_at = t0
         for spec in actors_for(self.cfg):
@@ -148,7 +149,7 @@ class Supervisor:
                             self.stats.on_heartbeat(msg)
                     else:
                         self.stats.on_message(msg, now)
-                        if self.recorder is not None and msg.type in ("sample", "trace"):
+                        if self.recorder is not None and msg.type in ("sample", "trace", "truth"):
                             self.recorder.add(msg)
             self._watch(now)
             elapsed = now - t0
@@ -156,9 +157,12 @@ class Supervisor:
                 break
             if run.duration_s is not None and elapsed >= run.duration_s:
                 break
-            if self.status_out is not None and now >= next_status:
-                self.status_out.write("\r" + self.stats.status_line(elapsed, self._restarts()) + "\x1b[K")
-                self.status_out.flush()
+            if now >= next_status:
+                status.send("supervisor_status", {"actors": list(self.actors),
+                                                  "restarts": [p.restarts for p in self.actors.values()], "t": now})
+                if self.status_out is not None:
+                    self.status_out.write("\r" + self.stats.status_line(elapsed, self._restarts()) + "\x1b[K")
+                    self.status_out.flush()
                 next_status = now + self.cfg.runtime.status_period_s
         if self.status_out is not None:
             self.status_out.write("\n")

@@ -1,0 +1,1 @@
+"""The car's web dashboard (docs/web.md): watch and drive the car from a browser; replays of recorded runs."""

@@ -1,0 +1,260 @@
+"""The web dashboard in a real browser: Debian's Chromium, headless, driven by Playwright, against the simulated
+stack (`deepnncar up --web`). No browser download: the tests skip, saying why, where /usr/bin/chromium is missing
+(.ci/run installs it from Debian).
+
+One stack for the module, started in autonomous mode; the tests run in file order: frames arrive and change,
+telemetry updates and the page is screenshotted; the e-stop button brings the throttle to neutral within 250 ms;
+a second browser only watches; a keyboard-driven lap in data-collection mode records a dataset; a page that goes
+silent leaves the throttle neutral within 250 ms.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import threading
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import pytest
+from stack_helpers import private_env, up_command
+
+from deepnncar.lec.dataset import read_dataset
+from deepnncar.messaging.bus import Bus
+
+CHROMIUM = Path(os.environ.get("DEEPNNCAR_CHROMIUM", "/usr/bin/chromium"))
+playwright_sync = pytest.importorskip("playwright.sync_api", reason="playwright is not installed (dev extra)")
+pytestmark = [
+    pytest.mark.stack,
+    pytest.mark.skipif(not CHROMIUM.exists(), reason=f"no browser at {CHROMIUM}: apt-get install chromium"),
+]
+GUARD_S = 90.0  # bounds a broken test only
+NEUTRAL = 15.0
+REPO = Path(__file__).resolve().parents[1]
+CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking",
+                 "--disable-component-update", "--disable-sync"]
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@dataclass
+class Stack:
+    url: str
+    runtime_dir: Path
+    dataset: Path
+    tmp: Path
+    actuations: list[tuple[float, dict[str, Any]]] = field(default_factory=list)
+    lock: threading.Lock = field(default_factory=threading.Lock)
+
+    def since(self, t: float) -> list[tuple[float, dict[str, Any]]]:
+        with self.lock:
+            return [(t_recv, f) for t_recv, f in self.actuations if t_recv >= t]
+
+
+def _watch_actuations(stack: Stack, stop: threading.Event) -> None:
+    """The GPIO actor's actuation topic, timestamped on arrival (CLOCK_MONOTONIC, shared with the test)."""
+    bus = Bus(stack.runtime_dir, "test-watch")
+    sub = bus.subscriber("gpio.actuation")
+    try:
+        while not stop.is_set():
+            msg = sub.recv(50)
+            if msg is not None:
+                with stack.lock:
+                    stack.actuations.append((time.monotonic(), msg.fields))
+    finally:
+        bus.close()
+
+
+@pytest.fixture(scope="module")
+def stack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Stack]:
+    tmp = tmp_path_factory.mktemp("web")
+    port = free_port()
+    dataset = tmp / "drive"
+    up = subprocess.Popen(
+        up_command(tmp, "--mode", "autonomous", "--strategy", "cv", "--speed", "0.3", "--duration", "400",
+                   "--web", f"127.0.0.1:{port}", "--dataset", str(dataset)),
+        env=private_env(tmp), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+    )
+    deadline = time.monotonic() + GUARD_S
+    runtime = None
+    while runtime is None and time.monotonic() < deadline and up.poll() is None:
+        found = [p for p in tmp.glob("deepnncar-*") if (p / "gpio.actuation.sock").exists()]
+        runtime = found[0] if found else None
+        time.sleep(0.1)
+    assert runtime is not None, "the stack did not start"
+    s = Stack(f"http://127.0.0.1:{port}/", runtime, dataset, tmp)
+    stop = threading.Event()
+    watcher = threading.Thread(target=_watch_actuations, args=(s, stop), daemon=True)
+    watcher.start()
+    yield s
+    stop.set()
+    watcher.join(timeout=5)
+    up.send_signal(signal.SIGINT)
+    try:
+        up.wait(timeout=30)
+    except subprocess.TimeoutExpired:
+        up.kill()
+        up.wait()
+
+
+@pytest.fixture(scope="module")
+def browser(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Any]:
+    profile = tmp_path_factory.mktemp("chromium-profile")
+    with playwright_sync.sync_playwright() as pw:
+        context = pw.chromium.launch_persistent_context(
+            str(profile), executable_path=str(CHROMIUM), headless=True, args=CHROMIUM_ARGS,
+            viewport={"width": 1320, "height": 1000},
+        )
+        try:
+            yield context
+        finally:
+            context.close()
+
+
+def wait_for(page: Any, expression: str, timeout_s: float = GUARD_S) -> Any:
+    """Poll a JS expression in the page until it is truthy; its value."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        value = page.evaluate(expression)
+        if value:
+            return value
+        time.sleep(0.1)
+    raise AssertionError(f"timed out waiting for {expression}")
+
+
+def camera_digest(page: Any) -> str:
+    data = page.evaluate("document.getElementById('camera').toDataURL('image/png')")
+    return hashlib.sha256(data.encode()).hexdigest()
+
+
+def open_page(browser: Any, stack: Stack) -> Any:
+    page = browser.new_page()
+    page.goto(stack.url)
+    wait_for(page, "window.dnc && window.dnc.connected")
+    return page
+
+
+def test_frames_arrive_and_change_and_telemetry_updates(stack: Stack, browser: Any) -> None:
+    page = open_page(browser, stack)
+    wait_for(page, "dnc.frames >= 5 && dnc.telemetry && dnc.telemetry.cycles > 30 && dnc.telemetry.car")
+    first_frames, first_digest = page.evaluate("dnc.frames"), camera_digest(page)
+    first = page.evaluate("[dnc.telemetryCount, dnc.telemetry.cycles, dnc.telemetry.car.x, dnc.telemetry.car.y]")
+    time.sleep(2.0)
+    later = page.evaluate("[dnc.telemetryCount, dnc.telemetry.cycles, dnc.telemetry.car.x, dnc.telemetry.car.y]")
+    assert page.evaluate("dnc.frames") >= first_frames + 10, "fewer than 5 frames/s reached the page"
+    assert camera_digest(page) != first_digest, "the camera view did not change"
+    assert later[0] >= first[0] + 10, f"telemetry did not update at >= 5 Hz: {first[0]} -> {later[0]}"
+    assert later[1] > first[1], "the DMA's cycle count did not move"
+    assert (later[2], later[3]) != (first[2], first[3]), "the car did not move on the map"
+    t = page.evaluate("dnc.telemetry")
+    assert t["mode"] == "autonomous" and t["strategy"] == "cv" and t["theta_cv"] is not None
+    assert t["t_r_p50_ms"] is not None and t["restarts"].get("web") == 0
+    assert t["lanes"] is not None, "the overlay's lane detection did not run"
+    time.sleep(6.0)  # a longer trace on the map for the picture
+    shot = stack.tmp / "web.png"
+    page.screenshot(path=str(shot), full_page=True)
+    assert shot.stat().st_size > 50_000, "the screenshot is nearly empty"
+    if os.environ.get("DEEPNNCAR_UPDATE_DOCS"):
+        shutil.copy(shot, REPO / "docs" / "web.png")
+    page.close()
+
+
+def test_emergency_stop_puts_the_throttle_at_neutral_within_250ms(stack: Stack, browser: Any) -> None:
+    page = open_page(browser, stack)
+    wait_for(page, "dnc.telemetry && !dnc.telemetry.estop")
+    deadline = time.monotonic() + GUARD_S
+    while time.monotonic() < deadline and not any(f["throttle_duty"] > NEUTRAL for _, f in stack.since(
+            time.monotonic() - 0.3)):
+        time.sleep(0.05)
+    t_press = time.monotonic()
+    page.click("#estop")
+    time.sleep(0.6)
+    after = stack.since(t_press)
+    neutral = [t for t, f in after if f["throttle_duty"] == NEUTRAL]
+    assert neutral, "no neutral throttle after the e-stop"
+    assert neutral[0] - t_press <= 0.25, f"neutral {1000 * (neutral[0] - t_press):.0f} ms after the click"
+    assert all(f["throttle_duty"] == NEUTRAL for t, f in after if t >= neutral[0]), "the car drove again"
+    wait_for(page, "dnc.telemetry.estop === true")
+    page.close()
+
+
+def test_a_second_browser_watches_but_cannot_drive(stack: Stack, browser: Any) -> None:
+    driver, watcher = open_page(browser, stack), open_page(browser, stack)
+    driver.click("button[data-request='livestream']")
+    wait_for(driver, "dnc.telemetry.driver === 'you' && dnc.telemetry.mode === 'livestream'")
+    wait_for(watcher, "dnc.telemetry.driver === 'another browser'")
+    watcher.click("button[data-request='autonomous']")
+    time.sleep(0.5)
+    assert watcher.evaluate("dnc.telemetry.mode") == "livestream", "a watcher switched the mode"
+    driver.click("#release")
+    wait_for(watcher, "dnc.telemetry.driver === 'nobody'")
+    watcher.click("button[data-request='data-collection']")
+    wait_for(watcher, "dnc.telemetry.driver === 'you' && dnc.telemetry.mode === 'data-collection'")
+    driver.close()
+    watcher.close()
+
+
+def test_a_keyboard_lap_in_data_collection_records_a_dataset(stack: Stack, browser: Any) -> None:
+    page = open_page(browser, stack)
+    page.click("button[data-request='data-collection']")
+    wait_for(page, "dnc.telemetry.driver === 'you' && dnc.telemetry.mode === 'data-collection'")
+    page.keyboard.press("[")
+    page.keyboard.press("[")  # throttle cap 0.5 -> 0.3 m/s
+    page.keyboard.press("x")  # recording on
+    wait_for(page, "dnc.telemetry.recording === true")
+    laps0 = page.evaluate("dnc.telemetry.laps")
+    page.keyboard.down("ArrowUp")
+    held = None
+    deadline = time.monotonic() + 120.0
+    while time.monotonic() < deadline and page.evaluate("dnc.telemetry.laps") <= laps0:
+        lanes = page.evaluate("dnc.telemetry.lanes")  # a person watching the overlay: steer away from the lane
+        want = None if not lanes or lanes[0] == lanes[1] else ("ArrowRight" if lanes[0] else "ArrowLeft")
+        if want != held:
+            if held:
+                page.keyboard.up(held)
+            if want:
+                page.keyboard.down(want)
+            held = want
+        time.sleep(0.05)
+    page.keyboard.up("ArrowUp")
+    if held:
+        page.keyboard.up(held)
+    assert page.evaluate("dnc.telemetry.laps") > laps0, "no lap within 120 s"
+    page.keyboard.press("x")  # recording off
+    wait_for(page, "dnc.telemetry.recording === false")
+    time.sleep(1.0)  # the writer thread's last records
+    records = read_dataset(stack.dataset)
+    assert len(records) > 200, f"only {len(records)} records for a lap"
+    steering = {round(r.steering_duty, 1) for r in records}
+    assert len(steering) >= 2 and any(r.throttle_duty > NEUTRAL for r in records)
+    page.close()
+
+
+def test_a_silent_page_leaves_the_throttle_neutral_within_250ms(stack: Stack, browser: Any) -> None:
+    page = open_page(browser, stack)
+    page.click("button[data-request='data-collection']")
+    wait_for(page, "dnc.telemetry.driver === 'you'")
+    page.keyboard.down("ArrowUp")
+    deadline = time.monotonic() + GUARD_S
+    while time.monotonic() < deadline and not any(f["throttle_duty"] > NEUTRAL for _, f in stack.since(
+            time.monotonic() - 0.2)):
+        time.sleep(0.05)
+    t_silent = time.monotonic()
+    page.evaluate("send = () => {}")  # the page stops talking; its socket stays open
+    time.sleep(0.6)
+    after = stack.since(t_silent)
+    neutral = [t for t, f in after if f["throttle_duty"] == NEUTRAL]
+    assert neutral, "no neutral throttle after the page went silent"
+    assert neutral[0] - t_silent <= 0.25, f"neutral {1000 * (neutral[0] - t_silent):.0f} ms after silence"
+    page.close()
