@@ -11,7 +11,7 @@ from deepnncar.errors import EXIT_USER_ERROR, UserError
 
 COMMAND_MODULES = (
     "up", "eval", "collect", "train", "explore", "train_forecaster", "report", "ld_accuracy", "bench", "fog", "keys",
-    "client", "calibrate",
+    "client", "calibrate", "replay",
 )
 
 

@@ -119,11 +119,13 @@ def test_requests_apply_once_per_session_and_id() -> None:
     assert lg.state.mode == "data-collection" and lg.state.recording
     lg.on_command(_cmd(2, "record_toggle", 1), 1.03)  # the same request repeated: no second toggle
     assert lg.state.recording
-    lg.on_command(_cmd(3, "record_toggle", 1, session=2), 1.06)  # a new client session
+    lg.on_command(_cmd(3, "record_toggle", 1, session=2), 1.06)  # another session, while session 1 drives
+    assert lg.state.recording, "a second client's request applied while the first held the lease"
+    lg.on_command(_cmd(3, "record_toggle", 1, session=2), 1.2)  # session 1 silent > client_timeout_s: it drives
     assert not lg.state.recording
-    lg.on_command(_cmd(4, "estop", 2, session=2), 1.09)
-    assert lg.state.estop and lg.control_fields(1.1)["throttle_duty"] == 15.0
-    lg.on_command(_cmd(5, "resume", 3, session=2), 1.12)
+    lg.on_command(_cmd(4, "estop", 2, session=2), 1.23)
+    assert lg.state.estop and lg.control_fields(1.24)["throttle_duty"] == 15.0
+    lg.on_command(_cmd(5, "resume", 3, session=2), 1.26)
     assert not lg.state.estop and lg.state.mode == "data-collection"
 
 

@@ -28,7 +28,7 @@ STATIC_FILES = {"index.html": "text/html", "app.js": "text/javascript", "style.c
 TOKEN_COOKIE = "dnc_token"
 MAX_WS_MESSAGE = 16 * 1024  # a web_input is < 1 KB
 SEND_POLL_S = 0.01
-LOG_EVERY = 100  # bad messages after the first few: one log line per this many
+LOG_FIRST, LOG_EVERY = 10, 100  # per peer: the first bad inputs are logged, then one in LOG_EVERY
 
 
 class Source(Protocol):
@@ -44,16 +44,18 @@ class Source(Protocol):
 
 
 class Complaints:
-    """Rate-limited log lines for bad input from one peer."""
+    """Log lines for bad input, rate-limited per peer (a page's socket is a peer of its own)."""
 
     def __init__(self, log: logging.Logger) -> None:
         self.log = log
-        self.count = 0
+        self.counts: dict[str, int] = {}
 
     def __call__(self, peer: str, what: str) -> None:
-        self.count += 1
-        if self.count <= 5 or self.count % LOG_EVERY == 0:
-            self.log.warning("web: bad input from %s (%d so far): %s", peer, self.count, what[:200])
+        if len(self.counts) > 1024:  # bounded, whoever connects
+            self.counts.clear()
+        n = self.counts[peer] = self.counts.get(peer, 0) + 1
+        if n <= LOG_FIRST or n % LOG_EVERY == 0:
+            self.log.warning("web: bad input from %s (%d so far): %s", peer, n, what[:200])
 
 
 def _peer(request: web.Request) -> str:
@@ -90,10 +92,10 @@ def make_app(source: Source, params: WebParams, log: logging.Logger) -> web.Appl
     async def state(request: web.Request) -> web.Response:
         return web.json_response(source.snapshot(0))
 
-    async def socket(request: web.Request) -> web.WebSocketResponse:
+    async def socket(request: web.Request) -> web.StreamResponse:
         if not _same_origin(request):
             complain(_peer(request), f"WebSocket from another origin {request.headers.get('Origin', '')!r}")
-            raise web.HTTPForbidden(text="cross-origin WebSocket refused\n")
+            return web.Response(status=403, text="cross-origin WebSocket refused\n")
         ws = web.WebSocketResponse(max_msg_size=MAX_WS_MESSAGE, heartbeat=5.0)
         await ws.prepare(request)
         session = secrets.randbelow(2**32 - 1) + 1
