@@ -50,6 +50,11 @@ class LinkParams(BaseModel):
         description="a client silent this long has lost the link: neutral (3-4 commands at 30 Hz; leaves 130 ms "
         "for link -> DMA -> GPIO on a loaded Pi, the issue's bound is 250 ms)",
     )
+    lease_timeout_s: float = Field(
+        1.0, gt=0.0, le=30.0,
+        description="one driver at a time: a silent driver keeps the lease this long, so another client can take "
+        "it only after (neutral comes much sooner, at client_timeout_s)",
+    )
     control_period_s: float = Field(0.05, gt=0.0, le=0.1, description="link.control refresh to the DMA")
     telemetry_hz: float = Field(10.0, gt=0.0, le=60.0, description="telemetry rate to the client")
     stream_hz: float = Field(30.0, gt=0.0, le=60.0, description="camera frames to the client (paper: 30 FPS)")
@@ -94,6 +99,7 @@ class LinkState:
     estop: bool = False
     reason: str = ""
     recording: bool = False
+    last_heard: float | None = None  # the driver's last command
     ever_connected: bool = False
     lost: bool = False  # a client that was connected went quiet (and has not come back)
     last_seq: int = 0
@@ -105,7 +111,9 @@ class LinkLogic:
 
     One driver at a time: the first client (session) to send a command takes the lease and keeps it with every
     command; another client's commands are ignored until the driver sends `release` or is silent for
-    `client_timeout_s`. A watcher's e-stop still applies: anyone connected may stop the car, only the driver drives.
+    `lease_timeout_s`. A driver silent for `client_timeout_s` already means neutral (the lost-link rule); it drives
+    again with its next command while it still holds the lease. A watcher's e-stop applies: anyone connected may
+    stop the car, only the driver drives.
     """
 
     def __init__(self, params: LinkParams, actuation: ActuationParams, mode: str, set_speed_mps: float) -> None:
@@ -119,11 +127,12 @@ class LinkLogic:
             steering_duty=actuation.neutral_steering_duty,
             throttle_duty=actuation.neutral_throttle_duty,
         )
-        self.lease = Lease(params.client_timeout_s)
+        self.lease = Lease(max(params.lease_timeout_s, params.client_timeout_s))
 
     def alive(self, now: float) -> bool:
-        """A driver holds the lease (it spoke within client_timeout_s and has not let go)."""
-        return self.lease.holder(now) is not None
+        """A driver holds the lease and spoke within client_timeout_s."""
+        last = self.state.last_heard
+        return self.lease.holder(now) is not None and last is not None and now - last < self.params.client_timeout_s
 
     def driver(self, now: float) -> int | None:
         """The driving client's session, None when nobody drives."""
@@ -146,6 +155,7 @@ class LinkLogic:
                 self._apply(request)
             return False
         s.ever_connected = True
+        s.last_heard = now
         s.last_seq = int(fields["seq"])
         if s.lost:
             s.lost = False

@@ -121,11 +121,11 @@ def test_requests_apply_once_per_session_and_id() -> None:
     assert lg.state.recording
     lg.on_command(_cmd(3, "record_toggle", 1, session=2), 1.06)  # another session, while session 1 drives
     assert lg.state.recording, "a second client's request applied while the first held the lease"
-    lg.on_command(_cmd(3, "record_toggle", 1, session=2), 1.2)  # session 1 silent > client_timeout_s: it drives
+    lg.on_command(_cmd(3, "record_toggle", 1, session=2), 2.1)  # session 1 silent > lease_timeout_s: 2 drives
     assert not lg.state.recording
-    lg.on_command(_cmd(4, "estop", 2, session=2), 1.23)
-    assert lg.state.estop and lg.control_fields(1.24)["throttle_duty"] == 15.0
-    lg.on_command(_cmd(5, "resume", 3, session=2), 1.26)
+    lg.on_command(_cmd(4, "estop", 2, session=2), 2.13)
+    assert lg.state.estop and lg.control_fields(2.14)["throttle_duty"] == 15.0
+    lg.on_command(_cmd(5, "resume", 3, session=2), 2.16)
     assert not lg.state.estop and lg.state.mode == "data-collection"
 
 

@@ -11,7 +11,8 @@ from deepnncar.lease import Lease
 from deepnncar.link import LinkLogic, LinkParams
 from deepnncar.web.control import WebControl
 
-TIMEOUT = 0.12
+TIMEOUT = 0.12  # silent this long: neutral
+LEASE = 1.0  # silent this long: another client may take over
 NEUTRAL = 15.0
 
 
@@ -51,7 +52,7 @@ def command(session: int, t: float, throttle: float = 15.65, request: str = "", 
 
 
 def link(mode: str = "data-collection") -> LinkLogic:
-    return LinkLogic(LinkParams(client_timeout_s=TIMEOUT), ActuationParams(), mode, 0.3)
+    return LinkLogic(LinkParams(client_timeout_s=TIMEOUT, lease_timeout_s=LEASE), ActuationParams(), mode, 0.3)
 
 
 def test_a_second_desk_client_cannot_drive_until_the_first_lets_go() -> None:
@@ -70,14 +71,18 @@ def test_a_second_desk_client_cannot_drive_until_the_first_lets_go() -> None:
     assert f["driver"] == 2 and f["steering_duty"] == 18.0 and f["reason"] == ""
 
 
-def test_a_silent_desk_driver_hands_over_after_the_timeout() -> None:
+def test_a_silent_desk_driver_is_neutral_at_once_and_hands_over_after_the_lease() -> None:
     logic = link()
     logic.on_command(command(1, 0.0), 0.0)
     assert not logic.on_command(command(2, 0.1), 0.1)
-    logic.tick(0.0 + TIMEOUT)
-    assert logic.control_fields(TIMEOUT)["throttle_duty"] == NEUTRAL  # RC failsafe first
-    assert logic.on_command(command(2, 0.13), 0.13)
-    assert logic.control_fields(0.14)["driver"] == 2
+    logic.tick(TIMEOUT)
+    f = logic.control_fields(TIMEOUT)
+    assert f["throttle_duty"] == NEUTRAL and f["driver"] == 1  # RC failsafe first; the lease is still held
+    assert not logic.on_command(command(2, 0.5), 0.5), "another client took the lease before lease_timeout_s"
+    assert logic.on_command(command(1, 0.6), 0.6)  # the driver is back: it drives again
+    assert logic.control_fields(0.61)["throttle_duty"] == 15.65
+    assert logic.on_command(command(2, 0.6 + LEASE), 0.6 + LEASE)
+    assert logic.control_fields(0.61 + LEASE)["driver"] == 2
 
 
 def test_a_watchers_estop_applies_once_and_it_still_cannot_resume() -> None:
@@ -138,15 +143,15 @@ def test_a_watching_browser_may_stop_the_car_once_per_press() -> None:
 
 
 def test_a_closed_page_releases_at_once_and_a_silent_one_after_the_timeout() -> None:
-    web = WebControl(ActuationParams(), TIMEOUT, 0.3)
+    web = WebControl(ActuationParams(), LEASE, 0.3)
     for s in (1, 2, 3):
         web.connect(s)
     web.on_input(1, web_input(1, request="livestream"), 0.0)
     out = web.disconnect(1, 0.05)
     assert [c["request"] for c in out] == ["release"]
     assert web.on_input(2, web_input(1, key="ArrowRight", down=True), 0.06)[0]["steering_duty"] > NEUTRAL
-    assert web.on_input(3, web_input(1, key="ArrowUp", down=True), 0.06 + TIMEOUT - 0.01) == []
-    assert web.on_input(3, web_input(2, key="ArrowUp", down=True), 0.06 + TIMEOUT)[0]["session"] == 3
+    assert web.on_input(3, web_input(1, key="ArrowUp", down=True), 0.06 + LEASE - 0.01) == []
+    assert web.on_input(3, web_input(2, key="ArrowUp", down=True), 0.06 + LEASE)[0]["session"] == 3
 
 
 def test_the_pad_maps_like_the_desk_clients_xbox_pad() -> None:
