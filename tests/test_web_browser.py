@@ -40,7 +40,8 @@ GUARD_S = 90.0  # bounds a broken test only
 NEUTRAL = 15.0
 REPO = Path(__file__).resolve().parents[1]
 CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking",
-                 "--disable-component-update", "--disable-sync"]
+                 "--disable-component-update", "--disable-sync", "--disable-background-timer-throttling",
+                 "--disable-renderer-backgrounding"]
 
 
 def free_port() -> int:
@@ -123,17 +124,15 @@ def _wait_for_http(url: str, deadline: float) -> None:
 
 
 @pytest.fixture(scope="module")
-def browser(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Any]:
-    profile = tmp_path_factory.mktemp("chromium-profile")
+def browser() -> Iterator[Any]:
+    """One headless Chromium; every page gets a context of its own (a fresh profile, its own window, so a second
+    page is not a background tab whose timers the browser slows down)."""
     with playwright_sync.sync_playwright() as pw:
-        context = pw.chromium.launch_persistent_context(
-            str(profile), executable_path=str(CHROMIUM), headless=True, args=CHROMIUM_ARGS,
-            viewport={"width": 1320, "height": 1000},
-        )
+        chromium = pw.chromium.launch(executable_path=str(CHROMIUM), headless=True, args=CHROMIUM_ARGS)
         try:
-            yield context
+            yield chromium
         finally:
-            context.close()
+            chromium.close()
 
 
 def wait_for(page: Any, expression: str, timeout_s: float = GUARD_S) -> Any:
@@ -154,7 +153,7 @@ def camera_digest(page: Any) -> str:
 
 
 def open_page(browser: Any, stack: Stack) -> Any:
-    page = browser.new_page()
+    page = browser.new_context(viewport={"width": 1320, "height": 1000}).new_page()
     page.goto(stack.url)
     wait_for(page, "window.dnc && window.dnc.connected")
     return page
@@ -182,7 +181,7 @@ def test_frames_arrive_and_change_and_telemetry_updates(stack: Stack, browser: A
     assert shot.stat().st_size > 50_000, "the screenshot is nearly empty"
     if os.environ.get("DEEPNNCAR_UPDATE_DOCS"):
         shutil.copy(shot, REPO / "docs" / "web.png")
-    page.close()
+    page.context.close()
 
 
 def test_emergency_stop_puts_the_throttle_at_neutral_within_250ms(stack: Stack, browser: Any) -> None:
@@ -201,7 +200,7 @@ def test_emergency_stop_puts_the_throttle_at_neutral_within_250ms(stack: Stack, 
     assert neutral[0] - t_press <= 0.25, f"neutral {1000 * (neutral[0] - t_press):.0f} ms after the click"
     assert all(f["throttle_duty"] == NEUTRAL for t, f in after if t >= neutral[0]), "the car drove again"
     wait_for(page, "dnc.telemetry.estop === true")
-    page.close()
+    page.context.close()
 
 
 def test_a_second_browser_watches_but_cannot_drive(stack: Stack, browser: Any) -> None:
@@ -216,8 +215,8 @@ def test_a_second_browser_watches_but_cannot_drive(stack: Stack, browser: Any) -
     wait_for(watcher, "dnc.telemetry.driver === 'nobody'")
     watcher.click("button[data-request='data-collection']")
     wait_for(watcher, "dnc.telemetry.driver === 'you' && dnc.telemetry.mode === 'data-collection'")
-    driver.close()
-    watcher.close()
+    driver.context.close()
+    watcher.context.close()
 
 
 def test_a_keyboard_lap_in_data_collection_records_a_dataset(stack: Stack, browser: Any) -> None:
@@ -253,7 +252,7 @@ def test_a_keyboard_lap_in_data_collection_records_a_dataset(stack: Stack, brows
     assert len(records) > 200, f"only {len(records)} records for a lap"
     steering = {round(r.steering_duty, 1) for r in records}
     assert len(steering) >= 2 and any(r.throttle_duty > NEUTRAL for r in records)
-    page.close()
+    page.context.close()
 
 
 def test_a_silent_page_leaves_the_throttle_neutral_within_250ms(stack: Stack, browser: Any) -> None:
@@ -271,4 +270,4 @@ def test_a_silent_page_leaves_the_throttle_neutral_within_250ms(stack: Stack, br
     neutral = [t for t, f in after if f["throttle_duty"] == NEUTRAL]
     assert neutral, "no neutral throttle after the page went silent"
     assert neutral[0] - t_silent <= 0.25, f"neutral {1000 * (neutral[0] - t_silent):.0f} ms after silence"
-    page.close()
+    page.context.close()
