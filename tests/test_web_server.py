@@ -151,8 +151,10 @@ def test_up_refuses_a_taken_web_port_in_one_line(tmp_path: Path) -> None:
 @pytest.mark.stack
 def test_replay_plays_a_recorded_run_with_pause_and_seek(tmp_path: Path) -> None:
     run_log = tmp_path / "run.dncrun"
-    result = run_up(tmp_path, "--duration", "12", "--strategy", "cv", "--record", str(run_log))
+    result = run_up(tmp_path, "--duration", "30", "--strategy", "cv", "--record", str(run_log))
     assert result.returncode == 0, result.stderr[-2000:]
+    cycles = json.loads((tmp_path / "r.json").read_text())["cycles"]
+    assert cycles > 100, f"the recorded run had only {cycles} cycles (a very loaded machine?)"
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]

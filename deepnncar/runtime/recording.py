@@ -20,6 +20,7 @@ from deepnncar.errors import UserError
 from deepnncar.messaging.codec import Message
 
 FORMAT = "deepnncar-run-log/1"
+MAX_RECORD_BYTES = 64 * 1024 * 1024
 
 
 class RunRecorder:
@@ -67,21 +68,30 @@ def read_run_log(path: Path) -> tuple[dict[int, RecordedSample], dict[int, dict[
 
 
 def _entries(path: Path) -> Iterator[dict[str, Any]]:
+    for _offset, entry in entries_at(path):
+        yield entry
+
+
+def entries_at(path: Path) -> Iterator[tuple[int, dict[str, Any]]]:
+    """(file offset, entry) of every record after the header, in file order; a torn last record ends it. The offsets
+    let a replay read one frame back at a time (deepnncar/web/replay.py)."""
     try:
         fh = open(path, "rb")  # noqa: SIM115 - closed by the with below
     except OSError as exc:
         raise UserError(str(path), f"cannot read: {exc.strerror}") from None
     with fh:
-        unpacker = msgpack.Unpacker(fh, raw=False, max_buffer_size=64 * 1024 * 1024)
+        unpacker = msgpack.Unpacker(fh, raw=False, max_buffer_size=MAX_RECORD_BYTES)
         try:
             header = next(unpacker)
         except (StopIteration, ValueError, msgpack.UnpackException):
             raise UserError(str(path), "not a deepnncar run log") from None
         if not isinstance(header, dict) or header.get("format") != FORMAT:
             raise UserError(str(path), f"not a {FORMAT} file")
+        offset = unpacker.tell()
         try:
             for entry in unpacker:
-                if isinstance(entry, dict) and "fields" in entry:
-                    yield entry
+                start, offset = offset, unpacker.tell()
+                if isinstance(entry, dict) and isinstance(entry.get("fields"), dict):
+                    yield start, entry
         except (ValueError, msgpack.UnpackException):
             return  # a torn last record

@@ -20,10 +20,8 @@ import numpy as np
 from deepnncar.actuation import ActuationParams
 from deepnncar.errors import UserError
 from deepnncar.lane_detection import LaneDetectionParams
-from deepnncar.runtime.recording import FORMAT
+from deepnncar.runtime.recording import MAX_RECORD_BYTES, entries_at
 from deepnncar.web.dashboard import Dashboard, FrameRenderer
-
-MAX_BUFFER = 64 * 1024 * 1024
 
 
 @dataclass(frozen=True)
@@ -36,36 +34,17 @@ class Entry:
 
 def index_run_log(path: Path) -> list[Entry]:
     """Every sample, trace and truth of a run log, in file order, with run-relative times."""
-    try:
-        fh = open(path, "rb")  # noqa: SIM115 - closed below
-    except OSError as exc:
-        raise UserError(str(path), f"cannot read: {exc.strerror}") from None
     entries: list[Entry] = []
-    with fh:
-        unpacker = msgpack.Unpacker(fh, raw=False, max_buffer_size=MAX_BUFFER)
-        try:
-            header = next(unpacker)
-        except (StopIteration, ValueError, msgpack.UnpackException):
-            raise UserError(str(path), "not a deepnncar run log") from None
-        if not isinstance(header, dict) or header.get("format") != FORMAT:
-            raise UserError(str(path), f"not a {FORMAT} file")
-        t0: float | None = None
-        last = 0.0
-        offset = unpacker.tell()
-        try:
-            for raw in unpacker:
-                start, offset = offset, unpacker.tell()
-                if not isinstance(raw, dict) or not isinstance(raw.get("fields"), dict):
-                    continue
-                kind, f = raw.get("kind"), raw["fields"]
-                stamp = f.get("t_published") if kind == "sample" else f.get("t_sent") if kind == "trace" else None
-                if isinstance(stamp, int | float):
-                    t0 = float(stamp) if t0 is None else t0
-                    last = max(last, float(stamp) - t0)
-                if kind in ("sample", "trace", "truth"):
-                    entries.append(Entry(last, kind, {} if kind == "sample" else f, start))
-        except (ValueError, msgpack.UnpackException):
-            pass  # a torn last record
+    t0: float | None = None
+    last = 0.0
+    for offset, raw in entries_at(path):
+        kind, f = raw.get("kind"), raw["fields"]
+        stamp = f.get("t_published") if kind == "sample" else f.get("t_sent") if kind == "trace" else None
+        if isinstance(stamp, int | float):
+            t0 = float(stamp) if t0 is None else t0
+            last = max(last, float(stamp) - t0)
+        if kind in ("sample", "trace", "truth"):
+            entries.append(Entry(last, str(kind), {} if kind == "sample" else f, offset))
     if not any(e.kind == "sample" for e in entries):
         raise UserError(str(path), "has no camera samples to replay (was it written by `deepnncar up --record`?)")
     return entries
@@ -73,7 +52,7 @@ def index_run_log(path: Path) -> list[Entry]:
 
 def read_image(fh: IO[bytes], offset: int) -> np.ndarray | None:
     fh.seek(offset)
-    unpacker = msgpack.Unpacker(fh, raw=False, max_buffer_size=MAX_BUFFER)
+    unpacker = msgpack.Unpacker(fh, raw=False, max_buffer_size=MAX_RECORD_BYTES)
     try:
         img = next(unpacker)["image"]
         return np.frombuffer(img["data"], dtype=np.dtype(img["dtype"])).reshape(img["shape"])
