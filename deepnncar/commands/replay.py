@@ -43,15 +43,15 @@ def run(args: argparse.Namespace) -> int:
     params = prepare(cfg.web, args.web)
     source = ReplaySource(args.run_log, cfg.actuation, cfg.lane_detection, static, track_geometry(cfg.run.track),
                           params.jpeg_quality)
-    print(f"replaying {args.run_log} ({source.duration_s:.1f} s) on {page_url(params)}", flush=True)
+    banner = f"replaying {args.run_log} ({source.duration_s:.1f} s) on {page_url(params)}"
     try:
-        asyncio.run(_serve(source, params, args.duration))
+        asyncio.run(_serve(source, params, args.duration, banner))
     finally:
         source.close()
     return 0
 
 
-async def _serve(source, params, duration_s: float | None) -> None:
+async def _serve(source, params, duration_s: float | None, banner: str) -> None:
     import asyncio
     import logging
     import time
@@ -61,6 +61,7 @@ async def _serve(source, params, duration_s: float | None) -> None:
 
     log: logging.Logger = make_logger("replay")
     runner = await start_site(make_app(source, params, log), params)
+    print(banner, flush=True)  # once the page is served
     t0 = time.monotonic()
     try:
         while duration_s is None or time.monotonic() - t0 < duration_s:
