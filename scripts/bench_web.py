@@ -236,6 +236,11 @@ def stack_cost(phase_s: float) -> dict[str, Any]:
         finally:
             up.terminate()
             up.wait(timeout=60)
+        report = json.loads((tmp / "r.json").read_text())  # SIGTERM ends the run with its report
+        rate = report["cycles"] / max(1e-9, report["duration_s"] - (report["first_actuation_s"] or 0.0))
+        no_web = out["stack_without_web"]
+        no_web["cycles_per_s_whole_run"] = round(rate, 2)
+        no_web["stack_cpu_ms_per_cycle_estimate"] = round(1000.0 * no_web["stack_cpu_s_per_s"] / rate, 3)
     return out
 
 
