@@ -204,3 +204,15 @@ async def _watch_replay(port: int) -> None:
         await collect(0.5)
         assert seen[-1]["replay_t_s"] == pytest.approx(1.0) and seen[-1]["cycles"] < cycles_late, "seek back kept"
         assert seen[-1]["car"] is not None, "no world truth in the replay (the track map)"
+
+
+@pytest.mark.parametrize("content, needle", [(None, "cannot read"), (b"\xc1", "not a deepnncar run log"),
+                                             (b"not msgpack at all", "not a deepnncar-run-log/1 file")])
+def test_replay_of_a_bad_file_is_one_line_and_exit_2(tmp_path: Path, content: bytes | None, needle: str) -> None:
+    path = tmp_path / "run.dncrun"
+    if content is not None:
+        path.write_bytes(content)
+    result = subprocess.run([sys.executable, "-m", "deepnncar.cli", "replay", str(path)], capture_output=True,
+                            text=True, timeout=120)
+    assert result.returncode == 2 and needle in result.stderr and "Traceback" not in result.stderr, result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1
