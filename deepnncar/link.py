@@ -150,9 +150,10 @@ class LinkLogic:
                 self._let_go()
             return False
         if not self.lease.acquire(session, now):
-            if request == "estop" and s.applied.get(session) != request_id:
-                s.applied[session] = request_id
-                self._apply(request)
+            if request and s.applied.get(session) != request_id:
+                s.applied[session] = request_id  # refused, not queued: it must not apply when the lease frees
+                if request == "estop":
+                    self._apply(request)
             return False
         s.ever_connected = True
         s.last_heard = now

@@ -122,10 +122,12 @@ def test_requests_apply_once_per_session_and_id() -> None:
     lg.on_command(_cmd(3, "record_toggle", 1, session=2), 1.06)  # another session, while session 1 drives
     assert lg.state.recording, "a second client's request applied while the first held the lease"
     lg.on_command(_cmd(3, "record_toggle", 1, session=2), 2.1)  # session 1 silent > lease_timeout_s: 2 drives
+    assert lg.state.recording, "a request refused while watching applied when the lease freed"
+    lg.on_command(_cmd(4, "record_toggle", 2, session=2), 2.11)  # pressed again, as the driver
     assert not lg.state.recording
-    lg.on_command(_cmd(4, "estop", 2, session=2), 2.13)
+    lg.on_command(_cmd(4, "estop", 3, session=2), 2.13)
     assert lg.state.estop and lg.control_fields(2.14)["throttle_duty"] == 15.0
-    lg.on_command(_cmd(5, "resume", 3, session=2), 2.16)
+    lg.on_command(_cmd(5, "resume", 4, session=2), 2.16)
     assert not lg.state.estop and lg.state.mode == "data-collection"
 
 

@@ -96,6 +96,17 @@ def test_a_watchers_estop_applies_once_and_it_still_cannot_resume() -> None:
     assert not logic.state.estop
 
 
+def test_a_watchers_request_is_refused_not_queued_for_when_the_lease_frees() -> None:
+    logic = link()
+    logic.on_command(command(1, 0.0), 0.0)
+    logic.on_command(command(2, 0.01, request="autonomous", request_id=1), 0.01)
+    logic.on_command(command(1, 0.02, request="release", request_id=1), 0.02)
+    assert logic.on_command(command(2, 0.03, request="autonomous", request_id=1), 0.03)  # repeated, as clients do
+    assert logic.state.mode == "data-collection", "a request refused while watching applied later"
+    logic.on_command(command(2, 0.04, request="autonomous", request_id=2), 0.04)  # pressed again: applies
+    assert logic.state.mode == "autonomous"
+
+
 def test_a_stale_release_does_not_drop_a_new_lease() -> None:
     """The client repeats its last request in every message; a release applies once per request_id."""
     logic = link()
@@ -140,6 +151,18 @@ def test_a_watching_browser_may_stop_the_car_once_per_press() -> None:
     assert [c["request"] for c in out] == ["estop"] and out[0]["session"] == 2
     assert web.on_input(2, web_input(2), 0.02) == [], "the same e-stop press went out twice"
     assert web.driver(0.02) == 1
+
+
+def test_a_browsers_request_refused_while_watching_is_not_sent_when_it_drives() -> None:
+    web = WebControl(ActuationParams(), LEASE, 0.3)
+    web.connect(1)
+    web.connect(2)
+    web.on_input(1, web_input(1, key="ArrowUp", down=True), 0.0)
+    assert web.on_input(2, web_input(1, request="autonomous"), 0.01) == []
+    web.disconnect(1, 0.02)
+    out = web.on_input(2, web_input(2, key="ArrowLeft", down=True), 0.03)
+    assert out[0]["session"] == 2 and out[0]["request"] == "", "the refused 'autonomous' went out later"
+    assert web.on_input(2, web_input(3, request="autonomous"), 0.04)[0]["request"] == "autonomous"
 
 
 def test_a_closed_page_releases_at_once_and_a_silent_one_after_the_timeout() -> None:

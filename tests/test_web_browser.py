@@ -11,11 +11,13 @@ silent leaves the throttle neutral within 250 ms.
 from __future__ import annotations
 
 import hashlib
+import json
 import os
 import shutil
 import signal
 import socket
 import subprocess
+import sys
 import threading
 import time
 import urllib.request
@@ -29,6 +31,7 @@ from stack_helpers import private_env, up_command
 
 from deepnncar.lec.dataset import read_dataset
 from deepnncar.messaging.bus import Bus
+from deepnncar.messaging.curve import generate_keypair
 
 CHROMIUM = Path(os.environ.get("DEEPNNCAR_CHROMIUM", "/usr/bin/chromium"))
 playwright_sync = pytest.importorskip("playwright.sync_api", reason="playwright is not installed (dev extra)")
@@ -50,12 +53,28 @@ def free_port() -> int:
         return int(s.getsockname()[1])
 
 
+def free_port_triple() -> int:
+    """A port P with P, P+1, P+2 free (the desk link's command, telemetry and frames)."""
+    for _ in range(50):
+        port = free_port()
+        try:
+            for q in (port, port + 1, port + 2):
+                with socket.socket() as s:
+                    s.bind(("127.0.0.1", q))
+            return port
+        except OSError:
+            continue
+    raise RuntimeError("no free port triple")
+
+
 @dataclass
 class Stack:
     url: str
     runtime_dir: Path
     dataset: Path
     tmp: Path
+    desk: str
+    keys: Path
     actuations: list[tuple[float, dict[str, Any]]] = field(default_factory=list)
     lock: threading.Lock = field(default_factory=threading.Lock)
 
@@ -84,9 +103,15 @@ def stack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Stack]:
     tmp = tmp_path_factory.mktemp("web")
     port = free_port()
     dataset = tmp / "drive"
+    keys = tmp / "keys"  # the desk link too: one lease for desk clients and browsers
+    generate_keypair(keys, "car")
+    generate_keypair(keys, "desk")
+    (keys / "desk-clients").mkdir()
+    (keys / "desk-clients" / "desk.key").write_bytes((keys / "desk.key").read_bytes())
+    desk = f"tcp://127.0.0.1:{free_port_triple()}"
     up = subprocess.Popen(
         up_command(tmp, "--mode", "autonomous", "--strategy", "cv", "--speed", "0.3", "--duration", "400",
-                   "--web", f"127.0.0.1:{port}", "--dataset", str(dataset)),
+                   "--web", f"127.0.0.1:{port}", "--dataset", str(dataset), "--listen", desk, "--keys", str(keys)),
         env=private_env(tmp), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
     )
     deadline = time.monotonic() + GUARD_S
@@ -97,7 +122,7 @@ def stack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Stack]:
         time.sleep(0.1)
     assert runtime is not None, "the stack did not start"
     _wait_for_http(f"http://127.0.0.1:{port}/api/state", deadline)
-    s = Stack(f"http://127.0.0.1:{port}/", runtime, dataset, tmp)
+    s = Stack(f"http://127.0.0.1:{port}/", runtime, dataset, tmp, desk, keys)
     stop = threading.Event()
     watcher = threading.Thread(target=_watch_actuations, args=(s, stop), daemon=True)
     watcher.start()
@@ -171,7 +196,7 @@ def camera_digest(page: Any) -> str:
 def open_page(browser: Any, stack: Stack) -> Any:
     page = browser.new_context(viewport={"width": 1320, "height": 1000}).new_page()
     page.goto(stack.url)
-    wait_for(page, "window.dnc && window.dnc.connected")
+    wait_for(page, "window.dnc && window.dnc.connected && window.dnc.telemetry")
     return page
 
 
@@ -276,3 +301,32 @@ def test_a_silent_page_leaves_the_throttle_neutral_within_250ms(stack: Stack, br
     t_neutral = neutral_for_good(stack.since(t_silent))
     assert t_neutral - t_silent <= 0.25, f"neutral {1000 * (t_neutral - t_silent):.0f} ms after silence"
     page.context.close()
+
+
+def test_a_desk_client_and_a_browser_share_one_lease(stack: Stack, browser: Any) -> None:
+    """The link actor's lease covers both sources: while the desk client drives, a browser only watches."""
+    pytest.importorskip("pygame", reason="the desk client needs pygame (dev extra)")
+    script = stack.tmp / "desk.jsonl"
+    script.write_text(json.dumps({"t": 1.0, "button": 3}) + "\n" + json.dumps({"t": 12.0, "quit": True}) + "\n")
+    env = dict(os.environ, SDL_VIDEODRIVER="dummy", SDL_AUDIODRIVER="dummy")
+    desk = subprocess.Popen([sys.executable, "-m", "deepnncar.cli", "client", "--car", stack.desk, "--keys",
+                             str(stack.keys), "--script", str(script)], env=env, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE)
+    page = open_page(browser, stack)
+    try:
+        wait_for(page, "dnc.telemetry.driver === 'desk' && dnc.telemetry.mode === 'livestream'")
+        page.click("button[data-request='autonomous']")
+        time.sleep(1.0)
+        assert page.evaluate("[dnc.telemetry.mode, dnc.telemetry.driver]") == ["livestream", "desk"]
+        _out, err = desk.communicate(timeout=GUARD_S)
+        assert desk.returncode == 0, err.decode()[-2000:]
+        # The desk went quiet; after lease_timeout_s the page's heartbeats take the lease. Its click above was
+        # refused, not queued, so the mode is still the desk's until the page asks again.
+        wait_for(page, "dnc.telemetry.driver === 'you'", 10.0)
+        assert page.evaluate("dnc.telemetry.mode") == "livestream"
+        page.click("button[data-request='autonomous']")
+        wait_for(page, "dnc.telemetry.mode === 'autonomous'", 10.0)
+    finally:
+        if desk.poll() is None:
+            desk.kill()
+        page.context.close()

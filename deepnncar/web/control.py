@@ -50,6 +50,7 @@ class Browser:
     seq: int = 0
     buttons: list[float] = field(default_factory=list)  # the pad's previous buttons, for press edges
     forwarded_request_id: int = 0
+    refused_request_id: int = 0  # pressed while another browser drove: never sent later
 
 
 class WebControl:
@@ -93,7 +94,9 @@ class WebControl:
             s.ask("release")
             return [self._command(session, browser, now)]
         if not (self.lease.refresh(session, now) or (wants and self.lease.acquire(session, now))):
-            return self._watcher_estop(session, browser, now)
+            out = self._watcher_estop(session, browser, now)
+            browser.refused_request_id = s.request_id
+            return out
         return [self._command(session, browser, now)]
 
     def _watcher_estop(self, session: int, browser: Browser, now: float) -> list[dict[str, Any]]:
@@ -105,7 +108,10 @@ class WebControl:
 
     def _command(self, session: int, browser: Browser, now: float) -> dict[str, Any]:
         browser.forwarded_request_id = browser.state.request_id
-        return command_fields(browser.state, self.cal, session, browser.seq, now)
+        fields = command_fields(browser.state, self.cal, session, browser.seq, now)
+        if browser.state.request_id == browser.refused_request_id and fields["request"] != "estop":
+            fields["request"] = ""  # a request refused while watching is dropped, not queued
+        return fields
 
     def _apply(self, browser: Browser, fields: dict[str, Any]) -> bool:
         """Apply the message's events to the driver state; True when it holds driving input (which takes a free
