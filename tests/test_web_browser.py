@@ -233,6 +233,7 @@ def test_emergency_stop_puts_the_throttle_at_neutral_within_250ms(stack: Stack, 
     t_press /= 1000.0
     time.sleep(0.6)
     t_neutral = neutral_for_good(stack.since(t_press))
+    print(f"e-stop click -> neutral throttle: {1000 * (t_neutral - t_press):.0f} ms")  # shown with pytest -s
     assert t_neutral - t_press <= 0.25, f"neutral {1000 * (t_neutral - t_press):.0f} ms after the click"
     wait_for(page, "dnc.telemetry.estop === true")
     page.context.close()
@@ -299,6 +300,7 @@ def test_a_silent_page_leaves_the_throttle_neutral_within_250ms(stack: Stack, br
     t_silent = page.evaluate("(() => { send = () => {}; return Date.now(); })()") / 1000.0  # socket stays open
     time.sleep(0.6)
     t_neutral = neutral_for_good(stack.since(t_silent))
+    print(f"page silent -> neutral throttle: {1000 * (t_neutral - t_silent):.0f} ms")
     assert t_neutral - t_silent <= 0.25, f"neutral {1000 * (t_neutral - t_silent):.0f} ms after silence"
     page.context.close()
 
