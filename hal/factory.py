@@ -45,7 +45,7 @@ def open_thermometer(cfg: Config, bus: Bus, log: logging.Logger) -> Thermometer 
     if cfg.hal == "sim":
         from deepnncar.hal.sim.standins import SimThermometer
 
-        return SimThermometer(bus)
+        return SimThermometer(bus, cfg.sim.thermal.sensor_step_c)
     from deepnncar.hal.car import factory
 
     return factory.open_thermometer(cfg.car, log)

@@ -1,8 +1,10 @@
 """A lumped RC model of the Raspberry Pi 3's SoC temperature: C·dT/dt = P(load) − (T − T_amb)/R.
 
-With the defaults the steady states are T_amb + R·P: 25 + 14·1.5 = 46 °C idle and 25 + 14·4 = 81 °C at full load
-(ANCHORS.md gives R ≈ 10–14 K/W; R = 14 K/W with 25 °C ambient is the pair that hits both figures), and the time
-constant is τ = R·C = 200 s.
+The defaults are fitted to the Pi 3's log measured on the real DeepNNCar (scope-lab-vu/deep-nn-car), driven by its
+logged CPU % (`scripts/thermal_vs_real.py`, docs/resource-manager.md): with P 1.5 W idle and 4 W at full load
+(estimates; only R·P is identifiable from the log), R = 21.7 K/W, T_amb = 17.8 °C and τ = R·C = 434 s. Steady
+states: 50.4 °C idle, 104.6 °C at full load (the real car ran at 30-40 % CPU, 66-73 °C). The simulated
+thermometer reads in the real sensor's 0.538 °C steps.
 """
 
 from __future__ import annotations
@@ -15,12 +17,16 @@ from pydantic import BaseModel, ConfigDict, Field
 class ThermalParams(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
-    ambient_c: float = Field(25.0, ge=-20.0, le=60.0, description="T_amb, lab air (°C), section 'Resource Manager'")
-    r_k_per_w: float = Field(14.0, gt=0.0, le=100.0, description="R, SoC-to-air thermal resistance (K/W)")
-    tau_s: float = Field(200.0, gt=0.0, le=10_000.0, description="tau = R·C, thermal time constant (s)")
+    ambient_c: float = Field(17.8, ge=-20.0, le=60.0, description="T_amb, lab air (°C), section 'Resource Manager'")
+    r_k_per_w: float = Field(21.7, gt=0.0, le=100.0, description="R, SoC-to-air thermal resistance (K/W)")
+    tau_s: float = Field(434.0, gt=0.0, le=10_000.0, description="tau = R·C, thermal time constant (s)")
     p_idle_w: float = Field(1.5, ge=0.0, le=20.0, description="P at 0 % CPU load (W)")
     p_full_w: float = Field(4.0, ge=0.0, le=20.0, description="P at 100 % CPU load (W)")
     time_scale: float = Field(1.0, gt=0.0, le=10_000.0, description="speed-up of thermal time (1 = real)")
+    sensor_step_c: float = Field(
+        0.538, ge=0.0, le=5.0,
+        description="resolution of the simulated thermometer (°C; 0 = exact); the real Pi 3 reads in 0.538 °C steps",
+    )
 
     def steady_state_c(self, cpu_load: float) -> float:
         return self.ambient_c + self.r_k_per_w * self.power_w(cpu_load)
@@ -28,6 +34,13 @@ class ThermalParams(BaseModel):
     def power_w(self, cpu_load: float) -> float:
         load = min(max(cpu_load, 0.0), 1.0)
         return self.p_idle_w + (self.p_full_w - self.p_idle_w) * load
+
+
+def quantise_reading(temperature_c: float, step_c: float) -> float:
+    """What a thermometer of resolution step_c reads (0 = exact): the nearest multiple of the step."""
+    if step_c <= 0.0:
+        return temperature_c
+    return round(temperature_c / step_c) * step_c
 
 
 class Thermal:

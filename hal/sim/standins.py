@@ -13,6 +13,7 @@ import numpy as np
 
 from deepnncar.hal.interfaces import PulseCallback
 from deepnncar.messaging.bus import Bus
+from deepnncar.sim.thermal import quantise_reading
 
 TICK_WRAP = 1 << 32
 
@@ -90,14 +91,16 @@ class SimPwm:
 
 
 class SimThermometer:
-    """The Pi's temperature from the world's RC thermal model (published with the ground truth)."""
+    """The Pi's temperature from the world's RC thermal model (published with the ground truth), read in steps of
+    step_c like the real Pi's sensor (docs/resource-manager.md)."""
 
-    def __init__(self, bus: Bus) -> None:
+    def __init__(self, bus: Bus, step_c: float = 0.0) -> None:
         self._truth = bus.subscriber("world.truth")
+        self._step_c = step_c
         self._last: float | None = None
 
     def read_celsius(self) -> float | None:
         msg = self._truth.recv_latest(0)
         if msg is not None:
-            self._last = float(msg.fields["temperature_c"])
+            self._last = quantise_reading(float(msg.fields["temperature_c"]), self._step_c)
         return self._last
