@@ -207,7 +207,7 @@ def main(ctx: ActorContext) -> None:
                 if temp is not None:
                     t_thermal = (now - t0) * time_scale
                     sample = ResourceSample(t_thermal, cpu, temp, policy.state == "offloaded")
-                    history = [*history[-1:], sample]
+                    history = [*history, sample][-forecaster.history_len:]
                     if samples_log is not None:
                         samples_log.append(sample)
                     forecast = last_forecast = forecaster.predict(history)

@@ -9,8 +9,15 @@ and CPU utilisation. Inputs are named in the model's metadata and computed by `f
   cpu_percent cannot show yet. It earns its place at offload transitions (docs/resource-manager.md has the
   figures). By default the current state is assumed to persist (the last sample's flag); the caller can ask
   "what if" with `offloaded=`.
-Optional: trend_c_per_min, the slope between the last two samples (for the real Pi's slower heat paths). On the
-single-RC simulator it did not earn its place, so it is not in the default set.
+Optional, chosen by ablation on the real Pi's log (docs/resource-manager.md has the table):
+- temp_change_K (K = 1..4): T(t) − T(t − K periods), the past temperatures. The real sensor reads in 0.54 °C
+  steps and its reading flickers between neighbouring steps; the recent steps tell a flicker (likely to come back)
+  from a move;
+- cpu_change: CPU % now minus one period before;
+- offload_switch: the offload state of the forecast window minus the last sample's (+1 going out, −1 coming back);
+- trend_c_per_min, the slope between the last two samples (same information as temp_change_1, per minute).
+The model may snap its forecast to the sensor's grid (`output_step_c`, the forecast is then a reading the sensor
+can give).
 The network predicts the change ΔT over the horizon (not T itself): ΔT is small and centred, so the MLP spends its
 capacity on the dynamics instead of reproducing the 40-80 °C offset.
 
@@ -20,6 +27,7 @@ horizon, sample period, held-out MAPE). A bad pair raises UserError naming the f
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 import os
@@ -36,7 +44,10 @@ from deepnncar.resources.monitor import ResourceSample
 
 FORMAT = "deepnncar-temperature-forecaster"
 VERSION = 1
-KNOWN_FEATURES = ("temperature_c", "cpu_percent", "trend_c_per_min", "offloaded")
+MAX_LAG = 4
+TEMP_CHANGES = tuple(f"temp_change_{k}" for k in range(1, MAX_LAG + 1))
+KNOWN_FEATURES = ("temperature_c", "cpu_percent", "trend_c_per_min", "offloaded", *TEMP_CHANGES, "cpu_change",
+                  "offload_switch")
 DEFAULT_FEATURES = ("temperature_c", "cpu_percent", "offloaded")
 ACTIVATIONS = ("relu", "tanh")
 
@@ -58,15 +69,41 @@ def trend_c_per_min(prev: ResourceSample | None, cur: ResourceSample, max_gap_s:
     return (cur.temperature_c - prev.temperature_c) / dt * 60.0
 
 
-def feature_vector(features: Sequence[str], prev: ResourceSample | None, cur: ResourceSample, offloaded: bool,
+def history_needed(features: Sequence[str]) -> int:
+    """How many samples (the last one included) the features look at."""
+    lags = [int(f.rsplit("_", 1)[1]) for f in features if f in TEMP_CHANGES]
+    back = max([*lags, 1 if {"trend_c_per_min", "cpu_change"} & set(features) else 0])
+    return back + 1
+
+
+def _lagged(history: Sequence[ResourceSample], k: int, max_gap_s: float) -> ResourceSample | None:
+    """The sample k periods before the last one, if the history has it without a gap."""
+    if len(history) <= k:
+        return None
+    window = history[-1 - k:]
+    if any(not 0.0 < b.t_s - a.t_s <= max_gap_s for a, b in itertools.pairwise(window)):
+        return None
+    return window[0]
+
+
+def feature_vector(features: Sequence[str], history: Sequence[ResourceSample], offloaded: bool,
                    max_gap_s: float) -> np.ndarray:
-    """The model inputs, in the order of `features`, before normalisation."""
+    """The model inputs, in the order of `features`, before normalisation; history is oldest first. A lag the
+    history lacks (start, or a gap) counts as no change."""
+    cur = history[-1]
+    prev = _lagged(history, 1, max_gap_s)
     values = {
         "temperature_c": cur.temperature_c,
         "cpu_percent": cur.cpu_percent,
         "trend_c_per_min": trend_c_per_min(prev, cur, max_gap_s),
         "offloaded": 1.0 if offloaded else 0.0,
+        "cpu_change": cur.cpu_percent - prev.cpu_percent if prev is not None else 0.0,
+        "offload_switch": float(offloaded) - float(cur.offloaded),
     }
+    for k, name in enumerate(TEMP_CHANGES, start=1):
+        if name in features:
+            old = _lagged(history, k, max_gap_s)
+            values[name] = cur.temperature_c - old.temperature_c if old is not None else 0.0
     return np.array([values[f] for f in features], dtype=np.float64)
 
 
@@ -80,6 +117,7 @@ class ForecasterMeta:
     horizon_s: float
     sample_period_s: float
     activation: str = "relu"
+    output_step_c: float = 0.0  # > 0: the forecast is snapped to the sensor's grid, T(t) + k·step
     metrics: dict[str, Any] = field(default_factory=dict)
     trained_on: str = ""
 
@@ -94,6 +132,7 @@ class ForecasterMeta:
             "x_mean": [float(v) for v in self.x_mean], "x_std": [float(v) for v in self.x_std],
             "y_mean": float(self.y_mean), "y_std": float(self.y_std), "horizon_s": float(self.horizon_s),
             "sample_period_s": float(self.sample_period_s), "activation": self.activation,
+            "output_step_c": float(self.output_step_c),
             "target": "temperature change over horizon_s, °C", "metrics": self.metrics, "trained_on": self.trained_on,
         }
 
@@ -108,6 +147,11 @@ class Forecaster:
     @property
     def horizon_s(self) -> float:
         return self.meta.horizon_s
+
+    @property
+    def history_len(self) -> int:
+        """How many recent samples `predict` needs (the callers keep at least this many)."""
+        return history_needed(self.meta.features)
 
     @classmethod
     def load(cls, path: str | Path) -> Forecaster:
@@ -135,9 +179,8 @@ class Forecaster:
         if not history:
             raise ValueError("predict needs at least one sample")
         cur = history[-1]
-        prev = history[-2] if len(history) >= 2 else None
         state = cur.offloaded if offloaded is None else offloaded
-        x = feature_vector(self.meta.features, prev, cur, state, self.meta.max_gap_s)
+        x = feature_vector(self.meta.features, history, state, self.meta.max_gap_s)
         return float(cur.temperature_c + self.predict_delta(x[None, :])[0])
 
     def predict_delta(self, x: np.ndarray) -> np.ndarray:
@@ -148,7 +191,9 @@ class Forecaster:
             h = h @ w + b
             if i < len(self._layers) - 1:
                 h = act(h)
-        return h[:, 0] * self.meta.y_std + self.meta.y_mean
+        delta = h[:, 0] * self.meta.y_std + self.meta.y_mean
+        step = self.meta.output_step_c
+        return np.round(delta / step) * step if step > 0 else delta
 
 
 def _atomic_write(path: Path, write: Any) -> None:
@@ -193,10 +238,13 @@ def _load_meta(path: Path) -> ForecasterMeta:
     activation = raw.get("activation", "relu")
     if activation not in ACTIVATIONS:
         raise UserError(where, f"activation must be one of {list(ACTIVATIONS)}")
+    step = raw.get("output_step_c", 0.0)
+    if isinstance(step, bool) or not isinstance(step, int | float) or not 0.0 <= step <= 5.0:
+        raise UserError(where, "output_step_c must be a number in 0..5 °C")
     metrics = raw.get("metrics", {})
     return ForecasterMeta(features=tuple(features), x_mean=x_mean, x_std=x_std, y_mean=y_mean, y_std=y_std,
                           horizon_s=horizon, sample_period_s=period, activation=activation,
-                          metrics=metrics if isinstance(metrics, dict) else {},
+                          output_step_c=float(step), metrics=metrics if isinstance(metrics, dict) else {},
                           trained_on=str(raw.get("trained_on", "")))
 
 
