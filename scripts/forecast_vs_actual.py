@@ -1,7 +1,8 @@
-"""Held-out forecast vs actual temperature for the report: simulate a thermal log the shipped forecaster never saw,
-predict 30 s ahead at every sample, write CSV (t_s, actual_c, predicted_c) and the monitoring log (JSON lines).
+"""Forecast vs actual temperature for the report, on the real Pi 3's log: the shipped forecaster predicts one
+period ahead on the held-out last 30 % of data/real-car/rpi3-thermal.csv (the rows it was not trained on); writes
+CSV (t_s, actual_c, predicted_c), the held-out rows as a monitoring log (JSON lines), and the figures as JSON.
 
-    .venv/bin/python scripts/forecast_vs_actual.py --hours 2 --seed 7 --out /tmp/forecast
+    .venv/bin/python scripts/forecast_vs_actual.py --out /tmp/forecast [--model models/forecaster]
     deepnncar report --out DIR --forecast /tmp/forecast/forecast.csv --monitor-log /tmp/forecast/monitor.jsonl
 """
 
@@ -9,32 +10,44 @@ from __future__ import annotations
 
 import argparse
 import csv
+import json
 from pathlib import Path
 
-from deepnncar.paths import models_dir
+from deepnncar.paths import models_dir, project_root
 from deepnncar.resources.forecaster import Forecaster
-from deepnncar.resources.forecaster_train import build_dataset, mape_percent, simulate_thermal_log
+from deepnncar.resources.forecaster_train import evaluate, read_authors_log, split_train_test
 from deepnncar.resources.monitor import write_samples
+
+HOLDOUT = 0.3
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--hours", type=float, default=2.0)
-    parser.add_argument("--seed", type=int, default=7, help="not the training (0) or test (1) seed")
+    parser.add_argument("--csv", type=Path, default=project_root() / "data" / "real-car" / "rpi3-thermal.csv")
+    parser.add_argument("--model", type=Path, default=models_dir() / "forecaster")
     parser.add_argument("--out", type=Path, required=True)
     args = parser.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
-    model = Forecaster.load(models_dir() / "forecaster")
-    samples = simulate_thermal_log(args.hours, seed=args.seed)
-    data = build_dataset(samples, model.horizon_s, 30.0, model.meta.features)
-    predicted = data.temperature_c + model.predict_delta(data.x)
+    model = Forecaster.load(args.model)
+    samples = read_authors_log(args.csv, model.meta.sample_period_s)
+    _, test = split_train_test([samples], None, HOLDOUT, model.horizon_s, model.meta.sample_period_s,
+                               model.meta.features)
+    predicted = test.temperature_c + model.predict_delta(test.x)
     with open(args.out / "forecast.csv", "w", newline="") as fh:
         writer = csv.writer(fh)
         writer.writerow(["t_s", "actual_c", "predicted_c"])
-        for row in zip(data.t_s, data.actual_c, predicted, strict=True):
+        for row in zip(test.t_s, test.actual_c, predicted, strict=True):
             writer.writerow([f"{v:.3f}" for v in row])
-    write_samples(args.out / "monitor.jsonl", samples)
-    print(f"{len(data)} predictions, MAPE {mape_percent(data.actual_c, predicted):.3f} % -> {args.out}")
+    t_first = float(test.t_s[0] - model.horizon_s)
+    write_samples(args.out / "monitor.jsonl", [s for s in samples if s.t_s >= t_first])
+    report = evaluate(model, test).as_dict()
+    (args.out / "forecast.json").write_text(json.dumps({"model": str(args.model), "csv": str(args.csv),
+                                                        "holdout": HOLDOUT, **report}, indent=2) + "\n")
+    print(f"{len(test)} held-out predictions: MAPE {report['mape_percent']:.3f} % (persistence "
+          f"{report['persistence_mape_percent']:.3f} %); in the rows after offload switches "
+          f"{report['after_switch_mape_percent']:.3f} % (persistence "
+          f"{report['after_switch_persistence_mape_percent']:.3f}"
+          f" %) -> {args.out}")
 
 
 if __name__ == "__main__":

@@ -173,7 +173,8 @@ def main() -> None:
     }
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps(result, indent=2) + "\n")
-    sims = {f"sim, before the fit (tau {base.tau_s:g} s, R {base.r_k_per_w:g} K/W, T_amb {base.ambient_c:g} °C)": sim_default,
+    pre = f"sim, before the fit (tau {base.tau_s:g} s, R {base.r_k_per_w:g} K/W, T_amb {base.ambient_c:g} °C)"
+    sims = {pre: sim_default,
             f"sim, fitted (tau {fitted.tau_s:.0f} s, R {fitted.r_k_per_w:.1f} K/W, T_amb {fitted.ambient_c:.1f} °C), "
             f"quantised": sim_fitted_q}
     plot(args.png, rows[sel], temp[sel], sims, offloaded[sel], cpu[sel], args.zoom_from)

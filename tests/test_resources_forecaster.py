@@ -9,7 +9,14 @@ import numpy as np
 import pytest
 
 from deepnncar.errors import UserError
-from deepnncar.resources.forecaster import Forecaster, ForecasterMeta, model_paths, trend_c_per_min
+from deepnncar.resources.forecaster import (
+    Forecaster,
+    ForecasterMeta,
+    feature_vector,
+    history_needed,
+    model_paths,
+    trend_c_per_min,
+)
 from deepnncar.resources.monitor import ResourceSample
 
 FEATURES = ("temperature_c", "cpu_percent", "offloaded")
@@ -55,6 +62,32 @@ def test_trend_feature() -> None:
     assert trend_c_per_min(_s(0, 0, 50.0), _s(300, 0, 51.0), 75.0) == 0.0  # a gap: no trend
 
 
+def test_past_temperature_and_switch_features() -> None:
+    feats = ("temp_change_1", "temp_change_2", "temp_change_3", "cpu_change", "offload_switch")
+    history = [_s(0, 30, 66.1), _s(30, 35, 66.6), _s(60, 50, 67.1), _s(90, 40, 66.6, off=True)]
+    x = feature_vector(feats, history, offloaded=False, max_gap_s=75.0)
+    assert x == pytest.approx([-0.5, 0.0, 0.5, -10.0, -1.0])
+    x = feature_vector(feats, history[-2:], offloaded=True, max_gap_s=75.0)
+    assert x == pytest.approx([-0.5, 0.0, 0.0, -10.0, 0.0])  # lags the history lacks count as no change
+    gap = [_s(0, 30, 60.0), _s(300, 35, 66.6), _s(330, 50, 67.1)]
+    assert feature_vector(feats, gap, False, 75.0) == pytest.approx([0.5, 0.0, 0.0, 15.0, 0.0])  # not across a gap
+    assert history_needed(feats) == 4 and history_needed(("temperature_c", "offloaded")) == 1
+    assert history_needed(("temperature_c", "trend_c_per_min")) == 2
+
+
+def test_clipped_inputs_and_snapped_output() -> None:
+    feats = ("temp_change_1",)
+    meta = ForecasterMeta(features=feats, x_mean=np.zeros(1), x_std=np.ones(1), y_mean=0.0, y_std=1.0,
+                          horizon_s=30.0, sample_period_s=30.0, output_step_c=0.5, change_clip_c=0.6)
+    identity = [(np.ones((1, 1)), np.zeros(1))]  # ΔT = temp_change_1, i.e. the last change goes on
+    model = Forecaster(meta, identity)
+    assert model.predict_delta(np.array([[0.4], [0.7], [3.0], [-3.0]])) == pytest.approx([0.5, 0.5, 0.5, -0.5])
+    assert model.history_len == 2
+    assert model.predict([_s(0, 30, 60.0), _s(30, 30, 63.0)]) == pytest.approx(63.5)
+    raw = Forecaster(ForecasterMeta(**{**meta.__dict__, "output_step_c": 0.0, "change_clip_c": 0.0}), identity)
+    assert raw.predict_delta(np.array([[0.4], [3.0]])) == pytest.approx([0.4, 3.0])
+
+
 def test_model_paths() -> None:
     for p in ("m/fc", "m/fc.npz", "m/fc.json"):
         assert model_paths(p) == (Path("m/fc.npz"), Path("m/fc.json"))
@@ -85,6 +118,8 @@ def _edit_meta(stem: Path, **changes: object) -> None:
         ({"horizon_s": -1}, "horizon_s"),
         ({"y_std": "wide"}, "y_std"),
         ({"activation": "sigmoid"}, "activation"),
+        ({"output_step_c": -0.5}, "output_step_c"),
+        ({"change_clip_c": "big"}, "change_clip_c"),
     ],
 )
 def test_bad_metadata(saved: Path, changes: dict[str, object], problem: str) -> None:

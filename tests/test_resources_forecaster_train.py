@@ -9,8 +9,20 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from deepnncar.resources.forecaster_train import build_dataset, mape_percent, sample_period_s, simulate_thermal_log
+from deepnncar.errors import UserError
+from deepnncar.resources.forecaster_train import (
+    POST_SWITCH_ROWS,
+    build_dataset,
+    mape_percent,
+    read_authors_log,
+    sample_period_s,
+    simulate_thermal_log,
+    split_train_test,
+)
 from deepnncar.resources.monitor import ResourceSample
+from deepnncar.sim.thermal import ThermalParams, quantise_reading
+
+REAL_LOG = Path(__file__).resolve().parent.parent / "data" / "real-car" / "rpi3-thermal.csv"
 
 
 def test_simulated_log_is_deterministic_and_plausible() -> None:
@@ -21,7 +33,8 @@ def test_simulated_log_is_deterministic_and_plausible() -> None:
     assert len(a) == 240
     assert sample_period_s(a) == pytest.approx(30.0)
     temps = np.array([s.temperature_c for s in a])
-    assert temps.min() > 40.0 and temps.max() < 85.0  # between the Pi 3's idle and full-load steady states
+    p = ThermalParams()
+    assert temps.min() > 39.0 and temps.max() < p.steady_state_c(1.0) + 1.0  # starts at 40-60 °C
     assert any(s.offloaded for s in a) and not all(s.offloaded for s in a)
 
 
@@ -42,6 +55,58 @@ def test_build_dataset_pairs_samples_one_horizon_apart() -> None:
     assert list(ds.offloaded) == [False, False, True]  # the state in the window after t
     assert list(ds.switched) == [False, False, True]
     assert mape_percent(ds.actual_c, ds.actual_c) == 0.0
+
+
+def test_simulated_readings_can_be_quantised() -> None:
+    samples = simulate_thermal_log(1.0, seed=2, sensor_step_c=0.538)
+    assert all(s.temperature_c == pytest.approx(quantise_reading(s.temperature_c, 0.538)) for s in samples)
+
+
+def test_authors_log_is_read_as_samples_one_period_apart() -> None:
+    samples = read_authors_log(REAL_LOG, period_s=30.0)
+    assert len(samples) == 1788
+    assert samples[0] == ResourceSample(t_s=30.0, cpu_percent=2.7, temperature_c=55.8, offloaded=False)
+    assert sample_period_s(samples) == 30.0
+    assert sum(s.offloaded for s in samples) == 142
+
+
+@pytest.mark.parametrize(
+    ("text", "problem"),
+    [
+        ("Seq,Temperature,CPU,Offloading\n1,50,10,0\n", "columns must be"),
+        ("Sequence,Temperature,CPU,Offloading\n1,50,ten,0\n", "not a number"),
+        ("Sequence,Temperature,CPU,Offloading\n1,50,10,2\n", "Offloading must be 0 or 1"),
+        ("Sequence,Temperature,CPU,Offloading\n1,50,170,0\n", "outside 0-100"),
+        ("Sequence,Temperature,CPU,Offloading\n2,50,10,0\n1,50,10,0\n", "must increase"),
+    ],
+)
+def test_bad_authors_log(tmp_path: Path, text: str, problem: str) -> None:
+    path = tmp_path / "log.csv"
+    path.write_text(text)
+    with pytest.raises(UserError) as e:
+        read_authors_log(path)
+    assert problem in e.value.problem and str(path) in e.value.where
+
+
+def test_holdout_is_the_end_of_the_file_in_time_order() -> None:
+    samples = read_authors_log(REAL_LOG)
+    feats = ("temp_change_1", "temp_change_2", "offloaded")
+    train, test = split_train_test([samples], None, 0.3, 30.0, 30.0, feats)
+    t_cut = samples[round(0.7 * len(samples))].t_s
+    assert train.t_s.max() < t_cut <= (test.t_s - 30.0).min()  # no training target inside the held-out part
+    assert len(train) + len(test) == len(samples) - 2  # every pair once, but the one across the cut
+    assert len(test) == len(samples) - round(0.7 * len(samples)) - 1
+    assert int(test.switched.sum()) == 26 and int(train.switched.sum()) == 0  # all offload switches are held out
+    after = test.since_switch <= POST_SWITCH_ROWS
+    assert 100 < int(after.sum()) < 26 * POST_SWITCH_ROWS  # switches close together share rows
+
+
+def test_since_switch_counts_rows_from_the_switch() -> None:
+    samples = [ResourceSample(t_s=30.0 * k, cpu_percent=50.0, temperature_c=60.0, offloaded=k >= 3)
+               for k in range(8)]
+    ds = build_dataset(samples, horizon_s=30.0, period_s=30.0, features=("offloaded",))
+    # targets are rows 1..7; the switch is at row 3 (its first offloaded row)
+    assert list(ds.since_switch) == [np.inf, np.inf, 1, 2, 3, 4, 5]
 
 
 @pytest.mark.train

@@ -112,10 +112,10 @@ def test_stall_at_neutral_brings_the_supervisor(track: Track) -> None:
 def test_thermal_follows_cpu_load(track: Track) -> None:
     params = SimParams.model_validate({"thermal": {"time_scale": 100.0}})
     w = World(track, params, seed=0)
-    assert w.temperature_c == pytest.approx(46.0)
+    assert w.temperature_c == pytest.approx(params.thermal.steady_state_c(0.0))
     w.set_cpu_load(1.0)
-    w.step(20.0)  # 2000 s of thermal time
-    assert w.truth().temperature_c == pytest.approx(81.0, abs=0.1)
+    w.step(60.0)  # 6000 s of thermal time, about 14 time constants
+    assert w.truth().temperature_c == pytest.approx(params.thermal.steady_state_c(1.0), abs=0.1)
 
 
 def test_truth_fields_on_shipped_track() -> None:

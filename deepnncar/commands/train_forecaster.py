@@ -31,10 +31,12 @@ def _features(text: str) -> list[str]:
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     from deepnncar.paths import models_dir
     from deepnncar.resources.forecaster import DEFAULT_FEATURES
+    from deepnncar.resources.forecaster_train import LOSSES
 
     p = subparsers.add_parser("train-forecaster", help="train the temperature forecaster (needs torch)")
     p.add_argument("--data", type=Path, nargs="+", required=True,
-                   help="sample logs (JSON lines) or folders of *.jsonl; with --simulate, the one log file to write")
+                   help="sample logs (JSON lines, or the authors' CSV like data/real-car/rpi3-thermal.csv) or "
+                        "folders of *.jsonl; with --simulate, the one log file to write")
     p.add_argument("--out", type=Path, default=models_dir() / "forecaster",
                    help="model stem: writes <out>.npz, <out>.json and <out>.png (default models/forecaster)")
     p.add_argument("--simulate", type=positive_float, metavar="HOURS",
@@ -46,9 +48,15 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--holdout", type=_fraction, default=0.2, help="held-out fraction without --test-data")
     p.add_argument("--epochs", type=int, default=200, help="training epochs (paper: 200)")
     p.add_argument("--horizon-s", type=positive_float, default=30.0, help="forecast horizon in s (paper: 30)")
-    p.add_argument("--period-s", type=positive_float, default=30.0, help="simulated monitoring period in s")
+    p.add_argument("--period-s", type=positive_float, default=30.0,
+                   help="monitoring period in s (simulated logs; the rows of a CSV log)")
     p.add_argument("--features", type=_features, default=list(DEFAULT_FEATURES), help="comma-separated inputs")
     p.add_argument("--activation", choices=("relu", "tanh"), default="relu")
+    p.add_argument("--loss", choices=LOSSES, default="mse", help="l1 fits the median, the minimiser of the MAPE")
+    p.add_argument("--snap-c", type=float, default=0.0, metavar="STEP",
+                   help="snap forecasts to the sensor's grid of STEP °C (0 = off; the real Pi 3: 0.538)")
+    p.add_argument("--change-clip-c", type=float, default=0.0, metavar="C",
+                   help="clip the temp_change_K inputs to ±C °C (0 = off)")
     p.add_argument("--seed", type=int, default=0, help="seed of the simulation and the training")
     p.set_defaults(func=run)
 
@@ -71,11 +79,13 @@ def _log_files(paths: list[Path], flag: str) -> list[Path]:
 def _simulate(paths: list[Path] | None, hours: float, seed: int, period_s: float, flag: str) -> None:
     from deepnncar.resources.forecaster_train import simulate_thermal_log
     from deepnncar.resources.monitor import write_samples
+    from deepnncar.sim.thermal import ThermalParams
 
     if not paths or len(paths) != 1 or paths[0].is_dir():
         raise UserError(flag, "give exactly one log file to write the simulated samples to")
     try:
-        samples = simulate_thermal_log(hours, seed=seed, period_s=period_s)
+        samples = simulate_thermal_log(hours, seed=seed, period_s=period_s,
+                                       sensor_step_c=ThermalParams().sensor_step_c)
     except ImportError as exc:
         raise UserError("deepnncar.sim.thermal", f"the thermal model is not available: {exc}") from exc
     write_samples(paths[0], samples)
@@ -94,8 +104,7 @@ def run(args: argparse.Namespace) -> int:
     except ImportError as exc:
         raise UserError("torch", "not installed; install the train extra (pip install torch==2.13.0)") from exc
     from deepnncar.resources.forecaster import model_paths
-    from deepnncar.resources.forecaster_train import plot_predictions, train_forecaster
-    from deepnncar.resources.monitor import read_samples
+    from deepnncar.resources.forecaster_train import plot_predictions, read_log, train_forecaster
 
     if args.simulate_test is not None and not args.test_data:
         raise UserError("--simulate-test", "needs --test-data, the file to write the held-out samples to")
@@ -106,8 +115,10 @@ def run(args: argparse.Namespace) -> int:
 
     train_files = _log_files(args.data, "--data")
     test_files = _log_files(args.test_data, "--test-data") if args.test_data else []
-    train_logs = [read_samples(f) for f in train_files]
-    test_logs = [read_samples(f) for f in test_files]
+    if not 0.0 <= args.snap_c <= 5.0 or not 0.0 <= args.change_clip_c <= 50.0:
+        raise UserError("--snap-c/--change-clip-c", "must be in 0..5 and 0..50 °C")
+    train_logs = [read_log(f, args.period_s) for f in train_files]
+    test_logs = [read_log(f, args.period_s) for f in test_files]
     for f, log in zip(train_files + test_files, train_logs + test_logs, strict=True):
         if len(log) < 2:
             raise UserError(str(f), "needs at least two samples")
@@ -120,7 +131,7 @@ def run(args: argparse.Namespace) -> int:
         model, report, test = train_forecaster(
             train_logs, test_logs or None, holdout_fraction=args.holdout, horizon_s=args.horizon_s,
             epochs=args.epochs, features=args.features, activation=args.activation, seed=args.seed,
-            trained_on=described,
+            loss_name=args.loss, output_step_c=args.snap_c, change_clip_c=args.change_clip_c, trained_on=described,
         )
     except ValueError as exc:
         raise UserError("--data", str(exc)) from exc

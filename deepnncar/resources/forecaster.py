@@ -118,6 +118,7 @@ class ForecasterMeta:
     sample_period_s: float
     activation: str = "relu"
     output_step_c: float = 0.0  # > 0: the forecast is snapped to the sensor's grid, T(t) + k·step
+    change_clip_c: float = 0.0  # > 0: temp_change_K inputs are clipped to ±this (a flicker, not the size of a swing)
     metrics: dict[str, Any] = field(default_factory=dict)
     trained_on: str = ""
 
@@ -132,7 +133,7 @@ class ForecasterMeta:
             "x_mean": [float(v) for v in self.x_mean], "x_std": [float(v) for v in self.x_std],
             "y_mean": float(self.y_mean), "y_std": float(self.y_std), "horizon_s": float(self.horizon_s),
             "sample_period_s": float(self.sample_period_s), "activation": self.activation,
-            "output_step_c": float(self.output_step_c),
+            "output_step_c": float(self.output_step_c), "change_clip_c": float(self.change_clip_c),
             "target": "temperature change over horizon_s, °C", "metrics": self.metrics, "trained_on": self.trained_on,
         }
 
@@ -185,7 +186,7 @@ class Forecaster:
 
     def predict_delta(self, x: np.ndarray) -> np.ndarray:
         """Predicted temperature change (°C) for raw feature rows x of shape (n, n_features)."""
-        h = (np.asarray(x, np.float64) - self.meta.x_mean) / self.meta.x_std
+        h = (clip_changes(x, self.meta.features, self.meta.change_clip_c) - self.meta.x_mean) / self.meta.x_std
         act = np.tanh if self.meta.activation == "tanh" else (lambda v: np.maximum(v, 0.0))
         for i, (w, b) in enumerate(self._layers):
             h = h @ w + b
@@ -194,6 +195,15 @@ class Forecaster:
         delta = h[:, 0] * self.meta.y_std + self.meta.y_mean
         step = self.meta.output_step_c
         return np.round(delta / step) * step if step > 0 else delta
+
+
+def clip_changes(x: np.ndarray, features: Sequence[str], clip_c: float) -> np.ndarray:
+    """x with its temp_change_K columns clipped to ±clip_c (0 = unchanged)."""
+    x = np.array(x, dtype=np.float64)
+    if clip_c > 0:
+        cols = [i for i, f in enumerate(features) if f in TEMP_CHANGES]
+        x[:, cols] = np.clip(x[:, cols], -clip_c, clip_c)
+    return x
 
 
 def _atomic_write(path: Path, write: Any) -> None:
@@ -241,10 +251,14 @@ def _load_meta(path: Path) -> ForecasterMeta:
     step = raw.get("output_step_c", 0.0)
     if isinstance(step, bool) or not isinstance(step, int | float) or not 0.0 <= step <= 5.0:
         raise UserError(where, "output_step_c must be a number in 0..5 °C")
+    clip = raw.get("change_clip_c", 0.0)
+    if isinstance(clip, bool) or not isinstance(clip, int | float) or not 0.0 <= clip <= 50.0:
+        raise UserError(where, "change_clip_c must be a number in 0..50 °C")
     metrics = raw.get("metrics", {})
     return ForecasterMeta(features=tuple(features), x_mean=x_mean, x_std=x_std, y_mean=y_mean, y_std=y_std,
                           horizon_s=horizon, sample_period_s=period, activation=activation,
-                          output_step_c=float(step), metrics=metrics if isinstance(metrics, dict) else {},
+                          output_step_c=float(step), change_clip_c=float(clip),
+                          metrics=metrics if isinstance(metrics, dict) else {},
                           trained_on=str(raw.get("trained_on", "")))
 
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import csv
 import itertools
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -23,10 +24,11 @@ from deepnncar.resources.forecaster import (
     DEFAULT_FEATURES,
     Forecaster,
     ForecasterMeta,
+    clip_changes,
     feature_vector,
     history_needed,
 )
-from deepnncar.resources.monitor import ResourceSample
+from deepnncar.resources.monitor import ResourceSample, read_samples
 from deepnncar.sim.thermal import quantise_reading
 
 PAPER_HIDDEN = (20, 40)  # paper: "2-layer DNN with 20 and 40 neurons"
@@ -103,6 +105,13 @@ def read_authors_log(path: str | Path, period_s: float = 30.0) -> list[ResourceS
     return samples
 
 
+def read_log(path: str | Path, period_s: float = 30.0) -> list[ResourceSample]:
+    """A monitoring log: the authors' CSV (*.csv, rows `period_s` apart) or our JSON lines."""
+    if Path(path).suffix.lower() == ".csv":
+        return read_authors_log(path, period_s)
+    return read_samples(path)
+
+
 def sample_period_s(samples: Sequence[ResourceSample]) -> float:
     """The log's sampling period: the median spacing of its samples."""
     t = np.array([s.t_s for s in samples])
@@ -135,7 +144,7 @@ def build_dataset(samples: Sequence[ResourceSample], horizon_s: float, period_s:
         state = samples[i + 1].offloaded
         rows.append(feature_vector(features, samples[max(0, i + 1 - back):i + 1], state, max_gap))
         switch_t = samples[i + 1].t_s if state != cur.offloaded else last_switch
-        since.append(round((samples[j].t_s - switch_t) / period_s) + 1 if switch_t <= samples[j].t_s else np.inf)
+        since.append(round((samples[j].t_s - switch_t) / period_s) + 1 if math.isfinite(switch_t) else np.inf)
         delta.append(samples[j].temperature_c - cur.temperature_c)
         t_target.append(samples[j].t_s)
         temp.append(cur.temperature_c)
@@ -183,19 +192,21 @@ def train_forecaster(train_logs: Sequence[Sequence[ResourceSample]],
                      hidden: Sequence[int] = PAPER_HIDDEN, features: Sequence[str] = DEFAULT_FEATURES,
                      activation: str = "relu", learning_rate: float = 3e-3, weight_decay: float = 0.0,
                      batch_size: int = 32, seed: int = 0, loss_name: str = "mse", output_step_c: float = 0.0,
+                     change_clip_c: float = 0.0,
                      extra_train_logs: Sequence[Sequence[ResourceSample]] = (),
                      trained_on: str = "") -> tuple[Forecaster, TrainReport, Dataset]:
     """Train the MLP on `train_logs`; report on `test_logs`, or, without them, on the pairs of the last
     `holdout_fraction` of each training log's samples, in time order (no future sample leaks into training).
     `extra_train_logs` (e.g. simulated hours) only add training pairs. loss_name "l1" fits the median, the
-    minimiser of the MAPE; output_step_c > 0 snaps forecasts to the sensor's grid. Returns (model, report, test)."""
+    minimiser of the MAPE; output_step_c > 0 snaps forecasts to the sensor's grid; change_clip_c > 0 clips the
+    temp_change_K inputs. Returns (model, report, test)."""
     import torch
 
     if loss_name not in LOSSES:
         raise ValueError(f"loss must be one of {list(LOSSES)}")
     all_logs = list(train_logs) + list(test_logs or [])
     period = float(np.median([sample_period_s(log) for log in all_logs]))
-    train, test = _split(train_logs, test_logs, holdout_fraction, horizon_s, period, features)
+    train, test = split_train_test(train_logs, test_logs, holdout_fraction, horizon_s, period, features)
     if extra_train_logs:
         train = Dataset.concat([train, *(build_dataset(log, horizon_s, period, features)
                                          for log in extra_train_logs)], len(features))
@@ -203,14 +214,15 @@ def train_forecaster(train_logs: Sequence[Sequence[ResourceSample]],
         raise ValueError(f"too little data: {len(train)} training and {len(test)} test pairs "
                          f"(need samples {horizon_s:g} s apart)")
 
-    x_mean, x_std = train.x.mean(axis=0), train.x.std(axis=0)
+    train_x = clip_changes(train.x, features, change_clip_c)
+    x_mean, x_std = train_x.mean(axis=0), train_x.std(axis=0)
     x_std = np.where(x_std > 1e-9, x_std, 1.0)  # a constant input (e.g. never offloaded) stays usable
     y_mean, y_std = float(train.delta_c.mean()), float(max(train.delta_c.std(), 1e-6))
 
     torch.manual_seed(seed)
     gen = torch.Generator().manual_seed(seed)
     net = _mlp(torch, len(features), hidden, activation)
-    xs = torch.tensor((train.x - x_mean) / x_std, dtype=torch.float32)
+    xs = torch.tensor((train_x - x_mean) / x_std, dtype=torch.float32)
     ys = torch.tensor((train.delta_c - y_mean) / y_std, dtype=torch.float32)[:, None]
     opt = torch.optim.AdamW(net.parameters(), lr=learning_rate, weight_decay=weight_decay)
     loss_fn = torch.nn.functional.l1_loss if loss_name == "l1" else torch.nn.functional.mse_loss
@@ -230,16 +242,16 @@ def train_forecaster(train_logs: Sequence[Sequence[ResourceSample]],
     weights = [(m.weight.detach().numpy().T.copy(), m.bias.detach().numpy().copy()) for m in linears]
     meta = ForecasterMeta(features=tuple(features), x_mean=x_mean, x_std=x_std, y_mean=y_mean, y_std=y_std,
                           horizon_s=horizon_s, sample_period_s=period, activation=activation,
-                          output_step_c=output_step_c, trained_on=trained_on)
+                          output_step_c=output_step_c, change_clip_c=change_clip_c, trained_on=trained_on)
     model = Forecaster(meta, weights)
     report = evaluate(model, test, n_train=len(train), epochs=epochs, final_train_loss=float(loss.item()))
     model = Forecaster(ForecasterMeta(**{**meta.__dict__, "metrics": report.as_dict()}), weights)
     return model, report, test
 
 
-def _split(train_logs: Sequence[Sequence[ResourceSample]], test_logs: Sequence[Sequence[ResourceSample]] | None,
-           holdout_fraction: float, horizon_s: float, period: float,
-           features: Sequence[str]) -> tuple[Dataset, Dataset]:
+def split_train_test(train_logs: Sequence[Sequence[ResourceSample]],
+                     test_logs: Sequence[Sequence[ResourceSample]] | None, holdout_fraction: float, horizon_s: float,
+                     period: float, features: Sequence[str]) -> tuple[Dataset, Dataset]:
     """(train, test) pairs: test from test_logs, else the pairs that start in the last holdout_fraction of each
     log's samples; training pairs end before that point."""
     def build(log: Sequence[ResourceSample]) -> Dataset:
