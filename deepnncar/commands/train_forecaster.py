@@ -126,7 +126,7 @@ def run(args: argparse.Namespace) -> int:
     if test_files:
         described += "; test: " + _describe(test_files, args.simulate_test, args.seed + 1, args.period_s)
     else:
-        described += f"; test: last {args.holdout:g} of the training pairs"
+        described += f"; test: the pairs in the last {args.holdout:g} of each log's samples, in time order"
     try:
         model, report, test = train_forecaster(
             train_logs, test_logs or None, holdout_fraction=args.holdout, horizon_s=args.horizon_s,

@@ -399,7 +399,15 @@ def section_resources(rep: Report, plan: ReportPlan) -> None:
                            "paper_mape_percent": paper.PAPER_FORECAST_MAPE_PERCENT}
         fig = figures.forecast(rep.out_dir / "fig8a_forecast.png", f["t_s"], f["actual_c"], f["predicted_c"], mape,
                                paper.PAPER_FORECAST_MAPE_PERCENT)
-        rep.text(f"MAPE {mape:.3f} % over {len(f['actual_c'])} predictions (paper 0.16 %).")
+        # persistence (repeat the last reading) on the same rows: the baseline that a forecaster must beat
+        persistence = hooks.mape_percent(f["actual_c"][1:], f["actual_c"][:-1]) if len(f["actual_c"]) > 1 else None
+        res["forecast"]["persistence_mape_percent"] = persistence
+        rep.text(f"MAPE {mape:.3f} % over {len(f['actual_c'])} predictions (paper 0.16 %)"
+                 + (f"; persistence, the previous row's actual, {persistence:.3f} % on the same rows." if
+                    persistence is not None else "."))
+        rep.text(" The paper's 0.16 % cannot be recomputed from the authors' own logs: in their NNtemp.csv the "
+                 "\"Predicted\" value of each row equals the \"Actual\" value of the next row "
+                 "(docs/resource-manager.md).")
         rep.figure(fig, f"Forecast vs actual temperature, MAPE {mape:.2f} % (paper 0.16 %).")
     rep.text("\n**Temperature and offload state over time** (paper: offload trigger 70 °C).\n")
     if plan.monitor_log is None:
