@@ -61,3 +61,35 @@ def test_quantised_reading() -> None:
     assert quantise_reading(66.4321, 0.0) == 66.4321
     readings = {quantise_reading(60.0 + i * 0.01, 0.538) for i in range(300)}
     assert len(readings) == 6  # 3 °C of true temperature show as six readings
+
+
+def test_simulated_thermometer_reads_in_sensor_steps() -> None:
+    """The world publishes the exact model temperature; the simulated thermometer quantises it like the Pi."""
+    import time
+
+    from deepnncar.actors.world import truth_fields
+    from deepnncar.config import load_config
+    from deepnncar.hal.sim.standins import SimThermometer
+    from deepnncar.messaging.bus import Bus
+    from deepnncar.messaging.runtime_dir import create_runtime_dir, remove_runtime_dir
+    from deepnncar.paths import tracks_dir
+    from deepnncar.sim.track import load_track
+    from deepnncar.sim.world import World
+
+    cfg = load_config(None)
+    world = World(load_track(tracks_dir() / "track1.yaml"), cfg.sim, seed=0)
+    world.thermal.temperature_c = 66.70
+    runtime = create_runtime_dir()
+    try:
+        with Bus(runtime, "world") as wbus, Bus(runtime, "rm") as rbus:
+            pub = wbus.publisher("world.truth")
+            thermometer = SimThermometer(rbus, cfg.sim.thermal.sensor_step_c)
+            reading = None
+            give_up = time.monotonic() + 10.0
+            while reading is None and time.monotonic() < give_up:  # slow joiner: publish until it is heard
+                pub.send("truth", truth_fields(world))
+                time.sleep(0.02)
+                reading = thermometer.read_celsius()
+    finally:
+        remove_runtime_dir(runtime)
+    assert reading == pytest.approx(124 * 0.538)  # 66.712, not 66.70
