@@ -30,6 +30,7 @@ setup(
     packages=discover(CODE) + discover(DATA),
     package_data={
         "deepnncar": ["py.typed"],
+        "deepnncar.web.static": ["*.html", "*.js", "*.css"],  # the dashboard's page (docs/web.md)
         "deepnncar.configs": ["*.yaml"],
         "deepnncar.configs.tracks": ["*.yaml"],
         "deepnncar.models": ["*"],

@@ -17,11 +17,13 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from deepnncar.actuation import ActuationParams, limit_command
 from deepnncar.errors import UserError
+from deepnncar.lease import Lease
 
 Mode = Literal["autonomous", "data-collection", "livestream"]
 MODES: tuple[str, ...] = ("autonomous", "data-collection", "livestream")
 MANUAL_MODES = frozenset({"data-collection", "livestream"})  # the client's sticks drive the car
 DmaAction = Literal["autonomous", "forward", "stop", "idle"]
+LOST_REASONS = frozenset({"link lost", "driver let go"})
 
 SERVER_SECRET = "car.key_secret"  # in link.keys_dir
 SERVER_PUBLIC = "car.key"
@@ -48,6 +50,11 @@ class LinkParams(BaseModel):
         description="a client silent this long has lost the link: neutral (3-4 commands at 30 Hz; leaves 130 ms "
         "for link -> DMA -> GPIO on a loaded Pi, the issue's bound is 250 ms)",
     )
+    lease_timeout_s: float = Field(
+        1.0, gt=0.0, le=30.0,
+        description="one driver at a time: a silent driver keeps the lease this long, so another client can take "
+        "it only after (neutral comes much sooner, at client_timeout_s)",
+    )
     control_period_s: float = Field(0.05, gt=0.0, le=0.1, description="link.control refresh to the DMA")
     telemetry_hz: float = Field(10.0, gt=0.0, le=60.0, description="telemetry rate to the client")
     stream_hz: float = Field(30.0, gt=0.0, le=60.0, description="camera frames to the client (paper: 30 FPS)")
@@ -55,9 +62,15 @@ class LinkParams(BaseModel):
     dataset_dir: str = Field("datasets/drive", description="data-collection records here (docs/dataset.md), appended")
 
 
-def link_runs(mode: str, params: LinkParams) -> bool:
-    """The link actor runs in the manual modes always, in autonomous mode when enabled."""
-    return mode in MANUAL_MODES or params.enabled
+def link_runs(mode: str, params: LinkParams, web_enabled: bool = False) -> bool:
+    """The link actor runs in the manual modes always, in autonomous mode when enabled or when the web dashboard
+    runs (the web's commands reach the DMA through it)."""
+    return mode in MANUAL_MODES or params.enabled or web_enabled
+
+
+def desk_link_on(params: LinkParams, web_enabled: bool) -> bool:
+    """The CurveZMQ desk side opens unless the web dashboard runs and there are no desk keys (web only)."""
+    return not web_enabled or key_paths(params.keys_dir)[0].exists()
 
 
 def link_addresses(bind: str) -> tuple[str, str, str]:
@@ -86,7 +99,7 @@ class LinkState:
     estop: bool = False
     reason: str = ""
     recording: bool = False
-    last_heard: float | None = None
+    last_heard: float | None = None  # the driver's last command
     ever_connected: bool = False
     lost: bool = False  # a client that was connected went quiet (and has not come back)
     last_seq: int = 0
@@ -94,7 +107,14 @@ class LinkState:
 
 
 class LinkLogic:
-    """Pure: client commands and the clock in, the state out."""
+    """Pure: client commands and the clock in, the state out.
+
+    One driver at a time: the first client (session) to send a command takes the lease and keeps it with every
+    command; another client's commands are ignored until the driver sends `release` or is silent for
+    `lease_timeout_s`. A driver silent for `client_timeout_s` already means neutral (the lost-link rule); it drives
+    again with its next command while it still holds the lease. A watcher's e-stop applies: anyone connected may
+    stop the car, only the driver drives.
+    """
 
     def __init__(self, params: LinkParams, actuation: ActuationParams, mode: str, set_speed_mps: float) -> None:
         if mode not in MODES:
@@ -107,30 +127,59 @@ class LinkLogic:
             steering_duty=actuation.neutral_steering_duty,
             throttle_duty=actuation.neutral_throttle_duty,
         )
+        self.lease = Lease(max(params.lease_timeout_s, params.client_timeout_s))
 
     def alive(self, now: float) -> bool:
+        """A driver holds the lease and spoke within client_timeout_s."""
         last = self.state.last_heard
-        return last is not None and now - last < self.params.client_timeout_s
+        return self.lease.holder(now) is not None and last is not None and now - last < self.params.client_timeout_s
 
-    def on_command(self, fields: dict[str, Any], now: float) -> None:
-        """A client_command arrived (already schema-checked)."""
+    def driver(self, now: float) -> int | None:
+        """The driving client's session, None when nobody drives."""
+        holder = self.lease.holder(now)
+        return None if holder is None else int(holder)
+
+    def on_command(self, fields: dict[str, Any], now: float) -> bool:
+        """A client_command arrived (already schema-checked). False: not from the driver, so only an e-stop in it
+        counted."""
         s = self.state
-        s.last_heard = now
+        session, request_id, request = int(fields["session"]), int(fields["request_id"]), str(fields["request"])
+        if request == "release" and s.applied.get(session) != request_id:
+            s.applied[session] = request_id
+            if self.lease.release(session, now):
+                self._let_go()
+            return False
+        if not self.lease.acquire(session, now):
+            if request and s.applied.get(session) != request_id:
+                s.applied[session] = request_id  # refused, not queued: it must not apply when the lease frees
+                if request == "estop":
+                    self._apply(request)
+            return False
         s.ever_connected = True
+        s.last_heard = now
         s.last_seq = int(fields["seq"])
         if s.lost:
             s.lost = False
-            if s.estop and s.reason == "link lost":
-                s.reason = "link lost (client back: press A, X, Y or Start)"
-            elif s.reason == "link lost":
+            if s.estop and s.reason in LOST_REASONS:
+                s.reason = f"{s.reason} (client back: press A, X, Y or Start)"
+            elif s.reason in LOST_REASONS:
                 s.reason = ""
         act = limit_command(self.actuation, float(fields["steering_duty"]), float(fields["throttle_duty"]))
         s.steering_duty, s.throttle_duty = act.steering_duty, act.throttle_duty
         s.set_speed_mps = float(fields["set_speed_mps"])
-        session, request_id = int(fields["session"]), int(fields["request_id"])
-        if fields["request"] and s.applied.get(session) != request_id:
+        if request and s.applied.get(session) != request_id:
             s.applied[session] = request_id
-            self._apply(str(fields["request"]))
+            self._apply(request)
+        return True
+
+    def _let_go(self) -> None:
+        """The driver released the lease: neutral, as for a lost link (latched in autonomous mode)."""
+        s = self.state
+        s.lost = True
+        if s.mode == "autonomous":
+            s.estop = True
+        if not s.estop or s.mode == "autonomous":
+            s.reason = "driver let go"
 
     def _apply(self, request: str) -> None:
         s = self.state
@@ -176,6 +225,7 @@ class LinkLogic:
             "throttle_duty": s.throttle_duty if drive else a.neutral_throttle_duty,
             "set_speed_mps": s.set_speed_mps,
             "recording": s.recording,
+            "driver": self.driver(now),
             "t_sent": now,
         }
 

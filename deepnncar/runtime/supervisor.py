@@ -210,6 +210,7 @@ class Supervisor:
             feeds.append(bus.subscriber("world.truth"))
         if self.recorder is not None:
             feeds.append(bus.subscriber("mba.sample"))
+        status = bus.publisher("supervisor.status")  # restarts per actor, for the web dashboard
         thermometer = self._car_thermometer()
         t0 = time.monotonic()
         self.stats.started_at = t0
@@ -229,7 +230,7 @@ class Supervisor:
                             self.stats.on_heartbeat(msg)
                     else:
                         self.stats.on_message(msg, now)
-                        if self.recorder is not None and msg.type in ("sample", "trace"):
+                        if self.recorder is not None and msg.type in ("sample", "trace", "truth"):
                             self.recorder.add(msg)
             self._watch(now)
             elapsed = now - t0
@@ -238,6 +239,8 @@ class Supervisor:
             if run.duration_s is not None and elapsed >= run.duration_s:
                 break
             if now >= next_status:
+                status.send("supervisor_status", {"actors": list(self.actors),
+                                                  "restarts": [p.restarts for p in self.actors.values()], "t": now})
                 if thermometer is not None:
                     self.stats.on_temperature(thermometer.read_celsius())
                 if self.status_out is not None:
