@@ -38,7 +38,19 @@ def open_pwm(cfg: Config, bus: Bus) -> PwmOutputs:
         return SimPwm(bus, a.neutral_steering_duty, a.neutral_throttle_duty)
     from deepnncar.hal.car import factory
 
-    return factory.open_pwm(cfg.car)
+    # the fail-safe in pigpiod trips after the GPIO actor's own command watchdog time (docs/reliability.md)
+    return factory.open_pwm(cfg.car, failsafe_timeout_s=cfg.actuation.watchdog_s)
+
+
+def set_neutral_once(cfg: Config, bus: Bus) -> None:
+    """Throttle neutral and steering centre now, from a process that does not own the outputs (the supervisor,
+    on reaping a dead GPIO actor)."""
+    if cfg.hal == "sim":
+        open_pwm(cfg, bus).neutral()
+        return
+    from deepnncar.hal.car.pwm import neutral_once
+
+    neutral_once(cfg.car)
 
 
 def open_thermometer(cfg: Config, bus: Bus, log: logging.Logger) -> Thermometer | None:

@@ -8,6 +8,19 @@ It speaks pigpiod's socket protocol (https://abyz.me.uk/rpi/pigpio/sif.html), as
   `seqno:H flags:H tick:I level:I` (flags 0 = level change, NTFY_FLAGS_WDOG|gpio = watchdog timeout), for the GPIO
   bits set with NB (19) on the control socket; NC (21) closes it.
 
+Scripts (pigs(1), "Scripts"; pigpio.py store_script/run_script/update_script/script_status/stop_script/
+delete_script): PROC (38) stores a script and answers its id, PROCR (40) runs it with up to 10 parameters, PROCU (117)
+overwrites its first parameters, PROCP (45) answers 44 and then 11 int32 (status, p0-p9), PROCS (41) stops it,
+PROCD (39) deletes it. A running script is interpreted in its own thread with its own timing (MILS sleeps), for
+the subset of the language the car's fail-safe uses: TAG, LD, LDA, STA, CMP, INR, DCR, ADD, SUB, JMP, JZ, JNZ, JM,
+JP, MILS, HP, TICK, HALT; operands are constants, p0-p9 or v0-v149. As in pigpiod, a pigpio command's result (HP,
+TICK) goes to the accumulator and the flags. Inside a script TICK is real time (CLOCK_MONOTONIC in µs, wrapping at
+2^32): scripts run on their own timing, while the clients' TICK stays the manual clock of `set_tick`. Anything
+else is refused at PROC (PI_BAD_SCRIPT), so a script the stand-in accepts uses only what it really interprets.
+
+Every hardware PWM setting, from a client or from a script, is logged in `pwm_log` with its CLOCK_MONOTONIC time and
+its source ("conn N" or "script N").
+
 Every command is recorded (cmd, p1, p2, p3, extension, connection). Edges are injected with `emit_edge`.
 The GPIO tick is a manual clock: `set_tick`, and `emit_edge` moves it to the edge's tick. The glitch filter and
 watchdog settings are recorded but not simulated (use `emit_watchdog` to inject a watchdog report).
@@ -22,6 +35,7 @@ import contextlib
 import socket
 import struct
 import threading
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -30,11 +44,17 @@ MODES, MODEG, PUD, READ, WRITE = 0, 1, 2, 3, 4
 WDOG, BR1, TICK, HWVER = 9, 10, 16, 17
 NB, NP, NC, PIGPV = 19, 20, 21, 26
 HP, FG, FN, NOIB = 86, 97, 98, 99
+PROC, PROCD, PROCR, PROCS, PROCP, PROCU = 38, 39, 40, 41, 45, 117
 
 # Error codes (pigpio.py PI_*).
 PI_BAD_USER_GPIO, PI_BAD_GPIO, PI_BAD_MODE, PI_BAD_LEVEL = -2, -3, -4, -5
 PI_BAD_WDOG_TIMEOUT, PI_BAD_HANDLE, PI_NOT_PERMITTED, PI_UNKNOWN_COMMAND = -15, -25, -41, -88
 PI_NOT_HPWM_GPIO, PI_BAD_HPWM_FREQ, PI_BAD_HPWM_DUTY, PI_BAD_FILTER = -95, -96, -97, -125
+PI_BAD_SCRIPT, PI_BAD_SCRIPT_ID, PI_NO_SCRIPT_ROOM, PI_TOO_MANY_PARAM = -47, -48, -57, -61
+PI_SCRIPT_NOT_READY = -62
+# script run status (pigpio.py PI_SCRIPT_*)
+PI_SCRIPT_INITING, PI_SCRIPT_HALTED, PI_SCRIPT_RUNNING, PI_SCRIPT_WAITING, PI_SCRIPT_FAILED = 0, 1, 2, 3, 4
+MAX_SCRIPTS, MAX_SCRIPT_PARAMS, MAX_SCRIPT_VARS = 32, 10, 150
 
 NTFY_FLAGS_WDOG = 1 << 5
 HPWM_GPIOS = frozenset({12, 13, 18, 19, 40, 41, 45, 52, 53})
@@ -58,6 +78,88 @@ class Command:
     def ext_u32(self) -> int:
         """The extension's first uint32 (e.g. HP's duty)."""
         return int(struct.unpack_from("<I", self.ext)[0])
+
+
+@dataclass(frozen=True)
+class PwmChange:
+    """One hardware PWM setting as the daemon applied it."""
+
+    t: float  # time.monotonic() when applied
+    gpio: int
+    frequency: int
+    duty: int  # millionths
+    source: str  # "conn N" (a client's HP) or "script N" (a stored script's HP)
+
+
+# the script subset: opcode -> operand kinds ("r" register p0-p9/v0-v149, "x" register or constant, "L" tag)
+_SCRIPT_OPS: dict[str, str] = {
+    "tag": "L", "ld": "rx", "lda": "x", "sta": "r", "cmp": "x", "inr": "r", "dcr": "r", "add": "x", "sub": "x",
+    "jmp": "L", "jz": "L", "jnz": "L", "jm": "L", "jp": "L", "mils": "x", "hp": "xxx", "tick": "", "halt": "",
+}  # fmt: skip
+
+
+def _to_i32_value(value: int) -> int:
+    value &= 0xFFFFFFFF
+    return value - (1 << 32) if value & (1 << 31) else value
+
+
+def _operand(token: str, kind: str) -> tuple[str, int] | None:
+    """('p'|'v'|'c', n) or None when the token does not fit the kind."""
+    if token[:1] in ("p", "v") and token[1:].isdigit():
+        n = int(token[1:])
+        limit = MAX_SCRIPT_PARAMS if token[0] == "p" else MAX_SCRIPT_VARS
+        return (token[0], n) if n < limit else None
+    if kind == "r":
+        return None
+    try:
+        return ("c", int(token, 0))
+    except ValueError:
+        return None
+
+
+def parse_script(text: str) -> list[tuple[str, list[tuple[str, int]]]] | None:
+    """The script as (opcode, operands) instructions, or None if it uses anything outside the subset."""
+    tokens = text.lower().split()
+    program: list[tuple[str, list[tuple[str, int]]]] = []
+    tags: set[int] = set()
+    i = 0
+    while i < len(tokens):
+        op = tokens[i]
+        kinds = _SCRIPT_OPS.get(op)
+        if kinds is None:
+            return None
+        args = tokens[i + 1 : i + 1 + len(kinds)]
+        if len(args) != len(kinds):
+            return None
+        operands = []
+        for token, kind in zip(args, kinds, strict=True):
+            if kind == "L":
+                if not token.isdigit():
+                    return None
+                operands.append(("c", int(token)))
+                continue
+            parsed = _operand(token, kind)
+            if parsed is None:
+                return None
+            operands.append(parsed)
+        if op == "tag":
+            if operands[0][1] in tags:
+                return None
+            tags.add(operands[0][1])
+        program.append((op, operands))
+        i += 1 + len(kinds)
+    jumps = {o[0][1] for op, o in program if op.startswith("j")}
+    return program if jumps <= tags else None
+
+
+@dataclass
+class _Script:
+    ident: int
+    program: list[tuple[str, list[tuple[str, int]]]]
+    params: list[int] = field(default_factory=lambda: [0] * MAX_SCRIPT_PARAMS)
+    status: int = PI_SCRIPT_HALTED
+    stop: threading.Event = field(default_factory=threading.Event)
+    thread: threading.Thread | None = None
 
 
 @dataclass
@@ -104,6 +206,9 @@ class PigpioStandin:
         self._next_handle = 0
         self._conns: dict[int, _Conn] = {}
         self._next_conn = 0
+        self._scripts: dict[int, _Script] = {}
+        self.pwm_log: list[PwmChange] = []
+        """Every hardware PWM setting applied (clients' and scripts'), oldest first."""
         self._server = socket.create_server(("127.0.0.1", 0))
         self.port: int = self._server.getsockname()[1]
         self._closed = False
@@ -126,6 +231,16 @@ class PigpioStandin:
     def hardware_pwm_calls(self) -> list[tuple[int, int, int]]:
         """Every HP command as (gpio, frequency, duty millionths)."""
         return [(c.p1, c.p2, c.ext_u32()) for c in self.commands(HP)]
+
+    def pwm_changes(self, gpio: int | None = None, since: float = 0.0) -> list[PwmChange]:
+        """The PWM log from time `since` on (only for `gpio`, if given)."""
+        with self._lock:
+            return [c for c in self.pwm_log if c.t >= since and (gpio is None or c.gpio == gpio)]
+
+    def scripts(self) -> dict[int, tuple[int, list[int]]]:
+        """Stored scripts: id -> (run status, parameters)."""
+        with self._lock:
+            return {i: (sc.status, list(sc.params)) for i, sc in self._scripts.items()}
 
     def clear_commands(self) -> None:
         with self._lock:
@@ -174,6 +289,9 @@ class PigpioStandin:
                 return
             self._closed = True
             conns = list(self._conns.values())
+            scripts = list(self._scripts.values())
+        for script in scripts:
+            script.stop.set()
         _shutdown(self._server)  # shutdown wakes the blocked accept() on Linux; close alone does not
         for conn in conns:
             _shutdown(conn.sock)
@@ -215,7 +333,10 @@ class PigpioStandin:
                     self._commands.append(Command(cmd, p1, p2, p3, ext, conn.ident))
                     result = self._execute(conn, cmd, p1, p2, ext)
                     self._changed.notify_all()
-                conn.send(_RESPONSE.pack(cmd, p1, p2, _to_i32(result)))
+                data = b""
+                if isinstance(result, bytes):  # PROCP: the count in the response, the data after it
+                    data, result = result, len(result)
+                conn.send(_RESPONSE.pack(cmd, p1, p2, _to_i32(result)) + data)
                 if cmd == NC and self._is_own_notify(conn, p1):
                     return  # the client's notification socket asked to close itself
         finally:
@@ -236,7 +357,7 @@ class PigpioStandin:
 
     # ---- commands (called with the lock held) ------------------------------------------------------------------
 
-    def _execute(self, conn: _Conn, cmd: int, p1: int, p2: int, ext: bytes) -> int:
+    def _execute(self, conn: _Conn, cmd: int, p1: int, p2: int, ext: bytes) -> int | bytes:
         fault = self._faults.get((cmd, p1), self._faults.get((cmd, None)))
         if fault is not None:
             return fault
@@ -257,9 +378,17 @@ class PigpioStandin:
             HP: self._hp_cmd,
             FG: self._fg_cmd,
             FN: self._fg_cmd,
+            PROC: self._proc_cmd,
+            PROCR: self._procr_cmd,
+            PROCU: self._procu_cmd,
+            PROCS: self._procs_cmd,
+            PROCD: self._procd_cmd,
+            PROCP: self._procp_cmd,
         }.get(cmd)
         if cmd == NOIB:
             return self._noib_cmd(conn)
+        if cmd == HP:
+            return self._hp_cmd(p1, p2, ext, source=f"conn {conn.ident}")
         if handler is None:
             return PI_UNKNOWN_COMMAND
         return handler(p1, p2, ext)
@@ -296,18 +425,146 @@ class PigpioStandin:
         self.glitch_filters[gpio] = steady_us
         return 0
 
-    def _hp_cmd(self, gpio: int, freq: int, ext: bytes) -> int:
-        if gpio not in HPWM_GPIOS:
-            return PI_NOT_HPWM_GPIO
-        if freq > 125_000_000:
-            return PI_BAD_HPWM_FREQ
+    def _hp_cmd(self, gpio: int, freq: int, ext: bytes, source: str = "") -> int:
         if len(ext) != 4:
             return PI_BAD_HPWM_DUTY
-        duty = struct.unpack("<I", ext)[0]
-        if duty > 1_000_000:
+        return self._hardware_pwm(gpio, freq, struct.unpack("<I", ext)[0], source)
+
+    def _hardware_pwm(self, gpio: int, freq: int, duty: int, source: str) -> int:
+        if gpio not in HPWM_GPIOS:
+            return PI_NOT_HPWM_GPIO
+        if not 0 <= freq <= 125_000_000:
+            return PI_BAD_HPWM_FREQ
+        if not 0 <= duty <= 1_000_000:
             return PI_BAD_HPWM_DUTY
         self.pwm[gpio] = (freq, duty)
+        self.pwm_log.append(PwmChange(time.monotonic(), gpio, freq, duty, source))
         return 0
+
+    # ---- scripts (commands called with the lock held; the interpreter takes it per instruction) -------------
+
+    def _proc_cmd(self, p1: int, p2: int, ext: bytes) -> int:
+        program = parse_script(ext.decode("ascii", "replace"))
+        if program is None:
+            return PI_BAD_SCRIPT
+        free = [i for i in range(MAX_SCRIPTS) if i not in self._scripts]
+        if not free:
+            return PI_NO_SCRIPT_ROOM
+        self._scripts[free[0]] = _Script(free[0], program)
+        return free[0]
+
+    def _script_params(self, ext: bytes) -> list[int] | None:
+        if len(ext) % 4 or len(ext) // 4 > MAX_SCRIPT_PARAMS:
+            return None
+        return [_to_i32_value(v) for v in struct.unpack(f"<{len(ext) // 4}I", ext)]
+
+    def _procr_cmd(self, script_id: int, p2: int, ext: bytes) -> int:
+        script = self._scripts.get(script_id)
+        if script is None:
+            return PI_BAD_SCRIPT_ID
+        params = self._script_params(ext)
+        if params is None:
+            return PI_TOO_MANY_PARAM
+        if script.status in (PI_SCRIPT_RUNNING, PI_SCRIPT_WAITING):
+            return 0  # pigpio ignores a run of a running script
+        script.params[: len(params)] = params
+        script.stop = threading.Event()
+        script.status = PI_SCRIPT_RUNNING
+        script.thread = threading.Thread(
+            target=self._interpret, args=(script,), name=f"pigpio-standin-script-{script_id}", daemon=True
+        )
+        script.thread.start()
+        return 0
+
+    def _procu_cmd(self, script_id: int, p2: int, ext: bytes) -> int:
+        script = self._scripts.get(script_id)
+        if script is None:
+            return PI_BAD_SCRIPT_ID
+        params = self._script_params(ext)
+        if params is None:
+            return PI_TOO_MANY_PARAM
+        script.params[: len(params)] = params
+        return 0
+
+    def _procs_cmd(self, script_id: int, p2: int, ext: bytes) -> int:
+        script = self._scripts.get(script_id)
+        if script is None:
+            return PI_BAD_SCRIPT_ID
+        script.stop.set()
+        script.status = PI_SCRIPT_HALTED
+        return 0
+
+    def _procd_cmd(self, script_id: int, p2: int, ext: bytes) -> int:
+        script = self._scripts.pop(script_id, None)
+        if script is None:
+            return PI_BAD_SCRIPT_ID
+        script.stop.set()
+        return 0
+
+    def _procp_cmd(self, script_id: int, p2: int, ext: bytes) -> int | bytes:
+        script = self._scripts.get(script_id)
+        if script is None:
+            return PI_BAD_SCRIPT_ID
+        return struct.pack("<11i", script.status, *script.params)
+
+    def _interpret(self, script: _Script) -> None:
+        """Run the script until HALT, the end, a stop or a delete. One instruction at a time under the lock; MILS
+        sleeps outside it, so clients keep being served."""
+        labels = {ops[0][1]: pc for pc, (op, ops) in enumerate(script.program) if op == "tag"}
+        variables = [0] * MAX_SCRIPT_VARS
+        acc = flags = 0
+        pc = 0
+        stop = script.stop
+
+        def get(operand: tuple[str, int]) -> int:
+            kind, n = operand
+            return script.params[n] if kind == "p" else variables[n] if kind == "v" else _to_i32_value(n)
+
+        def put(operand: tuple[str, int], value: int) -> None:
+            kind, n = operand
+            (script.params if kind == "p" else variables)[n] = _to_i32_value(value)
+
+        while pc < len(script.program) and not stop.is_set():
+            op, ops = script.program[pc]
+            pc += 1
+            if op == "mils":
+                if stop.wait(max(0, get(ops[0])) / 1000.0):
+                    return
+                continue
+            with self._lock:
+                if stop.is_set():
+                    return
+                if op == "ld":
+                    put(ops[0], get(ops[1]))
+                elif op == "lda":
+                    acc = get(ops[0])
+                elif op == "sta":
+                    put(ops[0], acc)
+                elif op == "cmp":
+                    flags = _to_i32_value(acc - get(ops[0]))
+                elif op in ("inr", "dcr"):
+                    put(ops[0], get(ops[0]) + (1 if op == "inr" else -1))
+                    flags = get(ops[0])
+                elif op in ("add", "sub"):
+                    acc = flags = _to_i32_value(acc + get(ops[0]) * (1 if op == "add" else -1))
+                elif op == "hp":
+                    g, f, d = (get(o) for o in ops)
+                    acc = flags = self._hardware_pwm(g, f, d, f"script {script.ident}")
+                    if acc < 0:
+                        script.status = PI_SCRIPT_FAILED
+                        return
+                    self._changed.notify_all()
+                elif op == "tick":
+                    acc = flags = _to_i32_value(int(time.monotonic() * 1e6))
+                elif op == "halt":
+                    break
+                elif op != "tag":  # jumps
+                    taken = {"jmp": True, "jz": flags == 0, "jnz": flags != 0, "jm": flags < 0, "jp": flags >= 0}[op]
+                    if taken:
+                        pc = labels[ops[0][1]]
+        with self._lock:
+            if not stop.is_set():
+                script.status = PI_SCRIPT_HALTED
 
     def _noib_cmd(self, conn: _Conn) -> int:
         handle = self._next_handle

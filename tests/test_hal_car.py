@@ -12,6 +12,7 @@ import subprocess
 import sys
 import textwrap
 import threading
+import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -19,7 +20,23 @@ import cv2
 import numpy as np
 import pigpio
 import pytest
-from pigpio_standin import BR1, FG, HP, MODES, NB, NC, NOIB, PI_NOT_PERMITTED, PigpioStandin
+from pigpio_standin import (
+    BR1,
+    FG,
+    HP,
+    MODES,
+    NB,
+    NC,
+    NOIB,
+    PI_NO_SCRIPT_ROOM,
+    PI_NOT_PERMITTED,
+    PROC,
+    PROCR,
+    PROCU,
+    PigpioStandin,
+    PwmChange,
+    parse_script,
+)  # fmt: skip
 
 from deepnncar.config import OptoParams
 from deepnncar.errors import UserError
@@ -27,7 +44,14 @@ from deepnncar.hal.car import factory
 from deepnncar.hal.car.camera import VideoCaptureCamera
 from deepnncar.hal.car.params import CarHalParams
 from deepnncar.hal.car.pigpio_link import connect_pigpio
-from deepnncar.hal.car.pwm import PigpioPwm, duty_percent_to_hpwm
+from deepnncar.hal.car.pwm import (
+    FAILSAFE_MAGIC,
+    PigpioPwm,
+    duty_percent_to_hpwm,
+    failsafe_script,
+    neutral_once,
+    remove_stale_failsafes,
+)  # fmt: skip
 from deepnncar.hal.car.tachometer import PigpioTachometer
 from deepnncar.hal.car.thermometer import SysfsThermometer, parse_vcgencmd
 from deepnncar.speed import SpeedEstimator, estimator_from
@@ -219,6 +243,197 @@ def test_hardware_pwm_refused_is_a_user_error(pi: pigpio.pi, standin: PigpioStan
     standin.fail_command(HP, PI_NOT_PERMITTED, p1=18)
     with pytest.raises(UserError, match=r"^pigpiod at 127\.0\.0\.1:\d+: hardware_PWM on GPIO18/GPIO19 refused"):
         PigpioPwm(pi, params, owns_pi=False)
+
+
+# ---- fail-safe inside pigpiod --------------------------------------------------------------------------------------
+
+FAILSAFE_S = 0.2  # actuation.watchdog_s, what the GPIO actor passes
+NEUTRAL_WITHIN_S = 0.25  # issue 15: neutral throttle this long after the fault
+
+
+def script_neutrals(standin: PigpioStandin, since: float = 0.0) -> list[PwmChange]:
+    """Neutral throttle (GPIO18) set by a stored script, from `since` on."""
+    return [
+        c for c in standin.pwm_changes(18, since) if c.source.startswith("script") and c.duty == NEUTRAL
+    ]  # fmt: skip
+
+
+def wait_until(predicate: object, timeout: float = 5.0) -> bool:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():  # type: ignore[operator]
+            return True
+        time.sleep(0.01)
+    return False
+
+
+def test_failsafe_script_is_pigpio_script_language_the_standin_interprets(params: CarHalParams) -> None:
+    text = failsafe_script(params, FAILSAFE_S).decode()
+    program = parse_script(text)
+    assert program is not None, text
+    ops = [op for op, _ in program]
+    # throttle neutral before steering centre, both with hardware PWM at the car's frequency
+    hp = [[v for _, v in operands] for op, operands in program if op == "hp"]
+    assert hp == [[18, 100, NEUTRAL], [19, 100, NEUTRAL]]
+    assert ("mils", [("c", 5)]) in program and ("cmp", [("c", 200_000)]) in program  # 200 ms on the µs tick
+    assert {"tag", "ld", "lda", "sta", "cmp", "sub", "tick", "jz", "jm", "jmp", "mils", "hp"} >= set(ops)
+    assert parse_script("tag 1 w 22 1 jmp 1") is None  # outside the subset: PROC refuses it
+
+
+def test_unsupported_script_is_refused(pi: pigpio.pi, standin: PigpioStandin) -> None:
+    with pytest.raises(pigpio.error):
+        pi.store_script(b"tag 1 w 22 1 mils 100 jmp 1")
+    assert standin.scripts() == {}
+
+
+def test_failsafe_is_stored_and_run_with_the_marker(
+    pi: pigpio.pi, standin: PigpioStandin, params: CarHalParams
+) -> None:
+    pwm = PigpioPwm(pi, params, owns_pi=False, failsafe_timeout_s=FAILSAFE_S)
+    assert pwm.failsafe is not None
+    scripts = standin.scripts()
+    assert list(scripts) == [pwm.failsafe.script_id]
+    status, pars = scripts[pwm.failsafe.script_id]
+    assert status == pigpio.PI_SCRIPT_RUNNING and pars[9] == FAILSAFE_MAGIC
+    assert pi.script_status(pwm.failsafe.script_id) == (pigpio.PI_SCRIPT_RUNNING, tuple(pars))  # PROCP's data
+    pwm.set_duty(17.0, 15.6)
+    pwm.set_duty(16.0, 15.6)
+    # every write bumps p0 first (PROCU), then sets the duty
+    cmds = [c.cmd for c in standin.commands() if c.cmd in (PROCU, HP)]
+    assert cmds[-6:] == [PROCU, HP, HP, PROCU, HP, HP]
+    assert standin.scripts()[pwm.failsafe.script_id][1][0] == 2
+    pwm.close()
+
+
+def test_fed_failsafe_never_trips(pi: pigpio.pi, standin: PigpioStandin, params: CarHalParams) -> None:
+    # a long timeout, so a loaded test machine cannot starve the feeding loop into a trip
+    pwm = PigpioPwm(pi, params, owns_pi=False, failsafe_timeout_s=1.0)
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < 0.6:
+        pwm.set_duty(17.0, 15.6)
+        time.sleep(0.03)
+    assert script_neutrals(standin) == []
+    assert standin.pwm[18] == (100, 156_000)
+    pwm.close()
+
+
+def test_failsafe_trips_when_the_heartbeat_stops_and_rearms(
+    pi: pigpio.pi, standin: PigpioStandin, params: CarHalParams
+) -> None:
+    pwm = PigpioPwm(pi, params, owns_pi=False, failsafe_timeout_s=FAILSAFE_S)
+    pwm.set_duty(18.0, 15.65)
+    t_last = time.monotonic()
+    assert wait_until(lambda: script_neutrals(standin)), standin.pwm_log[-4:]
+    trip = script_neutrals(standin)[0]
+    assert trip.t - t_last >= FAILSAFE_S  # not before 200 ms of silence
+    assert standin.pwm == {18: (100, NEUTRAL), 19: (100, NEUTRAL)}  # and steering centred too
+    steering = [c for c in standin.pwm_changes(19, t_last) if c.source.startswith("script")]
+    assert steering and steering[0].t >= trip.t  # throttle first
+    time.sleep(0.1)
+    assert len(script_neutrals(standin)) == 1  # neutral once, not a stream of writes
+    # a new heartbeat re-arms it: driving again, then a second trip after the next silence
+    t_back = time.monotonic()
+    pwm.set_duty(18.0, 15.65)
+    assert standin.pwm[18] == (100, 156_500)
+    assert wait_until(lambda: script_neutrals(standin, t_back))
+    pwm.close()
+
+
+def test_close_stops_and_deletes_the_failsafe(standin: PigpioStandin, params: CarHalParams) -> None:
+    pwm = factory.open_pwm(params, failsafe_timeout_s=FAILSAFE_S)
+    pwm.set_duty(18.0, 15.65)
+    pwm.close()
+    assert standin.scripts() == {}
+    assert standin.hardware_pwm_calls()[-4:] == [(18, 100, NEUTRAL), (19, 100, NEUTRAL), (18, 0, 0), (19, 0, 0)]
+    time.sleep(FAILSAFE_S + 0.1)
+    assert script_neutrals(standin) == []  # a deleted script does not wake up
+
+
+def test_new_owner_removes_the_script_a_killed_one_left(standin: PigpioStandin, params: CarHalParams) -> None:
+    other = connect_pigpio("127.0.0.1", standin.port)
+    try:
+        foreign = other.store_script(b"tag 1 mils 1000 jmp 1")  # somebody else's script: left alone
+        other.run_script(foreign, [7])
+        first = factory.open_pwm(params, failsafe_timeout_s=FAILSAFE_S)
+        assert first.failsafe is not None
+        stale = first.failsafe.script_id
+        first._pi.stop()  # dies without close(): its script keeps running in the daemon
+        second = factory.open_pwm(params, failsafe_timeout_s=FAILSAFE_S)
+        assert second.failsafe is not None
+        assert set(standin.scripts()) == {foreign, second.failsafe.script_id}
+        assert stale not in standin.scripts() or stale == second.failsafe.script_id
+        assert remove_stale_failsafes(other) == [second.failsafe.script_id]
+        second.close()
+    finally:
+        other.stop()
+
+
+def test_failsafe_that_cannot_start_is_a_user_error(
+    pi: pigpio.pi, standin: PigpioStandin, params: CarHalParams
+) -> None:
+    standin.fail_command(PROC, PI_NO_SCRIPT_ROOM)
+    with pytest.raises(UserError, match=r"^pigpiod at 127\.0\.0\.1:\d+: could not start the fail-safe script"):
+        PigpioPwm(pi, params, owns_pi=False, failsafe_timeout_s=FAILSAFE_S)
+    assert not standin.commands(PROCR)
+
+
+def test_neutral_once_sets_neutral_over_its_own_connection(standin: PigpioStandin, params: CarHalParams) -> None:
+    pwm = factory.open_pwm(params)
+    pwm.set_duty(18.0, 15.65)
+    neutral_once(params)
+    assert standin.pwm == {18: (100, NEUTRAL), 19: (100, NEUTRAL)}
+    last = standin.pwm_log[-2:]
+    assert [c.gpio for c in last] == [18, 19] and last[0].source != standin.pwm_log[0].source
+    pwm.close()
+
+
+OWNER_SCRIPT = """
+import time
+from deepnncar.hal.car import factory
+from deepnncar.hal.car.params import CarHalParams
+from deepnncar.hal.car.pwm import install_neutral_on_exit
+
+pwm = factory.open_pwm(
+    CarHalParams(pigpio_host="127.0.0.1", pigpio_port={port}, esc_arm_s=0.0), failsafe_timeout_s={timeout}
+)
+install_neutral_on_exit(pwm)
+pwm.set_duty(17.0, 15.65)
+print("ready", flush=True)
+while True:
+    time.sleep(0.03)
+    pwm.set_duty(17.0, 15.65)
+"""
+
+
+@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGSTOP])
+def test_failsafe_neutral_after_the_owner_is_killed_or_stopped(
+    standin: PigpioStandin, tmp_path: Path, sig: signal.Signals
+) -> None:
+    """No Python process left to act (SIGKILL), or one that cannot run (SIGSTOP): the script in the daemon sets
+    neutral throttle within 250 ms of the fault."""
+    code = OWNER_SCRIPT.format(port=standin.port, timeout=FAILSAFE_S)
+    child = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True, cwd=tmp_path)
+    try:
+        assert child.stdout is not None and child.stdout.readline().strip() == "ready"
+        time.sleep(0.3)  # driving, fed
+        assert script_neutrals(standin) == [] and standin.pwm[18] == (100, 156_500)
+        t_fault = time.monotonic()
+        os.kill(child.pid, sig)
+        assert wait_until(lambda: script_neutrals(standin, t_fault))
+        assert script_neutrals(standin, t_fault)[0].t - t_fault <= NEUTRAL_WITHIN_S
+        assert standin.pwm == {18: (100, NEUTRAL), 19: (100, NEUTRAL)}
+        if sig == signal.SIGSTOP:  # it wakes up: drives again, and the script is armed for the next fault
+            t_cont = time.monotonic()
+            os.kill(child.pid, signal.SIGCONT)
+            assert wait_until(lambda: standin.pwm[18] == (100, 156_500))
+            t_again = time.monotonic()
+            os.kill(child.pid, signal.SIGSTOP)
+            assert wait_until(lambda: script_neutrals(standin, t_again))
+            assert len(script_neutrals(standin, t_cont)) == 1
+            os.kill(child.pid, signal.SIGCONT)
+    finally:
+        child.kill()
+        child.wait()
 
 
 # ---- tachometer ----------------------------------------------------------------------------------------------------

@@ -53,6 +53,7 @@ class Supervisor:
         self.stats = RunStats()
         self.stop_requested = False
         self.events: list[dict[str, Any]] = []
+        self._bus: Bus | None = None
 
     # --- processes -------------------------------------------------------------------------------------------
     def _spawn(self, proc: ActorProcess, now: float) -> None:
@@ -82,12 +83,26 @@ class Supervisor:
                 code = -signal.SIGKILL
                 self.events.append({"t": now, "event": "hung", "actor": proc.spec.name})
             if code is not None:
+                if proc.spec.name == "gpio":
+                    self._neutral_after_gpio_exit()
                 self.events.append({"t": now, "event": "exit", "actor": proc.spec.name, "code": code})
                 proc.popen = None
                 first, cap = rt.restart_backoff_s
                 ran_long = now - proc.started_at > 10 * cap  # a long healthy run starts the backoff over
                 proc.backoff_s = first if ran_long else min(cap, max(first, 2 * proc.backoff_s))
                 proc.restart_at = now + proc.backoff_s
+
+    def _neutral_after_gpio_exit(self) -> None:
+        """The outputs keep the dead GPIO actor's last duty (pigpiod does): neutral now, not at its replacement's
+        start; the fail-safe script in pigpiod is the backstop if this fails (docs/reliability.md)."""
+        from deepnncar.hal.factory import set_neutral_once  # lazily: the supervisor stays small
+
+        if self._bus is None:
+            return
+        try:
+            set_neutral_once(self.cfg, self._bus)
+        except Exception as err:  # pigpiod down, or anything else: it must not take the supervisor down
+            self.events.append({"t": time.monotonic(), "event": "neutral_failed", "actor": "gpio", "error": str(err)})
 
     def _shutdown(self) -> None:
         ordered = [n for n in SHUTDOWN_FIRST if n in self.actors]
@@ -124,6 +139,7 @@ class Supervisor:
         self.stop_requested = True
 
     def _loop(self, bus: Bus) -> dict[str, Any]:
+        self._bus = bus
         heartbeats = bus.puller("supervisor.heartbeat")
         feeds = [bus.subscriber("dma.trace"), bus.subscriber("gpio.actuation")]
         if self.cfg.hal == "sim":

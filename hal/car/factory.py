@@ -28,12 +28,13 @@ def open_tachometer(params: CarHalParams) -> PigpioTachometer:
         raise
 
 
-def open_pwm(params: CarHalParams) -> PigpioPwm:
-    """Both PWM outputs, neutral and with the ESC armed (blocks esc_arm_s). The caller should then call
-    `deepnncar.hal.car.pwm.install_neutral_on_exit(pwm)` from its main thread."""
+def open_pwm(params: CarHalParams, failsafe_timeout_s: float | None = None) -> PigpioPwm:
+    """Both PWM outputs, neutral and with the ESC armed (blocks esc_arm_s); with failsafe_timeout_s, the fail-safe
+    script runs in pigpiod. The caller should then call `deepnncar.hal.car.pwm.install_neutral_on_exit(pwm)` from
+    its main thread."""
     pi = connect_pigpio(params.pigpio_host, params.pigpio_port)
     try:
-        return PigpioPwm(pi, params, owns_pi=True)
+        return PigpioPwm(pi, params, owns_pi=True, failsafe_timeout_s=failsafe_timeout_s)
     except BaseException:
         release_pigpio(pi)
         raise
