@@ -1,8 +1,12 @@
-"""Fault injection against the real multi-process stack on the simulated HAL (issue 8, part 1).
+"""Fault injection against the real multi-process stack on the simulated HAL (issue 8, part 1), and the fail-safe
+inside pigpiod on the car HAL (issue 15).
 
 kill -9 of every actor three times at random moments, SIGSTOP/SIGCONT of every actor, and dropped/delayed messages
-on every link, each on one `deepnncar up --strategy dw` run (all nine actors). The figures of these faults are
-tabled by scripts/fault_table.py into docs/reliability.md.
+on every link, each on one `deepnncar up --strategy dw` run (all nine actors). The fail-safe: `deepnncar up --hal car`
+against the pigpiod stand-in (the real pigpio client in every actor; the camera reads a video file), then kill -9
+of the GPIO actor, SIGSTOP of it, kill -9 of the supervisor, and kill -9 of the whole process group: each time the
+daemon's PWM log shows neutral throttle within 250 ms. The figures of these faults are tabled by
+scripts/fault_table.py into docs/reliability.md.
 """
 
 from __future__ import annotations
@@ -14,15 +18,20 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+from pigpio_standin import PigpioStandin
 
 from deepnncar.config import load_config
 from deepnncar.runtime.faults import (
     NEUTRAL_ON_LOSS,
     NEUTRAL_SLACK_S,
+    NEUTRAL_WITHIN_S,
     RESTART_WITHIN_S,
+    FailsafeProbe,
+    FailsafeResult,
     FaultResult,
     StackUnderTest,
     kill_schedule,
+    write_track_video,
 )
 
 pytestmark = [pytest.mark.stack, pytest.mark.faults, pytest.mark.timeout(400)]
@@ -136,3 +145,75 @@ def test_dropped_and_delayed_messages_on_every_link(tmp_path: Path, stack_factor
         if f["source"] == "blend":
             weights = (f["w_lec"], f["w_cv"])
     assert any(f["missed"] == [] and f["source"] == "blend" for f in traces[-20:]), "the stack did not recover"
+
+
+# ---- the fail-safe inside pigpiod (car HAL) ------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def track_video(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return write_track_video(tmp_path_factory.mktemp("video") / "track.avi")
+
+
+def car_stack(work: Path, standin: PigpioStandin, video: Path) -> tuple[StackUnderTest, FailsafeProbe]:
+    stack = StackUnderTest(
+        work, "cv", duration_s=300, hal="car", new_session=True,
+        extra_args=("--set", f"car.camera_source={video}"),
+        extra_env={"PIGPIO_ADDR": "127.0.0.1", "PIGPIO_PORT": str(standin.port)},
+    )  # fmt: skip
+    return stack, FailsafeProbe(stack, lambda since: standin.pwm_changes(since=since))
+
+
+def start_driving(stack: StackUnderTest, probe: FailsafeProbe) -> None:
+    t0 = time.monotonic()
+    stack.start()
+    assert probe.wait_driving(t0) is not None, f"the car HAL run never drove: {probe.throttle()[-5:]} {stack._tail()}"
+    time.sleep(0.5)
+
+
+def assert_neutral_in_time(r: FailsafeResult) -> None:
+    assert r.neutral_s is not None and r.neutral_s <= NEUTRAL_WITHIN_S, r.row()
+
+
+def test_failsafe_gpio_kill_and_stop_then_supervisor_kill(
+    tmp_path: Path, stack_factory: list[StackUnderTest], track_video: Path
+) -> None:
+    with PigpioStandin() as standin:
+        stack, probe = car_stack(tmp_path / "car", standin, track_video)
+        stack_factory.append(stack)
+        start_driving(stack, probe)
+        scripts = standin.scripts()
+        assert len(scripts) == 1 and next(iter(scripts.values()))[0] == 2, scripts  # one fail-safe, running
+
+        killed = probe.inject("kill_gpio")
+        assert_neutral_in_time(killed)
+        assert killed.script_neutral_s is not None, "the script left by the killed actor did not trip"
+        assert killed.script_neutral_s <= NEUTRAL_WITHIN_S, killed.row()
+        assert killed.driving_again_s is not None, killed.row()
+        assert len(standin.scripts()) == 1, "the new GPIO actor must replace the old script, not add one"
+        assert stack.wait_steady(timeout_s=20)
+
+        stopped = probe.inject("stop_gpio")  # nothing in our processes can act: only the script can
+        assert_neutral_in_time(stopped)
+        assert stopped.neutral_by == "script", stopped.row()
+        assert stopped.driving_again_s is not None, "driving did not resume after SIGCONT"
+        assert stack.wait_steady(timeout_s=20)
+
+        gone = probe.inject("kill_supervisor")
+        assert_neutral_in_time(gone)
+        time.sleep(2.0)
+        assert stack.leftovers() == [], "actors outlived their killed supervisor"
+        assert standin.pwm[18] == (100, 150_000) or standin.pwm[18] == (0, 0), standin.pwm
+
+
+def test_failsafe_whole_process_group_kill(
+    tmp_path: Path, stack_factory: list[StackUnderTest], track_video: Path
+) -> None:
+    with PigpioStandin() as standin:
+        stack, probe = car_stack(tmp_path / "car", standin, track_video)
+        stack_factory.append(stack)
+        start_driving(stack, probe)
+        result = probe.inject("kill_group")  # every process of ours dies at once: no Python left anywhere
+        assert_neutral_in_time(result)
+        assert result.neutral_by == "script", result.row()
+        assert standin.pwm == {18: (100, 150_000), 19: (100, 150_000)}  # throttle neutral, steering centred

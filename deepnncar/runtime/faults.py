@@ -21,9 +21,10 @@ import tempfile
 import threading
 import time
 from collections import Counter
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 import psutil
@@ -40,6 +41,8 @@ RESTART_WITHIN_S = 2.0
 # losing one of these leaves the car without a safe command: the throttle must go neutral
 NEUTRAL_ON_LOSS = frozenset({"dma", "cv", "camera", "mba", "world"})
 CONTROLLERS = frozenset({"cv", "lec", "rl"})  # actors that show up in a trace's `missed` list
+# the cycle keeps running without these (and their loss is not in `missed`): a fault must show such cycles
+CYCLE_RUNS_WITHOUT = frozenset({"opto", "gpio"})
 STEERING_RANGE = (10.0, 20.0)
 THROTTLE_RANGE = (15.0, 15.70)  # neutral .. throttle_max_duty (ActuationParams defaults)
 
@@ -52,8 +55,9 @@ class FaultResult:
     neutral_s: float | None = None  # fault -> first neutral actuation (None: none seen / not expected)
     restart_s: float | None = None  # fault -> supervisor spawned the replacement
     rejoin_s: float | None = None  # fault -> the actor is back in the cycle
-    rule_ok: bool = True  # the simplex rule for this actor held while it was gone
+    rule_ok: bool = True  # the simplex rule for this actor held while it was gone, on cycles that really ran
     restarted: bool = False
+    cycles_without: int | None = None  # cycles that ran while it was gone (controllers: with it in `missed`)
     notes: str = ""
 
     @property
@@ -135,8 +139,14 @@ class StackUnderTest:
         duration_s: float = 60.0,
         chaos: str | None = None,
         extra_args: tuple[str, ...] = (),
+        hal: str = "sim",
+        extra_env: dict[str, str] | None = None,
+        new_session: bool = False,
     ) -> None:
         self.workdir = Path(workdir)
+        self.hal = hal
+        self.extra_env = dict(extra_env or {})
+        self.new_session = new_session  # its own process group, so the whole stack can be killed at once
         self.workdir.mkdir(parents=True, exist_ok=True)
         self.strategy = strategy
         self.duration_s = duration_s
@@ -158,6 +168,7 @@ class StackUnderTest:
     # --- lifecycle -------------------------------------------------------------------------------------------
     def env(self) -> dict[str, str]:
         env = {k: v for k, v in os.environ.items() if k not in ("XDG_RUNTIME_DIR", "DEEPNNCAR_CHAOS")}
+        env.update(self.extra_env)
         env["TMPDIR"] = str(self.base)  # the supervisor makes its runtime dir here, so we can find it
         if self.chaos:
             env["DEEPNNCAR_CHAOS"] = self.chaos
@@ -167,13 +178,14 @@ class StackUnderTest:
 
     def start(self, timeout_s: float = 60.0) -> None:
         cmd = [
-            sys.executable, "-m", "deepnncar.cli", "up", "--mode", "autonomous", "--hal", "sim", "--quiet",
+            sys.executable, "-m", "deepnncar.cli", "up", "--mode", "autonomous", "--hal", self.hal, "--quiet",
             "--strategy", self.strategy, "--duration", str(self.duration_s),
             "--report", str(self.report_path), "--log", str(self.log_path), *self.extra_args,
         ]  # fmt: skip
         self.popen = subprocess.Popen(
-            cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=self.env()
-        )
+            cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=self.env(),
+            start_new_session=self.new_session,
+        )  # fmt: skip
         deadline = time.monotonic() + timeout_s
         while self.runtime_dir is None:
             found = [p for p in self.base.glob("deepnncar-*") if (p / "config.json").exists()]
@@ -213,6 +225,10 @@ class StackUnderTest:
         for pid in self.seen_pids:
             with contextlib.suppress(ProcessLookupError):
                 os.kill(pid, signal.SIGCONT)  # a stopped actor cannot handle SIGTERM/pdeathsig
+        if self.popen is not None and self.popen.returncode is not None:
+            for pid in self.leftovers():  # the supervisor was killed: its actors are orphans now
+                with contextlib.suppress(ProcessLookupError):
+                    os.kill(pid, signal.SIGKILL)
         if self.observer is not None:
             self.observer.close()
         shutil.rmtree(self.base, ignore_errors=True)
@@ -321,15 +337,25 @@ class StackUnderTest:
         neutral = [m for m in acts if m.fields["neutral"] and m.fields["t_applied"] >= t_fault]
         if neutral:
             result.neutral_s = neutral[0].fields["t_applied"] - t_fault
-        if result.actor not in CONTROLLERS:
-            return
         before = [m for m in self.messages if m.type == "trace" and m.t < t_fault]
         during = [
             m for m in self.messages
             if m.type == "trace" and t_fault + 0.25 < m.fields["t_tick"] and m.fields["t_sent"] < t_back - 0.05
         ]  # fmt: skip
+        if result.actor in CYCLE_RUNS_WITHOUT:  # the cycle goes on without it: prove that it did
+            ran = [
+                m for m in self.messages
+                if m.type == "trace" and t_fault < m.fields["t_tick"] and m.fields["t_sent"] < t_back
+            ]  # fmt: skip
+            result.cycles_without = len(ran)
+            result.rule_ok = bool(ran)
+            result.notes += f"; {len(ran)} cycles ran without {result.actor}"
+        if result.actor not in CONTROLLERS:
+            return
         gone = [m for m in during if result.actor in m.fields["missed"]]
-        if not gone:
+        result.cycles_without = len(gone)
+        if not gone:  # a check that saw no cycle without the actor has checked nothing
+            result.rule_ok = False
             result.notes += "; no cycle saw it missing"
             return
         if result.actor == "lec":
@@ -427,3 +453,122 @@ def markdown(rows: list[dict[str, Any]]) -> str:
             f"{cell(r['worst_restart_ms'])} | {cell(r['worst_rejoin_ms'])} |"
         )
     return "\n".join(lines)
+
+
+# --- the fail-safe inside pigpiod: the car HAL against a pigpiod (tests/pigpio_standin.py) -----------------------
+
+FAILSAFE_FAULTS = ("kill_gpio", "stop_gpio", "kill_supervisor", "kill_group")
+FAILSAFE_VIDEO_S = 90.0
+
+
+class PwmChangeLike(Protocol):
+    t: float
+    gpio: int
+    duty: int
+    source: str  # "script N" when the daemon's script set it, else the client connection
+
+
+@dataclass
+class FailsafeResult:
+    fault: str  # one of FAILSAFE_FAULTS
+    t_fault: float
+    neutral_s: float | None = None  # fault -> first neutral throttle applied in the daemon (any source)
+    neutral_by: str = ""  # "script" (the fail-safe in pigpiod) or "client" (the GPIO actor or the supervisor)
+    script_neutral_s: float | None = None  # fault -> the script's own neutral (None: it did not need to trip)
+    driving_again_s: float | None = None  # fault -> a driving throttle again (gpio faults: the stack goes on)
+    notes: str = ""
+
+    @property
+    def survived(self) -> bool:
+        neutral_ok = self.neutral_s is not None and self.neutral_s <= NEUTRAL_WITHIN_S
+        goes_on = self.fault in ("kill_gpio", "stop_gpio")
+        return neutral_ok and (self.driving_again_s is not None or not goes_on)
+
+    def row(self) -> dict[str, Any]:
+        return {**asdict(self), "survived": self.survived}
+
+
+def write_track_video(path: Path, seconds: float = FAILSAFE_VIDEO_S, fps: float = 30.0) -> Path:
+    """A video file for the car HAL's camera: the simulated webcam view at the start of the track, held still,
+    so the OpenCV controller steers and the DMA drives (a non-neutral throttle) for the whole file."""
+    import cv2
+
+    from deepnncar.config import load_config, resolve_track
+    from deepnncar.sim.track import load_track
+    from deepnncar.sim.world import World
+
+    cfg = load_config(None)
+    frame = World(load_track(resolve_track(cfg.run.track)), cfg.sim, seed=0).render()
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), fps, (frame.shape[1], frame.shape[0]))
+    writer.set(cv2.VIDEOWRITER_PROP_QUALITY, 60)
+    try:
+        for _ in range(round(seconds * fps)):
+            writer.write(frame)
+    finally:
+        writer.release()
+    return path
+
+
+class FailsafeProbe:
+    """One `deepnncar up --hal car` run against a pigpiod whose PWM log we read (`pwm_changes(since)`)."""
+
+    def __init__(
+        self,
+        stack: StackUnderTest,
+        pwm_changes: Callable[[float], Sequence[PwmChangeLike]],
+        throttle_pin: int = 18,
+        neutral_hpwm: int = 150_000,
+    ) -> None:
+        self.stack = stack
+        self.pwm_changes = pwm_changes
+        self.pin = throttle_pin
+        self.neutral = neutral_hpwm
+
+    def throttle(self, since: float = 0.0) -> list[PwmChangeLike]:
+        return [c for c in self.pwm_changes(since) if c.gpio == self.pin]
+
+    def driving(self) -> bool:
+        last = self.throttle()[-1:]
+        return bool(last) and last[0].duty > self.neutral
+
+    def wait_driving(self, since: float, timeout_s: float = 30.0) -> float | None:
+        """When a driving throttle (from a client) was applied after `since`."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            for c in self.throttle(since):
+                if c.duty > self.neutral and not c.source.startswith("script"):
+                    return c.t
+            time.sleep(0.02)
+        return None
+
+    def inject(self, fault: str, hold_s: float = 1.0, watch_s: float = 1.0) -> FailsafeResult:
+        assert self.stack.popen is not None
+        if not self.driving():
+            raise RuntimeError(f"{fault}: the car is not driving before the fault")
+        pid = self.stack.pids().get("gpio")
+        t_fault = time.monotonic()
+        if fault == "kill_gpio":
+            os.kill(pid, signal.SIGKILL)
+        elif fault == "stop_gpio":
+            os.kill(pid, signal.SIGSTOP)
+        elif fault == "kill_supervisor":
+            self.stack.popen.kill()
+        elif fault == "kill_group":
+            os.killpg(self.stack.popen.pid, signal.SIGKILL)
+        else:
+            raise ValueError(fault)
+        result = FailsafeResult(fault, t_fault)
+        time.sleep(hold_s if fault == "stop_gpio" else watch_s)
+        if fault == "stop_gpio":
+            os.kill(pid, signal.SIGCONT)
+        neutral = [c for c in self.throttle(t_fault) if c.duty == self.neutral]
+        if neutral:
+            result.neutral_s = neutral[0].t - t_fault
+            result.neutral_by = "script" if neutral[0].source.startswith("script") else "client"
+        by_script = [c for c in neutral if c.source.startswith("script")]
+        result.script_neutral_s = by_script[0].t - t_fault if by_script else None
+        result.notes = ", ".join(f"{c.duty} by {c.source} at +{(c.t - t_fault) * 1000:.0f} ms" for c in neutral[:4])
+        if fault in ("kill_gpio", "stop_gpio"):
+            again = self.wait_driving(neutral[0].t if neutral else t_fault)
+            result.driving_again_s = None if again is None else again - t_fault
+        return result
