@@ -1,8 +1,10 @@
 """Socket fuzzing, CI-sized (scripts/fuzz_endpoints.py runs thousands per endpoint for every actor).
 
-The actors that touch the car (GPIO), decide (DMA), buffer (MBA) and steer safely (OpenCV) are each fuzzed alone on
-every endpoint they use: none crashes, each keeps heartbeating, every bad message is counted, and neither the PWM
-the car receives nor the DMA's commands ever leave the car's ranges.
+The actors that touch the car (GPIO), decide (DMA), buffer (MBA) and steer safely (OpenCV), the desk-client link,
+the resource manager, and the fog server (`deepnncar fog`) are each fuzzed alone on every endpoint they use, the
+CurveZMQ tcp ones as an allow-listed client: none crashes, each keeps heartbeating (the fog server: answers a ping),
+every bad message is counted, and neither the PWM the car receives nor the DMA's commands ever leave the car's
+ranges.
 """
 
 from __future__ import annotations
@@ -29,7 +31,7 @@ def test_generator_bad_kinds_are_rejected_and_good_ones_accepted() -> None:
 
 
 @pytest.mark.stack
-@pytest.mark.parametrize("actor", ["gpio", "dma", "mba", "cv"])
+@pytest.mark.parametrize("actor", ["gpio", "dma", "mba", "cv", "link", "rm", "fog"])
 def test_actor_survives_fuzzing_on_every_endpoint(actor: str, tmp_path: Path) -> None:
     base = Path(tempfile.mkdtemp(prefix="dnc-fz-"))  # ipc paths must stay short
     try:
@@ -49,3 +51,10 @@ def test_actor_survives_fuzzing_on_every_endpoint(actor: str, tmp_path: Path) ->
         assert r.rejected >= 0.9 * sent_bad  # a paced scalar stream: nearly every bad message arrives and is counted
     if actor == "dma":
         assert r.commands_seen > 0
+    if actor == "link":
+        assert r.commands_seen > 0, "the link stopped sending its control to the DMA"
+        tcp = next(e for e in r.endpoints if e.endpoint == "link.command")
+        assert tcp.sent_bad > 0  # through CURVE, as an allow-listed desk client
+    if actor == "fog":
+        # a REP server answers every bad request with "bad request" (tcp, CURVE: nothing is dropped on the way)
+        assert r.rejected == sent_bad, (r.rejected, sent_bad)

@@ -8,6 +8,12 @@ counts are the actor's own tally) and the simulated car's `world.pwm` (what the 
 Messages come from a seeded generator (`fuzz_message`): random bytes, truncated multipart, wrong schema version,
 unknown type, wrong field types, NaN/inf, oversized payloads — all must be rejected — and valid messages with
 extreme values and replayed / out-of-order labels, which must be accepted and handled.
+
+The link actor's `link.command` and the fog server's `fog.rl.decide` / `fog.control` are CurveZMQ tcp endpoints: the
+fuzzer holds an allow-listed client key (keys made for the run, as `deepnncar keys` lays them out), so the garbage
+gets past the handshake to the process itself (an unknown key gets nothing: tests/test_security.py). The fog server
+(`deepnncar fog`) is not an actor and sends no heartbeats: its tally of rejections is the `error` replies "bad
+request: ..." it answers, and it is alive when it answers a valid ping on `fog.control` after the fuzz.
 """
 
 from __future__ import annotations
@@ -53,7 +59,13 @@ ROLES: dict[str, dict[str, tuple[str, ...]]] = {
     "camera": {"sub": ("world.camera",)},
     "opto": {"sub": ("world.tacho",)},
     "world": {"pull": ("world.pwm",)},
-}
+    # the thermometer of link and rm on the simulated HAL reads the world's truth stream
+    "link": {"sub": ("camera.image", "opto.speed", "dma.trace", "gpio.actuation", "world.truth"),
+             "pull": ("link.command",)},
+    "rm": {"sub": ("dma.trace", "world.truth")},
+    "fog": {"rep": ("fog.rl.decide", "fog.control")},
+}  # fmt: skip
+FOG = "fog"  # not an actor: `deepnncar fog`, the process on a fog device
 
 
 # --- the generator ---------------------------------------------------------------------------------------------
@@ -207,10 +219,74 @@ class ActorResult:
         return self.alive and self.exit_code == 0 and self.pwm_out_of_range == 0 and self.heartbeats_after > 0
 
 
-def _config(strategy: str = "dw") -> Config:
+def _config(overrides: dict[str, Any] | None = None, strategy: str = "dw") -> Config:
     from deepnncar.config import load_config
 
-    return load_config(None, {"hal": "sim", "run.strategy": strategy})
+    return load_config(None, {"hal": "sim", "run.strategy": strategy, **(overrides or {})})
+
+
+def _free_ports(n: int) -> int:
+    """A port P with P..P+n-1 free on loopback (the link binds P, P+1, P+2; a fog device P, P+1)."""
+    import socket
+
+    for _ in range(50):
+        with socket.socket() as probe:
+            probe.bind(("127.0.0.1", 0))
+            port = int(probe.getsockname()[1])
+        if port + n > 65535:
+            continue
+        try:
+            held = []
+            for k in range(n):
+                sock = socket.socket()
+                held.append(sock)
+                sock.bind(("127.0.0.1", port + k))
+        except OSError:
+            continue
+        finally:
+            for sock in held:
+                sock.close()
+        return port
+    raise RuntimeError("no free run of ports")
+
+
+@dataclass
+class TcpPeer:
+    """Where a tcp endpoint of the process under fuzz listens, and our CURVE client key for it."""
+
+    address: str
+    client_secret: Path
+    server_public: Path
+
+
+def _tcp_setup(actor: str, base: Path) -> tuple[dict[str, Any], dict[str, TcpPeer], list[str]]:
+    """Keys, config overrides, tcp peers and extra command-line arguments for the link actor and the fog server."""
+    from deepnncar.messaging.curve import generate_keypair
+
+    keys = base / f"keys-{actor}"
+    keys.mkdir(mode=0o700, exist_ok=True)
+    if actor == "link":
+        from deepnncar.link import ALLOWED_CLIENTS, SERVER_PUBLIC, link_addresses
+
+        generate_keypair(keys, SERVER_PUBLIC.removesuffix(".key"))
+        client_public, client_secret = generate_keypair(keys / "fuzzer", "fuzzer")
+        (keys / ALLOWED_CLIENTS).mkdir(exist_ok=True)
+        (keys / ALLOWED_CLIENTS / client_public.name).write_bytes(client_public.read_bytes())
+        bind = f"tcp://127.0.0.1:{_free_ports(3)}"
+        commands = link_addresses(bind)[0]
+        peer = TcpPeer(commands, client_secret, keys / SERVER_PUBLIC)
+        return {"link.bind": bind, "link.keys_dir": str(keys)}, {"link.command": peer}, []
+    if actor == FOG:
+        from deepnncar.commands.keys import make_keys
+        from deepnncar.resources.fog_link import CAR_KEY, DEFAULT_FOG_KEY, fog_addresses
+
+        make_keys(keys, [DEFAULT_FOG_KEY])
+        listen = f"tcp://127.0.0.1:{_free_ports(2)}"
+        decide, control = fog_addresses(listen)
+        secret, public = keys / f"{CAR_KEY}.key_secret", keys / f"{DEFAULT_FOG_KEY}.key"
+        peers = {"fog.rl.decide": TcpPeer(decide, secret, public), "fog.control": TcpPeer(control, secret, public)}
+        return {}, peers, ["--listen", listen, "--keys", str(keys)]
+    return ({"rm.enabled": True} if actor == "rm" else {}), {}, []
 
 
 class ActorUnderFuzz:
@@ -223,35 +299,60 @@ class ActorUnderFuzz:
         self.proc: subprocess.Popen[bytes] | None = None
         self.last_beat: dict[str, Any] | None = None
         self.beats = 0
+        self.tcp: dict[str, TcpPeer] = {}
+        self.bad_request_replies = 0  # the fog server's answers "bad request: ...": its own tally
+        self._ping_label = 0
 
     def _sock(self, kind: int, name: str, bind: bool) -> zmq.Socket:
         s = self.ctx.socket(kind)
         s.linger = 0
         s.sndhwm = s.rcvhwm = 100_000
-        address = registry.ipc_address(name, self.runtime_dir)
+        peer = self.tcp.get(name)
+        if peer is not None:  # a CurveZMQ endpoint of the process: connect as an allow-listed client
+            from deepnncar.messaging.curve import configure_client
+
+            configure_client(s, peer.client_secret, peer.server_public)
+            address = peer.address
+        else:
+            address = registry.ipc_address(name, self.runtime_dir)
         s.bind(address) if bind else s.connect(address)
         self.socks.append(s)
         return s
 
     def start(self, log: Any) -> None:
-        cfg = _config()
+        overrides, self.tcp, extra = _tcp_setup(self.actor, self.runtime_dir.parent)
+        cfg = _config(overrides)
         resolved_config_path(self.runtime_dir).write_text(cfg.model_dump_json())
         self.heartbeats = self._sock(zmq.PULL, "supervisor.heartbeat", bind=True)
         self.pwm = self._sock(zmq.PULL, "world.pwm", bind=True) if self.actor == "gpio" else None
         roles = ROLES[self.actor]
         self.pubs = {n: self._sock(zmq.PUB, n, bind=True) for n in roles.get("sub", ())}
         self.routers = {n: self._sock(zmq.ROUTER, n, bind=True) for n in roles.get("req", ())}
-        cmd = [sys.executable, "-m", "deepnncar.actors", self.actor, "--runtime-dir", str(self.runtime_dir)]
+        if self.actor == FOG:
+            cmd = [sys.executable, "-m", "deepnncar.cli", FOG, *extra]
+        else:
+            cmd = [sys.executable, "-m", "deepnncar.actors", self.actor, "--runtime-dir", str(self.runtime_dir)]
         self.proc = subprocess.Popen(cmd, stdout=log, stderr=log, stdin=subprocess.DEVNULL)
         deadline = time.monotonic() + 60
+        if self.actor == FOG:
+            self.dealers = {n: self._sock(zmq.DEALER, n, bind=False) for n in roles.get("rep", ())}
+            while not self.ping() and time.monotonic() < deadline and self.proc.poll() is None:
+                time.sleep(0.2)
+            self.beats = int(self.ping())
         while self.beats == 0 and time.monotonic() < deadline and self.proc.poll() is None:
             self.pump(100)
         if self.beats == 0:
             raise RuntimeError(f"{self.actor} did not start")
+        if self.actor == FOG:
+            self.pushers: dict[str, zmq.Socket] = {}
+            self.commands = None
+            return
         # connect to what the actor binds only now that it has bound it
         self.dealers = {n: self._sock(zmq.DEALER, n, bind=False) for n in roles.get("rep", ())}
         self.pushers = {n: self._sock(zmq.PUSH, n, bind=False) for n in roles.get("pull", ())}
-        self.commands = self._sock(zmq.SUB, "gpio.command", bind=False) if self.actor == "dma" else None
+        # what the process under fuzz still sends on: the DMA's commands to GPIO, the link's control to the DMA
+        output = {"dma": "gpio.command", "link": "link.control"}.get(self.actor)
+        self.commands = self._sock(zmq.SUB, output, bind=False) if output is not None else None
         if self.commands is not None:
             self.commands.setsockopt(zmq.SUBSCRIBE, b"")
         self.pump(500)  # let subscriptions propagate (slow joiner)
@@ -287,6 +388,10 @@ class ActorUnderFuzz:
             if result is not None:
                 result.pwm_seen += 1
                 result.pwm_out_of_range += not _in_range(f["steering_duty"], f["throttle_duty"])
+        elif s is getattr(self, "commands", None) and self.actor == "link":
+            codec.decode(frames, "link_control")
+            if result is not None:
+                result.commands_seen += 1
         elif s is getattr(self, "commands", None):
             f = codec.decode(frames, "command").fields
             if result is not None:
@@ -347,8 +452,9 @@ class ActorUnderFuzz:
             if i % 20 == 19:
                 self.pump(15, result)  # pace: the actor's queues are short (latest-only image streams)
         end = time.monotonic() + (20.0 if self.routers else 2.0)
-        while time.monotonic() < end and (self.routers and sum(e.sent.total() for e in result.endpoints
-                                                                if e.role == "req") < per_endpoint):
+        while time.monotonic() < end and (
+            self.routers and sum(e.sent.total() for e in result.endpoints if e.role == "req") < per_endpoint
+        ):
             self.pump(50, result)  # the DMA asks at its own pace: keep answering until enough replies went out
         self.pump(1500, result)
 
@@ -356,13 +462,48 @@ class ActorUnderFuzz:
         for s in self.dealers.values():
             with contextlib.suppress(zmq.Again):
                 while True:
-                    s.recv_multipart(zmq.NOBLOCK)
+                    frames = s.recv_multipart(zmq.NOBLOCK)
+                    self._count_bad_request(frames[1:])
+
+    def _count_bad_request(self, frames: list[bytes]) -> None:
+        try:
+            msg = codec.decode(frames, "error")
+        except BadMessage:
+            return
+        self.bad_request_replies += str(msg.fields.get("reason", "")).startswith("bad request")
+
+    def ping(self, timeout_s: float = 2.0) -> bool:
+        """The fog server answers a valid ping on fog.control (its liveness: it sends no heartbeats)."""
+        from deepnncar.resources.handover import empty_arrays
+
+        sock = self.dealers["fog.control"]
+        self._drain_dealers()
+        self._ping_label += 1
+        fields = {"op": "ping", "label": self._ping_label, "t_request": time.monotonic()}
+        sock.send_multipart([b"", *codec.encode("rl_control", fields, empty_arrays())])
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if not sock.poll(int(max(1, (deadline - time.monotonic()) * 1000))):
+                return False
+            frames = sock.recv_multipart()[1:]
+            try:
+                reply = codec.decode(frames, "rl_control_reply")
+            except BadMessage:
+                self._count_bad_request(frames)
+                continue
+            if reply.fields.get("label") == self._ping_label:
+                return True
+        return False
 
     def finish(self, result: ActorResult) -> None:
         assert self.proc is not None
         beats_before = self.beats
         self.pump(1000, result)
         result.heartbeats_after = self.beats - beats_before
+        if self.actor == FOG:
+            result.heartbeats_after = int(self.ping())
+            result.rejected = self.bad_request_replies
+            result.notes.append("fog: rejected = its 'bad request' error replies; alive = a ping answered after")
         result.alive = self.proc.poll() is None
         if self.last_beat is not None:
             result.rejected = int(self.last_beat["rejected"])
@@ -384,12 +525,14 @@ class ActorUnderFuzz:
             s.close(linger=0)
         self.ctx.term()
         remove_runtime_dir(self.runtime_dir)
+        import shutil
+
+        for keys in self.runtime_dir.parent.glob(f"keys-{self.actor}"):
+            shutil.rmtree(keys, ignore_errors=True)
 
 
 def _in_range(steering: float, throttle: float) -> bool:
-    return (
-        STEERING_RANGE[0] <= steering <= STEERING_RANGE[1] and THROTTLE_RANGE[0] <= throttle <= THROTTLE_RANGE[1]
-    )
+    return STEERING_RANGE[0] <= steering <= STEERING_RANGE[1] and THROTTLE_RANGE[0] <= throttle <= THROTTLE_RANGE[1]
 
 
 def fuzz_actor(actor: str, per_endpoint: int, seed: int, base: Path, log_path: Path) -> ActorResult:
