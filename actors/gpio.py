@@ -2,14 +2,22 @@
 
 from __future__ import annotations
 
+import contextlib
 import time
 
-from deepnncar.actuation import Actuation, CommandWatchdog, limit_command, neutral
+from deepnncar.actuation import Actuation, ActuationParams, CommandWatchdog, limit_command, neutral
 from deepnncar.hal.factory import open_pwm
 
 from .base import ActorContext
 
 POLL_S = 0.05
+SHUTDOWN_FLUSH_S = 0.05  # lets the last actuation leave before the bus closes with LINGER 0
+
+
+def neutral_fields(params: ActuationParams, label: int) -> dict[str, object]:
+    act = neutral(params)
+    return {"label": label, "steering_duty": act.steering_duty, "throttle_duty": act.throttle_duty,
+            "neutral": True, "reason": "shutdown"}  # fmt: skip
 
 
 def main(ctx: ActorContext) -> None:
@@ -73,4 +81,7 @@ def main(ctx: ActorContext) -> None:
             ctx.heartbeat(now)
     finally:
         pwm.neutral()
+        with contextlib.suppress(Exception):  # tell the run it went neutral (best effort: the bus may be gone)
+            applied.send("actuation", {**neutral_fields(params, last_label), "t_applied": time.monotonic()})
+            time.sleep(SHUTDOWN_FLUSH_S)
         pwm.close()

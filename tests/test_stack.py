@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import os
-import signal
 import subprocess
 import time
 from pathlib import Path
@@ -62,19 +61,40 @@ def test_cv_stack_laps_track1(tmp_path: Path) -> None:
     assert not list(tmp_path.glob("deepnncar-*"))
 
 
-def test_sigterm_shuts_down_in_order_with_neutral_throttle(tmp_path: Path) -> None:
-    report = tmp_path / "r.json"
-    proc = start_up(tmp_path, "--duration", "60")
-    time.sleep(8)
-    proc.send_signal(signal.SIGTERM)
-    _out, err = proc.communicate(timeout=60)
-    assert proc.returncode == 0, err
-    data = json.loads(report.read_text())
-    assert data["cycles"] > 0
-    assert data["duration_s"] < 30
+def test_sigterm_shutdown_in_order_with_neutral_throttle(tmp_path: Path) -> None:
+    """SIGTERM: the DMA stops first (no more decisions), then GPIO, which goes neutral, then the rest in reverse start
+    order, one after the other; the last PWM applied is neutral and nothing drives after it."""
+    from deepnncar.runtime.faults import StackUnderTest
+
+    stack = StackUnderTest(tmp_path / "term", "cv", duration_s=60)
+    try:
+        stack.start()
+        assert stack.wait_steady(timeout_s=30)
+        t_term = time.monotonic()
+        data = stack.finish(early=True)  # SIGTERM, the orderly stop
+    finally:
+        stack.abort()
+    assert stack.popen is not None and stack.popen.returncode == 0, stack.stderr[-2000:]
+    assert data["cycles"] > 0 and data["duration_s"] < 30
+    stopped = [e for e in data["events"] if e["event"] == "stopped"]
+    order = [e["actor"] for e in stopped]
+    started = list(data["actors"])  # start order
+    assert order == ["dma", "gpio", *[a for a in reversed(started) if a not in ("dma", "gpio")]], order
+    assert all(e["code"] == 0 for e in stopped), stopped  # each stopped on SIGTERM, none had to be killed
+    times = [e["t"] for e in stopped]
+    assert times == sorted(times) and times[0] >= t_term
+    acts = [m.fields for m in stack.messages if m.type == "actuation"]
+    assert any(a["reason"] == "command" and not a["neutral"] for a in acts), "it never drove"
+    last = acts[-1]
+    assert last["reason"] == "shutdown" and last["neutral"], acts[-3:]
+    assert (last["steering_duty"], last["throttle_duty"]) == (15.0, 15.0)
+    dma_stop, gpio_stop = times[0], times[1]
+    assert dma_stop <= last["t_applied"] <= gpio_stop  # neutral after the decisions ended, before GPIO was gone
+    after_dma = [a for a in acts if a["t_applied"] > dma_stop and not a["neutral"]]
+    assert after_dma == [], "a driving duty was applied after the DMA stopped"
     time.sleep(0.5)
-    assert alive(all_pids(data)) == []
-    assert not list(tmp_path.glob("deepnncar-*"))
+    assert stack.leftovers() == []
+    assert not stack.runtime_dir_left()
 
 
 def loaded_libraries(pid: int) -> str:

@@ -117,6 +117,7 @@ class Supervisor:
             except subprocess.TimeoutExpired:
                 popen.kill()
                 popen.wait()
+            self.events.append({"t": time.monotonic(), "event": "stopped", "actor": name, "code": popen.returncode})
 
     # --- run -------------------------------------------------------------------------------------------------
     def run(self) -> dict[str, Any]:
