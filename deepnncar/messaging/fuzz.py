@@ -285,7 +285,8 @@ def _tcp_setup(actor: str, base: Path) -> tuple[dict[str, Any], dict[str, TcpPee
         decide, control = fog_addresses(listen)
         secret, public = keys / f"{CAR_KEY}.key_secret", keys / f"{DEFAULT_FOG_KEY}.key"
         peers = {"fog.rl.decide": TcpPeer(decide, secret, public), "fog.control": TcpPeer(control, secret, public)}
-        return {}, peers, ["--listen", listen, "--keys", str(keys)]
+        # --no-restart: a crash under fuzz must show, not be hidden by the fog command's own restarts
+        return {}, peers, ["--listen", listen, "--keys", str(keys), "--no-restart"]
     return ({"rm.enabled": True} if actor == "rm" else {}), {}, []
 
 
