@@ -458,13 +458,19 @@ class PigpioStandin:
             return None
         return [_to_i32_value(v) for v in struct.unpack(f"<{len(ext) // 4}I", ext)]
 
-    def _procr_cmd(self, script_id: int, p2: int, ext: bytes) -> int:
+    def _script_with_params(self, script_id: int, ext: bytes) -> tuple[_Script, list[int]] | int:
+        """The script and the parameters in the extension, or the pigpio error code."""
         script = self._scripts.get(script_id)
         if script is None:
             return PI_BAD_SCRIPT_ID
         params = self._script_params(ext)
-        if params is None:
-            return PI_TOO_MANY_PARAM
+        return PI_TOO_MANY_PARAM if params is None else (script, params)
+
+    def _procr_cmd(self, script_id: int, p2: int, ext: bytes) -> int:
+        found = self._script_with_params(script_id, ext)
+        if isinstance(found, int):
+            return found
+        script, params = found
         if script.status in (PI_SCRIPT_RUNNING, PI_SCRIPT_WAITING):
             return 0  # pigpio ignores a run of a running script
         script.params[: len(params)] = params
@@ -477,12 +483,10 @@ class PigpioStandin:
         return 0
 
     def _procu_cmd(self, script_id: int, p2: int, ext: bytes) -> int:
-        script = self._scripts.get(script_id)
-        if script is None:
-            return PI_BAD_SCRIPT_ID
-        params = self._script_params(ext)
-        if params is None:
-            return PI_TOO_MANY_PARAM
+        found = self._script_with_params(script_id, ext)
+        if isinstance(found, int):
+            return found
+        script, params = found
         script.params[: len(params)] = params
         return 0
 

@@ -155,20 +155,30 @@ def track_video(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return write_track_video(tmp_path_factory.mktemp("video") / "track.avi")
 
 
-def car_stack(work: Path, standin: PigpioStandin, video: Path) -> tuple[StackUnderTest, FailsafeProbe]:
+@pytest.fixture
+def standin() -> Iterator[PigpioStandin]:
+    with PigpioStandin() as server:
+        yield server
+
+
+@pytest.fixture
+def driving_car(
+    standin: PigpioStandin, tmp_path: Path, stack_factory: list[StackUnderTest], track_video: Path
+) -> tuple[StackUnderTest, FailsafeProbe]:
+    """`deepnncar up --hal car` against the stand-in, driving (a throttle above neutral applied). The stand-in is
+    set up first, so it closes after the stack is gone."""
     stack = StackUnderTest(
-        work, "cv", duration_s=300, hal="car", new_session=True,
-        extra_args=("--set", f"car.camera_source={video}"),
+        tmp_path / "car", "cv", duration_s=300, hal="car", new_session=True,
+        extra_args=("--set", f"car.camera_source={track_video}"),
         extra_env={"PIGPIO_ADDR": "127.0.0.1", "PIGPIO_PORT": str(standin.port)},
     )  # fmt: skip
-    return stack, FailsafeProbe(stack, lambda since: standin.pwm_changes(since=since))
-
-
-def start_driving(stack: StackUnderTest, probe: FailsafeProbe) -> None:
+    stack_factory.append(stack)
+    probe = FailsafeProbe(stack, lambda since: standin.pwm_changes(since=since))
     t0 = time.monotonic()
     stack.start()
     assert probe.wait_driving(t0) is not None, f"the car HAL run never drove: {probe.throttle()[-5:]} {stack._tail()}"
     time.sleep(0.5)
+    return stack, probe
 
 
 def assert_neutral_in_time(r: FailsafeResult) -> None:
@@ -176,44 +186,38 @@ def assert_neutral_in_time(r: FailsafeResult) -> None:
 
 
 def test_failsafe_gpio_kill_and_stop_then_supervisor_kill(
-    tmp_path: Path, stack_factory: list[StackUnderTest], track_video: Path
+    driving_car: tuple[StackUnderTest, FailsafeProbe], standin: PigpioStandin
 ) -> None:
-    with PigpioStandin() as standin:
-        stack, probe = car_stack(tmp_path / "car", standin, track_video)
-        stack_factory.append(stack)
-        start_driving(stack, probe)
-        scripts = standin.scripts()
-        assert len(scripts) == 1 and next(iter(scripts.values()))[0] == 2, scripts  # one fail-safe, running
+    stack, probe = driving_car
+    scripts = standin.scripts()
+    assert len(scripts) == 1 and next(iter(scripts.values()))[0] == 2, scripts  # one fail-safe, running
 
-        killed = probe.inject("kill_gpio")
-        assert_neutral_in_time(killed)
-        assert killed.script_neutral_s is not None, "the script left by the killed actor did not trip"
-        assert killed.script_neutral_s <= NEUTRAL_WITHIN_S, killed.row()
-        assert killed.driving_again_s is not None, killed.row()
-        assert len(standin.scripts()) == 1, "the new GPIO actor must replace the old script, not add one"
-        assert stack.wait_steady(timeout_s=20)
+    killed = probe.inject("kill_gpio")
+    assert_neutral_in_time(killed)
+    assert killed.script_neutral_s is not None, "the script left by the killed actor did not trip"
+    assert killed.script_neutral_s <= NEUTRAL_WITHIN_S, killed.row()
+    assert killed.driving_again_s is not None, killed.row()
+    assert len(standin.scripts()) == 1, "the new GPIO actor must replace the old script, not add one"
+    assert stack.wait_steady(timeout_s=20)
 
-        stopped = probe.inject("stop_gpio")  # nothing in our processes can act: only the script can
-        assert_neutral_in_time(stopped)
-        assert stopped.neutral_by == "script", stopped.row()
-        assert stopped.driving_again_s is not None, "driving did not resume after SIGCONT"
-        assert stack.wait_steady(timeout_s=20)
+    stopped = probe.inject("stop_gpio")  # nothing in our processes can act: only the script can
+    assert_neutral_in_time(stopped)
+    assert stopped.neutral_by == "script", stopped.row()
+    assert stopped.driving_again_s is not None, "driving did not resume after SIGCONT"
+    assert stack.wait_steady(timeout_s=20)
 
-        gone = probe.inject("kill_supervisor")
-        assert_neutral_in_time(gone)
-        time.sleep(2.0)
-        assert stack.leftovers() == [], "actors outlived their killed supervisor"
-        assert standin.pwm[18] == (100, 150_000) or standin.pwm[18] == (0, 0), standin.pwm
+    gone = probe.inject("kill_supervisor")
+    assert_neutral_in_time(gone)
+    time.sleep(2.0)
+    assert stack.leftovers() == [], "actors outlived their killed supervisor"
+    assert standin.pwm[18] == (100, 150_000) or standin.pwm[18] == (0, 0), standin.pwm
 
 
 def test_failsafe_whole_process_group_kill(
-    tmp_path: Path, stack_factory: list[StackUnderTest], track_video: Path
+    driving_car: tuple[StackUnderTest, FailsafeProbe], standin: PigpioStandin
 ) -> None:
-    with PigpioStandin() as standin:
-        stack, probe = car_stack(tmp_path / "car", standin, track_video)
-        stack_factory.append(stack)
-        start_driving(stack, probe)
-        result = probe.inject("kill_group")  # every process of ours dies at once: no Python left anywhere
-        assert_neutral_in_time(result)
-        assert result.neutral_by == "script", result.row()
-        assert standin.pwm == {18: (100, 150_000), 19: (100, 150_000)}  # throttle neutral, steering centred
+    _stack, probe = driving_car
+    result = probe.inject("kill_group")  # every process of ours dies at once: no Python left anywhere
+    assert_neutral_in_time(result)
+    assert result.neutral_by == "script", result.row()
+    assert standin.pwm == {18: (100, 150_000), 19: (100, 150_000)}  # throttle neutral, steering centred
