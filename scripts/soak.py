@@ -128,6 +128,25 @@ def host_at(samples: list[dict[str, Any]], t: float | None) -> dict[str, Any] | 
     return {k: v for k, v in later[0].items() if k != "rss"} if later else None
 
 
+def restart_causes(events: list[dict[str, Any]]) -> dict[str, int]:
+    """Why each restarted actor went: "hung" (silent > heartbeat_timeout_s; "hung with N others" when several
+    went at the same moment: the machine, not the actor) or its exit code."""
+    hung_at: dict[float, list[str]] = {}
+    for e in events:
+        if e["event"] == "hung":
+            hung_at.setdefault(round(e["t"], 1), []).append(e["actor"])
+    out: dict[str, int] = {}
+    for e in events:
+        if e["event"] != "exit":
+            continue
+        together = hung_at.get(round(e["t"], 1), [])
+        key = f"exit {e['code']}"
+        if e["actor"] in together:
+            key = "hung" if len(together) == 1 else f"hung with {len(together) - 1} others"
+        out[key] = out.get(key, 0) + 1
+    return out
+
+
 def host_summary(samples: list[dict[str, Any]]) -> dict[str, Any]:
     def stat(key: str) -> dict[str, float] | None:
         values = sorted(s[key] for s in samples if s.get(key) is not None)
@@ -181,6 +200,8 @@ def main() -> int:
     first_total = sum(first[k] for k in common)
     total = 100.0 * (sum(last[k] for k in common) - first_total) / max(1, first_total)
     restarts = [e for e in report.get("events", []) if e["event"] == "restart"]
+    stalls = [e for e in report.get("events", []) if e["event"] == "stall"]
+    causes = restart_causes(report.get("events", []))
     attributed = [{**m.row(), "host": host_at(samples, m.t_tick)} for m in misses.misses]
     explained = len(attributed) == report.get("missed_deadlines")
     result = {
@@ -199,6 +220,8 @@ def main() -> int:
         "laps": report.get("laps"),
         "out_of_track": report.get("out_of_track"),
         "unexplained_restarts": len(restarts),
+        "restart_causes": causes,
+        "supervisor_stalls": stalls,
         "events": report.get("events", []),
         "memory_growth_pct": {"total": total, **per_actor},
         "rss_mb_first": {k: v / 2**20 for k, v in first.items()},
@@ -211,6 +234,11 @@ def main() -> int:
     print(f"soak {args.strategy}, {result['duration_s']:.0f} s: cycles {result['cycles']}, missed deadlines "
           f"{result['missed_deadlines']}, unexplained restarts {len(restarts)}, T_R p50/p99 "
           f"{(result['cycle_ms'] or {}).get('p50')}/{(result['cycle_ms'] or {}).get('p99')} ms")  # fmt: skip
+    if restarts:
+        print(f"restarts (no fault injected: unexplained): {causes}")
+    if stalls:
+        print(f"supervisor loop stalls (machine starved; heartbeat clocks moved on): {len(stalls)}, longest "
+              f"{max(e['gap_s'] for e in stalls):.2f} s")  # fmt: skip
     print(f"misses attributed from the trace: {result['misses_attributed']} (report: {result['missed_deadlines']};"
           f" {'all explained' if explained else 'NOT all explained'})")  # fmt: skip
     print(f"host: load before {load_before[0]:.2f}/{load_before[1]:.2f}/{load_before[2]:.2f}, during "

@@ -22,6 +22,7 @@ from deepnncar.runtime.run_stats import RunStats
 
 SHUTDOWN_FIRST = ("dma", "gpio")  # stop deciding, then go neutral, then the rest
 TERM_GRACE_S = 2.0
+STALL_S = 0.5  # a gap this long between two turns of the supervisor's loop (it polls every 20 ms) is a stall
 
 
 @dataclass
@@ -54,6 +55,7 @@ class Supervisor:
         self.stop_requested = False
         self.events: list[dict[str, Any]] = []
         self._bus: Bus | None = None
+        self._last_watch: float | None = None
 
     # --- processes -------------------------------------------------------------------------------------------
     def _spawn(self, proc: ActorProcess, now: float) -> None:
@@ -67,6 +69,7 @@ class Supervisor:
 
     def _watch(self, now: float) -> None:
         rt = self.cfg.runtime
+        self._forgive_own_stall(now)
         for proc in self.actors.values():
             if proc.popen is None:
                 if proc.restart_at is not None and now >= proc.restart_at:
@@ -91,6 +94,20 @@ class Supervisor:
                 ran_long = now - proc.started_at > 10 * cap  # a long healthy run starts the backoff over
                 proc.backoff_s = first if ran_long else min(cap, max(first, 2 * proc.backoff_s))
                 proc.restart_at = now + proc.backoff_s
+
+    def _forgive_own_stall(self, now: float) -> None:
+        """When this loop itself did not run for a while (the whole machine starved: docs/reliability.md, "Soak"),
+        the actors' silence in that time is not theirs: move their heartbeat clocks on by the gap, so a machine-wide
+        stall does not read as every actor hung at once."""
+        gap = now - self._last_watch if self._last_watch is not None else 0.0
+        self._last_watch = now
+        if gap <= STALL_S:
+            return
+        for proc in self.actors.values():
+            if proc.last_beat is not None:
+                proc.last_beat += gap
+            proc.started_at += gap
+        self.events.append({"t": now, "event": "stall", "actor": "supervisor", "gap_s": round(gap, 3)})
 
     def _neutral_after_gpio_exit(self) -> None:
         """The outputs keep the dead GPIO actor's last duty (pigpiod does): neutral now, not at its replacement's
