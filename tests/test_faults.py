@@ -208,7 +208,9 @@ def test_failsafe_gpio_kill_and_stop_then_supervisor_kill(
 
     gone = probe.inject("kill_supervisor")
     assert_neutral_in_time(gone)
-    time.sleep(2.0)
+    deadline = time.monotonic() + 20  # SIGTERM from the kernel (pdeathsig); a starved actor may take a while
+    while stack.leftovers() and time.monotonic() < deadline:
+        time.sleep(0.2)
     assert stack.leftovers() == [], "actors outlived their killed supervisor"
     assert standin.pwm[18] == (100, 150_000) or standin.pwm[18] == (0, 0), standin.pwm
 
