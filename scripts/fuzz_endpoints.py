@@ -1,8 +1,9 @@
-"""Fuzz every endpoint of every actor and print the rejection counts (issue 8, part 2).
+"""Fuzz every endpoint of every actor and of the fog server, and print the rejection counts (issues 8 and 15).
 
     .venv/bin/python scripts/fuzz_endpoints.py [--per-endpoint 3000] [--seed 8] [--actors gpio,dma,...] [--out F.json]
 
-Each actor runs alone against a fuzzer that holds the other side of all its endpoints (deepnncar.messaging.fuzz).
+Each actor (and `deepnncar fog`) runs alone against a fuzzer that holds the other side of all its endpoints
+(deepnncar.messaging.fuzz; the CurveZMQ ones of link and fog as an allow-listed client).
 Per endpoint: messages sent (bad ones: random bytes, truncated multipart, wrong version/type, NaN/inf, oversized;
 good ones: extreme values, replayed/out-of-order labels). Per actor: its own rejected/handled counts (from its
 heartbeat), whether it is still alive and heartbeating, and (GPIO) every PWM the simulated car received, (DMA) every
