@@ -337,7 +337,6 @@ class StackUnderTest:
         neutral = [m for m in acts if m.fields["neutral"] and m.fields["t_applied"] >= t_fault]
         if neutral:
             result.neutral_s = neutral[0].fields["t_applied"] - t_fault
-        before = [m for m in self.messages if m.type == "trace" and m.t < t_fault]
         during = [
             m for m in self.messages
             if m.type == "trace" and t_fault + 0.25 < m.fields["t_tick"] and m.fields["t_sent"] < t_back - 0.05
@@ -362,12 +361,24 @@ class StackUnderTest:
             result.rule_ok = all(m.fields["source"] == "cv" for m in gone)  # safe controller alone
         elif result.actor == "cv":
             result.rule_ok = all(m.fields["source"] == "stop" for m in gone)  # no safe controller: stop
-        elif result.actor == "rl" and before:
-            last = before[-1].fields
-            result.rule_ok = all(
-                (m.fields["w_lec"], m.fields["w_cv"]) == (last["w_lec"], last["w_cv"]) or m.fields["source"] != "blend"
-                for m in gone
-            )  # hold the last weights
+        elif result.actor == "rl":
+            # hold the weights of the last RL reply the DMA used: an answer in flight at the kill counts, so the
+            # reference is the last cycle with a reply before the first cycle without one, not the last before the kill
+            first_gone = gone[0].fields["t_tick"]
+            replied = [
+                m for m in self.messages
+                if m.type == "trace" and m.fields["t_tick"] < first_gone and m.fields.get("t_rl") is not None
+            ]  # fmt: skip
+            if not replied:
+                result.rule_ok = False
+                result.notes += "; no RL reply before it went: nothing to hold"
+            else:
+                last = replied[-1].fields
+                result.rule_ok = all(
+                    (m.fields["w_lec"], m.fields["w_cv"]) == (last["w_lec"], last["w_cv"])
+                    or m.fields["source"] != "blend"
+                    for m in gone
+                )
         result.notes += f"; {len(gone)} cycles without {result.actor}"
 
     # --- whole-run checks ------------------------------------------------------------------------------------
