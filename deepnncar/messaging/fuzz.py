@@ -275,7 +275,9 @@ def _tcp_setup(actor: str, base: Path) -> tuple[dict[str, Any], dict[str, TcpPee
         bind = f"tcp://127.0.0.1:{_free_ports(3)}"
         commands = link_addresses(bind)[0]
         peer = TcpPeer(commands, client_secret, keys / SERVER_PUBLIC)
-        return {"link.bind": bind, "link.keys_dir": str(keys)}, {"link.command": peer}, []
+        # a fuzzed "record" request makes the link record: into the run's folder, not the working directory
+        overrides = {"link.bind": bind, "link.keys_dir": str(keys), "link.dataset_dir": str(keys / "dataset")}
+        return overrides, {"link.command": peer}, []
     if actor == FOG:
         from deepnncar.commands.keys import make_keys
         from deepnncar.resources.fog_link import CAR_KEY, DEFAULT_FOG_KEY, fog_addresses
