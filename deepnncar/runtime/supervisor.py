@@ -32,6 +32,7 @@ if TYPE_CHECKING:
 
 SHUTDOWN_FIRST = ("dma", "gpio")  # stop deciding, then go neutral, then the rest
 TERM_GRACE_S = 2.0
+STALL_S = 0.5  # a gap this long between two turns of the supervisor's loop (it polls every 20 ms) is a stall
 
 
 @dataclass
@@ -91,6 +92,8 @@ class Supervisor:
         self.failure: ActorFailure | None = None
         self.events: list[dict[str, Any]] = []
         self._told: set[tuple[str, str]] = set()  # (actor, line) already printed on the terminal
+        self._bus: Bus | None = None
+        self._last_watch: float | None = None
 
     # --- processes -------------------------------------------------------------------------------------------
     def _spawn(self, proc: ActorProcess, now: float) -> None:
@@ -106,6 +109,7 @@ class Supervisor:
 
     def _watch(self, now: float) -> None:
         rt = self.cfg.runtime
+        self._forgive_own_stall(now)
         for proc in self.actors.values():
             if proc.popen is None:
                 if proc.restart_at is not None and now >= proc.restart_at:
@@ -123,6 +127,8 @@ class Supervisor:
                 code = -signal.SIGKILL
                 self.events.append({"t": now, "event": "hung", "actor": proc.spec.name})
             if code is not None:
+                if proc.spec.name == "gpio":
+                    self._neutral_after_gpio_exit()
                 exit_event = {"t": now, "event": "exit", "actor": proc.spec.name, "code": code}
                 if hung:
                     exit_event["silent_s"] = limit
@@ -165,6 +171,32 @@ class Supervisor:
         out.write(f"{clear}{line}\n")
         out.flush()
 
+    def _forgive_own_stall(self, now: float) -> None:
+        """When this loop itself did not run for a while (the whole machine starved: docs/reliability.md, "Soak"),
+        the actors' silence in that time is not theirs: move their heartbeat clocks on by the gap, so a machine-wide
+        stall does not read as every actor hung at once."""
+        gap = now - self._last_watch if self._last_watch is not None else 0.0
+        self._last_watch = now
+        if gap <= STALL_S:
+            return
+        for proc in self.actors.values():
+            if proc.last_beat is not None:
+                proc.last_beat += gap
+            proc.started_at += gap
+        self.events.append({"t": now, "event": "stall", "actor": "supervisor", "gap_s": round(gap, 3)})
+
+    def _neutral_after_gpio_exit(self) -> None:
+        """The outputs keep the dead GPIO actor's last duty (pigpiod does): neutral now, not at its replacement's
+        start; the fail-safe script in pigpiod is the backstop if this fails (docs/reliability.md)."""
+        from deepnncar.hal.factory import set_neutral_once  # lazily: the supervisor stays small
+
+        if self._bus is None:
+            return
+        try:
+            set_neutral_once(self.cfg, self._bus)
+        except Exception as err:  # pigpiod down, or anything else: it must not take the supervisor down
+            self.events.append({"t": time.monotonic(), "event": "neutral_failed", "actor": "gpio", "error": str(err)})
+
     def _shutdown(self) -> None:
         ordered = [n for n in SHUTDOWN_FIRST if n in self.actors]
         ordered += [n for n in reversed(list(self.actors)) if n not in ordered]
@@ -179,6 +211,7 @@ class Supervisor:
             except subprocess.TimeoutExpired:
                 popen.kill()
                 popen.wait()
+            self.events.append({"t": time.monotonic(), "event": "stopped", "actor": name, "code": popen.returncode})
         for proc in self.actors.values():
             if proc.tap is not None:
                 proc.tap.finish()  # the last lines they wrote on the way out reach the log
@@ -204,6 +237,7 @@ class Supervisor:
         self.stop_requested = True
 
     def _loop(self, bus: Bus) -> dict[str, Any]:
+        self._bus = bus
         heartbeats = bus.puller("supervisor.heartbeat")
         feeds = [bus.subscriber("dma.trace"), bus.subscriber("gpio.actuation"), bus.subscriber("opto.speed")]
         if self.cfg.hal == "sim":
