@@ -31,3 +31,10 @@ def short_tmp() -> Iterator[Path]:
     path = Path(tempfile.mkdtemp(prefix="dnc-"))
     yield path
     shutil.rmtree(path, ignore_errors=True)
+
+
+@pytest.fixture
+def tmp_path(short_tmp: Path) -> Path:
+    """Every test's folder is short: many start the stack under it, and pytest's own tmp_path grows with the test's
+    name and the session's number past what an ipc socket path may hold."""
+    return short_tmp

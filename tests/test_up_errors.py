@@ -221,7 +221,12 @@ def test_pigpiod_down_inside_the_stack_stops_the_run_with_the_actors_line(
     assert failure is not None and failure["actor"] in ("gpio", "opto") and failure["code"] == 2
     line = f"deepnncar {failure['actor']}: pigpiod at 127.0.0.1:{closed_port}: not running; start it with: sudo pigpiod"
     assert failure["line"] == line
-    assert errors.splitlines() == [line]
+    printed = errors.splitlines()
+    assert printed[0] == line
+    # gpio and opto both talk to pigpiod: the other may fail in the same instant, and is told once too
+    both = {f"deepnncar {actor}: pigpiod at 127.0.0.1:{closed_port}: not running; start it with: sudo pigpiod"
+            for actor in ("gpio", "opto")}
+    assert len(printed) == len(set(printed)) and set(printed) <= both
     assert report["actors"][failure["actor"]]["restarts"] == 0
     assert not any(e["event"] == "restart" for e in report["events"])
     assert report["duration_s"] < 60
