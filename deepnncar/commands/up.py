@@ -31,6 +31,7 @@ FLAGS = {
     "keys": "link.keys_dir",
     "dataset": "link.dataset_dir",
     "camera": "car.camera_source",
+    "hold_pipeline_time": "lockstep.hold_pipeline_time",
 }
 
 
@@ -55,17 +56,22 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                    help="serve the web dashboard (default 127.0.0.1:8887; off loopback it needs the printed token)")
     p.add_argument("--camera", metavar="SOURCE",
                    help="the car's camera: device index, /dev/videoN, a video file or a stream URL (car HAL only)")
+    p.add_argument("--hold-pipeline-time", action="store_const", const=True,
+                   help="simulated HAL: hold each command until a T_R sampled from the real car's log has passed "
+                        "(docs/simulator.md)")
     add_config_options(p)
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    from deepnncar.errors import EXIT_USER_ERROR
+    from deepnncar.errors import EXIT_USER_ERROR, UserError
 
     args.config = args.config or default_config(args.hal)
     cfg = config_from_args(args, FLAGS)
     if args.camera is not None and cfg.hal != "car":
         raise UserError("--camera", "only with --hal car (the simulated HAL renders its own camera view)")
+    if cfg.lockstep.hold_pipeline_time and cfg.hal != "sim":
+        raise UserError("--hold-pipeline-time", "only with the simulated HAL (--hal sim)")
     if cfg.hal == "car":
         from deepnncar.hal.car.preflight import check_pigpiod
 

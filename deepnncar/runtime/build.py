@@ -10,6 +10,7 @@ from deepnncar.lane_detection import LaneDetector
 from deepnncar.runtime.lockstep import Lockstep
 from deepnncar.runtime.pipeline import Pipeline
 from deepnncar.runtime.process_config import STRATEGY_CONTROLLERS
+from deepnncar.sim.latency import ConstantPipelineTime, PipelineTimeSampler, sampler_from
 from deepnncar.sim.track import Track, load_track
 from deepnncar.sim.world import World
 from deepnncar.speed import SpeedEstimator, estimator_from
@@ -57,12 +58,17 @@ def build_world(cfg: Config, track: Track | None = None) -> World:
     return World(track or load_track(resolve_track(cfg.run.track)), cfg.sim, seed=cfg.run.seed)
 
 
+def pipeline_time_sampler(cfg: Config, seed: int | None = None) -> PipelineTimeSampler | ConstantPipelineTime:
+    """The strategy's T_R per cycle: replayed from the real car's log, or the constant of pipeline_time_ms."""
+    return sampler_from(cfg.lockstep, cfg.run.strategy, cfg.run.seed if seed is None else seed)
+
+
 def build_lockstep(cfg: Config, world: World, pipeline: Pipeline) -> Lockstep:
     return Lockstep(
         world=world,
         pipeline=pipeline,
         actuation=cfg.actuation,
         speed_estimator=speed_estimator(cfg),
-        pipeline_time_s=cfg.lockstep.pipeline_time_ms[cfg.run.strategy] / 1000.0,
+        pipeline_time=pipeline_time_sampler(cfg),
         frame_rate_hz=cfg.lockstep.frame_rate_hz,
     )
