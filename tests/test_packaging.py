@@ -23,7 +23,8 @@ from deepnncar import paths
 pytestmark = pytest.mark.stack
 ROOT = paths.project_root()
 INSTALLED_AS = {"deepnncar": "deepnncar", "actors": "deepnncar/actors", "hal": "deepnncar/hal",
-                "configs": "deepnncar/configs", "models": "deepnncar/models", "qtables": "deepnncar/qtables"}
+                "configs": "deepnncar/configs", "models": "deepnncar/models", "qtables": "deepnncar/qtables",
+                "data": "deepnncar/data"}
 
 
 def tracked_files() -> list[str]:
