@@ -180,8 +180,11 @@ def test_client_drives_records_and_b_stops(car: Car) -> None:
     shot = car.tmp / "drive.png"
     summary = car.tmp / "drive.json"
     t0 = time.monotonic()
-    proc = client(car, "--driver", "lanes", "--duration", "10", "--screenshot", str(shot), "--screenshot-at", "4",
-                  "--summary", str(summary), script=[{"t": 1.0, "button": 2}, {"t": 8.0, "button": 1}])
+    # full trigger: the scripted driver steers at full lock (the paper's lane rule), which slows the car (cornering
+    # drag, docs/simulator.md), and the opto-coupler reads 0 below ~0.25 m/s (one pulse per 0.251 m, 0 after 1 s)
+    proc = client(car, "--driver", "lanes", "--driver-throttle", "1.0", "--duration", "10", "--screenshot", str(shot),
+                  "--screenshot-at", "4", "--summary", str(summary),
+                  script=[{"t": 1.0, "button": 2}, {"t": 8.0, "button": 1}])
     finish(proc)
     t_end = time.monotonic()
     seen = json.loads(summary.read_text())

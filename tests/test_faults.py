@@ -31,6 +31,7 @@ from deepnncar.runtime.faults import (
     FaultResult,
     StackUnderTest,
     kill_schedule,
+    source_without_lec,
     write_track_video,
 )
 
@@ -139,7 +140,7 @@ def test_dropped_and_delayed_messages_on_every_link(tmp_path: Path, stack_factor
         if "cv" in f["missed"]:
             assert f["source"] == "stop", f
         elif "lec" in f["missed"]:
-            assert f["source"] == "cv", f
+            assert f["source"] == source_without_lec(f), f
         elif "rl" in f["missed"] and weights is not None and f["source"] == "blend":
             assert (f["w_lec"], f["w_cv"]) == weights, f
         if f["source"] == "blend":

@@ -17,7 +17,6 @@ from deepnncar.commands.common import (
     strategy_choices,
     write_json_atomic,
 )
-from deepnncar.errors import UserError
 
 FLAGS = {
     "mode": "run.mode",

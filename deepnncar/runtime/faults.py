@@ -47,6 +47,12 @@ STEERING_RANGE = (10.0, 20.0)
 THROTTLE_RANGE = (15.0, 15.70)  # neutral .. throttle_max_duty (ActuationParams defaults)
 
 
+def source_without_lec(trace: dict) -> str:
+    """Who must drive a cycle the LEC missed (simplex, Sec. III): the safe controller alone, which itself stops when
+    it sees no lane (its STOP)."""
+    return "stop" if trace.get("lane_count") == 0 else "cv"
+
+
 @dataclass
 class FaultResult:
     kind: str  # "kill" | "stop" | "chaos"
@@ -333,9 +339,12 @@ class StackUnderTest:
 
     def _judge(self, result: FaultResult, t_fault: float, t_back: float) -> None:
         """Time to neutral, and the simplex rule while the actor was gone (traces in (t_fault + grace, t_back))."""
-        acts = self.observer.since(t_fault, "actuation") if self.observer else []
+        acts = self.observer.since(0.0, "actuation") if self.observer else []
+        before = [m for m in acts if m.fields["t_applied"] < t_fault]
         neutral = [m for m in acts if m.fields["neutral"] and m.fields["t_applied"] >= t_fault]
-        if neutral:
+        if before and before[-1].fields["neutral"]:
+            result.neutral_s = 0.0  # already neutral at the fault (e.g. the lane detector's STOP): GPIO stays there
+        elif neutral:
             result.neutral_s = neutral[0].fields["t_applied"] - t_fault
         during = [
             m for m in self.messages
@@ -358,7 +367,7 @@ class StackUnderTest:
             result.notes += "; no cycle saw it missing"
             return
         if result.actor == "lec":
-            result.rule_ok = all(m.fields["source"] == "cv" for m in gone)  # safe controller alone
+            result.rule_ok = all(m.fields["source"] == source_without_lec(m.fields) for m in gone)
         elif result.actor == "cv":
             result.rule_ok = all(m.fields["source"] == "stop" for m in gone)  # no safe controller: stop
         elif result.actor == "rl":
