@@ -1,7 +1,7 @@
 """Steering strategies run by the decision manager: CV-only, LEC-only, classical Simplex, fixed-weighted simplex.
 
 Every strategy turns one cycle's ControllerOutputs into a Command and follows the same missing-reply rules
-(DESIGN.md, in the spirit of simplex):
+(docs/strategies.md, in the spirit of simplex):
 - no safe-controller reply (outputs.cv is None) -> stop;
 - the safe controller sees no lane (cv.stop, out of track) -> stop;
 - no LEC reply (outputs.theta_lec is None) -> the safe controller steers alone.

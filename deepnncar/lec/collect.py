@@ -40,7 +40,7 @@ class CollectParams(BaseModel):
     perturb_offset_duty: tuple[float, float] = Field((1.5, 4.0), description="|steering offset| added, duty %")
     random_start: bool = Field(True, description="start each track at a random place on its centreline")
     debounce_us: int = Field(5000, ge=0, description="opto-coupler debounce")
-    speed_timeout_s: float = Field(1.0, gt=0, description="speed reads 0 after this long without a pulse (ANCHORS)")
+    speed_timeout_s: float = Field(1.0, gt=0, description="speed 0 after this long without a pulse (original code)")
 
 
 def _split_frames(frames: int, n_tracks: int) -> list[int]:

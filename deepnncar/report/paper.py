@@ -18,7 +18,7 @@ PAPER_TRACK1_OOT: dict[str, tuple[int, ...]] = {
 # 'Speed Performance': CV and LEC average 0.29-0.39 m/s; the weighted strategies higher, DW highest.
 PAPER_AVG_SPEED_BAND_MPS: tuple[float, float] = (0.29, 0.39)
 
-# 'Inference Times' (and the logged figures in ANCHORS): mean T_R on the RPi3, ms.
+# 'Inference Times' (and the logged figures of the original DeepNNCar code): mean T_R on the RPi3, ms.
 PAPER_PIPELINE_TIME_MS: dict[str, float] = {"cv": 84.0, "lec": 87.0, "fw": 126.0, "dw": 130.0}
 
 # Table 'RLWeights': (W_L, W_C) most often seen per segment of Track 1.

@@ -9,8 +9,8 @@ from deepnncar.simplex import blend_command, cv_command, lec_reply, stop_command
 class DynamicWeightedStrategy:
     """Blend with the RL agent's latest weights and set speed (paper eq. 'Eqn:DeepNNCar').
 
-    No RL reply this cycle: hold the last weights and speed (DESIGN.md). No LEC reply: the CV steers alone at the
-    current set speed. No CV reply or CV STOP: stop. The agent's ν is applied as it is: the supervisor's set speed
+    No RL reply this cycle: hold the last weights and speed (docs/strategies.md). No LEC reply: the CV steers alone at
+    the current set speed. No CV reply or CV STOP: stop. The agent's ν is applied as it is: the supervisor's set speed
     is the agent's ceiling ν_MAX (QLearningAgent.set_speed_ceiling), never a cap here, so the throttle the car drives
     is the ν the agent is credited for (docs/strategies.md).
     """

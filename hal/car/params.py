@@ -28,7 +28,7 @@ def _env_pigpio_port() -> int:
 
 
 class CarHalParams(BaseModel):
-    """The car's HAL. Defaults are the original DeepNNCar's wiring and the paper's figures (ANCHORS.md)."""
+    """The car's HAL. Defaults are the original DeepNNCar's wiring and the paper's figures (docs/car-setup.md)."""
 
     model_config = ConfigDict(extra="forbid")
 
@@ -46,17 +46,17 @@ class CarHalParams(BaseModel):
     )
 
     # PWM outputs (duty-cycle percent, as on the wire)
-    throttle_pin: int = Field(18, ge=0, le=53, description="ESC on GPIO18, hardware PWM channel 0 (ANCHORS 'PWM')")
-    steering_pin: int = Field(19, ge=0, le=53, description="servo on GPIO19, hardware PWM channel 1 (ANCHORS 'PWM')")
-    pwm_frequency_hz: int = Field(100, ge=1, le=1000, description="PWM frequency, 100 Hz (ANCHORS 'PWM')")
+    throttle_pin: int = Field(18, ge=0, le=53, description="ESC on GPIO18, hardware PWM channel 0 (original code)")
+    steering_pin: int = Field(19, ge=0, le=53, description="servo on GPIO19, hardware PWM channel 1 (original code)")
+    pwm_frequency_hz: int = Field(100, ge=1, le=1000, description="PWM frequency, 100 Hz (original code)")
     esc_arm_s: float = Field(
-        1.0, ge=0.0, le=10.0, description="hold neutral this long at start to arm the ESC; 0.5-2 s (ANCHORS 'PWM')"
+        1.0, ge=0.0, le=10.0, description="hold neutral this long at start to arm the ESC; 0.5-2 s (original code)"
     )
     steering_neutral_duty: float = Field(
-        15.0, ge=0.0, le=100.0, description="steering centred, duty %; paper: 15 % (ANCHORS 'PWM')"
+        15.0, ge=0.0, le=100.0, description="steering centred, duty %; paper: 15 % (original DeepNNCar code)"
     )
     throttle_neutral_duty: float = Field(
-        15.0, ge=0.0, le=100.0, description="throttle neutral (stopped), duty %; paper: 15 % (ANCHORS 'PWM')"
+        15.0, ge=0.0, le=100.0, description="throttle neutral (stopped), duty %; paper: 15 % (original DeepNNCar code)"
     )
     steering_duty_min: float = Field(10.0, ge=0.0, le=100.0, description="full left, duty %; paper: 10 %")
     steering_duty_max: float = Field(20.0, ge=0.0, le=100.0, description="full right, duty %; paper: 20 %")
@@ -68,7 +68,7 @@ class CarHalParams(BaseModel):
     )
 
     # opto-coupler tachometer (wheel size, debounce and zero-speed timeout: the shared `opto` section)
-    tacho_pin: int = Field(21, ge=0, le=31, description="slot IR opto-coupler on GPIO21 (ANCHORS 'Speed sensor')")
+    tacho_pin: int = Field(21, ge=0, le=31, description="slot IR opto-coupler on GPIO21 (original code)")
     glitch_filter_us: int = Field(
         100,
         ge=0,
@@ -80,15 +80,15 @@ class CarHalParams(BaseModel):
     camera_source: int | str = Field(
         0, description="cv2.VideoCapture source: device index, /dev/videoN, a video file, or a stream URL"
     )
-    camera_width: int = Field(320, ge=16, le=4096, description="frame width, 320 px (ANCHORS 'Camera')")
-    camera_height: int = Field(240, ge=16, le=4096, description="frame height, 240 px (ANCHORS 'Camera')")
-    camera_fps: float = Field(30.0, gt=0.0, le=240.0, description="frame rate, 30 fps (ANCHORS 'Camera')")
+    camera_width: int = Field(320, ge=16, le=4096, description="frame width, 320 px (paper Sec. IV)")
+    camera_height: int = Field(240, ge=16, le=4096, description="frame height, 240 px (paper Sec. IV)")
+    camera_fps: float = Field(30.0, gt=0.0, le=240.0, description="frame rate, 30 fps (paper Sec. IV)")
 
     # thermometer
     thermal_zone: str = Field(
         "/sys/class/thermal/thermal_zone0/temp",
         min_length=1,
-        description="sysfs file in milli-°C (ANCHORS 'Raspberry Pi 3 thermal')",
+        description="sysfs file in milli-°C (Raspberry Pi OS)",
     )
     use_vcgencmd: bool = Field(
         True, description="fall back to `vcgencmd measure_temp` (costs a fork) only when the sysfs file is missing"

@@ -1,7 +1,7 @@
 """The car's two PWM outputs (steering servo, throttle ESC) on pigpio hardware PWM.
 
 Hardware PWM, not pigpio's software (DMA) PWM: at 100 Hz the DMA PWM has only 0.05 % duty resolution, too coarse
-for the paper's 0.001 % speed steps; hardware PWM takes the duty in millionths (ANCHORS 'PWM').
+for the paper's 0.001 % speed steps; hardware PWM takes the duty in millionths (pigpio's hardware_PWM).
 
 pigpiod keeps generating the last duty after our process dies, so the process that owns the outputs must go neutral
 on every way out. `install_neutral_on_exit` does that for normal exit, uncaught exceptions, Ctrl-C and SIGTERM.

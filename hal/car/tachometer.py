@@ -1,6 +1,6 @@
 """The IR slot opto-coupler on the wheel: rising edges through pigpio callbacks.
 
-Zero speed: ANCHORS mentions pigpio's callback watchdog (level 2 = TIMEOUT). We do not use it: the `Tachometer`
+Zero speed: the original code used pigpio's callback watchdog (level 2 = TIMEOUT). We do not use it: the `Tachometer`
 protocol carries only pulse ticks, and the simulated tachometer has no watchdog. Instead the opto-coupler actor's
 `deepnncar.speed.SpeedEstimator` reads 0 once `tick_us()` is `opto.timeout_s` past the last pulse, the same way
 on the car and in the simulator. Watchdog reports (level 2), should another client set one, are ignored.
