@@ -5,7 +5,13 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+import threading
+import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
+
+from deepnncar.messaging.bus import Bus
 
 
 def private_env(folder: Path) -> dict[str, str]:
@@ -33,3 +39,18 @@ def run_up(folder: Path, *args: str, timeout: float = 240) -> subprocess.Complet
     return subprocess.run(
         up_command(folder, *args), capture_output=True, text=True, timeout=timeout, env=private_env(folder)
     )
+
+
+def record_actuations(runtime_dir: Path, into: list[tuple[float, dict[str, Any]]], lock: threading.Lock,
+                      stop: threading.Event, clock: Callable[[], float] = time.monotonic) -> None:
+    """Append the GPIO actor's actuations, stamped with `clock` on arrival, until `stop` is set (run in a thread)."""
+    bus = Bus(runtime_dir, "test-watch")
+    sub = bus.subscriber("gpio.actuation")
+    try:
+        while not stop.is_set():
+            msg = sub.recv(50)
+            if msg is not None:
+                with lock:
+                    into.append((clock(), msg.fields))
+    finally:
+        bus.close()

@@ -22,6 +22,7 @@ from typing import Any
 
 import cv2
 import pytest
+from stack_helpers import record_actuations
 
 from deepnncar.lec.dataset import read_dataset
 from deepnncar.messaging.bus import Bus, TcpLink
@@ -66,19 +67,6 @@ class Car:
             return [f for t_recv, f in self.actuations if t_recv >= t]
 
 
-def _watch_actuations(car: Car, stop: threading.Event) -> None:
-    bus = Bus(car.runtime_dir, "test-watch")
-    sub = bus.subscriber("gpio.actuation")
-    try:
-        while not stop.is_set():
-            msg = sub.recv(50)
-            if msg is not None:
-                with car.lock:
-                    car.actuations.append((time.monotonic(), msg.fields))
-    finally:
-        bus.close()
-
-
 @pytest.fixture(scope="module")
 def car(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Car]:
     tmp = tmp_path_factory.mktemp("client")
@@ -107,7 +95,8 @@ def car(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Car]:
     assert runtime is not None, "the stack did not start"
     c = Car(address, keys, runtime, dataset, tmp)
     stop = threading.Event()
-    watcher = threading.Thread(target=_watch_actuations, args=(c, stop), daemon=True)
+    watcher = threading.Thread(target=record_actuations, args=(c.runtime_dir, c.actuations, c.lock, stop),
+                               daemon=True)
     watcher.start()
     _wait_for_link(c)
     yield c

@@ -27,10 +27,9 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from stack_helpers import private_env, up_command
+from stack_helpers import private_env, record_actuations, up_command
 
 from deepnncar.lec.dataset import read_dataset
-from deepnncar.messaging.bus import Bus
 from deepnncar.messaging.curve import generate_keypair
 
 CHROMIUM = Path(os.environ.get("DEEPNNCAR_CHROMIUM", "/usr/bin/chromium"))
@@ -83,21 +82,6 @@ class Stack:
             return [(t_recv, f) for t_recv, f in self.actuations if t_recv >= t]
 
 
-def _watch_actuations(stack: Stack, stop: threading.Event) -> None:
-    """The GPIO actor's actuation topic, timestamped on arrival with the wall clock, which the page's Date.now()
-    shares: the latencies below start when the page sends, not when Playwright's click reaches it."""
-    bus = Bus(stack.runtime_dir, "test-watch")
-    sub = bus.subscriber("gpio.actuation")
-    try:
-        while not stop.is_set():
-            msg = sub.recv(50)
-            if msg is not None:
-                with stack.lock:
-                    stack.actuations.append((time.time(), msg.fields))
-    finally:
-        bus.close()
-
-
 @pytest.fixture(scope="module")
 def stack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Stack]:
     tmp = tmp_path_factory.mktemp("web")
@@ -124,7 +108,9 @@ def stack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Stack]:
     _wait_for_http(f"http://127.0.0.1:{port}/api/state", deadline)
     s = Stack(f"http://127.0.0.1:{port}/", runtime, dataset, tmp, desk, keys)
     stop = threading.Event()
-    watcher = threading.Thread(target=_watch_actuations, args=(s, stop), daemon=True)
+    # wall clock, which the page's Date.now() shares: latencies start when the page sends, not at Playwright's click
+    watcher = threading.Thread(target=record_actuations, args=(s.runtime_dir, s.actuations, s.lock, stop, time.time),
+                               daemon=True)
     watcher.start()
     yield s
     stop.set()
