@@ -192,6 +192,7 @@ WEB_REQUESTS = CLIENT_REQUESTS | {"pause", "play"}  # pause / play: the replay's
 # QLearningAgent.state() as optional flat fields (present on import requests and export replies)
 _AGENT_STATE: dict[str, Int | Float | Bool | Str | List] = {
     "w_index": Int(min=0, optional=True), "nu_index": Int(min=0, optional=True),
+    "nu_max_index": Int(min=0, optional=True),  # the set speed as the agent's ceiling nu_MAX travels with it
     "prev_state": List(Int(min=0), max_len=4, optional=True), "prev_action": Int(min=-1, optional=True),
     "run_steps": Int(min=0, optional=True), "run_updates": Int(min=0, optional=True),
     "updates": Int(min=0, optional=True), "decisions": Int(min=0, optional=True),

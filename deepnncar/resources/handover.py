@@ -15,7 +15,7 @@ import numpy as np
 
 from deepnncar.rl.agent import QLearningAgent
 
-STATE_KEYS = ("w_index", "nu_index", "prev_state", "prev_action", "run_steps", "run_updates", "updates",
+STATE_KEYS = ("w_index", "nu_index", "nu_max_index", "prev_state", "prev_action", "run_steps", "run_updates", "updates",
               "decisions", "learning", "shape")
 EMPTY_Q = np.zeros((0,) * 5, dtype="<f8")
 EMPTY_VISITS = np.zeros((0,) * 5, dtype="<i8")
