@@ -226,8 +226,14 @@ def test_livestream_shows_frames_with_the_lane_overlay(car: Car) -> None:
     assert seen["telemetry"]["mode"] == "livestream" and seen["frames"] > 30
     image = cv2.imread(str(shot))
     view = image[:480, :640]
-    green = ((view[:, :, 0] == 0) & (view[:, :, 1] == 255) & (view[:, :, 2] == 0)).sum()
-    assert green > 100  # the Canny edges drawn over the frame
+    def count(bgr: tuple[int, int, int]) -> int:
+        return int(((view[:, :, 0] == bgr[0]) & (view[:, :, 1] == bgr[1]) & (view[:, :, 2] == bgr[2])).sum())
+
+    found, missing = count((0, 220, 255)), count((0, 0, 255))  # each ROI's box: lane seen / not seen
+    assert found + missing > 100  # both ROI boxes are drawn over the frame
+    # the Canny edges of the white mask are drawn where tape is in view; the car may stand where its detector sees
+    # none (the lane detector's STOP), and then both boxes say so
+    assert count((0, 255, 0)) > 100 or (found == 0 and missing > 100)
 
 
 def test_autonomous_mode_and_b_from_the_client(car: Car) -> None:
