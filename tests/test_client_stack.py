@@ -220,8 +220,9 @@ def test_livestream_shows_frames_with_the_lane_overlay(car: Car) -> None:
     pytest.importorskip("pygame")
     shot = car.tmp / "livestream.png"
     summary = car.tmp / "livestream.json"
-    finish(client(car, "--duration", "4", "--screenshot", str(shot), "--screenshot-at", "3", "--summary",
-                  str(summary), script=[{"t": 0.3, "button": 3}]))
+    # Y after the lease the previous test's client left has lapsed (link.lease_timeout_s, 1 s): until then it is refused
+    finish(client(car, "--duration", "5", "--screenshot", str(shot), "--screenshot-at", "4", "--summary",
+                  str(summary), script=[{"t": 1.5, "button": 3}]))
     seen = json.loads(summary.read_text())
     assert seen["telemetry"]["mode"] == "livestream" and seen["frames"] > 30
     image = cv2.imread(str(shot))

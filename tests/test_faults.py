@@ -22,6 +22,7 @@ from pigpio_standin import PigpioStandin
 
 from deepnncar.config import load_config
 from deepnncar.runtime.faults import (
+    CONTROLLERS,
     NEUTRAL_ON_LOSS,
     NEUTRAL_SLACK_S,
     NEUTRAL_WITHIN_S,
@@ -89,9 +90,13 @@ def test_kill9_each_actor_three_times(tmp_path: Path, stack_factory: list[StackU
     for r in results:
         assert r.restarted and r.restart_s is not None and r.restart_s <= RESTART_WITHIN_S, describe([r])
         assert r.rejoin_s is not None, f"{r.actor} never rejoined: {describe([r])}"
-        assert r.rule_ok, describe([r])
+        if not (r.actor in CONTROLLERS and r.cycles_without == 0):  # back before any cycle missed it: see below
+            assert r.rule_ok, describe([r])
         if r.actor in NEUTRAL_ON_LOSS:
             assert r.neutral_s is not None and r.neutral_s <= bound, describe([r])
+    for controller in CONTROLLERS & {r.actor for r in results}:  # of its three kills, one at least must show cycles
+        # decided without it
+        assert any(r.cycles_without for r in results if r.actor == controller), describe(results)
     assert stack.unexplained_restarts(results) == 0, report["events"]
 
 
