@@ -13,8 +13,12 @@ from __future__ import annotations
 from setuptools import find_namespace_packages, setup
 
 CODE = {"deepnncar": "deepnncar", "deepnncar.actors": "actors", "deepnncar.hal": "hal"}
-DATA = {"deepnncar.configs": "configs", "deepnncar.models": "models", "deepnncar.qtables": "qtables",
-        "deepnncar.data": "data"}
+DATA = {
+    "deepnncar.configs": "configs",
+    "deepnncar.models": "models",
+    "deepnncar.qtables": "qtables",
+    "deepnncar.data": "data",
+}
 
 
 def discover(roots: dict[str, str]) -> list[str]:

@@ -160,8 +160,9 @@ def run(ctx: ActorContext, logic: LinkLogic, remote: Bus | None) -> None:
             fields = logic.control_fields(now)
             key = (fields["mode"], fields["estop"], fields["recording"], fields["client_alive"])
             if key != last_control:
-                ctx.log.info("mode %s, e-stop %s (%s), recording %s, client %s", *key[:2], fields["reason"] or "-",
-                             *key[2:])
+                ctx.log.info(
+                    "mode %s, e-stop %s (%s), recording %s, client %s", *key[:2], fields["reason"] or "-", *key[2:]
+                )
             if heard or key != last_control or now >= next_control:  # changes reach the DMA at once
                 control.send("link_control", fields)
                 last_control = key
@@ -199,8 +200,11 @@ def poll_commands(bus: Bus, remote: Bus | None, sources: list[Any]) -> list[Any]
 def send_frame(frames_out: Publisher, msg: Message, quality: int) -> None:
     ok, jpeg = cv2.imencode(".jpg", msg.arrays["image"], [cv2.IMWRITE_JPEG_QUALITY, quality])
     if ok:
-        frames_out.send("jpeg", {"frame_id": msg.fields["frame_id"], "t_capture": msg.fields["t_capture"]},
-                        {"jpeg": jpeg.reshape(-1)})
+        frames_out.send(
+            "jpeg",
+            {"frame_id": msg.fields["frame_id"], "t_capture": msg.fields["t_capture"]},
+            {"jpeg": jpeg.reshape(-1)},
+        )
 
 
 def telemetry_fields(

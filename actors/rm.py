@@ -117,14 +117,14 @@ def link_failed(event: str | None) -> bool:
     return any(p.startswith("failover:") or p.split(":")[0].endswith(" failed") for p in parts)
 
 
-def transition_decision(policy: OffloadPolicy, epoch: int, forecast: float, temp: float | None,
-                        now: float) -> dict[str, Any]:
+def transition_decision(
+    policy: OffloadPolicy, epoch: int, forecast: float, temp: float | None, now: float
+) -> dict[str, Any]:
     """The rm.offload message fields for the policy's last transition."""
     tr = policy.last_transition
     assert tr is not None
     reason = tr.reason if temp is None else f"{tr.reason} (T {temp:.2f} °C)"
-    out: dict[str, Any] = {"state": tr.state, "device": policy.device, "epoch": epoch, "reason": reason[:200],
-                           "t": now}
+    out: dict[str, Any] = {"state": tr.state, "device": policy.device, "epoch": epoch, "reason": reason[:200], "t": now}
     if math.isfinite(forecast):
         out["forecast_c"] = forecast
     if temp is not None:
@@ -207,7 +207,7 @@ def main(ctx: ActorContext) -> None:
                 if temp is not None:
                     t_thermal = (now - t0) * time_scale
                     sample = ResourceSample(t_thermal, cpu, temp, policy.state == "offloaded")
-                    history = [*history, sample][-forecaster.history_len:]
+                    history = [*history, sample][-forecaster.history_len :]
                     if samples_log is not None:
                         samples_log.append(sample)
                     forecast = last_forecast = forecaster.predict(history)
@@ -215,8 +215,14 @@ def main(ctx: ActorContext) -> None:
                     in_use = policy.device if policy.state == "offloaded" else selected
                     state = policy.update(forecast, selected, healthy(in_use))
                     tr = policy.last_transition
-                    ctx.log.info("T %.2f °C, CPU %.0f %%, forecast %.2f °C, fog %s, %s", temp, cpu, forecast,
-                                 selected or "-", state)
+                    ctx.log.info(
+                        "T %.2f °C, CPU %.0f %%, forecast %.2f °C, fog %s, %s",
+                        temp,
+                        cpu,
+                        forecast,
+                        selected or "-",
+                        state,
+                    )
                     if tr is not None:
                         epoch += 1
                         decision = transition_decision(policy, epoch, forecast, temp, now)
@@ -228,9 +234,14 @@ def main(ctx: ActorContext) -> None:
             if now >= next_vmax:
                 t_r = window.estimate_s()
                 if t_r is not None:
-                    vmax_pub.send("vmax", {"speed_pwm_max": window.duty_cap(rm.safe_distance_m,
-                                                                             cfg.actuation.throttle_curve),
-                                           "v_max_mps": window.v_max_mps(rm.safe_distance_m), "pipeline_time_s": t_r})
+                    vmax_pub.send(
+                        "vmax",
+                        {
+                            "speed_pwm_max": window.duty_cap(rm.safe_distance_m, cfg.actuation.throttle_curve),
+                            "v_max_mps": window.v_max_mps(rm.safe_distance_m),
+                            "pipeline_time_s": t_r,
+                        },
+                    )
                 next_vmax = now + rm.vmax_period_s
             ctx.heartbeat(now)
             traces.socket.poll(POLL_MS)

@@ -32,8 +32,14 @@ class LiveSource:
         self.ctx = ctx
         self.web = cfg.web
         run = cfg.run
-        static = {"replay": False, "strategy": run.strategy, "hal": cfg.hal, "track": run.track, "mode": run.mode,
-                  "set_speed_mps": run.speed_mps}
+        static = {
+            "replay": False,
+            "strategy": run.strategy,
+            "hal": cfg.hal,
+            "track": run.track,
+            "mode": run.mode,
+            "set_speed_mps": run.speed_mps,
+        }
         self.dashboard = Dashboard(cfg.actuation, static, cfg.web.trail_points)
         self.control = WebControl(cfg.actuation, cfg.link.lease_timeout_s, run.speed_mps)
         self.renderer = FrameRenderer(cfg.lane_detection, cfg.web.jpeg_quality)

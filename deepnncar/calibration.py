@@ -85,10 +85,17 @@ def interactive(cfg: Config, pwm: PwmOutputs, ask: Ask, say: Say, sleep: Callabl
         pwm.set_duty(d, a.neutral_throttle_duty)
 
     centre = _step("1/5 steering centre (trim)", "the wheels should point straight ahead", steer, steering, ask, say)
-    left = _step("2/5 full left", "the furthest left the servo goes without straining", a.steering_duty_range[0],
-                 steering, ask, say)
-    right = _step("3/5 full right", "the furthest right without straining", a.steering_duty_range[1], steering,
-                  ask, say)
+    left = _step(
+        "2/5 full left",
+        "the furthest left the servo goes without straining",
+        a.steering_duty_range[0],
+        steering,
+        ask,
+        say,
+    )
+    right = _step(
+        "3/5 full right", "the furthest right without straining", a.steering_duty_range[1], steering, ask, say
+    )
     arm = _ask_seconds("4/5 ESC arming: seconds to hold neutral at start", cfg.car.esc_arm_s, ask, say)
     pwm.set_duty(centre, a.neutral_throttle_duty)
     say(f"  holding neutral for {arm:.1f} s: the ESC should beep that it is armed")
@@ -98,10 +105,22 @@ def interactive(cfg: Config, pwm: PwmOutputs, ask: Ask, say: Say, sleep: Callabl
         pwm.set_duty(centre, d)
 
     neutral = _step("4/5 throttle neutral", "the wheels must not turn", a.neutral_throttle_duty, throttle, ask, say)
-    start = _step("5/5 throttle band, 0 m/s", "the lowest duty at which the wheels just start to turn",
-                  a.throttle_curve[0][0], throttle, ask, say)
-    top = _step("5/5 throttle band, 1 m/s", "the duty that gives 1 m/s (opto-coupler / a marked 1 m)",
-                a.throttle_curve[-1][0], throttle, ask, say)
+    start = _step(
+        "5/5 throttle band, 0 m/s",
+        "the lowest duty at which the wheels just start to turn",
+        a.throttle_curve[0][0],
+        throttle,
+        ask,
+        say,
+    )
+    top = _step(
+        "5/5 throttle band, 1 m/s",
+        "the duty that gives 1 m/s (opto-coupler / a marked 1 m)",
+        a.throttle_curve[-1][0],
+        throttle,
+        ask,
+        say,
+    )
     pwm.neutral()
     return Calibration(centre, left, right, neutral, arm, start, top)
 
@@ -120,11 +139,17 @@ def scaled_curve(old: list[tuple[float, float]], start: float, top: float) -> li
 def apply(raw: dict[str, Any], cfg: Config, cal: Calibration) -> dict[str, Any]:
     """The config mapping with the calibration merged in (actuation.* for the brain, car.* for the drivers)."""
     if not cal.steering_left < cal.steering_neutral < cal.steering_right:
-        raise UserError("calibrate", f"need left {cal.steering_left} < centre {cal.steering_neutral} < right "
-                                     f"{cal.steering_right}; nothing written")
+        raise UserError(
+            "calibrate",
+            f"need left {cal.steering_left} < centre {cal.steering_neutral} < right "
+            f"{cal.steering_right}; nothing written",
+        )
     if not cal.throttle_neutral < cal.throttle_start < cal.throttle_top:
-        raise UserError("calibrate", f"need neutral {cal.throttle_neutral} < start {cal.throttle_start} < 1 m/s "
-                                     f"{cal.throttle_top}; nothing written")
+        raise UserError(
+            "calibrate",
+            f"need neutral {cal.throttle_neutral} < start {cal.throttle_start} < 1 m/s "
+            f"{cal.throttle_top}; nothing written",
+        )
     out = dict(raw)
     out["hal"] = out.get("hal", "car")
     act = dict(out.get("actuation") or {})
@@ -175,8 +200,9 @@ def base_mapping(path: Path | None) -> tuple[dict[str, Any], Config]:
     return {}, cfg
 
 
-def run_calibration(base: Path | None, out: Path, pwm: PwmOutputs, ask: Ask, say: Say,
-                    sleep: Callable[[float], None] = time.sleep) -> Config:
+def run_calibration(
+    base: Path | None, out: Path, pwm: PwmOutputs, ask: Ask, say: Say, sleep: Callable[[float], None] = time.sleep
+) -> Config:
     raw, cfg = base_mapping(base)
     try:
         cal = interactive(cfg, pwm, ask, say, sleep)

@@ -10,8 +10,21 @@ from deepnncar import __version__
 from deepnncar.errors import EXIT_USER_ERROR, UserError
 
 COMMAND_MODULES = (
-    "up", "eval", "collect", "train", "explore", "train_forecaster", "report", "ld_accuracy", "bench", "fog", "keys",
-    "client", "calibrate", "replay", "camera_compare",
+    "up",
+    "eval",
+    "collect",
+    "train",
+    "explore",
+    "train_forecaster",
+    "report",
+    "ld_accuracy",
+    "bench",
+    "fog",
+    "keys",
+    "client",
+    "calibrate",
+    "replay",
+    "camera_compare",
 )
 
 

@@ -176,8 +176,14 @@ def summarise(frames: Sequence[FrameResult]) -> dict[str, Any]:
 class _Driver:
     """The expert plus the speed schedule and perturbations (randomness only from rng)."""
 
-    def __init__(self, expert: Any, params: LdAccuracyParams, curve: Sequence[tuple[float, float]],
-                 steering_range: tuple[float, float], rng: np.random.Generator) -> None:
+    def __init__(
+        self,
+        expert: Any,
+        params: LdAccuracyParams,
+        curve: Sequence[tuple[float, float]],
+        steering_range: tuple[float, float],
+        rng: np.random.Generator,
+    ) -> None:
         self.expert = expert
         self.p = params
         self.curve = curve
@@ -213,8 +219,15 @@ def _split(frames: int, n: int) -> list[int]:
     return [base + (1 if i < extra else 0) for i in range(n)]
 
 
-def drive_and_score(cfg: Any, track_path: Path, frames: int, seed: int, detector: Detector,
-                    params: LdAccuracyParams, on_frame: Callable[[], None] | None = None) -> list[FrameResult]:
+def drive_and_score(
+    cfg: Any,
+    track_path: Path,
+    frames: int,
+    seed: int,
+    detector: Detector,
+    params: LdAccuracyParams,
+    on_frame: Callable[[], None] | None = None,
+) -> list[FrameResult]:
     """Drive one track for `frames` camera frames and score each with the detector."""
     from deepnncar.sim.expert import ExpertParams, PurePursuitExpert
     from deepnncar.sim.track import load_track
@@ -242,9 +255,15 @@ def drive_and_score(cfg: Any, track_path: Path, frames: int, seed: int, detector
     return results
 
 
-def lane_detection_accuracy(cfg: Any, tracks: list[Path], frames: int, seed: int = 0,
-                            detector: Detector | None = None, params: LdAccuracyParams | None = None,
-                            progress: bool = False) -> dict[str, Any]:
+def lane_detection_accuracy(
+    cfg: Any,
+    tracks: list[Path],
+    frames: int,
+    seed: int = 0,
+    detector: Detector | None = None,
+    params: LdAccuracyParams | None = None,
+    progress: bool = False,
+) -> dict[str, Any]:
     """Score the LD algorithm on `frames` frames split evenly over `tracks`; overall and per-track figures.
 
     `detector` defaults to `LaneDetector(cfg.lane_detection)`; pass another (anything with `steer(image)`) to test.
@@ -270,15 +289,17 @@ def lane_detection_accuracy(cfg: Any, tracks: list[Path], frames: int, seed: int
     finally:
         bar.close()
     out = summarise(all_frames)
-    out.update({
-        "seed": seed,
-        "tracks": [str(t) for t in tracks],
-        "primary_scheme": PRIMARY_SCHEME,
-        "roi_look_ahead_m": roi_look_ahead_m(cfg.sim.render, cfg.lane_detection, cfg.sim.vehicle.wheelbase_m),
-        "per_track": per_track,
-        "params": params.model_dump(),
-        "paper": PAPER_LD,
-    })
+    out.update(
+        {
+            "seed": seed,
+            "tracks": [str(t) for t in tracks],
+            "primary_scheme": PRIMARY_SCHEME,
+            "roi_look_ahead_m": roi_look_ahead_m(cfg.sim.render, cfg.lane_detection, cfg.sim.vehicle.wheelbase_m),
+            "per_track": per_track,
+            "params": params.model_dump(),
+            "paper": PAPER_LD,
+        }
+    )
     return out
 
 
@@ -323,8 +344,10 @@ def format_table(result: dict[str, Any], scheme: str | None = None) -> str:
             f"{c:9} {_pct(ours['precision']):>7} {ref['precision']:7.2f} {_pct(ours['recall']):>7} "
             f"{ref['recall']:7.2f} {_pct(ours['f1']):>7} {ref['f1']:8.1f}"
         )
-    lines.append(f"accuracy  ours {_pct(m['accuracy'])} %   paper {paper['accuracy']:.1f} %   "
-                 f"('out' answers, counted wrong: {m['out_frames']})")
+    lines.append(
+        f"accuracy  ours {_pct(m['accuracy'])} %   paper {paper['accuracy']:.1f} %   "
+        f"('out' answers, counted wrong: {m['out_frames']})"
+    )
     lines.append("confusion (rows truth, columns LD):   straight   curved      out")
     for t in TRUTH_CLASSES:
         row = m["confusion"][t]

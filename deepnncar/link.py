@@ -46,12 +46,16 @@ class LinkParams(BaseModel):
         description="holds car.key_secret and the allow-list clients/*.key (made by `deepnncar keys`)",
     )
     client_timeout_s: float = Field(
-        0.12, gt=0.0, le=0.2,
+        0.12,
+        gt=0.0,
+        le=0.2,
         description="a client silent this long has lost the link: neutral (3-4 commands at 30 Hz; leaves 130 ms "
         "for link -> DMA -> GPIO on a loaded Pi, the issue's bound is 250 ms)",
     )
     lease_timeout_s: float = Field(
-        1.0, gt=0.0, le=30.0,
+        1.0,
+        gt=0.0,
+        le=30.0,
         description="one driver at a time: a silent driver keeps the lease this long, so another client can take "
         "it only after (neutral comes much sooner, at client_timeout_s)",
     )

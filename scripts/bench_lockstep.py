@@ -48,9 +48,11 @@ def main() -> None:
         ratios.sort()
         cpu_ratios.sort()
         mid = len(ratios) // 2
-        print(f"{strategy:4s} {args.track} {args.speed:.2f} m/s: {ratios[mid]:6.1f} x real time "
-              f"(median of {args.repeat}, min {ratios[0]:.1f}, max {ratios[-1]:.1f}); "
-              f"per CPU second {cpu_ratios[mid]:6.1f} x; {cycles} cycles/run")
+        print(
+            f"{strategy:4s} {args.track} {args.speed:.2f} m/s: {ratios[mid]:6.1f} x real time "
+            f"(median of {args.repeat}, min {ratios[0]:.1f}, max {ratios[-1]:.1f}); "
+            f"per CPU second {cpu_ratios[mid]:6.1f} x; {cycles} cycles/run"
+        )
 
 
 if __name__ == "__main__":

@@ -1,6 +1,6 @@
 """One bus hop between two processes over ipc (small message, 320x240x3 image): p50/p99 in µs.
 
-    .venv/bin/python scripts/bench_messaging.py --n 3000
+.venv/bin/python scripts/bench_messaging.py --n 3000
 """
 
 from __future__ import annotations
@@ -16,8 +16,10 @@ def main() -> None:
     args = parser.parse_args()
     result = measure_hops(args.n)
     for kind, s in result.items():
-        print(f"{kind:>16}: n={s['n']} lost={s['lost']} p50={s['p50_us']:.0f} µs p99={s['p99_us']:.0f} µs "
-              f"mean={s['mean_us']:.0f} µs")
+        print(
+            f"{kind:>16}: n={s['n']} lost={s['lost']} p50={s['p50_us']:.0f} µs p99={s['p99_us']:.0f} µs "
+            f"mean={s['mean_us']:.0f} µs"
+        )
 
 
 if __name__ == "__main__":

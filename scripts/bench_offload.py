@@ -50,11 +50,37 @@ def start_fog(keys: Path, port: int) -> subprocess.Popen[str]:
 
 def run(duration: float, keys: Path, port: int, trigger_c: float, report: Path, log: Path) -> dict:
     devices = f'[{{name: Fog1, address: "tcp://127.0.0.1:{port}"}}]'
-    cmd = [sys.executable, "-m", "deepnncar.cli", "up", "--strategy", "dw", "--duration", str(duration), "--quiet",
-           "--report", str(report), "--log", str(log),
-           "--set", "rm.enabled=true", "--set", f"rm.keys_dir={keys}", "--set", f"rm.fog_devices={devices}",
-           "--set", "rm.fog_ping_period_s=1", "--set", "rm.fog_select_after_s=3", "--set", "rm.monitor_period_s=2",
-           "--set", f"rm.offload.trigger_c={trigger_c}", "--set", "rm.fog_rl_deadline_s=0.3"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "deepnncar.cli",
+        "up",
+        "--strategy",
+        "dw",
+        "--duration",
+        str(duration),
+        "--quiet",
+        "--report",
+        str(report),
+        "--log",
+        str(log),
+        "--set",
+        "rm.enabled=true",
+        "--set",
+        f"rm.keys_dir={keys}",
+        "--set",
+        f"rm.fog_devices={devices}",
+        "--set",
+        "rm.fog_ping_period_s=1",
+        "--set",
+        "rm.fog_select_after_s=3",
+        "--set",
+        "rm.monitor_period_s=2",
+        "--set",
+        f"rm.offload.trigger_c={trigger_c}",
+        "--set",
+        "rm.fog_rl_deadline_s=0.3",
+    ]
     subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
     return json.loads(report.read_text())
 
@@ -84,8 +110,10 @@ def main() -> None:
     finally:
         fog.kill()
         fog.wait()
-    print(f"{'scenario':<20} {'cycles':>6} {'T_R p50':>8} {'T_R p90':>8} {'nu_MAX':>7} {'d_S/p90':>7} "
-          f"{'speed':>6} {'missed':>6} {'events':>6}")
+    print(
+        f"{'scenario':<20} {'cycles':>6} {'T_R p50':>8} {'T_R p90':>8} {'nu_MAX':>7} {'d_S/p90':>7} "
+        f"{'speed':>6} {'missed':>6} {'events':>6}"
+    )
     for name, _delay, rep, where in rows:
         off = rep["offload"]
         placed = off["by_placement"].get(where)
@@ -95,10 +123,14 @@ def main() -> None:
         p50, p90 = placed["pipeline_ms"]["p50"], placed["pipeline_p90_ms"]
         v_max = placed["median_v_max_mps"] or float("nan")
         predicted = SAFE_DISTANCE_M / (p90 / 1000.0)
-        print(f"{name:<20} {placed['cycles']:>6} {p50:>6.1f}ms {p90:>6.1f}ms {v_max:>7.3f} {predicted:>7.3f} "
-              f"{placed['mean_measured_speed_mps']:>6.3f} {rep['missed_deadlines']:>6} {len(off['events']):>6}")
-    print("T_R: sample published -> command sent, cycles of that placement; nu_MAX: median of the cap in force over "
-          "those cycles (m/s); d_S/p90: d_S / T_R p90 of the placement; speed: mean measured (opto) speed, m/s")
+        print(
+            f"{name:<20} {placed['cycles']:>6} {p50:>6.1f}ms {p90:>6.1f}ms {v_max:>7.3f} {predicted:>7.3f} "
+            f"{placed['mean_measured_speed_mps']:>6.3f} {rep['missed_deadlines']:>6} {len(off['events']):>6}"
+        )
+    print(
+        "T_R: sample published -> command sent, cycles of that placement; nu_MAX: median of the cap in force over "
+        "those cycles (m/s); d_S/p90: d_S / T_R p90 of the placement; speed: mean measured (opto) speed, m/s"
+    )
     print(f"reports in {work}")
 
 

@@ -51,8 +51,14 @@ def main() -> int:
         wall, cpu, done = timed([exe, "--help"])
         assert done.returncode == 0
         rows["help"].append((wall, cpu))
-    out = {name: {"wall_s_median": statistics.median(w for w, _ in r), "wall_s_max": max(w for w, _ in r),
-                  "cpu_s_median": statistics.median(c for _, c in r)} for name, r in rows.items()}
+    out = {
+        name: {
+            "wall_s_median": statistics.median(w for w, _ in r),
+            "wall_s_max": max(w for w, _ in r),
+            "cpu_s_median": statistics.median(c for _, c in r),
+        }
+        for name, r in rows.items()
+    }
     out["ratio_wall_up_to_help"] = out["up_pigpiod_down"]["wall_s_median"] / out["help"]["wall_s_median"]
     out["ratio_cpu_up_to_help"] = out["up_pigpiod_down"]["cpu_s_median"] / out["help"]["cpu_s_median"]
     out["load_average_1min"] = os.getloadavg()[0]

@@ -28,8 +28,15 @@ import psutil
 IMPORTS = {"aiohttp": "import aiohttp.web", "starlette+uvicorn": "import starlette.applications, uvicorn"}
 PSS_SNIPPET = "import psutil, sys; {imports}; print(psutil.Process().memory_full_info().pss)"
 CHROMIUM = "/usr/bin/chromium"
-CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking",
-                 "--disable-component-update", "--disable-sync"]
+CHROMIUM_ARGS = [
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+]
 
 
 def import_pss(python: str, repeats: int = 3) -> dict[str, Any]:
@@ -162,13 +169,35 @@ def phase(procs: dict[str, psutil.Process], count_cycles: Any, seconds: float) -
             pss[k] = round(p.memory_full_info().pss / 2**20, 1)
         except psutil.Error:
             pss[k] = None
-    return {"seconds": seconds, "cycles": c1 - c0, "cpu_ms_per_cycle": per_cycle,
-            "stack_cpu_ms_per_cycle": round(sum(per_cycle.values()), 3), "pss_mb": pss}
+    return {
+        "seconds": seconds,
+        "cycles": c1 - c0,
+        "cpu_ms_per_cycle": per_cycle,
+        "stack_cpu_ms_per_cycle": round(sum(per_cycle.values()), 3),
+        "pss_mb": pss,
+    }
 
 
 def start_stack(tmp: Path, port: int | None, seconds: float) -> subprocess.Popen[bytes]:
-    cmd = [sys.executable, "-m", "deepnncar.cli", "up", "--hal", "sim", "--quiet", "--strategy", "cv", "--speed",
-           "0.3", "--duration", str(seconds), "--log", str(tmp / "actors.log"), "--report", str(tmp / "r.json")]
+    cmd = [
+        sys.executable,
+        "-m",
+        "deepnncar.cli",
+        "up",
+        "--hal",
+        "sim",
+        "--quiet",
+        "--strategy",
+        "cv",
+        "--speed",
+        "0.3",
+        "--duration",
+        str(seconds),
+        "--log",
+        str(tmp / "actors.log"),
+        "--report",
+        str(tmp / "r.json"),
+    ]
     if port is not None:
         cmd += ["--web", f"127.0.0.1:{port}"]
     env = {k: v for k, v in os.environ.items() if k != "XDG_RUNTIME_DIR"}
@@ -208,8 +237,9 @@ def stack_cost(phase_s: float) -> dict[str, Any]:
             time.sleep(phase_s / 2)  # settle
             out["web_no_browser"] = phase(procs, lambda: cycles(url), phase_s)
             with sync_playwright() as pw, tempfile.TemporaryDirectory() as profile:
-                ctx = pw.chromium.launch_persistent_context(profile, executable_path=CHROMIUM, headless=True,
-                                                           args=CHROMIUM_ARGS)
+                ctx = pw.chromium.launch_persistent_context(
+                    profile, executable_path=CHROMIUM, headless=True, args=CHROMIUM_ARGS
+                )
                 page = ctx.new_page()
                 page.goto(url)
                 page.wait_for_function("window.dnc && window.dnc.frames > 5", timeout=60_000)
@@ -217,7 +247,8 @@ def stack_cost(phase_s: float) -> dict[str, Any]:
                 frames0 = page.evaluate("dnc.frames")
                 out["web_with_browser"] = phase(procs, lambda: cycles(url), phase_s)
                 out["web_with_browser"]["frames_per_s_at_page"] = round(
-                    (page.evaluate("dnc.frames") - frames0) / phase_s, 1)
+                    (page.evaluate("dnc.frames") - frames0) / phase_s, 1
+                )
                 ctx.close()
         finally:
             up.terminate()
@@ -231,8 +262,11 @@ def stack_cost(phase_s: float) -> dict[str, Any]:
             t0 = cpu_s(procs)
             time.sleep(phase_s)
             t1 = cpu_s(procs)
-            out["stack_without_web"] = {"seconds": phase_s, "actors": sorted(procs),
-                                        "stack_cpu_s_per_s": round(sum(t1[k] - t0[k] for k in procs) / phase_s, 3)}
+            out["stack_without_web"] = {
+                "seconds": phase_s,
+                "actors": sorted(procs),
+                "stack_cpu_s_per_s": round(sum(t1[k] - t0[k] for k in procs) / phase_s, 3),
+            }
         finally:
             up.terminate()
             up.wait(timeout=60)
@@ -248,13 +282,19 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--out", type=Path)
     ap.add_argument("--phase-s", type=float, default=20.0)
-    ap.add_argument("--import-python", default=sys.executable,
-                    help="interpreter for the import figures (one with both servers installed)")
+    ap.add_argument(
+        "--import-python",
+        default=sys.executable,
+        help="interpreter for the import figures (one with both servers installed)",
+    )
     ap.add_argument("--imports-only", action="store_true")
     args = ap.parse_args()
-    result: dict[str, Any] = {"command": " ".join(sys.argv), "load_average": os.getloadavg(),
-                              "import": import_pss(args.import_python),
-                              "serving": serving_pss(args.import_python)}
+    result: dict[str, Any] = {
+        "command": " ".join(sys.argv),
+        "load_average": os.getloadavg(),
+        "import": import_pss(args.import_python),
+        "serving": serving_pss(args.import_python),
+    }
     if not args.imports_only:
         result["stack"] = stack_cost(args.phase_s)
     text = json.dumps(result, indent=2)

@@ -59,29 +59,45 @@ def main() -> int:
     summary: dict[str, list[dict[str, Any]]] = {}
     t0 = time.monotonic()
     for rule in args.rules:
+
         def done(spec: RunSpec, o: dict[str, Any], _rule: str = rule) -> None:
             if args.progress is not None:
                 with open(args.progress, "a") as fh:
-                    fh.write(f"{time.monotonic() - t0:.0f}s {_rule} {spec.speed_mps:.2f} seed {o['seed']}: "
-                             f"out {o['out_of_track']} interv {o['interventions']} v {o['mean_speed_mps']:.3f}\n")
+                    fh.write(
+                        f"{time.monotonic() - t0:.0f}s {_rule} {spec.speed_mps:.2f} seed {o['seed']}: "
+                        f"out {o['out_of_track']} interv {o['interventions']} v {o['mean_speed_mps']:.3f}\n"
+                    )
 
         outcomes = run_all(with_rule(base, rule), specs, jobs=args.jobs, seeds=args.seeds, on_done=done)
         runs[rule] = [for_json(o) for o in outcomes]
         summary[rule] = summarise_seeds(outcomes)
-        print(f"{rule}: " + "  ".join(
-            f"{e['speed']:.2f}: {e['out_of_track']['mean']:.1f} [{e['out_of_track']['min']:g}-"
-            f"{e['out_of_track']['max']:g}] @{e['mean_speed_mps']['mean']:.2f} "
-            f"unvisited {100 * e.get('unvisited_share', {}).get('mean', 0):.0f}%" for e in summary[rule]), flush=True)
+        print(
+            f"{rule}: "
+            + "  ".join(
+                f"{e['speed']:.2f}: {e['out_of_track']['mean']:.1f} [{e['out_of_track']['min']:g}-"
+                f"{e['out_of_track']['max']:g}] @{e['mean_speed_mps']['mean']:.2f} "
+                f"unvisited {100 * e.get('unvisited_share', {}).get('mean', 0):.0f}%"
+                for e in summary[rule]
+            ),
+            flush=True,
+        )
     ranking = rank(summary)
     print("rule           out-of-track (sum of means)  interventions  mean speed")
     for rule, oot, interventions, speed in ranking:
         print(f"{rule:14} {oot:27.1f} {interventions:14.1f} {speed:11.3f}")
     print(f"best: {ranking[0][0]}")
-    data = {"track": args.track, "speeds": args.speeds, "seeds": args.seeds, "laps": args.laps,
-            "qtable": base.rl.qtable, "wall_s": round(time.monotonic() - t0, 1), "best": ranking[0][0],
-            "ranking": [{"rule": r, "out_of_track": o, "interventions": i, "mean_speed_mps": v}
-                        for r, o, i, v in ranking],
-            "summary": summary, "runs": runs}
+    data = {
+        "track": args.track,
+        "speeds": args.speeds,
+        "seeds": args.seeds,
+        "laps": args.laps,
+        "qtable": base.rl.qtable,
+        "wall_s": round(time.monotonic() - t0, 1),
+        "best": ranking[0][0],
+        "ranking": [{"rule": r, "out_of_track": o, "interventions": i, "mean_speed_mps": v} for r, o, i, v in ranking],
+        "summary": summary,
+        "runs": runs,
+    }
     args.out.write_text(json.dumps(data, indent=2) + "\n")
     print(f"wrote {args.out}")
     return 0

@@ -37,10 +37,30 @@ def start_car(out: Path, address: str, *extra: str) -> tuple[subprocess.Popen[by
     env = {k: v for k, v in os.environ.items() if k != "XDG_RUNTIME_DIR"}
     env["TMPDIR"] = str(out)
     before = set(out.glob("deepnncar-*"))
-    proc = subprocess.Popen(cli("up", "--mode", "data-collection", "--hal", "sim", "--quiet", "--listen", address,
-                                "--keys", str(out / "keys"), "--dataset", str(out / "drive"),
-                                "--log", str(out / "actors.log"), "--report", str(out / "report.json"), *extra),
-                            env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    proc = subprocess.Popen(
+        cli(
+            "up",
+            "--mode",
+            "data-collection",
+            "--hal",
+            "sim",
+            "--quiet",
+            "--listen",
+            address,
+            "--keys",
+            str(out / "keys"),
+            "--dataset",
+            str(out / "drive"),
+            "--log",
+            str(out / "actors.log"),
+            "--report",
+            str(out / "report.json"),
+            *extra,
+        ),
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+    )
     for _ in range(600):
         new = [p for p in set(out.glob("deepnncar-*")) - before if (p / "gpio.actuation.sock").exists()]
         if new:
@@ -57,8 +77,12 @@ def client(out: Path, address: str, *args: str, script: list[dict] | None = None
         path = out / f"script-{time.monotonic_ns()}.jsonl"
         path.write_text("".join(json.dumps(e) + "\n" for e in script))
         extra = ["--script", str(path)]
-    return subprocess.Popen(cli("client", "--car", address, "--keys", str(out / "keys"), *extra, *args), env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
+    return subprocess.Popen(
+        cli("client", "--car", address, "--keys", str(out / "keys"), *extra, *args),
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+    )
 
 
 def kill_to_neutral(out: Path, address: str, runtime: Path) -> float:
@@ -103,38 +127,84 @@ def main() -> int:
 
     car, _ = start_car(out, address, "--laps", "1")
     t0 = time.monotonic()
-    drive = client(out, address, "--driver", "lanes", "--duration", "90", "--summary", str(out / "lap.json"),
-                   script=[{"t": 1.0, "button": 2}])
+    drive = client(
+        out,
+        address,
+        "--driver",
+        "lanes",
+        "--duration",
+        "90",
+        "--summary",
+        str(out / "lap.json"),
+        script=[{"t": 1.0, "button": 2}],
+    )
     car.wait(timeout=120)
     lap_s = time.monotonic() - t0
     drive.wait(timeout=120)
     report = json.loads((out / "report.json").read_text())
     records = read_dataset(out / "drive")
-    print(f"lap: laps {report['laps']}  out-of-track {report['out_of_track']}  interventions "
-          f"{report['interventions']}  in {lap_s:.1f} s (client started to lap done), mean speed "
-          f"{report['mean_speed_mps']:.3f} m/s")
+    print(
+        f"lap: laps {report['laps']}  out-of-track {report['out_of_track']}  interventions "
+        f"{report['interventions']}  in {lap_s:.1f} s (client started to lap done), mean speed "
+        f"{report['mean_speed_mps']:.3f} m/s"
+    )
     steer = sorted({round(r.steering_duty, 1) for r in records})
-    print(f"dataset {out / 'drive'}: {len(records)} records, steering duties {steer}, max speed "
-          f"{max(r.speed_mps or 0 for r in records):.2f} m/s")
+    print(
+        f"dataset {out / 'drive'}: {len(records)} records, steering duties {steer}, max speed "
+        f"{max(r.speed_mps or 0 for r in records):.2f} m/s"
+    )
     if args.train:
         t = time.monotonic()
-        res = subprocess.run(cli("train", "--data", str(out / "drive"), "--out", str(out / "lec"), "--epochs", "1",
-                                 "--no-progress", "--force"), capture_output=True, text=True)
-        print(f"train: exit {res.returncode} in {time.monotonic() - t:.0f} s; "
-              f"{'ok: ' + str(out / 'lec.onnx') if (out / 'lec.onnx').exists() else res.stderr[-500:]}")
+        res = subprocess.run(
+            cli(
+                "train",
+                "--data",
+                str(out / "drive"),
+                "--out",
+                str(out / "lec"),
+                "--epochs",
+                "1",
+                "--no-progress",
+                "--force",
+            ),
+            capture_output=True,
+            text=True,
+        )
+        print(
+            f"train: exit {res.returncode} in {time.monotonic() - t:.0f} s; "
+            f"{'ok: ' + str(out / 'lec.onnx') if (out / 'lec.onnx').exists() else res.stderr[-500:]}"
+        )
 
     car, runtime = start_car(out, address, "--duration", "600")
     try:
         shot = args.screenshot or out / "client.png"
-        live = client(out, address, "--driver", "lanes", "--duration", "9", "--screenshot", str(shot),
-                      "--screenshot-at", "7", "--summary", str(out / "live.json"), script=[{"t": 0.5, "button": 3}])
+        live = client(
+            out,
+            address,
+            "--driver",
+            "lanes",
+            "--duration",
+            "9",
+            "--screenshot",
+            str(shot),
+            "--screenshot-at",
+            "7",
+            "--summary",
+            str(out / "live.json"),
+            script=[{"t": 0.5, "button": 3}],
+        )
         live.wait(timeout=60)
         seen = json.loads((out / "live.json").read_text())
-        print(f"livestream: mode {seen['telemetry']['mode']}, {seen['frames']} frames in 9 s, "
-              f"{seen['commands']} commands, screenshot {shot}")
+        print(
+            f"livestream: mode {seen['telemetry']['mode']}, {seen['frames']} frames in 9 s, "
+            f"{seen['commands']} commands, screenshot {shot}"
+        )
         times = [kill_to_neutral(out, address, runtime) for _ in range(args.kills)]
-        print("kill -9 -> neutral throttle, ms: " + " ".join(f"{1000 * t:.0f}" for t in times)
-              + f"  (max {1000 * max(times):.0f})")
+        print(
+            "kill -9 -> neutral throttle, ms: "
+            + " ".join(f"{1000 * t:.0f}" for t in times)
+            + f"  (max {1000 * max(times):.0f})"
+        )
     finally:
         car.send_signal(signal.SIGINT)
         car.wait(timeout=60)

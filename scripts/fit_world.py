@@ -68,9 +68,16 @@ def run_cell(overrides: dict[str, Any], strategy: str, speed: float, seed: int, 
 
     cfg = load_config(overrides={**overrides, "run.seed": seed})
     row, _ = evaluate(cfg, RunSpec(strategy, speed, TRACK, laps), lec=_LEC if strategy == "lec" else None)
-    return {"strategy": strategy, "speed": speed, "seed": seed, "laps": row["laps"], "out_of_track":
-            row["out_of_track"], "curved": row["out_of_track_by_segment"].get("in_curve", 0),
-            "mean_speed_mps": row["mean_speed_mps"], "interventions": row["interventions"]}
+    return {
+        "strategy": strategy,
+        "speed": speed,
+        "seed": seed,
+        "laps": row["laps"],
+        "out_of_track": row["out_of_track"],
+        "curved": row["out_of_track_by_segment"].get("in_curve", 0),
+        "mean_speed_mps": row["mean_speed_mps"],
+        "interventions": row["interventions"],
+    }
 
 
 def cell_table(rows: list[dict[str, Any]], laps: int) -> dict[str, Any]:
@@ -85,12 +92,21 @@ def cell_table(rows: list[dict[str, Any]], laps: int) -> dict[str, Any]:
             curved = [r["curved"] * scale for r in mine]
             mean = sum(overall) / len(overall)
             cmean = sum(curved) / len(curved)
-            cells.append({"speed": speed, "overall": mean, "overall_min": min(overall), "overall_max": max(overall),
-                          "paper": PAPER_TRACK1_OOT[strategy][i], "residual": mean - PAPER_TRACK1_OOT[strategy][i],
-                          "curved": cmean, "curved_paper": PAPER_CURVED_OOT[strategy][i],
-                          "curved_residual": cmean - PAPER_CURVED_OOT[strategy][i],
-                          "mean_speed_mps": sum(r["mean_speed_mps"] for r in mine) / len(mine),
-                          "seeds": sorted(r["seed"] for r in mine)})
+            cells.append(
+                {
+                    "speed": speed,
+                    "overall": mean,
+                    "overall_min": min(overall),
+                    "overall_max": max(overall),
+                    "paper": PAPER_TRACK1_OOT[strategy][i],
+                    "residual": mean - PAPER_TRACK1_OOT[strategy][i],
+                    "curved": cmean,
+                    "curved_paper": PAPER_CURVED_OOT[strategy][i],
+                    "curved_residual": cmean - PAPER_CURVED_OOT[strategy][i],
+                    "mean_speed_mps": sum(r["mean_speed_mps"] for r in mine) / len(mine),
+                    "seeds": sorted(r["seed"] for r in mine),
+                }
+            )
         table[strategy] = cells
     return table
 
@@ -99,9 +115,12 @@ def goal(table: dict[str, Any]) -> dict[str, Any]:
     """The issue's goal on the ten overall cells."""
     res = [c["residual"] for s in STRATEGIES for c in table[s]]
     rising = {s: table[s][-1]["overall"] - table[s][0]["overall"] for s in STRATEGIES}
-    return {"max_abs_residual": max(abs(r) for r in res), "sum_abs_residual": sum(abs(r) for r in res),
-            "rise_0.65_minus_0.25": rising,
-            "met": all(abs(r) <= 4 for r in res) and sum(abs(r) for r in res) <= 15 and min(rising.values()) >= 6}
+    return {
+        "max_abs_residual": max(abs(r) for r in res),
+        "sum_abs_residual": sum(abs(r) for r in res),
+        "rise_0.65_minus_0.25": rising,
+        "met": all(abs(r) <= 4 for r in res) and sum(abs(r) for r in res) <= 15 and min(rising.values()) >= 6,
+    }
 
 
 def objective(table: dict[str, Any], curved_weight: float) -> float:
@@ -123,28 +142,56 @@ class Fit:
     def evaluate(self, values: tuple[float, ...], seeds: list[int], laps: int, stage: str) -> dict[str, Any]:
         overrides = {**self.base, **{p.key: v for p, v in zip(FREE_PARAMETERS, values, strict=True)}}
         named = dict(zip([p.key for p in FREE_PARAMETERS], values, strict=True))
-        reused = [r for r in self.reuse if r["values"] == named and r["laps"] == laps and r["seed"] in seeds
-                  and r["strategy"] in self.args.reuse_strategies]
+        reused = [
+            r
+            for r in self.reuse
+            if r["values"] == named
+            and r["laps"] == laps
+            and r["seed"] in seeds
+            and r["strategy"] in self.args.reuse_strategies
+        ]
         done = {(r["strategy"], r["speed"], r["seed"]) for r in reused}
-        jobs = [self.pool.submit(run_cell, overrides, s, v, seed, laps)
-                for seed in seeds for s in STRATEGIES for v in PAPER_SPEEDS_MPS if (s, v, seed) not in done]
+        jobs = [
+            self.pool.submit(run_cell, overrides, s, v, seed, laps)
+            for seed in seeds
+            for s in STRATEGIES
+            for v in PAPER_SPEEDS_MPS
+            if (s, v, seed) not in done
+        ]
         rows = [{k: r[k] for k in r if k not in ("stage", "values")} for r in reused]
         for job in as_completed(jobs):  # each run as it finishes, so a cut-short fit keeps its runs
             rows.append(job.result())
             with open(self.args.out / "runs.jsonl", "a") as f:
-                f.write(json.dumps({"stage": stage, "values": dict(zip([p.key for p in FREE_PARAMETERS], values,
-                                    strict=True)), **rows[-1]}) + "\n")
+                f.write(
+                    json.dumps(
+                        {
+                            "stage": stage,
+                            "values": dict(zip([p.key for p in FREE_PARAMETERS], values, strict=True)),
+                            **rows[-1],
+                        }
+                    )
+                    + "\n"
+                )
         table = cell_table(rows, laps)
-        entry = {"stage": stage, "values": dict(zip([p.key for p in FREE_PARAMETERS], values, strict=True)),
-                 "seeds": seeds, "laps": laps, "objective": objective(table, self.args.curved_weight),
-                 "goal": goal(table), "table": table, "runs": rows,
-                 "elapsed_s": round(time.perf_counter() - self.t0, 1)}
+        entry = {
+            "stage": stage,
+            "values": dict(zip([p.key for p in FREE_PARAMETERS], values, strict=True)),
+            "seeds": seeds,
+            "laps": laps,
+            "objective": objective(table, self.args.curved_weight),
+            "goal": goal(table),
+            "table": table,
+            "runs": rows,
+            "elapsed_s": round(time.perf_counter() - self.t0, 1),
+        }
         self.evaluations.append(entry)
         with open(self.progress, "a") as f:
             f.write(json.dumps(entry) + "\n")
-        print(f"[{entry['elapsed_s']:7.0f} s] {stage:6s} {entry['values']} J={entry['objective']:.1f} "
-              f"sum|res|={entry['goal']['sum_abs_residual']:.1f} max|res|={entry['goal']['max_abs_residual']:.1f}",
-              flush=True)
+        print(
+            f"[{entry['elapsed_s']:7.0f} s] {stage:6s} {entry['values']} J={entry['objective']:.1f} "
+            f"sum|res|={entry['goal']['sum_abs_residual']:.1f} max|res|={entry['goal']['max_abs_residual']:.1f}",
+            flush=True,
+        )
         return entry
 
     def over_budget(self) -> bool:
@@ -179,17 +226,32 @@ class Fit:
             best = self.search()
             values = tuple(best["values"][p.key] for p in FREE_PARAMETERS)
         final = self.evaluate(values, a.seeds, a.laps, "final")
-        return {"paper": {"track1": {s: PAPER_TRACK1_OOT[s] for s in STRATEGIES},
-                          "curved": {s: PAPER_CURVED_OOT[s] for s in STRATEGIES}, "speeds": PAPER_SPEEDS_MPS},
-                "free_parameters": [{"key": p.key, "name": p.name, "unit": p.unit, "bounds": p.bounds,
-                                     "coarse_grid": p.coarse} for p in FREE_PARAMETERS],
-                "fixed_overrides": self.base, "fitted": final["values"], "objective": final["objective"],
-                "curved_weight": a.curved_weight, "goal": final["goal"], "table": final["table"],
-                "runs": final["runs"], "evaluations": len(self.evaluations),
-                "search": [{k: e[k] for k in ("stage", "values", "seeds", "laps", "objective", "goal", "elapsed_s")}
-                           for e in self.evaluations],
-                "fit_wall_time_s": round(time.perf_counter() - self.t0, 1), "jobs": a.jobs,
-                "command": " ".join(["python", *sys.argv])}
+        return {
+            "paper": {
+                "track1": {s: PAPER_TRACK1_OOT[s] for s in STRATEGIES},
+                "curved": {s: PAPER_CURVED_OOT[s] for s in STRATEGIES},
+                "speeds": PAPER_SPEEDS_MPS,
+            },
+            "free_parameters": [
+                {"key": p.key, "name": p.name, "unit": p.unit, "bounds": p.bounds, "coarse_grid": p.coarse}
+                for p in FREE_PARAMETERS
+            ],
+            "fixed_overrides": self.base,
+            "fitted": final["values"],
+            "objective": final["objective"],
+            "curved_weight": a.curved_weight,
+            "goal": final["goal"],
+            "table": final["table"],
+            "runs": final["runs"],
+            "evaluations": len(self.evaluations),
+            "search": [
+                {k: e[k] for k in ("stage", "values", "seeds", "laps", "objective", "goal", "elapsed_s")}
+                for e in self.evaluations
+            ],
+            "fit_wall_time_s": round(time.perf_counter() - self.t0, 1),
+            "jobs": a.jobs,
+            "command": " ".join(["python", *sys.argv]),
+        }
 
 
 def set_grids(items: list[str]) -> None:
@@ -214,17 +276,24 @@ def markdown(rows: list[dict[str, Any]], laps: int) -> str:
     """The residual table (overall and curved, mean and min-max over seeds) of a set of runs, as markdown."""
     table = cell_table(rows, laps)
     g = goal(table)
-    lines = ["| strategy | m/s | out-of-track, mean (min-max) over seeds | paper | residual | curved (in_curve), "
-             "mean | paper | residual | mean speed m/s | seeds |", "|---|---|---|---|---|---|---|---|---|---|"]
+    lines = [
+        "| strategy | m/s | out-of-track, mean (min-max) over seeds | paper | residual | curved (in_curve), "
+        "mean | paper | residual | mean speed m/s | seeds |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
     for s in STRATEGIES:
         for c in table[s]:
-            lines.append(f"| {s} | {c['speed']:.2f} | {c['overall']:.1f} ({c['overall_min']:g}-{c['overall_max']:g}) "
-                         f"| {c['paper']} | {c['residual']:+.1f} | {c['curved']:.1f} | {c['curved_paper']} | "
-                         f"{c['curved_residual']:+.1f} | {c['mean_speed_mps']:.2f} | {len(c['seeds'])} |")
+            lines.append(
+                f"| {s} | {c['speed']:.2f} | {c['overall']:.1f} ({c['overall_min']:g}-{c['overall_max']:g}) "
+                f"| {c['paper']} | {c['residual']:+.1f} | {c['curved']:.1f} | {c['curved_paper']} | "
+                f"{c['curved_residual']:+.1f} | {c['mean_speed_mps']:.2f} | {len(c['seeds'])} |"
+            )
     lines.append("")
-    lines.append(f"max |residual| {g['max_abs_residual']:.1f} (goal <= 4), sum |residual| {g['sum_abs_residual']:.1f} "
-                 f"(goal <= 15), rise 0.25 -> 0.65 m/s: cv {g['rise_0.65_minus_0.25']['cv']:+.1f}, lec "
-                 f"{g['rise_0.65_minus_0.25']['lec']:+.1f} (goal >= 6); goal met: {g['met']}")
+    lines.append(
+        f"max |residual| {g['max_abs_residual']:.1f} (goal <= 4), sum |residual| {g['sum_abs_residual']:.1f} "
+        f"(goal <= 15), rise 0.25 -> 0.65 m/s: cv {g['rise_0.65_minus_0.25']['cv']:+.1f}, lec "
+        f"{g['rise_0.65_minus_0.25']['lec']:+.1f} (goal >= 6); goal met: {g['met']}"
+    )
     return "\n".join(lines)
 
 
@@ -254,8 +323,12 @@ def main() -> None:
     ap.add_argument("--reuse-strategies", type=lambda t: t.split(","), default=[])
     ap.add_argument("--no-search", action="store_true", help="only the final evaluation, at the first grid values")
     ap.add_argument("--sweeps", type=int, default=1, help="coordinate-descent passes over the parameters")
-    ap.add_argument("--grid", action="append", default=[],
-                    help="override a parameter's coarse grid: KEY=V1,V2,... (within its bounds)")
+    ap.add_argument(
+        "--grid",
+        action="append",
+        default=[],
+        help="override a parameter's coarse grid: KEY=V1,V2,... (within its bounds)",
+    )
     ap.add_argument("--set", action="append", help="fixed config KEY=VALUE for every run (not a free parameter)")
     args = ap.parse_args()
     if args.summarize is not None:
@@ -272,8 +345,11 @@ def main() -> None:
         result = Fit(args, pool).run()
     (args.out / "fit.json").write_text(json.dumps(result, indent=1) + "\n")
     print(markdown(result["runs"], args.laps))
-    print(json.dumps({"fitted": result["fitted"], "goal": result["goal"],
-                      "fit_wall_time_s": result["fit_wall_time_s"]}, indent=1))
+    print(
+        json.dumps(
+            {"fitted": result["fitted"], "goal": result["goal"], "fit_wall_time_s": result["fit_wall_time_s"]}, indent=1
+        )
+    )
 
 
 if __name__ == "__main__":

@@ -30,8 +30,9 @@ def main() -> None:
     args.out.mkdir(parents=True, exist_ok=True)
     model = Forecaster.load(args.model)
     samples = read_authors_log(args.csv, model.meta.sample_period_s)
-    _, test = split_train_test([samples], None, HOLDOUT, model.horizon_s, model.meta.sample_period_s,
-                               model.meta.features)
+    _, test = split_train_test(
+        [samples], None, HOLDOUT, model.horizon_s, model.meta.sample_period_s, model.meta.features
+    )
     predicted = test.temperature_c + model.predict_delta(test.x)
     with open(args.out / "forecast.csv", "w", newline="") as fh:
         writer = csv.writer(fh)
@@ -41,13 +42,16 @@ def main() -> None:
     t_first = float(test.t_s[0] - model.horizon_s)
     write_samples(args.out / "monitor.jsonl", [s for s in samples if s.t_s >= t_first])
     report = evaluate(model, test).as_dict()
-    (args.out / "forecast.json").write_text(json.dumps({"model": str(args.model), "csv": str(args.csv),
-                                                        "holdout": HOLDOUT, **report}, indent=2) + "\n")
-    print(f"{len(test)} held-out predictions: MAPE {report['mape_percent']:.3f} % (persistence "
-          f"{report['persistence_mape_percent']:.3f} %); in the rows after offload switches "
-          f"{report['after_switch_mape_percent']:.3f} % (persistence "
-          f"{report['after_switch_persistence_mape_percent']:.3f}"
-          f" %) -> {args.out}")
+    (args.out / "forecast.json").write_text(
+        json.dumps({"model": str(args.model), "csv": str(args.csv), "holdout": HOLDOUT, **report}, indent=2) + "\n"
+    )
+    print(
+        f"{len(test)} held-out predictions: MAPE {report['mape_percent']:.3f} % (persistence "
+        f"{report['persistence_mape_percent']:.3f} %); in the rows after offload switches "
+        f"{report['after_switch_mape_percent']:.3f} % (persistence "
+        f"{report['after_switch_persistence_mape_percent']:.3f}"
+        f" %) -> {args.out}"
+    )
 
 
 if __name__ == "__main__":

@@ -75,28 +75,55 @@ def main() -> None:
         v = VARIANTS[name]
         runs = []
         for seed in seeds:
-            _, report, _ = train_forecaster([real], holdout_fraction=0.3, features=v.features, loss_name=v.loss,
-                                            output_step_c=STEP if v.snap else 0.0,
-                                            change_clip_c=CLIP if v.clip else 0.0, seed=seed,
-                                            extra_train_logs=[sim] if v.sim else ())
+            _, report, _ = train_forecaster(
+                [real],
+                holdout_fraction=0.3,
+                features=v.features,
+                loss_name=v.loss,
+                output_step_c=STEP if v.snap else 0.0,
+                change_clip_c=CLIP if v.clip else 0.0,
+                seed=seed,
+                extra_train_logs=[sim] if v.sim else (),
+            )
             runs.append(report.as_dict())
         mean = {k: float(np.mean([r[k] for r in runs])) for k in ("mape_percent", "after_switch_mape_percent")}
-        row = {"variant": name, "features": v.features, "loss": v.loss, "snapped": v.snap, "clipped": v.clip,
-               "sim_hours": args.sim_hours if v.sim else 0.0, "seeds": seeds, "runs": runs,
-               "mean_mape_percent": mean["mape_percent"],
-               "mean_after_switch_mape_percent": mean["after_switch_mape_percent"],
-               "persistence_mape_percent": runs[0]["persistence_mape_percent"],
-               "after_switch_persistence_mape_percent": runs[0]["after_switch_persistence_mape_percent"]}
+        row = {
+            "variant": name,
+            "features": v.features,
+            "loss": v.loss,
+            "snapped": v.snap,
+            "clipped": v.clip,
+            "sim_hours": args.sim_hours if v.sim else 0.0,
+            "seeds": seeds,
+            "runs": runs,
+            "mean_mape_percent": mean["mape_percent"],
+            "mean_after_switch_mape_percent": mean["after_switch_mape_percent"],
+            "persistence_mape_percent": runs[0]["persistence_mape_percent"],
+            "after_switch_persistence_mape_percent": runs[0]["after_switch_persistence_mape_percent"],
+        }
         results.append(row)
         per_seed = ", ".join(f"{r['mape_percent']:.3f}" for r in runs)
-        print(f"{name:45s} MAPE {mean['mape_percent']:.3f} % (per seed {per_seed}; persistence "
-              f"{row['persistence_mape_percent']:.3f}), after switches {mean['after_switch_mape_percent']:.3f} % "
-              f"(persistence {row['after_switch_persistence_mape_percent']:.3f})", flush=True)
+        print(
+            f"{name:45s} MAPE {mean['mape_percent']:.3f} % (per seed {per_seed}; persistence "
+            f"{row['persistence_mape_percent']:.3f}), after switches {mean['after_switch_mape_percent']:.3f} % "
+            f"(persistence {row['after_switch_persistence_mape_percent']:.3f})",
+            flush=True,
+        )
     args.json.parent.mkdir(parents=True, exist_ok=True)
     command = f"python scripts/forecaster_ablation.py --seeds {args.seeds} --sim-hours {args.sim_hours:g}"
-    args.json.write_text(json.dumps({"command": command, "csv": str(args.csv), "holdout": "last 30 % of the rows",
-                                     "sim": f"simulate_thermal_log({args.sim_hours:g} h, seed 100, 0.2 °C noise, "
-                                            f"{STEP} °C steps)", "variants": results}, indent=2) + "\n")
+    args.json.write_text(
+        json.dumps(
+            {
+                "command": command,
+                "csv": str(args.csv),
+                "holdout": "last 30 % of the rows",
+                "sim": f"simulate_thermal_log({args.sim_hours:g} h, seed 100, 0.2 °C noise, {STEP} °C steps)",
+                "variants": results,
+            },
+            indent=2,
+        )
+        + "\n"
+    )
     print(f"wrote {args.json}")
 
 

@@ -44,8 +44,10 @@ def main() -> None:
             world.apply_pwm(stick[-1], throttle_mps_to_duty(speed, sim.vehicle.throttle_curve))
             world.step(dt)
         s, i = np.array(stick)[60:], np.array(ideal)[60:]  # skip the first 2 s (start from rest)
-        print(f"{name}: {len(s)} frames, MSE(stick, ideal on the current state) {np.mean((s - i) ** 2):.3f} duty%^2, "
-              f"label variance {s.var():.3f}")
+        print(
+            f"{name}: {len(s)} frames, MSE(stick, ideal on the current state) {np.mean((s - i) ** 2):.3f} duty%^2, "
+            f"label variance {s.var():.3f}"
+        )
 
 
 if __name__ == "__main__":

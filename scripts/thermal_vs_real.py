@@ -80,7 +80,7 @@ def switch_response(temp: np.ndarray, offloaded: np.ndarray) -> dict[str, list[f
         for k, s in enumerate(switches):
             nxt = switches[k + 1] if k + 1 < len(switches) else len(temp)
             if offloaded[s] == new_state and nxt - s >= SWITCH_ROWS and s + SWITCH_ROWS <= len(temp):
-                curves.append(temp[s - 1:s + SWITCH_ROWS] - temp[s - 1])
+                curves.append(temp[s - 1 : s + SWITCH_ROWS] - temp[s - 1])
         out[name] = [round(float(v), 3) for v in np.mean(curves, axis=0)] if curves else []
         out[f"n_{name}"] = [len(curves)]
     return out
@@ -90,15 +90,23 @@ def rmse(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.sqrt(np.mean((a - b) ** 2)))
 
 
-def plot(path: Path, rows: np.ndarray, real: np.ndarray, sims: dict[str, np.ndarray], offloaded: np.ndarray,
-         cpu: np.ndarray, zoom_from: int) -> None:
+def plot(
+    path: Path,
+    rows: np.ndarray,
+    real: np.ndarray,
+    sims: dict[str, np.ndarray],
+    offloaded: np.ndarray,
+    cpu: np.ndarray,
+    zoom_from: int,
+) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(3, 2, figsize=(14, 7), sharex="col", gridspec_kw={"height_ratios": [4, 1.4, 1],
-                                                                              "width_ratios": [1.4, 1]})
+    fig, axes = plt.subplots(
+        3, 2, figsize=(14, 7), sharex="col", gridspec_kw={"height_ratios": [4, 1.4, 1], "width_ratios": [1.4, 1]}
+    )
     for col, sel in enumerate((slice(None), rows >= zoom_from)):
         ax, ax_cpu, ax_off = axes[:, col]
         ax.plot(rows[sel], real[sel], color="tab:blue", lw=1.0, label="real Pi 3 (0.54 °C steps)")
@@ -147,39 +155,65 @@ def main() -> None:
     sim_default = simulate(base, float(temp[sel][0]), load[sel], args.period_s)
     sim_fitted = simulate(fitted, float(temp[sel][0]), load[sel], args.period_s)
     sim_fitted_q = np.array([quantise_reading(t, step) for t in sim_fitted])
-    one_step = np.array([Thermal(fitted, float(t)).step(args.period_s, float(u)) for t, u in
-                         zip(temp[sel][:-1], load[sel][1:], strict=True)])
+    one_step = np.array(
+        [
+            Thermal(fitted, float(t)).step(args.period_s, float(u))
+            for t, u in zip(temp[sel][:-1], load[sel][1:], strict=True)
+        ]
+    )
     result = {
-        "command": "python scripts/thermal_vs_real.py " + " ".join(
-            f"--{k.replace('_', '-')} {v}" for k, v in vars(args).items()),
-        "rows": len(samples), "fit_rows": int(sel.sum()), "period_s": args.period_s,
-        "pre_fit": base.model_dump(), "configured": configured.model_dump(),
+        "command": "python scripts/thermal_vs_real.py "
+        + " ".join(f"--{k.replace('_', '-')} {v}" for k, v in vars(args).items()),
+        "rows": len(samples),
+        "fit_rows": int(sel.sum()),
+        "period_s": args.period_s,
+        "pre_fit": base.model_dump(),
+        "configured": configured.model_dump(),
         "fitted": {**fitted.model_dump(), "sensor_step_c": round(step, 4)},
-        "steady_state_c": {"fitted_idle": fitted.steady_state_c(0.0), "fitted_full": fitted.steady_state_c(1.0),
-                           "fitted_at_mean_cpu": fitted.steady_state_c(float(load[sel].mean()))},
-        "free_run_rmse_c": {"pre_fit": rmse(sim_default, temp[sel]), "fitted": rmse(sim_fitted, temp[sel]),
-                            "configured": rmse(simulate(configured, float(temp[sel][0]), load[sel], args.period_s),
-                                               temp[sel]),
-                            "fitted_quantised": rmse(sim_fitted_q, temp[sel])},
-        "one_step_rmse_c": {"fitted_model": rmse(one_step, temp[sel][1:]),
-                            "persistence": rmse(temp[sel][:-1], temp[sel][1:])},
+        "steady_state_c": {
+            "fitted_idle": fitted.steady_state_c(0.0),
+            "fitted_full": fitted.steady_state_c(1.0),
+            "fitted_at_mean_cpu": fitted.steady_state_c(float(load[sel].mean())),
+        },
+        "free_run_rmse_c": {
+            "pre_fit": rmse(sim_default, temp[sel]),
+            "fitted": rmse(sim_fitted, temp[sel]),
+            "configured": rmse(simulate(configured, float(temp[sel][0]), load[sel], args.period_s), temp[sel]),
+            "fitted_quantised": rmse(sim_fitted_q, temp[sel]),
+        },
+        "one_step_rmse_c": {
+            "fitted_model": rmse(one_step, temp[sel][1:]),
+            "persistence": rmse(temp[sel][:-1], temp[sel][1:]),
+        },
         "sensor_step_c": step,
-        "row_scatter_c": {"real_steady_rows": scatter_c(temp[flat], step),
-                          "note": "sqrt(var(dT)/2 - q^2/12) on the rows before the offload cycles"},
-        "mean_cpu_percent": {"offloaded": float(cpu[offloaded].mean()),
-                             "onboard_during_cycles": float(cpu[(rows >= 1440) & ~offloaded].mean())},
-        "switch_response_c": {"real": switch_response(temp, offloaded),
-                              "fitted_model": switch_response(np.concatenate([temp[~sel], sim_fitted]), offloaded)},
+        "row_scatter_c": {
+            "real_steady_rows": scatter_c(temp[flat], step),
+            "note": "sqrt(var(dT)/2 - q^2/12) on the rows before the offload cycles",
+        },
+        "mean_cpu_percent": {
+            "offloaded": float(cpu[offloaded].mean()),
+            "onboard_during_cycles": float(cpu[(rows >= 1440) & ~offloaded].mean()),
+        },
+        "switch_response_c": {
+            "real": switch_response(temp, offloaded),
+            "fitted_model": switch_response(np.concatenate([temp[~sel], sim_fitted]), offloaded),
+        },
     }
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps(result, indent=2) + "\n")
     pre = f"sim, before the fit (tau {base.tau_s:g} s, R {base.r_k_per_w:g} K/W, T_amb {base.ambient_c:g} °C)"
-    sims = {pre: sim_default,
-            f"sim, fitted (tau {fitted.tau_s:.0f} s, R {fitted.r_k_per_w:.1f} K/W, T_amb {fitted.ambient_c:.1f} °C), "
-            f"quantised": sim_fitted_q}
+    sims = {
+        pre: sim_default,
+        f"sim, fitted (tau {fitted.tau_s:.0f} s, R {fitted.r_k_per_w:.1f} K/W, T_amb {fitted.ambient_c:.1f} °C), "
+        f"quantised": sim_fitted_q,
+    }
     plot(args.png, rows[sel], temp[sel], sims, offloaded[sel], cpu[sel], args.zoom_from)
-    print(json.dumps({k: result[k] for k in ("fitted", "free_run_rmse_c", "one_step_rmse_c", "sensor_step_c",
-                                             "row_scatter_c")}, indent=1))
+    print(
+        json.dumps(
+            {k: result[k] for k in ("fitted", "free_run_rmse_c", "one_step_rmse_c", "sensor_step_c", "row_scatter_c")},
+            indent=1,
+        )
+    )
     print(f"wrote {args.json}, {args.png}")
 
 

@@ -41,8 +41,13 @@ def run_up(folder: Path, *args: str, timeout: float = 240) -> subprocess.Complet
     )
 
 
-def record_actuations(runtime_dir: Path, into: list[tuple[float, dict[str, Any]]], lock: threading.Lock,
-                      stop: threading.Event, clock: Callable[[], float] = time.monotonic) -> None:
+def record_actuations(
+    runtime_dir: Path,
+    into: list[tuple[float, dict[str, Any]]],
+    lock: threading.Lock,
+    stop: threading.Event,
+    clock: Callable[[], float] = time.monotonic,
+) -> None:
     """Append the GPIO actor's actuations, stamped with `clock` on arrival, until `stop` is set (run in a thread)."""
     bus = Bus(runtime_dir, "test-watch")
     sub = bus.subscriber("gpio.actuation")

@@ -51,8 +51,13 @@ def test_throttle_is_neutral_until_the_car_sent_its_calibration() -> None:
 
 def test_buttons_make_requests_and_adjust_caps() -> None:
     s = DriverState(throttle_cap_mps=0.5, set_speed_mps=0.3)
-    for button, request in ((P.button_a, "autonomous"), (P.button_x, "record_toggle"), (P.button_y, "livestream"),
-                            (P.button_b, "estop"), (P.button_start, "resume")):
+    for button, request in (
+        (P.button_a, "autonomous"),
+        (P.button_x, "record_toggle"),
+        (P.button_y, "livestream"),
+        (P.button_b, "estop"),
+        (P.button_start, "resume"),
+    ):
         before = s.request_id
         on_button(s, P, button)
         assert (s.request, s.request_id) == (request, before + 1)
@@ -77,8 +82,16 @@ def test_keyboard_fallback() -> None:
 
 
 def _cmd(seq: int, request: str = "", request_id: int = 0, throttle: float = 15.65, session: int = 1) -> dict:
-    return {"session": session, "seq": seq, "t_sent": 0.0, "steering_duty": 12.0, "throttle_duty": throttle,
-            "set_speed_mps": 0.3, "request": request, "request_id": request_id}
+    return {
+        "session": session,
+        "seq": seq,
+        "t_sent": 0.0,
+        "steering_duty": 12.0,
+        "throttle_duty": throttle,
+        "set_speed_mps": 0.3,
+        "request": request,
+        "request_id": request_id,
+    }
 
 
 def logic(mode: str = "data-collection") -> LinkLogic:
@@ -140,8 +153,11 @@ def test_dma_action_without_link_and_when_stale() -> None:
 
 
 def test_link_addresses() -> None:
-    assert link_addresses("tcp://127.0.0.1:5570") == ("tcp://127.0.0.1:5570", "tcp://127.0.0.1:5571",
-                                                      "tcp://127.0.0.1:5572")
+    assert link_addresses("tcp://127.0.0.1:5570") == (
+        "tcp://127.0.0.1:5570",
+        "tcp://127.0.0.1:5571",
+        "tcp://127.0.0.1:5572",
+    )
     with pytest.raises(UserError):
         link_addresses("ipc:///tmp/x")
 

@@ -81,10 +81,30 @@ def car(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Car]:
     env["TMPDIR"] = str(tmp)
     dataset = tmp / "drive"
     up = subprocess.Popen(
-        [sys.executable, "-m", "deepnncar.cli", "up", "--mode", "data-collection", "--hal", "sim", "--quiet",
-         "--duration", "300", "--listen", address, "--keys", str(keys), "--dataset", str(dataset),
-         "--log", str(tmp / "actors.log")],
-        env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+        [
+            sys.executable,
+            "-m",
+            "deepnncar.cli",
+            "up",
+            "--mode",
+            "data-collection",
+            "--hal",
+            "sim",
+            "--quiet",
+            "--duration",
+            "300",
+            "--listen",
+            address,
+            "--keys",
+            str(keys),
+            "--dataset",
+            str(dataset),
+            "--log",
+            str(tmp / "actors.log"),
+        ],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
     )
     deadline = time.monotonic() + GUARD_S
     runtime = None
@@ -95,8 +115,7 @@ def car(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Car]:
     assert runtime is not None, "the stack did not start"
     c = Car(address, keys, runtime, dataset, tmp)
     stop = threading.Event()
-    watcher = threading.Thread(target=record_actuations, args=(c.runtime_dir, c.actuations, c.lock, stop),
-                               daemon=True)
+    watcher = threading.Thread(target=record_actuations, args=(c.runtime_dir, c.actuations, c.lock, stop), daemon=True)
     watcher.start()
     _wait_for_link(c)
     yield c
@@ -131,8 +150,10 @@ def client(car: Car, *args: str, script: list[dict[str, Any]] | None = None) -> 
         path.write_text("".join(json.dumps(e) + "\n" for e in script))
         extra = ["--script", str(path)]
     return subprocess.Popen(
-        [sys.executable, "-m", "deepnncar.cli", "client", "--car", car.address, "--keys", str(car.keys), *extra,
-         *args], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+        [sys.executable, "-m", "deepnncar.cli", "client", "--car", car.address, "--keys", str(car.keys), *extra, *args],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
     )
 
 
@@ -154,9 +175,19 @@ def test_unknown_client_cannot_drive_or_watch(car: Car) -> None:
             tel = bus.subscriber("link.telemetry")
             got_telemetry = False
             for seq in range(1, 46):  # 1.5 s at 30 Hz: ask for data-collection with throttle, every message
-                push.send("client_command", {"session": 9, "seq": seq, "t_sent": time.monotonic(),
-                                             "steering_duty": 12.0, "throttle_duty": 15.68, "set_speed_mps": 0.3,
-                                             "request": "data-collection", "request_id": 1})
+                push.send(
+                    "client_command",
+                    {
+                        "session": 9,
+                        "seq": seq,
+                        "t_sent": time.monotonic(),
+                        "steering_duty": 12.0,
+                        "throttle_duty": 15.68,
+                        "set_speed_mps": 0.3,
+                        "request": "data-collection",
+                        "request_id": 1,
+                    },
+                )
                 got_telemetry = got_telemetry or tel.recv(33) is not None
     finally:
         remove_runtime_dir(rd)
@@ -171,9 +202,22 @@ def test_client_drives_records_and_b_stops(car: Car) -> None:
     t0 = time.monotonic()
     # full trigger: the scripted driver steers at full lock (the paper's lane rule), which slows the car (cornering
     # drag, docs/simulator.md), and the opto-coupler reads 0 below ~0.25 m/s (one pulse per 0.251 m, 0 after 1 s)
-    proc = client(car, "--driver", "lanes", "--driver-throttle", "1.0", "--duration", "10", "--screenshot", str(shot),
-                  "--screenshot-at", "4", "--summary", str(summary),
-                  script=[{"t": 1.0, "button": 2}, {"t": 8.0, "button": 1}])
+    proc = client(
+        car,
+        "--driver",
+        "lanes",
+        "--driver-throttle",
+        "1.0",
+        "--duration",
+        "10",
+        "--screenshot",
+        str(shot),
+        "--screenshot-at",
+        "4",
+        "--summary",
+        str(summary),
+        script=[{"t": 1.0, "button": 2}, {"t": 8.0, "button": 1}],
+    )
     finish(proc)
     t_end = time.monotonic()
     seen = json.loads(summary.read_text())
@@ -211,8 +255,10 @@ def test_killed_client_leaves_the_throttle_neutral_within_250ms(car: Car) -> Non
             neutral_at = next((t for t, f in car.actuations if t > t_kill and f["throttle_duty"] == NEUTRAL), None)
         time.sleep(0.01)
     assert last_command > t0 and neutral_at is not None
-    print(f"\nkill -> neutral {1000 * (neutral_at - t_kill):.0f} ms, last command -> neutral "
-          f"{1000 * (neutral_at - last_command):.0f} ms")
+    print(
+        f"\nkill -> neutral {1000 * (neutral_at - t_kill):.0f} ms, last command -> neutral "
+        f"{1000 * (neutral_at - last_command):.0f} ms"
+    )
     assert neutral_at - t_kill <= 0.25
 
 
@@ -221,12 +267,25 @@ def test_livestream_shows_frames_with_the_lane_overlay(car: Car) -> None:
     shot = car.tmp / "livestream.png"
     summary = car.tmp / "livestream.json"
     # Y after the lease the previous test's client left has lapsed (link.lease_timeout_s, 1 s): until then it is refused
-    finish(client(car, "--duration", "5", "--screenshot", str(shot), "--screenshot-at", "4", "--summary",
-                  str(summary), script=[{"t": 1.5, "button": 3}]))
+    finish(
+        client(
+            car,
+            "--duration",
+            "5",
+            "--screenshot",
+            str(shot),
+            "--screenshot-at",
+            "4",
+            "--summary",
+            str(summary),
+            script=[{"t": 1.5, "button": 3}],
+        )
+    )
     seen = json.loads(summary.read_text())
     assert seen["telemetry"]["mode"] == "livestream" and seen["frames"] > 30
     image = cv2.imread(str(shot))
     view = image[:480, :640]
+
     def count(bgr: tuple[int, int, int]) -> int:
         return int(((view[:, :, 0] == bgr[0]) & (view[:, :, 1] == bgr[1]) & (view[:, :, 2] == bgr[2])).sum())
 
@@ -241,8 +300,11 @@ def test_autonomous_mode_and_b_from_the_client(car: Car) -> None:
     pytest.importorskip("pygame")
     t0 = time.monotonic()
     summary = car.tmp / "auto.json"
-    finish(client(car, "--duration", "6", "--summary", str(summary),
-                  script=[{"t": 0.3, "button": 0}, {"t": 4.0, "button": 1}]))
+    finish(
+        client(
+            car, "--duration", "6", "--summary", str(summary), script=[{"t": 0.3, "button": 0}, {"t": 4.0, "button": 1}]
+        )
+    )
     t_end = time.monotonic()
     auto = [t for t, f in car.actuations if t >= t0 and f["reason"] == "command" and f["throttle_duty"] > NEUTRAL]
     assert len(auto) > 30  # the DMA drove (A), with no throttle from the client

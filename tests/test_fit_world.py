@@ -27,9 +27,16 @@ def rows_matching_paper(scale: float = 1.0, bump: int = 0) -> list[dict]:
     for seed in (0, 1, 2):
         for s in ("cv", "lec"):
             for i, v in enumerate(PAPER_SPEEDS_MPS):
-                rows.append({"strategy": s, "speed": v, "seed": seed,
-                             "out_of_track": PAPER_TRACK1_OOT[s][i] * scale + (bump if seed == 0 else 0),
-                             "curved": PAPER_CURVED_OOT[s][i] * scale, "mean_speed_mps": v})
+                rows.append(
+                    {
+                        "strategy": s,
+                        "speed": v,
+                        "seed": seed,
+                        "out_of_track": PAPER_TRACK1_OOT[s][i] * scale + (bump if seed == 0 else 0),
+                        "curved": PAPER_CURVED_OOT[s][i] * scale,
+                        "mean_speed_mps": v,
+                    }
+                )
     return rows
 
 
@@ -61,8 +68,11 @@ def test_residuals_are_means_over_seeds_scaled_to_ten_laps(fit) -> None:
 
 
 def test_a_flat_curve_misses_the_goal(fit) -> None:
-    rows = [{"strategy": s, "speed": v, "seed": 0, "out_of_track": 6, "curved": 4, "mean_speed_mps": v}
-            for s in ("cv", "lec") for v in PAPER_SPEEDS_MPS]
+    rows = [
+        {"strategy": s, "speed": v, "seed": 0, "out_of_track": 6, "curved": 4, "mean_speed_mps": v}
+        for s in ("cv", "lec")
+        for v in PAPER_SPEEDS_MPS
+    ]
     g = fit.goal(fit.cell_table(rows, laps=10))
     assert g["rise_0.65_minus_0.25"] == {"cv": 0, "lec": 0}
     assert not g["met"]

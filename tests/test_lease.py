@@ -45,10 +45,19 @@ def test_lease_refuses_a_zero_timeout() -> None:
 
 
 # --- the desk link (LinkLogic) -------------------------------------------------------------------------------------
-def command(session: int, t: float, throttle: float = 15.65, request: str = "", request_id: int = 0,
-            steering: float = 12.0) -> dict[str, Any]:
-    return {"session": session, "seq": 1, "t_sent": t, "steering_duty": steering, "throttle_duty": throttle,
-            "set_speed_mps": 0.3, "request": request, "request_id": request_id}
+def command(
+    session: int, t: float, throttle: float = 15.65, request: str = "", request_id: int = 0, steering: float = 12.0
+) -> dict[str, Any]:
+    return {
+        "session": session,
+        "seq": 1,
+        "t_sent": t,
+        "steering_duty": steering,
+        "throttle_duty": throttle,
+        "set_speed_mps": 0.3,
+        "request": request,
+        "request_id": request_id,
+    }
 
 
 def link(mode: str = "data-collection") -> LinkLogic:
@@ -124,8 +133,16 @@ def test_releasing_in_autonomous_mode_latches_the_stop() -> None:
 
 # --- the web actor's browsers (WebControl) ------------------------------------------------------------------------
 def web_input(seq: int, **fields: Any) -> dict[str, Any]:
-    base = {"seq": seq, "key": None, "down": None, "pad_axes": None, "pad_buttons": None, "request": None,
-            "set_speed_mps": None, "seek_s": None}
+    base = {
+        "seq": seq,
+        "key": None,
+        "down": None,
+        "pad_axes": None,
+        "pad_buttons": None,
+        "request": None,
+        "set_speed_mps": None,
+        "seek_s": None,
+    }
     return {**base, **fields}
 
 

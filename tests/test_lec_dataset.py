@@ -128,15 +128,22 @@ def _write_tub(d: Path, rows: list[dict], deleted: list[int]) -> None:
     for i, row in enumerate(rows):
         name = f"{i}_cam_image_array_.jpg"
         cv2.imwrite(str(d / "images" / name), np.full((120, 160, 3), 40 * i, np.uint8))
-        lines.append(json.dumps({"_index": i, "_timestamp_ms": 1000 + 50 * i, "cam/image_array": name,
-                                 "user/mode": "user", **row}))
+        lines.append(
+            json.dumps(
+                {"_index": i, "_timestamp_ms": 1000 + 50 * i, "cam/image_array": name, "user/mode": "user", **row}
+            )
+        )
     (d / "catalog_0.catalog").write_text("".join(ln + "\r\n" for ln in lines))
 
 
 def test_tub_v2_is_detected_and_mapped_onto_duty_ranges(tmp_path: Path) -> None:
     d = tmp_path / "tub"
-    rows = [{"user/angle": -1.0, "user/throttle": 0.0}, {"user/angle": 0.0, "user/throttle": 1.0},
-            {"user/angle": 0.5, "user/throttle": 0.5}, {"user/angle": 1.0, "user/throttle": -0.5}]
+    rows = [
+        {"user/angle": -1.0, "user/throttle": 0.0},
+        {"user/angle": 0.0, "user/throttle": 1.0},
+        {"user/angle": 0.5, "user/throttle": 0.5},
+        {"user/angle": 1.0, "user/throttle": -0.5},
+    ]
     _write_tub(d, rows, deleted=[2])
     assert detect_format(d) == "tub_v2"
     records = read_dataset(d)

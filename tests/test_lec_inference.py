@@ -17,8 +17,13 @@ def _metadata(**overrides: object) -> dict:
     meta = {
         "format": "deepnncar-lec",
         "version": 1,
-        "image": {"name": "image", "shape": [1, *IMAGE_SHAPE_CHW], "layout": "NCHW", "channel_order": "BGR",
-                  "scale": 1 / 255},
+        "image": {
+            "name": "image",
+            "shape": [1, *IMAGE_SHAPE_CHW],
+            "layout": "NCHW",
+            "channel_order": "BGR",
+            "scale": 1 / 255,
+        },
         "speed": {"name": "speed", "shape": [1, 1], "throttle_duty_range": [15.58, 15.70]},
         "output": {"name": "theta_lec_scaled", "shape": [1, 1], "steering_duty_range": [10.0, 20.0]},
         "onnx_opset": 13,
@@ -41,9 +46,12 @@ def _write_tiny_onnx(path: Path, image_name: str = "image") -> np.ndarray:
         helper.make_node("Add", ["img_term", "speed_term"], ["theta_lec_scaled"]),
     ]
     graph = helper.make_graph(
-        nodes, "tiny_lec",
-        [helper.make_tensor_value_info(image_name, TensorProto.FLOAT, [1, *IMAGE_SHAPE_CHW]),
-         helper.make_tensor_value_info("speed", TensorProto.FLOAT, [1, 1])],
+        nodes,
+        "tiny_lec",
+        [
+            helper.make_tensor_value_info(image_name, TensorProto.FLOAT, [1, *IMAGE_SHAPE_CHW]),
+            helper.make_tensor_value_info("speed", TensorProto.FLOAT, [1, 1]),
+        ],
         [helper.make_tensor_value_info("theta_lec_scaled", TensorProto.FLOAT, [1, 1])],
         initializer=[numpy_helper.from_array(w, "w"), numpy_helper.from_array(np.array([[0.5]], np.float32), "half")],
     )

@@ -41,7 +41,7 @@ def _synthetic_dataset(d: Path, n: int, seed: int) -> None:
         for i in range(n):
             img = np.full((240, 320, 3), 90, np.uint8)
             x = int(rng.integers(40, 280))
-            img[:, x - 12:x + 12] = 255
+            img[:, x - 12 : x + 12] = 255
             rec.write(img, 10.0 + 10.0 * x / 320.0, 15.6, float(rng.uniform(0.25, 0.65)), i / 30.0)
 
 

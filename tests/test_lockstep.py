@@ -62,8 +62,10 @@ def test_command_takes_effect_only_after_the_pipeline_time() -> None:
     assert applied and all(dt == pytest.approx(0.084, abs=1e-6) for dt in applied)  # applied T_R after its frame
 
 
-@pytest.mark.parametrize(("strategy", "column"), [("cv", "SS"), ("lec", "CNN"), ("fw", "AMSimplex"),
-                                                   ("simplex", "AMSimplex"), ("dw", "RLSimplex")])
+@pytest.mark.parametrize(
+    ("strategy", "column"),
+    [("cv", "SS"), ("lec", "CNN"), ("fw", "AMSimplex"), ("simplex", "AMSimplex"), ("dw", "RLSimplex")],
+)
 def test_measured_pipeline_times_follow_the_real_cars_log(strategy: str, column: str) -> None:
     cfg = load_config(overrides={"run.strategy": strategy})
     logged = load_pipeline_times(Path(cfg.lockstep.pipeline_time_file))[column]
@@ -72,10 +74,12 @@ def test_measured_pipeline_times_follow_the_real_cars_log(strategy: str, column:
     qs = [10, 25, 50, 75, 90, 99]
     assert np.percentile(drawn, qs) == pytest.approx(np.percentile(logged, qs), rel=0.03)
     assert drawn.mean() == pytest.approx(logged.mean(), rel=0.02)
+
     # a replay keeps the log's cycle-to-cycle correlation (0.5 at lag 1 for SS and CNN)
     def lag1(x: np.ndarray) -> float:
         d = x - x.mean()
         return float((d[:-1] * d[1:]).mean() / d.var())
+
     assert lag1(drawn) == pytest.approx(lag1(logged), abs=0.05)
 
 

@@ -34,8 +34,14 @@ def runtime_dir() -> Iterator[Path]:
 
 
 def _cv_fields(label: int) -> dict[str, Any]:
-    return {"label": label, "theta_cv": 15.0, "lane_count": 2, "segment": "straight", "stop": False,
-            "t_done": time.monotonic()}
+    return {
+        "label": label,
+        "theta_cv": 15.0,
+        "lane_count": 2,
+        "segment": "straight",
+        "stop": False,
+        "t_done": time.monotonic(),
+    }
 
 
 def _steer(label: int) -> dict[str, Any]:
@@ -81,8 +87,9 @@ def _cv_server(runtime_dir: Path, results: Any) -> None:
             rep.reply("cv_reply", _cv_fields(label + 1000 if label == 3 else label))
             if label == 99:
                 break
-        results.put({"rejected": bus.rejected.total(), "handled": bus.handled.total(),
-                     "unanswered": bus.unanswered.total()})
+        results.put(
+            {"rejected": bus.rejected.total(), "handled": bus.handled.total(), "unanswered": bus.unanswered.total()}
+        )
 
 
 def _two_servers(runtime_dir: Path) -> None:
@@ -323,8 +330,17 @@ def test_invalid_reply_raises_but_keeps_peer_usable(runtime_dir: Path) -> None:
 def test_send_validates_and_patterns_are_checked(runtime_dir: Path) -> None:
     with Bus(runtime_dir, "test-gpio") as bus:
         pub = bus.publisher("gpio.command")
-        bad = {"label": 1, "steering_duty": float("nan"), "throttle_duty": 15.6, "stop": False, "w_lec": 0.5,
-               "w_cv": 0.5, "source": "dma", "t_tick": 1.0, "t_sent": 1.0}
+        bad = {
+            "label": 1,
+            "steering_duty": float("nan"),
+            "throttle_duty": 15.6,
+            "stop": False,
+            "w_lec": 0.5,
+            "w_cv": 0.5,
+            "source": "dma",
+            "t_tick": 1.0,
+            "t_sent": 1.0,
+        }
         with pytest.raises(BadMessage, match="not finite"):
             pub.send("command", bad)
         with pytest.raises(BadMessage, match="carries"):

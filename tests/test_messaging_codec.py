@@ -131,12 +131,21 @@ def test_expected_set_and_mismatch() -> None:
         ("tick", {"label": -1, "t_tick": 1.0}, "min"),
         ("tick", {"label": 1.0, "t_tick": 1.0}, "expected int"),
         ("tick", {"label": True, "t_tick": 1.0}, "expected int"),
-        ("cv_reply", {"label": 1, "theta_cv": 15.0, "lane_count": 3, "segment": "left", "stop": False,
-                      "t_done": 1.0}, "max"),
-        ("cv_reply", {"label": 1, "theta_cv": 15.0, "lane_count": 1, "segment": "uphill", "stop": False,
-                      "t_done": 1.0}, "not one of"),
-        ("cv_reply", {"label": 1, "theta_cv": 15.0, "lane_count": 1, "segment": "left", "stop": 0,
-                      "t_done": 1.0}, "expected bool"),
+        (
+            "cv_reply",
+            {"label": 1, "theta_cv": 15.0, "lane_count": 3, "segment": "left", "stop": False, "t_done": 1.0},
+            "max",
+        ),
+        (
+            "cv_reply",
+            {"label": 1, "theta_cv": 15.0, "lane_count": 1, "segment": "uphill", "stop": False, "t_done": 1.0},
+            "not one of",
+        ),
+        (
+            "cv_reply",
+            {"label": 1, "theta_cv": 15.0, "lane_count": 1, "segment": "left", "stop": 0, "t_done": 1.0},
+            "expected bool",
+        ),
         ("vmax", {"speed_pwm_max": 15.6, "v_max_mps": 1.0, "pipeline_time_s": 0.0}, "must be >"),
         ("pulses", {"ticks": [1, 2**32]}, "max"),
         ("pulses", {"ticks": [1, 2.5]}, "expected int"),
@@ -298,11 +307,16 @@ def test_float_spec_allows_huge_int_only_as_bad_message() -> None:
 # -- Hypothesis: nothing a peer sends may raise anything but BadMessage ----------------------------------------
 _frame = st.one_of(
     st.binary(max_size=64),
-    st.builds(lambda obj: msgpack.packb(obj), st.recursive(
-        st.none() | st.booleans() | st.integers(-(2**63), 2**64 - 1) | st.floats() | st.text(max_size=8),
-        lambda children: st.lists(children, max_size=4) | st.dictionaries(st.text(max_size=4), children, max_size=4),
-        max_leaves=12,
-    )),
+    st.builds(
+        lambda obj: msgpack.packb(obj),
+        st.recursive(
+            st.none() | st.booleans() | st.integers(-(2**63), 2**64 - 1) | st.floats() | st.text(max_size=8),
+            lambda children: (
+                st.lists(children, max_size=4) | st.dictionaries(st.text(max_size=4), children, max_size=4)
+            ),
+            max_leaves=12,
+        ),
+    ),
 )
 
 
@@ -313,21 +327,32 @@ def test_random_frames_only_raise_bad_message(frames: list[bytes], expected: Any
         codec.decode(frames, expected)
 
 
-_header_parts = st.fixed_dictionaries({
-    "t": st.sampled_from(sorted(SCHEMAS)) | st.text(max_size=6) | st.integers(-5, 5),
-    "v": st.sampled_from([1, 0, 2, True, "1", None]),
-    "f": st.dictionaries(
-        st.sampled_from(["label", "frame_id", "t_capture", "speed_mps", "reason", "ticks", "x", "segment"]),
-        st.none() | st.booleans() | st.integers(-5, 2**40) | st.floats() | st.text(max_size=5)
-        | st.lists(st.integers(-3, 2**33), max_size=3),
-        max_size=8,
-    ),
-    "a": st.lists(st.fixed_dictionaries({
-        "n": st.sampled_from(["image", "x"]),
-        "d": st.sampled_from(["|u1", "<f4", "O", "|V8"]),
-        "s": st.lists(st.integers(-2, 400), max_size=4),
-    }), max_size=2),
-})
+_header_parts = st.fixed_dictionaries(
+    {
+        "t": st.sampled_from(sorted(SCHEMAS)) | st.text(max_size=6) | st.integers(-5, 5),
+        "v": st.sampled_from([1, 0, 2, True, "1", None]),
+        "f": st.dictionaries(
+            st.sampled_from(["label", "frame_id", "t_capture", "speed_mps", "reason", "ticks", "x", "segment"]),
+            st.none()
+            | st.booleans()
+            | st.integers(-5, 2**40)
+            | st.floats()
+            | st.text(max_size=5)
+            | st.lists(st.integers(-3, 2**33), max_size=3),
+            max_size=8,
+        ),
+        "a": st.lists(
+            st.fixed_dictionaries(
+                {
+                    "n": st.sampled_from(["image", "x"]),
+                    "d": st.sampled_from(["|u1", "<f4", "O", "|V8"]),
+                    "s": st.lists(st.integers(-2, 400), max_size=4),
+                }
+            ),
+            max_size=2,
+        ),
+    }
+)
 
 
 @settings(max_examples=300, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])

@@ -22,9 +22,15 @@ from deepnncar import paths
 
 pytestmark = pytest.mark.stack
 ROOT = paths.project_root()
-INSTALLED_AS = {"deepnncar": "deepnncar", "actors": "deepnncar/actors", "hal": "deepnncar/hal",
-                "configs": "deepnncar/configs", "models": "deepnncar/models", "qtables": "deepnncar/qtables",
-                "data": "deepnncar/data"}
+INSTALLED_AS = {
+    "deepnncar": "deepnncar",
+    "actors": "deepnncar/actors",
+    "hal": "deepnncar/hal",
+    "configs": "deepnncar/configs",
+    "models": "deepnncar/models",
+    "qtables": "deepnncar/qtables",
+    "data": "deepnncar/data",
+}
 
 
 def tracked_files() -> list[str]:
@@ -53,8 +59,24 @@ def wheel(tmp_path_factory: pytest.TempPathFactory) -> Path:
             (src / name).parent.mkdir(parents=True, exist_ok=True)
             shutil.copy2(ROOT / name, src / name)
     out = tmp_path_factory.mktemp("wheel")
-    done = subprocess.run([sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "--no-build-isolation",
-                           "--no-index", "-w", str(out), str(src)], capture_output=True, text=True, timeout=300)
+    done = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "wheel",
+            "-q",
+            "--no-deps",
+            "--no-build-isolation",
+            "--no-index",
+            "-w",
+            str(out),
+            str(src),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert done.returncode == 0, done.stderr
     (built,) = out.glob("deepnncar-*.whl")
     return built
@@ -64,10 +86,16 @@ def test_the_wheel_holds_every_module_and_the_shipped_data(wheel: Path) -> None:
     names = set(zipfile.ZipFile(wheel).namelist())
     expected = {w for f in tracked_files() if (w := in_wheel(f)) is not None}
     assert expected - names == set()
-    for must in ("deepnncar/report/build.py", "deepnncar/runtime/chaos_site/sitecustomize.py",
-                 "deepnncar/actors/__main__.py", "deepnncar/hal/car/pwm.py", "deepnncar/configs/default.yaml",
-                 "deepnncar/configs/tracks/track1.yaml", "deepnncar/models/lec.onnx",
-                 "deepnncar/qtables/dw-track1.npz"):
+    for must in (
+        "deepnncar/report/build.py",
+        "deepnncar/runtime/chaos_site/sitecustomize.py",
+        "deepnncar/actors/__main__.py",
+        "deepnncar/hal/car/pwm.py",
+        "deepnncar/configs/default.yaml",
+        "deepnncar/configs/tracks/track1.yaml",
+        "deepnncar/models/lec.onnx",
+        "deepnncar/qtables/dw-track1.npz",
+    ):
         assert must in names
     assert {n.split("/")[0] for n in names} == {"deepnncar", wheel.name.split("-py3")[0] + ".dist-info"}
     assert "deepnncar/configs/car.yaml" not in names  # a car's calibration is not shipped
@@ -78,11 +106,19 @@ def venv(wheel: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     root = tmp_path_factory.mktemp("venv")
     subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(root)], check=True, timeout=120)
     python = root / "bin" / "python"
-    done = subprocess.run([sys.executable, "-m", "pip", "--python", str(python), "install", "-q", "--no-deps",
-                           "--no-index", str(wheel)], capture_output=True, text=True, timeout=300)
+    done = subprocess.run(
+        [sys.executable, "-m", "pip", "--python", str(python), "install", "-q", "--no-deps", "--no-index", str(wheel)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert done.returncode == 0, done.stderr
-    purelib = subprocess.run([str(python), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
-                             check=True, capture_output=True, text=True).stdout.strip()
+    purelib = subprocess.run(
+        [str(python), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
+        check=True,
+        capture_output=True,
+        text=True,
+    ).stdout.strip()
     Path(purelib, "deepnncar-test-deps.pth").write_text(sysconfig.get_paths()["purelib"] + "\n")
     return root
 
@@ -95,9 +131,14 @@ def run_installed(venv: Path, cwd: Path, *args: str, timeout: float = 120) -> su
 
 
 def test_the_installed_wheel_finds_its_own_files(venv: Path, tmp_path: Path) -> None:
-    done = run_installed(venv, tmp_path, venv / "bin" / "python", "-c",
-                         "import json, deepnncar, deepnncar.paths as p; print(json.dumps([deepnncar.__file__, "
-                         "str(p.configs_dir()), str(p.models_dir()), str(p.car_config_path())]))")
+    done = run_installed(
+        venv,
+        tmp_path,
+        venv / "bin" / "python",
+        "-c",
+        "import json, deepnncar, deepnncar.paths as p; print(json.dumps([deepnncar.__file__, "
+        "str(p.configs_dir()), str(p.models_dir()), str(p.car_config_path())]))",
+    )
     assert done.returncode == 0, done.stderr
     package, configs, models, car = (Path(x) for x in json.loads(done.stdout))
     site = package.parent.parent
@@ -108,14 +149,33 @@ def test_the_installed_wheel_finds_its_own_files(venv: Path, tmp_path: Path) -> 
 
 def test_installed_commands_run_from_another_directory(venv: Path, tmp_path: Path) -> None:
     exe = venv / "bin" / "deepnncar"
-    for args in ((exe, "--help"), (exe, "report", "--help"), (venv / "bin" / "python", "-m", "deepnncar.actors",
-                                                               "--help")):
+    for args in (
+        (exe, "--help"),
+        (exe, "report", "--help"),
+        (venv / "bin" / "python", "-m", "deepnncar.actors", "--help"),
+    ):
         done = run_installed(venv, tmp_path, *args)
         assert done.returncode == 0, (args, done.stderr)
         assert done.stdout.startswith("usage:")
     # dw: the run's checks load the shipped track, LEC model and Q-table from the wheel before any actor starts
-    done = run_installed(venv, tmp_path, exe, "up", "--hal", "sim", "--strategy", "dw", "--duration", "5", "--quiet",
-                         "--report", tmp_path / "r.json", "--log", tmp_path / "actors.log", timeout=240)
+    done = run_installed(
+        venv,
+        tmp_path,
+        exe,
+        "up",
+        "--hal",
+        "sim",
+        "--strategy",
+        "dw",
+        "--duration",
+        "5",
+        "--quiet",
+        "--report",
+        tmp_path / "r.json",
+        "--log",
+        tmp_path / "actors.log",
+        timeout=240,
+    )
     assert done.returncode == 0, done.stderr
     report = json.loads((tmp_path / "r.json").read_text())
     assert report["failure"] is None and not any(e["event"] == "restart" for e in report["events"])

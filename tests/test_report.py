@@ -46,14 +46,26 @@ def test_tables_from_runs(tiny_run):
 
 
 def _row(strategy, speed, track, seed, out, v, curve=0, **kw):
-    return {"strategy": strategy, "speed": speed, "track": track, "seed": seed, "laps": 10, "out_of_track": out,
-            "interventions": 0, "mean_speed_mps": v, "out_of_track_by_segment": {"in_curve": curve}, **kw}
+    return {
+        "strategy": strategy,
+        "speed": speed,
+        "track": track,
+        "seed": seed,
+        "laps": 10,
+        "out_of_track": out,
+        "interventions": 0,
+        "mean_speed_mps": v,
+        "out_of_track_by_segment": {"in_curve": curve},
+        **kw,
+    }
 
 
 def test_seeds_fold_into_mean_and_min_max():
-    rows = [_row("dw", 0.65, "track1", 0, 1, 0.40, curve=1, unvisited_share=0.1),
-            _row("dw", 0.65, "track1", 1, 4, 0.50, curve=3, unvisited_share=0.3),
-            _row("cv", 0.65, "track1", 0, 7, 0.45)]
+    rows = [
+        _row("dw", 0.65, "track1", 0, 1, 0.40, curve=1, unvisited_share=0.1),
+        _row("dw", 0.65, "track1", 1, 4, 0.50, curve=3, unvisited_share=0.3),
+        _row("cv", 0.65, "track1", 0, 7, 0.45),
+    ]
     dw, cv = summarise_seeds(rows)
     assert dw["seeds"] == [0, 1] and dw["out_of_track"] == {"mean": 2.5, "min": 1.0, "max": 4.0, "n": 2}
     assert dw["curved_out_of_track"] == {"mean": 2.0, "min": 1.0, "max": 3.0, "n": 2}
@@ -95,8 +107,9 @@ def test_run_all_runs_every_seed_and_reuses_the_cache(cfg, tmp_path, monkeypatch
     assert runs_mod.RunCache(tmp_path / "cache", other).get(spec, 3) is None  # another config: not reused
     rule = cfg.model_copy(update={"rl": cfg.rl.model_copy(update={"qtable": "elsewhere.npz"})})
     assert runs_mod.RunCache(tmp_path / "cache", rule).get(spec, 3) is not None  # cv does not read rl.*
-    partial = runs_mod.run_all(cfg, [spec, RunSpec("cv", 0.25, "track1", 1)], seeds=(3, 9), cache=cache,
-                               cached_only=True)
+    partial = runs_mod.run_all(
+        cfg, [spec, RunSpec("cv", 0.25, "track1", 1)], seeds=(3, 9), cache=cache, cached_only=True
+    )
     assert calls == [5] and [(r["speed"], r["seed"]) for r in partial] == [(0.45, 3)]  # nothing ran
 
 
@@ -194,8 +207,11 @@ def test_quick_report_runs_from_the_command_line(tmp_path):
 def test_eval_summary_puts_the_mean_speed_beside_every_out_of_track_figure():
     from deepnncar.commands.eval import format_summary
 
-    rows = [_row("dw", 0.65, "track1", 0, 1, 0.40), _row("dw", 0.65, "track1", 1, 3, 0.50),
-            _row("cv", 0.65, "track1", 0, 7, 0.45)]
+    rows = [
+        _row("dw", 0.65, "track1", 0, 1, 0.40),
+        _row("dw", 0.65, "track1", 1, 3, 0.50),
+        _row("cv", 0.65, "track1", 0, 7, 0.45),
+    ]
     text = format_summary(summarise_seeds(rows))
     assert "dw" in text and "2.0 [1-3] @0.45" in text and "7.0 [7-7] @0.45" in text
 
@@ -207,7 +223,17 @@ def test_failure_inheritance_reads_who_steered_before_each_event():
         return {"w_lec": w, "w_cv": 1 - w, "stop": stop, "lane_count": lanes, "out_of_track": oot, "segment": "s"}
 
     recs = [rec(0.9, 0)] * 5 + [rec(0.9, 1)] + [rec(0.1, 1)] * 4 + [rec(0.1, 1, lanes=1), rec(0.1, 2)]
-    got = failure_inheritance([{"strategy": "dw", "track": "track3", "blend_records": recs},
-                               {"strategy": "fw", "track": "track3", "blend_records": recs}])
-    assert got == {"track3": {"events": 2, "lec_led": 1, "mean_w_lec_before": pytest.approx(0.5),
-                              "lanes_seen_last_cycle": {"2": 1, "1": 1}}}
+    got = failure_inheritance(
+        [
+            {"strategy": "dw", "track": "track3", "blend_records": recs},
+            {"strategy": "fw", "track": "track3", "blend_records": recs},
+        ]
+    )
+    assert got == {
+        "track3": {
+            "events": 2,
+            "lec_led": 1,
+            "mean_w_lec_before": pytest.approx(0.5),
+            "lanes_seen_last_cycle": {"2": 1, "1": 1},
+        }
+    }

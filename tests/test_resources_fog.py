@@ -6,7 +6,10 @@ import pytest
 
 from deepnncar.resources.fog import FogDevice, FogSelector, format_table
 
-FOG1, FOG2 = FogDevice(name="Fog1", address="tcp://10.0.0.2:5600"), FogDevice(name="Fog2", address="tcp://10.0.0.3:5600")
+FOG1, FOG2 = (
+    FogDevice(name="Fog1", address="tcp://10.0.0.2:5600"),
+    FogDevice(name="Fog2", address="tcp://10.0.0.3:5600"),
+)
 
 
 def _feed(sel: FogSelector, t0: float, fog1: list[float | None], fog2: list[float | None]) -> None:

@@ -24,8 +24,15 @@ FEATURES = ("temperature_c", "cpu_percent", "offloaded")
 
 def _linear_model(coef: tuple[float, float, float], bias: float) -> Forecaster:
     """ReLU MLP that computes ΔT = coef·x + bias exactly for inputs where the hidden units stay positive."""
-    meta = ForecasterMeta(features=FEATURES, x_mean=np.zeros(3), x_std=np.ones(3), y_mean=0.0, y_std=1.0,
-                          horizon_s=30.0, sample_period_s=30.0)
+    meta = ForecasterMeta(
+        features=FEATURES,
+        x_mean=np.zeros(3),
+        x_std=np.ones(3),
+        y_mean=0.0,
+        y_std=1.0,
+        horizon_s=30.0,
+        sample_period_s=30.0,
+    )
     w0 = np.zeros((3, 20))
     w0[:, 0] = coef
     b0 = np.zeros(20)
@@ -77,8 +84,17 @@ def test_past_temperature_and_switch_features() -> None:
 
 def test_clipped_inputs_and_snapped_output() -> None:
     feats = ("temp_change_1",)
-    meta = ForecasterMeta(features=feats, x_mean=np.zeros(1), x_std=np.ones(1), y_mean=0.0, y_std=1.0,
-                          horizon_s=30.0, sample_period_s=30.0, output_step_c=0.5, change_clip_c=0.6)
+    meta = ForecasterMeta(
+        features=feats,
+        x_mean=np.zeros(1),
+        x_std=np.ones(1),
+        y_mean=0.0,
+        y_std=1.0,
+        horizon_s=30.0,
+        sample_period_s=30.0,
+        output_step_c=0.5,
+        change_clip_c=0.6,
+    )
     identity = [(np.ones((1, 1)), np.zeros(1))]  # ΔT = temp_change_1, i.e. the last change goes on
     model = Forecaster(meta, identity)
     assert model.predict_delta(np.array([[0.4], [0.7], [3.0], [-3.0]])) == pytest.approx([0.5, 0.5, 0.5, -0.5])

@@ -20,8 +20,9 @@ def shipped() -> Forecaster:
 
 def test_shipped_forecaster_beats_persistence_on_the_held_out_rows(shipped: Forecaster) -> None:
     samples = read_authors_log(REAL_LOG, shipped.meta.sample_period_s)
-    train, test = split_train_test([samples], None, 0.3, shipped.horizon_s, shipped.meta.sample_period_s,
-                                   shipped.meta.features)
+    train, test = split_train_test(
+        [samples], None, 0.3, shipped.horizon_s, shipped.meta.sample_period_s, shipped.meta.features
+    )
     assert len(test) == 535 and train.t_s.max() < (test.t_s - shipped.horizon_s).min()
     report = evaluate(shipped, test)
     assert report.persistence_mape_percent == pytest.approx(0.6955, abs=1e-3)
@@ -35,13 +36,14 @@ def test_shipped_forecaster_beats_persistence_on_the_held_out_rows(shipped: Fore
 def test_rm_history_gives_the_same_forecast_as_the_data_set(shipped: Forecaster) -> None:
     """The RM keeps the last `history_len` samples and calls predict(); that must equal the batch path."""
     samples = read_authors_log(REAL_LOG, shipped.meta.sample_period_s)
-    _, test = split_train_test([samples], None, 0.3, shipped.horizon_s, shipped.meta.sample_period_s,
-                               shipped.meta.features)
+    _, test = split_train_test(
+        [samples], None, 0.3, shipped.horizon_s, shipped.meta.sample_period_s, shipped.meta.features
+    )
     batch = test.temperature_c + shipped.predict_delta(test.x)
     first = len(samples) - len(test) - 1  # the input row of the first held-out pair
     one_by_one = []
     for i in range(first, len(samples) - 1):
-        history = samples[max(0, i + 1 - shipped.history_len):i + 1]
+        history = samples[max(0, i + 1 - shipped.history_len) : i + 1]
         one_by_one.append(shipped.predict(history, offloaded=samples[i + 1].offloaded))
     assert np.allclose(one_by_one, batch)
 

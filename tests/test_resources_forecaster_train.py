@@ -46,8 +46,9 @@ def test_offloading_lowers_the_load() -> None:
 
 
 def test_build_dataset_pairs_samples_one_horizon_apart() -> None:
-    samples = [ResourceSample(t_s=30.0 * k, cpu_percent=50.0, temperature_c=50.0 + k, offloaded=k >= 3)
-               for k in range(6)]
+    samples = [
+        ResourceSample(t_s=30.0 * k, cpu_percent=50.0, temperature_c=50.0 + k, offloaded=k >= 3) for k in range(6)
+    ]
     del samples[4]  # a missed tick: sample 3 has no partner 30 s later
     ds = build_dataset(samples, horizon_s=30.0, period_s=30.0, features=("temperature_c", "offloaded"))
     assert list(ds.temperature_c) == [50.0, 51.0, 52.0]
@@ -102,8 +103,7 @@ def test_holdout_is_the_end_of_the_file_in_time_order() -> None:
 
 
 def test_since_switch_counts_rows_from_the_switch() -> None:
-    samples = [ResourceSample(t_s=30.0 * k, cpu_percent=50.0, temperature_c=60.0, offloaded=k >= 3)
-               for k in range(8)]
+    samples = [ResourceSample(t_s=30.0 * k, cpu_percent=50.0, temperature_c=60.0, offloaded=k >= 3) for k in range(8)]
     ds = build_dataset(samples, horizon_s=30.0, period_s=30.0, features=("offloaded",))
     # targets are rows 1..7; the switch is at row 3 (its first offloaded row)
     assert list(ds.since_switch) == [np.inf, np.inf, 1, 2, 3, 4, 5]
@@ -132,8 +132,14 @@ def test_tiny_train_exports_a_torch_free_model(tmp_path: Path) -> None:
         "print(m.predict(h), m.meta.metrics['mape_percent'])\n"
     )
     root = Path(__file__).resolve().parent.parent
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=root,
-                         env={"PYTHONPATH": str(root), "PATH": "/usr/bin:/bin"})
+    out = subprocess.run(
+        [sys.executable, "-c", code],
+        capture_output=True,
+        text=True,
+        check=True,
+        cwd=root,
+        env={"PYTHONPATH": str(root), "PATH": "/usr/bin:/bin"},
+    )
     predicted, mape = (float(v) for v in out.stdout.split())
     assert predicted == pytest.approx(expected, abs=1e-3)
     assert mape == pytest.approx(report.mape_percent, abs=1e-5)
@@ -157,8 +163,19 @@ def test_train_forecaster_command(tmp_path: Path) -> None:
     from deepnncar.resources.forecaster import Forecaster
 
     out = tmp_path / "models" / "fc"
-    code = _cli(["train-forecaster", "--data", str(tmp_path / "sim.jsonl"), "--simulate", "1.5", "--epochs", "3",
-                 "--out", str(out)])
+    code = _cli(
+        [
+            "train-forecaster",
+            "--data",
+            str(tmp_path / "sim.jsonl"),
+            "--simulate",
+            "1.5",
+            "--epochs",
+            "3",
+            "--out",
+            str(out),
+        ]
+    )
     assert code == 0
     model = Forecaster.load(out)
     assert model.meta.metrics["n_test"] > 0
@@ -167,5 +184,15 @@ def test_train_forecaster_command(tmp_path: Path) -> None:
     with pytest.raises(UserError, match="no such file"):
         _cli(["train-forecaster", "--data", str(tmp_path / "missing.jsonl"), "--out", str(out)])
     with pytest.raises(UserError, match="exactly one log file"):
-        _cli(["train-forecaster", "--data", str(tmp_path / "a.jsonl"), str(tmp_path / "b.jsonl"),
-              "--simulate", "1", "--out", str(out)])
+        _cli(
+            [
+                "train-forecaster",
+                "--data",
+                str(tmp_path / "a.jsonl"),
+                str(tmp_path / "b.jsonl"),
+                "--simulate",
+                "1",
+                "--out",
+                str(out),
+            ]
+        )

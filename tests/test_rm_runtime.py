@@ -94,10 +94,19 @@ def runtime_dir() -> Iterator[Path]:
 
 
 def make_cfg(keys: Path, devices: list[dict[str, str]]) -> Config:
-    return Config.model_validate({"rm": {"enabled": True, "keys_dir": str(keys), "fog_devices": devices,
-                                         "fog_rl_deadline_s": 1.0, "handover_deadline_s": 5.0,
-                                         "fog_ping_timeout_s": 2.0},
-                                  "runtime": {"rl_deadline_s": 2.0}})
+    return Config.model_validate(
+        {
+            "rm": {
+                "enabled": True,
+                "keys_dir": str(keys),
+                "fog_devices": devices,
+                "fog_rl_deadline_s": 1.0,
+                "handover_deadline_s": 5.0,
+                "fog_ping_timeout_s": 2.0,
+            },
+            "runtime": {"rl_deadline_s": 2.0},
+        }
+    )
 
 
 class LocalRl:
@@ -133,8 +142,14 @@ class LocalRl:
 
 
 def rl_fields(label: int) -> dict[str, object]:
-    return {"label": label, "theta_lec": 15.0, "theta_cv": 15.0, "lane_count": 2, "speed_mps": 0.3,
-            "t_request": time.monotonic()}
+    return {
+        "label": label,
+        "theta_lec": 15.0,
+        "theta_cv": 15.0,
+        "lane_count": 2,
+        "speed_mps": 0.3,
+        "t_request": time.monotonic(),
+    }
 
 
 def publish_until(router: RlRouter, pub: object, fields: dict[str, object], done: object) -> None:
@@ -170,8 +185,10 @@ def test_unauthenticated_peer_is_refused(keys: Path, fog: FogProcess, runtime_di
     generate_keypair(stranger, "car")  # a car key the fog's allow-list does not hold
     (stranger / "fog.key").write_text((keys / "fog.key").read_text())
     ping = {"op": "ping", "label": 1, "t_request": time.monotonic()}
-    with device_bus(runtime_dir, "good", LOG, device, keys) as good, \
-            device_bus(runtime_dir, "bad", LOG, device, stranger) as bad:
+    with (
+        device_bus(runtime_dir, "good", LOG, device, keys) as good,
+        device_bus(runtime_dir, "bad", LOG, device, stranger) as bad,
+    ):
         assert good.requester("fog.control").request("rl_control", ping, WAIT_S, empty_arrays()) is not None
         assert bad.requester("fog.control").request("rl_control", ping, 1.5, empty_arrays()) is None
     import zmq  # a plain (no CURVE) client gets nothing either
@@ -192,8 +209,10 @@ def test_selection_prefers_the_lower_latency_device(keys: Path, fog: FogProcess,
     proxy_port = free_port_pair()
     proxy = DelayProxy(proxy_port, fog.port, delay_s=0.015).start()
     try:
-        cfg = make_cfg(keys, [{"name": "Fog1", "address": f"tcp://127.0.0.1:{proxy_port}"},
-                              {"name": "Fog2", "address": fog.address}])
+        cfg = make_cfg(
+            keys,
+            [{"name": "Fog1", "address": f"tcp://127.0.0.1:{proxy_port}"}, {"name": "Fog2", "address": fog.address}],
+        )
         pinger = FogPinger(cfg, runtime_dir, LOG)
         selector = FogSelector(list(cfg.rm.fog_devices), ping_period_s=10.0, select_after_s=30.0, window=3)
         latencies: dict[str, list[float]] = {"Fog1": [], "Fog2": []}
@@ -222,8 +241,12 @@ def test_offload_and_return_move_the_agent_state(keys: Path, fog: FogProcess, ru
         try:
             pids = [router.request(rl_fields(label)).fields["server_pid"] for label in range(1, 6)]
             assert pids == [local.pid] * 5
-            publish_until(router, pub, {"state": "offloaded", "device": "Fog1", "epoch": 1, "reason": "hot"},
-                          lambda: router.where == "Fog1")
+            publish_until(
+                router,
+                pub,
+                {"state": "offloaded", "device": "Fog1", "epoch": 1, "reason": "hot"},
+                lambda: router.where == "Fog1",
+            )
             reply = router.request(rl_fields(6))
             assert reply.fields["server_pid"] == fog.pid
             trace = router.trace_fields(reply)
@@ -231,14 +254,16 @@ def test_offload_and_return_move_the_agent_state(keys: Path, fog: FogProcess, ru
             assert "5 decisions" in trace["rl_event"]  # the fog took over the agent after 5 local decisions
             for label in (7, 8):
                 assert router.request(rl_fields(label)).fields["server_pid"] == fog.pid
-            publish_until(router, pub, {"state": "onboard", "epoch": 2, "reason": "cool"},
-                          lambda: router.where == "local")
+            publish_until(
+                router, pub, {"state": "onboard", "epoch": 2, "reason": "cool"}, lambda: router.where == "local"
+            )
             reply = router.request(rl_fields(9))
             assert reply.fields["server_pid"] == local.pid
             assert "return from Fog1" in router.trace_fields(reply)["rl_event"]
             ctl = bus.requester("rl.control")
-            state = ctl.request("rl_control", {"op": "export", "label": 99, "t_request": time.monotonic()},
-                                WAIT_S, empty_arrays())
+            state = ctl.request(
+                "rl_control", {"op": "export", "label": 99, "t_request": time.monotonic()}, WAIT_S, empty_arrays()
+            )
             assert state.fields["decisions"] == 9  # 5 local + 3 on the fog + 1 local: the count moved both ways
         finally:
             router.close()
@@ -253,8 +278,12 @@ def test_failover_serves_the_same_cycle_locally(keys: Path, fog: FogProcess, run
         pub = rm_bus.publisher("rm.offload")
         router = RlRouter(bus, cfg, runtime_dir, LOG)
         try:
-            publish_until(router, pub, {"state": "offloaded", "device": "Fog1", "epoch": 1, "reason": "hot"},
-                          lambda: router.where == "Fog1")
+            publish_until(
+                router,
+                pub,
+                {"state": "offloaded", "device": "Fog1", "epoch": 1, "reason": "hot"},
+                lambda: router.where == "Fog1",
+            )
             assert router.request(rl_fields(1)).fields["server_pid"] == fog.pid
             router.trace_fields(None)
             fog.kill()
@@ -309,14 +338,31 @@ def test_vmax_is_safe_distance_over_pipeline_time() -> None:
 def test_offload_stats_report_who_served_each_cycle() -> None:
     stats = OffloadStats()
     base = {"t_sample": 0.0, "speed_mps": 0.4}
-    for label, host, pid, event in [(1, "local", 10, None), (2, "local", 10, None), (3, "Fog1", 20, "offload"),
-                                    (4, "Fog1", 20, None), (5, "local", 10, "failover")]:
-        f = {**base, "label": label, "t_tick": float(label), "t_sent": label + 0.1, "rl_host": host,
-             "rl_server_pid": pid, "rl_event": event, "v_max_mps": 0.6, "pipeline_time_s": 0.15}
+    for label, host, pid, event in [
+        (1, "local", 10, None),
+        (2, "local", 10, None),
+        (3, "Fog1", 20, "offload"),
+        (4, "Fog1", 20, None),
+        (5, "local", 10, "failover"),
+    ]:
+        f = {
+            **base,
+            "label": label,
+            "t_tick": float(label),
+            "t_sent": label + 0.1,
+            "rl_host": host,
+            "rl_server_pid": pid,
+            "rl_event": event,
+            "v_max_mps": 0.6,
+            "pipeline_time_s": 0.15,
+        }
         stats.on_trace(f)
     report = stats.report()
     assert [(r["host"], r["first_label"], r["last_label"]) for r in report["served_by"]] == [
-        ("local", 1, 2), ("Fog1", 3, 4), ("local", 5, 5)]
+        ("local", 1, 2),
+        ("Fog1", 3, 4),
+        ("local", 5, 5),
+    ]
     assert [e["event"] for e in report["events"]] == ["offload", "failover"]
     assert report["by_placement"]["offloaded"]["cycles"] == 2
     assert "nu_MAX 0.60 m/s" in stats.status()

@@ -20,8 +20,9 @@ FAST = {"texture_m_per_px": 0.01, "floor_margin_m": 1.0}
 
 def off_axis_point(theta: float, phi: float, dist: float = 1.0) -> np.ndarray:
     """Camera-frame point theta off the optical axis, at azimuth phi around it (0 = towards +x, image right)."""
-    return np.array([dist * math.sin(theta) * math.cos(phi), dist * math.sin(theta) * math.sin(phi),
-                     dist * math.cos(theta)])
+    return np.array(
+        [dist * math.sin(theta) * math.cos(phi), dist * math.sin(theta) * math.sin(phi), dist * math.cos(theta)]
+    )
 
 
 @pytest.mark.parametrize("theta_deg,phi_deg", [(10, 0), (35, 90), (50, 210), (58, 320)])

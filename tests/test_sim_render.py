@@ -71,8 +71,15 @@ def test_glare_sits_at_the_mirror_point_and_moves_with_the_car(straight_track: T
 
     lamp_ahead = ((1.5 + 0.3 + 0.1 + 3.0, 1.5, 2.7),)  # 3 m ahead of the camera at s = 0.1 (heading +x)
     # a flat tarp (no wrinkles, so no crinkles): one highlight, at the lamp's mirror point
-    base = dict(FAST, noise_sigma=0.0, lights=lamp_ahead, light_unevenness=0.0, wrinkle_strength=0.0,
-                vignette_sharpness=0.0, sharpen_amount=0.0)
+    base = dict(
+        FAST,
+        noise_sigma=0.0,
+        lights=lamp_ahead,
+        light_unevenness=0.0,
+        wrinkle_strength=0.0,
+        vignette_sharpness=0.0,
+        sharpen_amount=0.0,
+    )
     lit = Renderer(straight_track, RenderParams(**base))
     dark = Renderer(straight_track, RenderParams(**dict(base, glare_gain=0.0)))
     rng = np.random.default_rng(0)

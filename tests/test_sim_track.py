@@ -15,8 +15,9 @@ from deepnncar.sim.track import Track, load_track
 
 def circle(cx: float, cy: float, r: float, n: int = 16, cw: bool = False) -> list[list[float]]:
     sign = -1.0 if cw else 1.0
-    return [[cx + r * math.cos(sign * 2 * math.pi * k / n), cy + r * math.sin(sign * 2 * math.pi * k / n)]
-            for k in range(n)]
+    return [
+        [cx + r * math.cos(sign * 2 * math.pi * k / n), cy + r * math.sin(sign * 2 * math.pi * k / n)] for k in range(n)
+    ]
 
 
 def write(tmp_path: Path, body: str) -> Path:
@@ -101,8 +102,10 @@ def test_bad_files_rejected_with_one_line(tmp_path: Path, body: str, needle: str
 
 def test_self_crossing_rejected(tmp_path: Path) -> None:
     # a figure eight on a big tarp: two lobes of radius 1.2 m
-    pts = [[4 + 1.5 * math.sin(a), 4 + 1.5 * math.sin(a) * math.cos(a) * 2]
-           for a in np.linspace(0, 2 * math.pi, 24, endpoint=False)]
+    pts = [
+        [4 + 1.5 * math.sin(a), 4 + 1.5 * math.sin(a) * math.cos(a) * 2]
+        for a in np.linspace(0, 2 * math.pi, 24, endpoint=False)
+    ]
     with pytest.raises(UserError, match="crosses itself"):
         load_track(write(tmp_path, yaml_track(pts, tarp="[8.0, 8.0]")))
 

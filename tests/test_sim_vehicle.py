@@ -11,8 +11,13 @@ import pytest
 from deepnncar.sim.vehicle import Vehicle, VehicleParams
 
 # the kinematic car with every real-car effect switched off
-IDEAL = VehicleParams(servo_deadband_deg=0.0, steering_backlash_deg=0.0, understeer_deg_per_g=0.0,
-                      cornering_drag=0.0, battery_sag_v_per_min=0.0)
+IDEAL = VehicleParams(
+    servo_deadband_deg=0.0,
+    steering_backlash_deg=0.0,
+    understeer_deg_per_g=0.0,
+    cornering_drag=0.0,
+    battery_sag_v_per_min=0.0,
+)
 
 
 def drive(v: Vehicle, seconds: float, dt: float = 0.005) -> list[tuple[float, float]]:
@@ -35,7 +40,7 @@ def test_turning_radius_is_wheelbase_over_tan_delta(duty: float, sign: float) ->
     pts = np.array(drive(v, 4.0))
     # circle fit (algebraic) of the rear-axle path
     a = np.column_stack([2 * pts[:, 0], 2 * pts[:, 1], np.ones(len(pts))])
-    b = (pts ** 2).sum(axis=1)
+    b = (pts**2).sum(axis=1)
     cx, cy, c = np.linalg.lstsq(a, b, rcond=None)[0]
     radius = math.sqrt(c + cx * cx + cy * cy)
     delta = math.radians(abs((duty - 15.0) / 5.0 * 30.0))
@@ -53,8 +58,10 @@ def test_paper_steering_convention() -> None:
     assert v.target_steer_deg == pytest.approx(30.0)
 
 
-@pytest.mark.parametrize(("duty", "speed"), [(15.0, 0.0), (15.50, 0.0), (15.58, 0.0), (15.60, 0.325),
-                                             (15.62, 0.65), (15.66, 0.825), (15.70, 1.0)])
+@pytest.mark.parametrize(
+    ("duty", "speed"),
+    [(15.0, 0.0), (15.50, 0.0), (15.58, 0.0), (15.60, 0.325), (15.62, 0.65), (15.66, 0.825), (15.70, 1.0)],
+)
 def test_throttle_curve(duty: float, speed: float) -> None:
     v = Vehicle(IDEAL)
     v.set_pwm(15.0, duty)
@@ -91,7 +98,7 @@ def test_distance_matches_speed() -> None:
 
 def circle_radius(pts: np.ndarray) -> float:
     a = np.column_stack([2 * pts[:, 0], 2 * pts[:, 1], np.ones(len(pts))])
-    b = (pts ** 2).sum(axis=1)
+    b = (pts**2).sum(axis=1)
     cx, cy, c = np.linalg.lstsq(a, b, rcond=None)[0]
     return math.sqrt(c + cx * cx + cy * cy)
 
@@ -123,7 +130,7 @@ def test_understeer_widens_the_turn_with_speed() -> None:
         speed = v.state.speed
         radii[duty] = circle_radius(np.array(drive(v, 3.0)))
         k_rad = math.radians(20.0)
-        want = (p.wheelbase_m + k_rad * speed ** 2 / 9.81) / math.tan(math.radians(15.0))
+        want = (p.wheelbase_m + k_rad * speed**2 / 9.81) / math.tan(math.radians(15.0))
         assert radii[duty] == pytest.approx(want, rel=0.01)
     assert radii[15.70] > radii[15.60] * 1.05
 

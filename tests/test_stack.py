@@ -126,8 +126,9 @@ def test_lec_stack_drives_without_torch_in_any_process(tmp_path: Path) -> None:
 
 
 def test_hold_pipeline_time_delays_actuation_to_the_pis_timing(tmp_path: Path) -> None:
-    result, report = up(tmp_path, "--strategy", "cv", "--track", "track1", "--speed", "0.45", "--laps", "1",
-                        "--hold-pipeline-time")
+    result, report = up(
+        tmp_path, "--strategy", "cv", "--track", "track1", "--speed", "0.45", "--laps", "1", "--hold-pipeline-time"
+    )
     assert result.returncode == 0, result.stderr + (tmp_path / "actors.log").read_text()[-3000:]
     # frame -> actuation includes the held T_R (the real car's SS log: p50 83.6 ms); without the hold the
     # stack acts within a few ms here

@@ -60,27 +60,63 @@ def closed_port() -> int:
 
 
 def car_sets(port: int, camera: Path | str, *extra: str) -> list[str]:
-    sets = {"car.pigpio_host": "127.0.0.1", "car.pigpio_port": str(port), "car.esc_arm_s": "0",
-            "car.camera_source": str(camera)}
+    sets = {
+        "car.pigpio_host": "127.0.0.1",
+        "car.pigpio_port": str(port),
+        "car.esc_arm_s": "0",
+        "car.camera_source": str(camera),
+    }
     args = [f"--set={k}={v}" for k, v in sets.items()]
     return [*args, *(f"--set={e}" for e in extra)]
 
 
-def up(folder: Path, *args: str, env: dict[str, str] | None = None, timeout: float = 120
-       ) -> subprocess.CompletedProcess[str]:
-    cmd = [sys.executable, "-m", "deepnncar.cli", "up", "--strategy", "cv", "--log", str(folder / "actors.log"),
-           "--report", str(folder / "r.json"), *args]
-    return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env or private_env(folder),
-                          cwd=folder)
+def up(
+    folder: Path, *args: str, env: dict[str, str] | None = None, timeout: float = 120
+) -> subprocess.CompletedProcess[str]:
+    cmd = [
+        sys.executable,
+        "-m",
+        "deepnncar.cli",
+        "up",
+        "--strategy",
+        "cv",
+        "--log",
+        str(folder / "actors.log"),
+        "--report",
+        str(folder / "r.json"),
+        *args,
+    ]
+    return subprocess.run(
+        cmd, capture_output=True, text=True, timeout=timeout, env=env or private_env(folder), cwd=folder
+    )
 
 
-def up_until(folder: Path, seen: Callable[[], bool], *args: str, env: dict[str, str] | None = None,
-             settle_s: float = 0.0, timeout: float = 150) -> subprocess.CompletedProcess[str]:
+def up_until(
+    folder: Path,
+    seen: Callable[[], bool],
+    *args: str,
+    env: dict[str, str] | None = None,
+    settle_s: float = 0.0,
+    timeout: float = 150,
+) -> subprocess.CompletedProcess[str]:
     """`up` until `seen()` holds (then `settle_s` more), stopped with SIGTERM as systemd stops it: robust to a slow,
     shared machine where a fixed --duration may end before the actors are up."""
     out, err = folder / "up.stdout", folder / "up.stderr"
-    cmd = [sys.executable, "-m", "deepnncar.cli", "up", "--strategy", "cv", "--log", str(folder / "actors.log"),
-           "--report", str(folder / "r.json"), "--duration", "600", *args]
+    cmd = [
+        sys.executable,
+        "-m",
+        "deepnncar.cli",
+        "up",
+        "--strategy",
+        "cv",
+        "--log",
+        str(folder / "actors.log"),
+        "--report",
+        str(folder / "r.json"),
+        "--duration",
+        "600",
+        *args,
+    ]
     with open(out, "w") as fo, open(err, "w") as fe:
         proc = subprocess.Popen(cmd, stdout=fo, stderr=fe, text=True, env=env or private_env(folder), cwd=folder)
         try:
@@ -157,25 +193,38 @@ def test_up_on_the_car_loads_the_calibrated_car_yaml(tmp_path: Path, closed_port
     --config still wins."""
     home = project_home(tmp_path)
     (home / "configs" / "car.yaml").write_text(
-        f"hal: car\ncar:\n  pigpio_host: 127.0.0.1\n  pigpio_port: {closed_port}\n")
-    env = private_env(tmp_path) | {"DEEPNNCAR_HOME": str(home), "PIGPIO_ADDR": "localhost",
-                                   "PIGPIO_PORT": str(closed_port)}
+        f"hal: car\ncar:\n  pigpio_host: 127.0.0.1\n  pigpio_port: {closed_port}\n"
+    )
+    env = private_env(tmp_path) | {
+        "DEEPNNCAR_HOME": str(home),
+        "PIGPIO_ADDR": "localhost",
+        "PIGPIO_PORT": str(closed_port),
+    }
     done = up(tmp_path, "--hal", "car", env=env)
     assert done.returncode == 2
     assert error_lines(done.stderr) == [  # car.yaml's host, not the environment's
-        f"deepnncar up: pigpiod at 127.0.0.1:{closed_port}: not running; start it with: sudo pigpiod"]
+        f"deepnncar up: pigpiod at 127.0.0.1:{closed_port}: not running; start it with: sudo pigpiod"
+    ]
     other = up(tmp_path, "--hal", "car", "--config", str(home / "configs" / "default.yaml"), env=env)
     assert other.returncode == 2
     assert error_lines(other.stderr) == [
-        f"deepnncar up: pigpiod at localhost:{closed_port}: not running; start it with: sudo pigpiod"]
+        f"deepnncar up: pigpiod at localhost:{closed_port}: not running; start it with: sudo pigpiod"
+    ]
 
 
 def test_calibrate_writes_the_car_config_that_up_loads(tmp_path: Path, standin: PigpioStandin) -> None:
     home = project_home(tmp_path)
     env = private_env(tmp_path) | {"DEEPNNCAR_HOME": str(home)}
     answers = "\n".join(["15.3", "", "", "", "0.0", "", "", ""]) + "\n"  # a trim, then keep; no ESC arming hold
-    done = subprocess.run([sys.executable, "-m", "deepnncar.cli", "calibrate", "--dry-run"], input=answers,
-                          capture_output=True, text=True, timeout=120, env=env, cwd=tmp_path)
+    done = subprocess.run(
+        [sys.executable, "-m", "deepnncar.cli", "calibrate", "--dry-run"],
+        input=answers,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env=env,
+        cwd=tmp_path,
+    )
     assert done.returncode == 0, done.stderr
     car_yaml = home / "configs" / "car.yaml"
     assert f"wrote {car_yaml} (validated)" in done.stdout
@@ -183,8 +232,15 @@ def test_calibrate_writes_the_car_config_that_up_loads(tmp_path: Path, standin: 
     assert load_config(car_yaml).car.steering_neutral_duty == 15.3
     camera = write_video(tmp_path / "cam.avi", 5)
     centre = (19, 100, 153_000)  # the calibrated steering centre, 15.3 %, in hardware_PWM millionths
-    ran = up_until(tmp_path, lambda: centre in standin.hardware_pwm_calls(), "--hal", "car", "--quiet",
-                   *car_sets(standin.port, camera), env=env)
+    ran = up_until(
+        tmp_path,
+        lambda: centre in standin.hardware_pwm_calls(),
+        "--hal",
+        "car",
+        "--quiet",
+        *car_sets(standin.port, camera),
+        env=env,
+    )
     assert ran.returncode == 0, ran.stderr
     assert centre in standin.hardware_pwm_calls()  # the GPIO actor drove with the calibration
     assert error_lines(ran.stderr)[0] == f"deepnncar up: config {car_yaml}, actors' log {tmp_path / 'actors.log'}"
@@ -196,8 +252,17 @@ def test_calibrate_writes_the_car_config_that_up_loads(tmp_path: Path, standin: 
 def run_supervisor(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, **sets: object) -> tuple[dict, str]:
     monkeypatch.setenv("TMPDIR", str(tmp_path))
     monkeypatch.delenv("XDG_RUNTIME_DIR", raising=False)
-    cfg = load_config(None, {"hal": "car", "run.strategy": "cv", "run.duration_s": 60, "car.pigpio_host": "127.0.0.1",
-                             "car.esc_arm_s": 0, **sets})
+    cfg = load_config(
+        None,
+        {
+            "hal": "car",
+            "run.strategy": "cv",
+            "run.duration_s": 60,
+            "car.pigpio_host": "127.0.0.1",
+            "car.esc_arm_s": 0,
+            **sets,
+        },
+    )
     errors = io.StringIO()
     log_path = tmp_path / "actors.log"
     with open(log_path, "ab") as log_file:
@@ -215,8 +280,9 @@ def test_pigpiod_down_inside_the_stack_stops_the_run_with_the_actors_line(
     """Without the check before start (the Supervisor alone): the GPIO or opto-coupler actor exits 2, is not
     restarted, its line is printed once and the run ends in well under its 60 s."""
     camera = write_video(tmp_path / "cam.avi", 2)
-    report, errors = run_supervisor(tmp_path, monkeypatch, **{"car.pigpio_port": closed_port,
-                                                               "car.camera_source": str(camera)})
+    report, errors = run_supervisor(
+        tmp_path, monkeypatch, **{"car.pigpio_port": closed_port, "car.camera_source": str(camera)}
+    )
     failure = report["failure"]
     assert failure is not None and failure["actor"] in ("gpio", "opto") and failure["code"] == 2
     line = f"deepnncar {failure['actor']}: pigpiod at 127.0.0.1:{closed_port}: not running; start it with: sudo pigpiod"
@@ -224,8 +290,10 @@ def test_pigpiod_down_inside_the_stack_stops_the_run_with_the_actors_line(
     printed = errors.splitlines()
     assert printed[0] == line
     # gpio and opto both talk to pigpiod: the other may fail in the same instant, and is told once too
-    both = {f"deepnncar {actor}: pigpiod at 127.0.0.1:{closed_port}: not running; start it with: sudo pigpiod"
-            for actor in ("gpio", "opto")}
+    both = {
+        f"deepnncar {actor}: pigpiod at 127.0.0.1:{closed_port}: not running; start it with: sudo pigpiod"
+        for actor in ("gpio", "opto")
+    }
     assert len(printed) == len(set(printed)) and set(printed) <= both
     assert report["actors"][failure["actor"]]["restarts"] == 0
     assert not any(e["event"] == "restart" for e in report["events"])
@@ -238,8 +306,9 @@ def test_missing_camera_inside_the_stack_goes_neutral_first_and_stops(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, standin: PigpioStandin
 ) -> None:
     missing = tmp_path / "unplugged.avi"
-    report, errors = run_supervisor(tmp_path, monkeypatch, **{"car.pigpio_port": standin.port,
-                                                               "car.camera_source": str(missing)})
+    report, errors = run_supervisor(
+        tmp_path, monkeypatch, **{"car.pigpio_port": standin.port, "car.camera_source": str(missing)}
+    )
     line = f"deepnncar camera: camera {missing}: cannot open: no such file or device"
     assert report["failure"] == {"actor": "camera", "code": 2, "line": line}
     assert errors.splitlines() == [line]
@@ -296,8 +365,14 @@ def test_a_crash_restarts_with_backoff_and_prints_its_last_line_once(tmp_path: P
     env["PYTHONPATH"] = os.pathsep.join(p for p in (str(site), env.get("PYTHONPATH", "")) if p)
     log = tmp_path / "actors.log"
     # a 4th crash in the log means the 3rd was reaped and restarted
-    done = up_until(tmp_path, lambda: text_of(log).count("RuntimeError: injected crash (test)") >= 4,
-                    "--hal", "sim", "--quiet", env=env)
+    done = up_until(
+        tmp_path,
+        lambda: text_of(log).count("RuntimeError: injected crash (test)") >= 4,
+        "--hal",
+        "sim",
+        "--quiet",
+        env=env,
+    )
     assert done.returncode == 0, done.stderr
     report = json.loads((tmp_path / "r.json").read_text())
     assert report["failure"] is None
@@ -307,8 +382,10 @@ def test_a_crash_restarts_with_backoff_and_prints_its_last_line_once(tmp_path: P
     assert [e["restart_in_s"] for e in exits] == [min(cap, first * 2**i) for i in range(len(exits))]
     assert report["actors"]["opto"]["restarts"] >= len(exits) - 1
     told = [ln for ln in error_lines(done.stderr) if ln.startswith("deepnncar up: opto ")]
-    assert told == [f"deepnncar up: opto exited with status 1: RuntimeError: injected crash (test); restarting "
-                    f"(log {tmp_path / 'actors.log'})"]
+    assert told == [
+        f"deepnncar up: opto exited with status 1: RuntimeError: injected crash (test); restarting "
+        f"(log {tmp_path / 'actors.log'})"
+    ]
     crashes = log.read_text().count("RuntimeError: injected crash (test)")
     assert len(exits) <= crashes <= len(exits) + 1  # the last one may have come after the stop
 
@@ -349,8 +426,14 @@ def test_car_status_and_report_use_the_measured_speed_and_temperature(tmp_path: 
     zone = tmp_path / "temp"
     zone.write_text("47500\n")  # sysfs thermal zone: milli-°C
     with Wheel(standin):
-        done = up_until(tmp_path, lambda: "speed 0.50 m/s" in text_of(tmp_path / "up.stderr"), "--hal", "car",
-                        *car_sets(standin.port, camera, f"car.thermal_zone={zone}"), settle_s=3.0)
+        done = up_until(
+            tmp_path,
+            lambda: "speed 0.50 m/s" in text_of(tmp_path / "up.stderr"),
+            "--hal",
+            "car",
+            *car_sets(standin.port, camera, f"car.thermal_zone={zone}"),
+            settle_s=3.0,
+        )
     assert done.returncode == 0, done.stderr
     report = json.loads((tmp_path / "r.json").read_text())
     assert report["mean_speed_source"] == "measured" and report["ground_truth_mean_speed_mps"] is None
@@ -396,8 +479,16 @@ def _msg(kind: str, **fields: object):
 
 
 def _truth(t: float, distance: float, speed: float, temp: float):
-    return _msg("truth", time_s=t, distance_m=distance, speed_mps=speed, laps=0, out_of_track=0, interventions=0,
-                temperature_c=temp)
+    return _msg(
+        "truth",
+        time_s=t,
+        distance_m=distance,
+        speed_mps=speed,
+        laps=0,
+        out_of_track=0,
+        interventions=0,
+        temperature_c=temp,
+    )
 
 
 def test_run_stats_report_where_each_figure_came_from() -> None:

@@ -41,9 +41,17 @@ pytestmark = [
 GUARD_S = 90.0  # bounds a broken test only
 NEUTRAL = 15.0
 REPO = Path(__file__).resolve().parents[1]
-CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking",
-                 "--disable-component-update", "--disable-sync", "--disable-background-timer-throttling",
-                 "--disable-renderer-backgrounding"]
+CHROMIUM_ARGS = [
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--disable-background-timer-throttling",
+    "--disable-renderer-backgrounding",
+]
 
 
 def free_port() -> int:
@@ -94,9 +102,29 @@ def stack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Stack]:
     (keys / "desk-clients" / "desk.key").write_bytes((keys / "desk.key").read_bytes())
     desk = f"tcp://127.0.0.1:{free_port_triple()}"
     up = subprocess.Popen(
-        up_command(tmp, "--mode", "autonomous", "--strategy", "cv", "--speed", "0.3", "--duration", "400",
-                   "--web", f"127.0.0.1:{port}", "--dataset", str(dataset), "--listen", desk, "--keys", str(keys)),
-        env=private_env(tmp), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        up_command(
+            tmp,
+            "--mode",
+            "autonomous",
+            "--strategy",
+            "cv",
+            "--speed",
+            "0.3",
+            "--duration",
+            "400",
+            "--web",
+            f"127.0.0.1:{port}",
+            "--dataset",
+            str(dataset),
+            "--listen",
+            desk,
+            "--keys",
+            str(keys),
+        ),
+        env=private_env(tmp),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
     )
     deadline = time.monotonic() + GUARD_S
     runtime = None
@@ -109,8 +137,9 @@ def stack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Stack]:
     s = Stack(f"http://127.0.0.1:{port}/", runtime, dataset, tmp, desk, keys)
     stop = threading.Event()
     # wall clock, which the page's Date.now() shares: latencies start when the page sends, not at Playwright's click
-    watcher = threading.Thread(target=record_actuations, args=(s.runtime_dir, s.actuations, s.lock, stop, time.time),
-                               daemon=True)
+    watcher = threading.Thread(
+        target=record_actuations, args=(s.runtime_dir, s.actuations, s.lock, stop, time.time), daemon=True
+    )
     watcher.start()
     yield s
     stop.set()
@@ -297,9 +326,23 @@ def test_a_desk_client_and_a_browser_share_one_lease(stack: Stack, browser: Any)
     script = stack.tmp / "desk.jsonl"
     script.write_text(json.dumps({"t": 1.0, "button": 3}) + "\n" + json.dumps({"t": 12.0, "quit": True}) + "\n")
     env = dict(os.environ, SDL_VIDEODRIVER="dummy", SDL_AUDIODRIVER="dummy")
-    desk = subprocess.Popen([sys.executable, "-m", "deepnncar.cli", "client", "--car", stack.desk, "--keys",
-                             str(stack.keys), "--script", str(script)], env=env, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.PIPE)
+    desk = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "deepnncar.cli",
+            "client",
+            "--car",
+            stack.desk,
+            "--keys",
+            str(stack.keys),
+            "--script",
+            str(script),
+        ],
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+    )
     page = open_page(browser, stack)
     try:
         wait_for(page, "dnc.telemetry.driver === 'desk' && dnc.telemetry.mode === 'livestream'")

@@ -96,8 +96,14 @@ def test_bad_requests_get_a_4xx_and_a_log_line_and_the_socket_lives_on(caplog: p
                 await client.ws_connect("/ws", headers={"Origin": "http://evil.example"})
             ws = await client.ws_connect("/ws")
             kinds = set()
-            for bad in ("not json", json.dumps([1, 2]), json.dumps({"seq": -1}), json.dumps({"seq": 1, "x": 2}),
-                        json.dumps({"seq": 1, "request": "format c:"}), json.dumps({"seq": 1, "pad_axes": [9.0]})):
+            for bad in (
+                "not json",
+                json.dumps([1, 2]),
+                json.dumps({"seq": -1}),
+                json.dumps({"seq": 1, "x": 2}),
+                json.dumps({"seq": 1, "request": "format c:"}),
+                json.dumps({"seq": 1, "pad_axes": [9.0]}),
+            ):
                 await ws.send_str(bad)
             await ws.send_bytes(b"\x00" * 10)
             await ws.send_str(json.dumps({"seq": 7, "key": "ArrowUp", "down": True}))
@@ -114,8 +120,17 @@ def test_bad_requests_get_a_4xx_and_a_log_line_and_the_socket_lives_on(caplog: p
     with caplog.at_level(logging.WARNING, logger="test-web"):
         asyncio.run(check())
     logged = " ".join(r.getMessage() for r in caplog.records)
-    for expected in ("404", "405", "another origin", "not a map", "< min 0", "unknown field", "not one of", "> max",
-                     "binary"):
+    for expected in (
+        "404",
+        "405",
+        "another origin",
+        "not a map",
+        "< min 0",
+        "unknown field",
+        "not one of",
+        "> max",
+        "binary",
+    ):
         assert expected in logged, expected
     assert source.connected == 0, "a closed socket stayed connected"
 
@@ -159,8 +174,20 @@ def test_replay_plays_a_recorded_run_with_pause_and_seek(tmp_path: Path) -> None
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     replay = subprocess.Popen(
-        [sys.executable, "-m", "deepnncar.cli", "replay", str(run_log), "--web", f"127.0.0.1:{port}",
-         "--duration", "60"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        [
+            sys.executable,
+            "-m",
+            "deepnncar.cli",
+            "replay",
+            str(run_log),
+            "--web",
+            f"127.0.0.1:{port}",
+            "--duration",
+            "60",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
     )
     try:
         assert f"http://127.0.0.1:{port}/" in replay.stdout.readline()
@@ -206,13 +233,20 @@ async def _watch_replay(port: int) -> None:
         assert seen[-1]["car"] is not None, "no world truth in the replay (the track map)"
 
 
-@pytest.mark.parametrize("content, needle", [(None, "cannot read"), (b"\xc1", "not a deepnncar run log"),
-                                             (b"not msgpack at all", "not a deepnncar-run-log/1 file")])
+@pytest.mark.parametrize(
+    "content, needle",
+    [
+        (None, "cannot read"),
+        (b"\xc1", "not a deepnncar run log"),
+        (b"not msgpack at all", "not a deepnncar-run-log/1 file"),
+    ],
+)
 def test_replay_of_a_bad_file_is_one_line_and_exit_2(tmp_path: Path, content: bytes | None, needle: str) -> None:
     path = tmp_path / "run.dncrun"
     if content is not None:
         path.write_bytes(content)
-    result = subprocess.run([sys.executable, "-m", "deepnncar.cli", "replay", str(path)], capture_output=True,
-                            text=True, timeout=120)
+    result = subprocess.run(
+        [sys.executable, "-m", "deepnncar.cli", "replay", str(path)], capture_output=True, text=True, timeout=120
+    )
     assert result.returncode == 2 and needle in result.stderr and "Traceback" not in result.stderr, result.stderr
     assert len(result.stderr.strip().splitlines()) == 1

@@ -89,8 +89,11 @@ class ClientLink:
         curve = CurveClient(secret, car_public)
         cmd, tel, frames = link_addresses(car)
         self.runtime_dir = create_runtime_dir()
-        self.bus = Bus(self.runtime_dir, "client", tcp={"link.telemetry": TcpLink(tel, curve),
-                                                        "link.frames": TcpLink(frames, curve)})
+        self.bus = Bus(
+            self.runtime_dir,
+            "client",
+            tcp={"link.telemetry": TcpLink(tel, curve), "link.frames": TcpLink(frames, curve)},
+        )
         self.telemetry = self.bus.subscriber("link.telemetry")
         self.frames = self.bus.subscriber("link.frames")
         self.sender = Sender(self.runtime_dir, TcpLink(cmd, curve), rate_hz)
@@ -156,10 +159,14 @@ def panel_lines(view: View, state: DriverState, now: float, pad: bool) -> list[t
     if t is None or now - view.t_telemetry > 1.0:
         head = [("NO LINK to the car", red)]
     else:
-        head = [(f"mode  {t['mode']}", white),
-                ("E-STOP: " + t["reason"] if t["estop"] else "running", red if t["estop"] else green),
-                (f"recording  {'ON' if t['recording'] else 'off'}  ({t['records']} records)",
-                 red if t["recording"] else white)]
+        head = [
+            (f"mode  {t['mode']}", white),
+            ("E-STOP: " + t["reason"] if t["estop"] else "running", red if t["estop"] else green),
+            (
+                f"recording  {'ON' if t['recording'] else 'off'}  ({t['records']} records)",
+                red if t["recording"] else white,
+            ),
+        ]
     lines = list(head)
     if t is not None:
         lines += [
@@ -249,11 +256,15 @@ def post_scripted(pygame: Any, script: list[dict[str, Any]], elapsed: float) -> 
         elif "button" in ev:
             pygame.event.post(pygame.event.Event(pygame.JOYBUTTONDOWN, joy=0, instance_id=0, button=ev["button"]))
         elif "axis" in ev:
-            pygame.event.post(pygame.event.Event(pygame.JOYAXISMOTION, joy=0, instance_id=0, axis=ev["axis"],
-                                                 value=float(ev["value"])))
+            pygame.event.post(
+                pygame.event.Event(
+                    pygame.JOYAXISMOTION, joy=0, instance_id=0, axis=ev["axis"], value=float(ev["value"])
+                )
+            )
         elif "hat" in ev:
-            pygame.event.post(pygame.event.Event(pygame.JOYHATMOTION, joy=0, instance_id=0, hat=0,
-                                                 value=(0, int(ev["hat"]))))
+            pygame.event.post(
+                pygame.event.Event(pygame.JOYHATMOTION, joy=0, instance_id=0, hat=0, value=(0, int(ev["hat"])))
+            )
         elif ev.get("quit"):
             pygame.event.post(pygame.event.Event(pygame.QUIT))
 
@@ -338,8 +349,11 @@ def run_client(opts: ClientOptions) -> dict[str, Any]:
             link.sender.update(lambda seq, t, s=snapshot, c=cal: command_fields(s, c, session, seq, t))
             if new_frame or now - view.t_telemetry < period:
                 screen.draw(view, state, now, pad_seen)
-            if opts.screenshot is not None and not saved and view.frame is not None and (
-                opts.screenshot_at_s is None or elapsed >= opts.screenshot_at_s
+            if (
+                opts.screenshot is not None
+                and not saved
+                and view.frame is not None
+                and (opts.screenshot_at_s is None or elapsed >= opts.screenshot_at_s)
             ):
                 screen.draw(view, state, now, pad_seen)
                 screen.save(opts.screenshot)
@@ -349,5 +363,11 @@ def run_client(opts: ClientOptions) -> dict[str, Any]:
         commands = link.sender.sent
         link.close()
         pygame.quit()
-    return {"frames": view.frames, "commands": commands, "telemetry": view.telemetry, "screenshot": saved,
-            "session": session, "requests": state.request_id}
+    return {
+        "frames": view.frames,
+        "commands": commands,
+        "telemetry": view.telemetry,
+        "screenshot": saved,
+        "session": session,
+        "requests": state.request_id,
+    }

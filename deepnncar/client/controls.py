@@ -131,8 +131,14 @@ def on_key(s: DriverState, p: ClientParams, key: str, down: bool) -> None:
         return
     if not down:
         return
-    simple = {"a": "autonomous", "x": "record_toggle", "y": "livestream", "b": "estop", "space": "estop",
-              "return": "resume"}
+    simple = {
+        "a": "autonomous",
+        "x": "record_toggle",
+        "y": "livestream",
+        "b": "estop",
+        "space": "estop",
+        "return": "resume",
+    }
     if key in simple:
         s.ask(simple[key])
     elif key in ("+", "=", "[+]"):

@@ -11,12 +11,14 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         "calibrate",
         help="interactive PWM calibration (steering trim/range, throttle neutral/arming/band) -> configs/car.yaml",
         description="Run on the car with the stack stopped and the wheels off the ground. Each step: type a duty %% "
-                    "to try it, Enter to keep it. The config is written atomically and validated by loading it back.",
+        "to try it, Enter to keep it. The config is written atomically and validated by loading it back.",
     )
-    p.add_argument("--config", type=Path,
-                   help="config to start from (default: the car config, configs/car.yaml, if it exists)")
-    p.add_argument("--out", type=Path,
-                   help="where to write (default: configs/car.yaml, which `deepnncar up --hal car` loads)")
+    p.add_argument(
+        "--config", type=Path, help="config to start from (default: the car config, configs/car.yaml, if it exists)"
+    )
+    p.add_argument(
+        "--out", type=Path, help="where to write (default: configs/car.yaml, which `deepnncar up --hal car` loads)"
+    )
     p.add_argument("--dry-run", action="store_true", help="no PWM: print the duties instead (to rehearse)")
     p.set_defaults(func=run)
 

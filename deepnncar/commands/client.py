@@ -14,11 +14,15 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         "client",
         help="desk client: Xbox pad or keyboard, live view with the lane overlay, telemetry (pygame)",
         description="Connects to the car's link (CurveZMQ): commands on PORT, telemetry PORT+1, frames PORT+2. "
-                    "Mapping and setup: docs/client.md.",
+        "Mapping and setup: docs/client.md.",
     )
     p.add_argument("--car", required=True, help="the car's link, tcp://HOST:PORT (deepnncar up --listen)")
-    p.add_argument("--keys", type=Path, default=Path("~/.config/deepnncar/keys"),
-                   help="folder with NAME.key_secret and the car's car.key")
+    p.add_argument(
+        "--keys",
+        type=Path,
+        default=Path("~/.config/deepnncar/keys"),
+        help="folder with NAME.key_secret and the car's car.key",
+    )
     p.add_argument("--name", default="desk", help="this client's key pair name (default desk)")
     p.add_argument("--duration", type=positive_float, help="quit after S seconds")
     p.add_argument("--script", type=Path, help="timed input events, JSON lines (docs/client.md)")

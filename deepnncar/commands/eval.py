@@ -59,8 +59,10 @@ def format_summary(summary: list[dict]) -> str:
         entries = [e for e in summary if e["track"] == track]
         speeds = sorted({e["speed"] for e in entries})
         seeds = max(len(e["seeds"]) for e in entries)
-        lines.append(f"{track}: out-of-track mean [min-max] over {seeds} seed(s) @ mean speed m/s; set speed (DW: "
-                     "ceiling) in the header")
+        lines.append(
+            f"{track}: out-of-track mean [min-max] over {seeds} seed(s) @ mean speed m/s; set speed (DW: "
+            "ceiling) in the header"
+        )
         lines.append(f"{'strategy':8} " + " ".join(f"{v:>19.2f}" for v in speeds))
         for strategy in dict.fromkeys(e["strategy"] for e in entries):
             cells = []

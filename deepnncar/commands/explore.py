@@ -144,15 +144,26 @@ def provenance(cfg: Config, args: argparse.Namespace, result: ExploreResult, wal
         "lec_sha256": sha256_file(Path(cfg.lec.model)),
         "world_config_sha256": world_hash(cfg, args.track),
         "agent_params": cfg.rl.agent.model_dump(mode="json"),
-        "coverage": {"visited_pairs": cov.visited_pairs, "total_pairs": cov.total_pairs,
-                     "visited_states": cov.visited_states, "total_states": cov.total_states},
+        "coverage": {
+            "visited_pairs": cov.visited_pairs,
+            "total_pairs": cov.total_pairs,
+            "visited_states": cov.visited_states,
+            "total_states": cov.total_states,
+        },
         "per_run": [
-            {"start_m": round(r.start_s, 3), "world_seed": r.world_seed, "decisions": r.decisions,
-             "return": round(r.total_reward, 4),
-             "mean_reward": round(float(r.rewards.mean()), 5) if r.rewards.size else None,
-             "episodes_ended": r.episodes_ended, "interventions": r.interventions, "sim_time_s": round(r.sim_time_s, 2),
-             "pairs_after": r.coverage.visited_pairs, "states_after": r.coverage.visited_states,
-             "max_nu_driven_pwm": float(r.applied_throttle_pwm.max()) if r.applied_throttle_pwm.size else None}
+            {
+                "start_m": round(r.start_s, 3),
+                "world_seed": r.world_seed,
+                "decisions": r.decisions,
+                "return": round(r.total_reward, 4),
+                "mean_reward": round(float(r.rewards.mean()), 5) if r.rewards.size else None,
+                "episodes_ended": r.episodes_ended,
+                "interventions": r.interventions,
+                "sim_time_s": round(r.sim_time_s, 2),
+                "pairs_after": r.coverage.visited_pairs,
+                "states_after": r.coverage.visited_states,
+                "max_nu_driven_pwm": float(r.applied_throttle_pwm.max()) if r.applied_throttle_pwm.size else None,
+            }
             for r in result.runs
         ],
     }

@@ -10,8 +10,13 @@ from pathlib import Path
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser("keys", help="make CurveZMQ key pairs for the car and its fog devices")
     p.add_argument("--out", type=Path, default=Path("keys"), help="key directory (default: keys)")
-    p.add_argument("--fog", action="append", default=None, metavar="NAME",
-                   help="a fog device key pair NAME.key(_secret) (repeatable; default: one shared 'fog' pair)")
+    p.add_argument(
+        "--fog",
+        action="append",
+        default=None,
+        metavar="NAME",
+        help="a fog device key pair NAME.key(_secret) (repeatable; default: one shared 'fog' pair)",
+    )
     p.add_argument("--force", action="store_true", help="replace existing key pairs")
     p.set_defaults(func=run)
 

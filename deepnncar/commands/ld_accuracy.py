@@ -10,8 +10,12 @@ from deepnncar.commands.common import add_config_options, config_from_args, name
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser("ld-accuracy", help="score the lane detector against the simulator's ground truth")
-    p.add_argument("--track", type=name_list(), default=["track1", "track2", "track3"],
-                   help="track names or paths, comma-separated (frames are split evenly)")
+    p.add_argument(
+        "--track",
+        type=name_list(),
+        default=["track1", "track2", "track3"],
+        help="track names or paths, comma-separated (frames are split evenly)",
+    )
     p.add_argument("--frames", type=positive_int, default=3000, help="frames in total (paper: 3000 images)")
     p.add_argument("--out", type=Path, help="also write the full figures as JSON here")
     p.add_argument("--quiet", action="store_true", help="no progress bar")

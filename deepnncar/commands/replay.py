@@ -14,8 +14,13 @@ POLL_S = 0.02
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser("replay", help="play a recorded run (`up --record`) on the web dashboard")
     p.add_argument("run_log", type=Path, metavar="RUN", help="the file `deepnncar up --record` wrote")
-    p.add_argument("--web", nargs="?", const="", metavar="[HOST:]PORT",
-                   help="serve the dashboard (default 127.0.0.1:8887); without it, print what the log holds")
+    p.add_argument(
+        "--web",
+        nargs="?",
+        const="",
+        metavar="[HOST:]PORT",
+        help="serve the dashboard (default 127.0.0.1:8887); without it, print what the log holds",
+    )
     p.add_argument("--track", help="the run's simulated track, for the map (default: the config's run.track)")
     p.add_argument("--duration", type=positive_float, help="stop serving after S seconds (default: until Ctrl-C)")
     add_config_options(p)
@@ -30,19 +35,27 @@ def run(args: argparse.Namespace) -> int:
     from deepnncar.web.replay import ReplaySource
 
     cfg = config_from_args(args, FLAGS)
-    static = {"strategy": "(recorded)", "hal": "sim", "track": cfg.run.track, "mode": "autonomous",
-              "set_speed_mps": None}
+    static = {
+        "strategy": "(recorded)",
+        "hal": "sim",
+        "track": cfg.run.track,
+        "mode": "autonomous",
+        "set_speed_mps": None,
+    }
     if args.web is None:
         from deepnncar.web.replay import index_run_log
 
         entries = index_run_log(args.run_log)
         counts = {k: sum(e.kind == k for e in entries) for k in ("sample", "trace", "truth")}
-        print(f"{args.run_log}: {entries[-1].t:.1f} s, {counts['sample']} frames, {counts['trace']} cycles, "
-              f"{counts['truth']} truths; add --web to watch it")
+        print(
+            f"{args.run_log}: {entries[-1].t:.1f} s, {counts['sample']} frames, {counts['trace']} cycles, "
+            f"{counts['truth']} truths; add --web to watch it"
+        )
         return 0
     params = prepare(cfg.web, args.web)
-    source = ReplaySource(args.run_log, cfg.actuation, cfg.lane_detection, static, track_geometry(cfg.run.track),
-                          params.jpeg_quality)
+    source = ReplaySource(
+        args.run_log, cfg.actuation, cfg.lane_detection, static, track_geometry(cfg.run.track), params.jpeg_quality
+    )
     banner = f"replaying {args.run_log} ({source.duration_s:.1f} s) on {page_url(params)}"
     try:
         asyncio.run(_serve(source, params, args.duration, banner))

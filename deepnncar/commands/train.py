@@ -20,7 +20,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         "train",
         help="train the LEC (needs the train extra: torch)",
         description="Random search over learning rate and epochs, early stopping on a held-out 1/7 of the data, "
-                    "then ONNX export. Datasets may be ours or Donkeycar tub v2 folders.",
+        "then ONNX export. Datasets may be ours or Donkeycar tub v2 folders.",
     )
     p.add_argument("--data", type=_dir_list, required=True, help="dataset folders, comma-separated")
     p.add_argument("--out", type=Path, required=True, help="output prefix, e.g. models/lec -> models/lec.onnx")
@@ -47,7 +47,15 @@ def run(args: argparse.Namespace) -> int:
     for d in args.data:
         if not d.is_dir():
             raise UserError(str(d), "dataset folder does not exist")
-    train(args.data, args.out, search=args.search, epochs=args.epochs, seed=args.train_seed,
-          progress=not args.no_progress, force=args.force, params=TrainParams(torch_threads=args.threads),
-          throttle_curve=cfg.actuation.throttle_curve)
+    train(
+        args.data,
+        args.out,
+        search=args.search,
+        epochs=args.epochs,
+        seed=args.train_seed,
+        progress=not args.no_progress,
+        force=args.force,
+        params=TrainParams(torch_threads=args.threads),
+        throttle_curve=cfg.actuation.throttle_curve,
+    )
     return 0

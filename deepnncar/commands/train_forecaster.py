@@ -34,29 +34,57 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     from deepnncar.resources.forecaster_train import LOSSES
 
     p = subparsers.add_parser("train-forecaster", help="train the temperature forecaster (needs torch)")
-    p.add_argument("--data", type=Path, nargs="+", required=True,
-                   help="sample logs (JSON lines, or the authors' CSV like data/real-car/rpi3-thermal.csv) or "
-                        "folders of *.jsonl; with --simulate, the one log file to write")
-    p.add_argument("--out", type=Path, default=models_dir() / "forecaster",
-                   help="model stem: writes <out>.npz, <out>.json and <out>.png (default models/forecaster)")
-    p.add_argument("--simulate", type=positive_float, metavar="HOURS",
-                   help="first generate HOURS of simulated samples from the thermal model into --data")
-    p.add_argument("--test-data", type=Path, nargs="+",
-                   help="held-out logs (default: the last --holdout of the training pairs)")
-    p.add_argument("--simulate-test", type=positive_float, metavar="HOURS",
-                   help="generate HOURS of held-out simulated samples (another seed) into --test-data")
+    p.add_argument(
+        "--data",
+        type=Path,
+        nargs="+",
+        required=True,
+        help="sample logs (JSON lines, or the authors' CSV like data/real-car/rpi3-thermal.csv) or "
+        "folders of *.jsonl; with --simulate, the one log file to write",
+    )
+    p.add_argument(
+        "--out",
+        type=Path,
+        default=models_dir() / "forecaster",
+        help="model stem: writes <out>.npz, <out>.json and <out>.png (default models/forecaster)",
+    )
+    p.add_argument(
+        "--simulate",
+        type=positive_float,
+        metavar="HOURS",
+        help="first generate HOURS of simulated samples from the thermal model into --data",
+    )
+    p.add_argument(
+        "--test-data", type=Path, nargs="+", help="held-out logs (default: the last --holdout of the training pairs)"
+    )
+    p.add_argument(
+        "--simulate-test",
+        type=positive_float,
+        metavar="HOURS",
+        help="generate HOURS of held-out simulated samples (another seed) into --test-data",
+    )
     p.add_argument("--holdout", type=_fraction, default=0.2, help="held-out fraction without --test-data")
     p.add_argument("--epochs", type=int, default=200, help="training epochs (paper: 200)")
     p.add_argument("--horizon-s", type=positive_float, default=30.0, help="forecast horizon in s (paper: 30)")
-    p.add_argument("--period-s", type=positive_float, default=30.0,
-                   help="monitoring period in s (simulated logs; the rows of a CSV log)")
+    p.add_argument(
+        "--period-s",
+        type=positive_float,
+        default=30.0,
+        help="monitoring period in s (simulated logs; the rows of a CSV log)",
+    )
     p.add_argument("--features", type=_features, default=list(DEFAULT_FEATURES), help="comma-separated inputs")
     p.add_argument("--activation", choices=("relu", "tanh"), default="relu")
     p.add_argument("--loss", choices=LOSSES, default="mse", help="l1 fits the median, the minimiser of the MAPE")
-    p.add_argument("--snap-c", type=float, default=0.0, metavar="STEP",
-                   help="snap forecasts to the sensor's grid of STEP °C (0 = off; the real Pi 3: 0.538)")
-    p.add_argument("--change-clip-c", type=float, default=0.0, metavar="C",
-                   help="clip the temp_change_K inputs to ±C °C (0 = off)")
+    p.add_argument(
+        "--snap-c",
+        type=float,
+        default=0.0,
+        metavar="STEP",
+        help="snap forecasts to the sensor's grid of STEP °C (0 = off; the real Pi 3: 0.538)",
+    )
+    p.add_argument(
+        "--change-clip-c", type=float, default=0.0, metavar="C", help="clip the temp_change_K inputs to ±C °C (0 = off)"
+    )
     p.add_argument("--seed", type=int, default=0, help="seed of the simulation and the training")
     p.set_defaults(func=run)
 
@@ -84,8 +112,7 @@ def _simulate(paths: list[Path] | None, hours: float, seed: int, period_s: float
     if not paths or len(paths) != 1 or paths[0].is_dir():
         raise UserError(flag, "give exactly one log file to write the simulated samples to")
     try:
-        samples = simulate_thermal_log(hours, seed=seed, period_s=period_s,
-                                       sensor_step_c=ThermalParams().sensor_step_c)
+        samples = simulate_thermal_log(hours, seed=seed, period_s=period_s, sensor_step_c=ThermalParams().sensor_step_c)
     except ImportError as exc:
         raise UserError("deepnncar.sim.thermal", f"the thermal model is not available: {exc}") from exc
     write_samples(paths[0], samples)
@@ -129,9 +156,18 @@ def run(args: argparse.Namespace) -> int:
         described += f"; test: the pairs in the last {args.holdout:g} of each log's samples, in time order"
     try:
         model, report, test = train_forecaster(
-            train_logs, test_logs or None, holdout_fraction=args.holdout, horizon_s=args.horizon_s,
-            epochs=args.epochs, features=args.features, activation=args.activation, seed=args.seed,
-            loss_name=args.loss, output_step_c=args.snap_c, change_clip_c=args.change_clip_c, trained_on=described,
+            train_logs,
+            test_logs or None,
+            holdout_fraction=args.holdout,
+            horizon_s=args.horizon_s,
+            epochs=args.epochs,
+            features=args.features,
+            activation=args.activation,
+            seed=args.seed,
+            loss_name=args.loss,
+            output_step_c=args.snap_c,
+            change_clip_c=args.change_clip_c,
+            trained_on=described,
         )
     except ValueError as exc:
         raise UserError("--data", str(exc)) from exc
@@ -140,6 +176,8 @@ def run(args: argparse.Namespace) -> int:
     plot = npz_path.with_suffix(".png")
     plot_predictions(plot, model, test, report)
     print(json.dumps(report.as_dict()))
-    print(f"held-out MAPE {report.mape_percent:.3f} % over {report.n_test} predictions "
-          f"(persistence {report.persistence_mape_percent:.3f} %); wrote {npz_path}, {json_path}, {plot}")
+    print(
+        f"held-out MAPE {report.mape_percent:.3f} % over {report.n_test} predictions "
+        f"(persistence {report.persistence_mape_percent:.3f} %); wrote {npz_path}, {json_path}, {plot}"
+    )
     return 0

@@ -36,8 +36,11 @@ FLAGS = {
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser("up", help="run the actor stack (real time)")
-    p.add_argument("--mode", choices=("autonomous", "data-collection", "livestream"),
-                   help="operating mode at start (default: the config's run.mode, autonomous); the client can switch")
+    p.add_argument(
+        "--mode",
+        choices=("autonomous", "data-collection", "livestream"),
+        help="operating mode at start (default: the config's run.mode, autonomous); the client can switch",
+    )
     p.add_argument("--strategy", choices=strategy_choices())
     p.add_argument("--track", help="simulated track: a name in configs/tracks/ or a path")
     p.add_argument("--speed", type=positive_float, help="set speed, m/s")
@@ -51,13 +54,25 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--listen", help="link address tcp://HOST:PORT (commands P, telemetry P+1, frames P+2)")
     p.add_argument("--keys", help="link keys folder: car.key_secret + clients/*.key (see `deepnncar keys`)")
     p.add_argument("--dataset", help="data-collection mode records here (docs/dataset.md)")
-    p.add_argument("--web", nargs="?", const="", metavar="[HOST:]PORT",
-                   help="serve the web dashboard (default 127.0.0.1:8887; off loopback it needs the printed token)")
-    p.add_argument("--camera", metavar="SOURCE",
-                   help="the car's camera: device index, /dev/videoN, a video file or a stream URL (car HAL only)")
-    p.add_argument("--hold-pipeline-time", action="store_const", const=True,
-                   help="simulated HAL: hold each command until a T_R sampled from the real car's log has passed "
-                        "(docs/simulator.md)")
+    p.add_argument(
+        "--web",
+        nargs="?",
+        const="",
+        metavar="[HOST:]PORT",
+        help="serve the web dashboard (default 127.0.0.1:8887; off loopback it needs the printed token)",
+    )
+    p.add_argument(
+        "--camera",
+        metavar="SOURCE",
+        help="the car's camera: device index, /dev/videoN, a video file or a stream URL (car HAL only)",
+    )
+    p.add_argument(
+        "--hold-pipeline-time",
+        action="store_const",
+        const=True,
+        help="simulated HAL: hold each command until a T_R sampled from the real car's log has passed "
+        "(docs/simulator.md)",
+    )
     add_config_options(p)
     p.set_defaults(func=run)
 
@@ -191,13 +206,15 @@ def summary(report: dict) -> str:
         vmax, t_r = off.get("v_max_mps_last"), off.get("pipeline_time_s_last")
         vmax_text = "-" if vmax is None else f"{vmax:.3f}"
         t_r_text = "-" if t_r is None else f"{t_r * 1000:.1f}"
-        lines.append(f"  RM: {len(off['events'])} offload events, nu_MAX {vmax_text} m/s (T_R p90 {t_r_text} ms); "
-                     "RL served by "
-                     + ", ".join(f"{r['host']}[{r['pid']}] x{r['cycles']}" for r in off["served_by"][-4:]))
+        lines.append(
+            f"  RM: {len(off['events'])} offload events, nu_MAX {vmax_text} m/s (T_R p90 {t_r_text} ms); "
+            "RL served by " + ", ".join(f"{r['host']}[{r['pid']}] x{r['cycles']}" for r in off["served_by"][-4:])
+        )
     failure = report.get("failure")
     if failure is not None:
-        lines.append(f"  stopped: {failure['actor']} exited with status {failure['code']} "
-                     "(a user error; its line is above)")
+        lines.append(
+            f"  stopped: {failure['actor']} exited with status {failure['code']} (a user error; its line is above)"
+        )
     lines.append(f"  config {report.get('config', '-')}   log {report.get('log') or '-'}")
     return "\n".join(lines)
 

@@ -51,8 +51,15 @@ def _split_frames(frames: int, n_tracks: int) -> list[int]:
 class _Driver:
     """The expert plus the perturbation and speed schedule (randomness only from rng)."""
 
-    def __init__(self, expert: Any, params: CollectParams, speeds: tuple[float, float], curve: Sequence[Any],
-                 steering_range: tuple[float, float], rng: np.random.Generator) -> None:
+    def __init__(
+        self,
+        expert: Any,
+        params: CollectParams,
+        speeds: tuple[float, float],
+        curve: Sequence[Any],
+        steering_range: tuple[float, float],
+        rng: np.random.Generator,
+    ) -> None:
         self.expert = expert
         self.p = params
         self.speeds = speeds
@@ -102,12 +109,21 @@ class _HumanAtDesk:
 DRIVERS = ("human", "expert")
 
 
-def collect(tracks: Sequence[str | Path], frames: int, out_dir: str | Path, seed: int = 0,
-            speeds: tuple[float, float] = (0.25, 0.65), progress: bool = True,
-            params: CollectParams | None = None, sim_params: Any = None,
-            actuation: ActuationParams | None = None,
-            make_speed_estimator: Callable[[], SpeedEstimator] | None = None,
-            log: Callable[[str], None] = print, driver: str = "human", human: Any = None) -> int:
+def collect(
+    tracks: Sequence[str | Path],
+    frames: int,
+    out_dir: str | Path,
+    seed: int = 0,
+    speeds: tuple[float, float] = (0.25, 0.65),
+    progress: bool = True,
+    params: CollectParams | None = None,
+    sim_params: Any = None,
+    actuation: ActuationParams | None = None,
+    make_speed_estimator: Callable[[], SpeedEstimator] | None = None,
+    log: Callable[[str], None] = print,
+    driver: str = "human",
+    human: Any = None,
+) -> int:
     """Record `frames` frames split evenly over `tracks` (track file paths) into out_dir; returns records written.
 
     out_dir may be new, empty, or an existing dataset of our format (appended to); anything else is refused.
@@ -134,9 +150,12 @@ def collect(tracks: Sequence[str | Path], frames: int, out_dir: str | Path, seed
     vehicle = sim_params.vehicle
     curve = vehicle.throttle_curve  # the simulated motor's map from set speed to duty
     if make_speed_estimator is None:
+
         def make_speed_estimator() -> SpeedEstimator:
-            return SpeedEstimator(vehicle.wheel_diameter_m, vehicle.pulses_per_rev, params.debounce_us,
-                                  params.speed_timeout_s)
+            return SpeedEstimator(
+                vehicle.wheel_diameter_m, vehicle.pulses_per_rev, params.debounce_us, params.speed_timeout_s
+            )
+
     rng = np.random.default_rng(seed)
     dt = 1.0 / params.frame_rate_hz
     written = 0
@@ -146,8 +165,14 @@ def collect(tracks: Sequence[str | Path], frames: int, out_dir: str | Path, seed
             world = World(track, sim_params, seed=seed + k)
             world.reset(s=float(rng.uniform(0.0, track.length_m)) if params.random_start else None)
             if driver == "human":
-                person = HumanDriver(track, human or HumanParams(), ExpertParams(vehicle=vehicle), speeds,
-                                     actuation.steering_duty_range, rng)
+                person = HumanDriver(
+                    track,
+                    human or HumanParams(),
+                    ExpertParams(vehicle=vehicle),
+                    speeds,
+                    actuation.steering_duty_range,
+                    rng,
+                )
                 driving: Any = _HumanAtDesk(person, curve, dt)
             else:
                 expert = PurePursuitExpert(track, ExpertParams(vehicle=vehicle))
@@ -159,18 +184,29 @@ def collect(tracks: Sequence[str | Path], frames: int, out_dir: str | Path, seed
                 speed_mps = estimator.speed_mps(int(world.time_us) % TICK_WRAP)
                 throttle = driving.throttle_duty(truth.time_s)
                 label, applied, perturbed = driving.commands(truth, dt)
-                recorder.write(image, label, throttle, speed_mps, truth.time_s, track=track.name,
-                               truth_speed_mps=float(truth.speed_mps), lateral_offset_m=float(truth.lateral_offset_m),
-                               segment=str(truth.segment), perturbed=perturbed, applied_steering_duty=applied,
-                               driver=driver)
+                recorder.write(
+                    image,
+                    label,
+                    throttle,
+                    speed_mps,
+                    truth.time_s,
+                    track=track.name,
+                    truth_speed_mps=float(truth.speed_mps),
+                    lateral_offset_m=float(truth.lateral_offset_m),
+                    segment=str(truth.segment),
+                    perturbed=perturbed,
+                    applied_steering_duty=applied,
+                    driver=driver,
+                )
                 written += 1
                 bar.update(1)
                 world.apply_pwm(applied, throttle)
                 for tick in world.step(dt):
                     estimator.on_pulse(int(tick) % TICK_WRAP)
             end = world.truth()
-            log(f"{track.name}: {n_frames} frames, {end.out_of_track} out-of-track events, "
-                f"{end.interventions} stall interventions, {end.distance_m:.1f} m driven")
+            log(
+                f"{track.name}: {n_frames} frames, {end.out_of_track} out-of-track events, "
+                f"{end.interventions} stall interventions, {end.distance_m:.1f} m driven"
+            )
         log(f"{out_dir}: {recorder.count} records ({recorder.count - start_count} new)")
     return written
-

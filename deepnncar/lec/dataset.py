@@ -84,8 +84,9 @@ class DatasetRecorder:
     """Append-only, crash-safe recorder. A record whose write() returned survives kill -9 (and, with durable=True,
     power loss). Opening an existing dataset of this format appends to it; any other non-empty dir is refused."""
 
-    def __init__(self, directory: str | Path, image_format: str = "jpg", jpeg_quality: int = 95,
-                 durable: bool = True) -> None:
+    def __init__(
+        self, directory: str | Path, image_format: str = "jpg", jpeg_quality: int = 95, durable: bool = True
+    ) -> None:
         if image_format not in IMAGE_FORMATS:
             raise ValueError(f"image_format must be one of {IMAGE_FORMATS}, got {image_format!r}")
         self.directory = Path(directory)
@@ -139,8 +140,15 @@ class DatasetRecorder:
             os.truncate(self._records, end)
         return len(lines)
 
-    def write(self, image_bgr: np.ndarray, steering_duty: float, throttle_duty: float, speed_mps: float | None,
-              time_s: float, **extra: Any) -> int:
+    def write(
+        self,
+        image_bgr: np.ndarray,
+        steering_duty: float,
+        throttle_duty: float,
+        speed_mps: float | None,
+        time_s: float,
+        **extra: Any,
+    ) -> int:
         """Store one frame and its labels; returns its index once it is safely on disk."""
         if self._fd is None:
             raise RuntimeError("DatasetRecorder is closed")
@@ -275,14 +283,16 @@ def _read_own(d: Path) -> list[Record]:
     for n, obj in _iter_complete_lines(path):
         where = f"{path}:{n}"
         extra = {k: v for k, v in obj.items() if k not in RESERVED_KEYS}
-        records.append(Record(
-            image_path=_image_path(d, obj.get("image"), where),
-            steering_duty=_number(obj, "steering_duty", where),
-            throttle_duty=_number(obj, "throttle_duty", where),
-            speed_mps=_number(obj, "speed_mps", where, allow_none=True),
-            time_s=_number(obj, "time_s", where),
-            extra=extra,
-        ))
+        records.append(
+            Record(
+                image_path=_image_path(d, obj.get("image"), where),
+                steering_duty=_number(obj, "steering_duty", where),
+                throttle_duty=_number(obj, "throttle_duty", where),
+                speed_mps=_number(obj, "speed_mps", where, allow_none=True),
+                time_s=_number(obj, "time_s", where),
+                extra=extra,
+            )
+        )
     return records
 
 
@@ -339,14 +349,16 @@ def _read_tub(d: Path) -> list[Record]:
             time_s = float(stamp) / 1000.0 if isinstance(stamp, int | float) else float(index) / TUB_DEFAULT_HZ
             extra = {k: v for k, v in obj.items() if k not in TUB_REQUIRED_KEYS}
             extra["source"] = "tub_v2"
-            records.append(Record(
-                image_path=_image_path(images, obj["cam/image_array"], where),
-                steering_duty=tub_angle_to_duty(_number(obj, "user/angle", where)),
-                throttle_duty=tub_throttle_to_duty(_number(obj, "user/throttle", where)),
-                speed_mps=None,
-                time_s=time_s,
-                extra=extra,
-            ))
+            records.append(
+                Record(
+                    image_path=_image_path(images, obj["cam/image_array"], where),
+                    steering_duty=tub_angle_to_duty(_number(obj, "user/angle", where)),
+                    throttle_duty=tub_throttle_to_duty(_number(obj, "user/throttle", where)),
+                    speed_mps=None,
+                    time_s=time_s,
+                    extra=extra,
+                )
+            )
     return records
 
 

@@ -61,12 +61,15 @@ def layer_table(model: nn.Module | None = None) -> tuple[list[dict[str, Any]], i
 
     def record(name: str, module: nn.Module):
         def hook(_m: nn.Module, _inp: Any, out: torch.Tensor) -> None:
-            rows.append({
-                "name": name,
-                "type": type(module).__name__,
-                "output_shape": list(out.shape[1:]),
-                "params": sum(p.numel() for p in module.parameters()),
-            })
+            rows.append(
+                {
+                    "name": name,
+                    "type": type(module).__name__,
+                    "output_shape": list(out.shape[1:]),
+                    "params": sum(p.numel() for p in module.parameters()),
+                }
+            )
+
         return hook
 
     for name, module in model.named_children():

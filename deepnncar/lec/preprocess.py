@@ -51,8 +51,9 @@ def speed_feature(speed_pwm: float, throttle_range: tuple[float, float] = THROTT
     return (speed_pwm - mid) / half
 
 
-def steering_to_scaled(theta_duty: float | np.ndarray,
-                       steering_range: tuple[float, float] = STEERING_DUTY_RANGE) -> float | np.ndarray:
+def steering_to_scaled(
+    theta_duty: float | np.ndarray, steering_range: tuple[float, float] = STEERING_DUTY_RANGE
+) -> float | np.ndarray:
     """Steering duty % -> the network's target units (-1 full left .. 1 full right)."""
     mid, half = _mid_half(steering_range)
     return (theta_duty - mid) / half
@@ -65,8 +66,9 @@ def scaled_to_steering(scaled: float, steering_range: tuple[float, float] = STEE
     return float(min(hi, max(lo, mid + scaled * half)))
 
 
-def mirror_steering(theta_duty: float | np.ndarray,
-                    steering_range: tuple[float, float] = STEERING_DUTY_RANGE) -> float | np.ndarray:
+def mirror_steering(
+    theta_duty: float | np.ndarray, steering_range: tuple[float, float] = STEERING_DUTY_RANGE
+) -> float | np.ndarray:
     """The steering that matches a horizontally flipped image (used for training augmentation)."""
     lo, hi = steering_range
     return lo + hi - theta_duty

@@ -56,12 +56,19 @@ class TrainParams(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
     default_lr: float = Field(1e-3, gt=0, le=1, description="learning rate of search trial 0")
-    lr_range: tuple[float, float] = Field((1e-4, 3e-3), description="log-uniform range for random search "
-                                          "(paper 'LEC Controller': random search over learning rate and epochs)")
+    lr_range: tuple[float, float] = Field(
+        (1e-4, 3e-3),
+        description="log-uniform range for random search "
+        "(paper 'LEC Controller': random search over learning rate and epochs)",
+    )
     batch_size: int = Field(64, ge=1, le=4096)
     val_fraction: float = Field(1 / 7, gt=0, lt=1, description="held out, like the paper's 6000 train / 1000 test")
-    block_len: int = Field(60, ge=1, description="validation is whole blocks of consecutive frames (2 s at 30 Hz) "
-                                                 "so neighbouring near-duplicate frames do not leak across the split")
+    block_len: int = Field(
+        60,
+        ge=1,
+        description="validation is whole blocks of consecutive frames (2 s at 30 Hz) "
+        "so neighbouring near-duplicate frames do not leak across the split",
+    )
     patience: int = Field(3, ge=1, description="early stopping: epochs without a better validation MSE")
     dropout: float = Field(0.2, ge=0, lt=1)
     weight_decay: float = Field(1e-5, ge=0)
@@ -92,8 +99,9 @@ def _record_speed_pwm(rec: Record, curve: Sequence[tuple[float, float]]) -> floa
     return rec.throttle_duty
 
 
-def load_training_data(data_dirs: Sequence[str | Path], curve: Sequence[tuple[float, float]], block_len: int,
-                       progress: bool = True) -> LoadedData:
+def load_training_data(
+    data_dirs: Sequence[str | Path], curve: Sequence[tuple[float, float]], block_len: int, progress: bool = True
+) -> LoadedData:
     frames, speeds, targets, blocks, sources = [], [], [], [], []
     next_block = 0
     for d in data_dirs:
@@ -111,8 +119,9 @@ def load_training_data(data_dirs: Sequence[str | Path], curve: Sequence[tuple[fl
             targets.append(steering_to_scaled(rec.steering_duty))
             blocks.append(next_block + i // block_len)
         next_block = blocks[-1] + 1
-        sources.append({"dir": str(d), "format": detect_format(d), "records": len(records),
-                        "sha256": digest.hexdigest()})
+        sources.append(
+            {"dir": str(d), "format": detect_format(d), "records": len(records), "sha256": digest.hexdigest()}
+        )
     return LoadedData(
         frames=np.stack(frames),
         speed=np.asarray(speeds, np.float32)[:, None],
@@ -134,7 +143,7 @@ def split_blocks(block: np.ndarray, val_fraction: float, rng: np.random.Generato
 
 
 def _batches(idx: np.ndarray, batch_size: int) -> list[np.ndarray]:
-    return [idx[i:i + batch_size] for i in range(0, len(idx), batch_size)]
+    return [idx[i : i + batch_size] for i in range(0, len(idx), batch_size)]
 
 
 def _to_tensors(data: LoadedData, idx: np.ndarray, flip: np.ndarray | None = None) -> tuple[Any, Any, Any]:
@@ -163,9 +172,18 @@ def evaluate(model: Any, data: LoadedData, idx: np.ndarray, batch_size: int) -> 
     return total / max(n, 1)
 
 
-def train_trial(data: LoadedData, train_idx: np.ndarray, val_idx: np.ndarray, lr: float, max_epochs: int,
-                params: TrainParams, seed: int, progress: bool, label: str,
-                log: Callable[[str], None] = print) -> tuple[Any, dict[str, Any]]:
+def train_trial(
+    data: LoadedData,
+    train_idx: np.ndarray,
+    val_idx: np.ndarray,
+    lr: float,
+    max_epochs: int,
+    params: TrainParams,
+    seed: int,
+    progress: bool,
+    label: str,
+    log: Callable[[str], None] = print,
+) -> tuple[Any, dict[str, Any]]:
     """One run of Adam with early stopping; returns the best-validation model and its history."""
     import torch
 
@@ -181,8 +199,12 @@ def train_trial(data: LoadedData, train_idx: np.ndarray, val_idx: np.ndarray, lr
         model.train()
         order = rng.permutation(train_idx)
         total, n = 0.0, 0
-        bar = tqdm(_batches(order, params.batch_size), desc=f"{label} epoch {epoch}/{max_epochs}",
-                   disable=not progress, leave=False)
+        bar = tqdm(
+            _batches(order, params.batch_size),
+            desc=f"{label} epoch {epoch}/{max_epochs}",
+            disable=not progress,
+            leave=False,
+        )
         for b in bar:
             flip = rng.random(len(b)) < 0.5 if params.flip_augment else None
             image, speed, target = _to_tensors(data, b, flip)
@@ -247,8 +269,15 @@ def export_onnx(model: Any, path: Path) -> None:
     speed = torch.zeros(1, 1)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", DeprecationWarning)  # the legacy exporter warns it is legacy
-        torch.onnx.export(model.train(False), (image, speed), str(tmp), input_names=["image", "speed"],
-                          output_names=["theta_lec_scaled"], opset_version=ONNX_OPSET, dynamo=False)
+        torch.onnx.export(
+            model.train(False),
+            (image, speed),
+            str(tmp),
+            input_names=["image", "speed"],
+            output_names=["theta_lec_scaled"],
+            opset_version=ONNX_OPSET,
+            dynamo=False,
+        )
     with open(tmp, "rb") as f:
         os.fsync(f.fileno())
     os.replace(tmp, path)
@@ -259,11 +288,21 @@ def build_metadata(layers: list[dict[str, Any]], param_count: int) -> dict[str, 
     return {
         "format": METADATA_FORMAT,
         "version": METADATA_VERSION,
-        "image": {"name": "image", "shape": [1, *IMAGE_SHAPE_CHW], "layout": "NCHW", "channel_order": CHANNEL_ORDER,
-                  "scale": IMAGE_SCALE, "resize": "squash whole frame to 200x66, cv2.INTER_AREA"},
-        "speed": {"name": "speed", "shape": [1, 1], "throttle_duty_range": list(THROTTLE_DUTY_RANGE),
-                  "feature": "(speed_pwm - mid) / half of throttle_duty_range; "
-                             "speed_pwm = the commanded throttle duty (set speed nu)"},
+        "image": {
+            "name": "image",
+            "shape": [1, *IMAGE_SHAPE_CHW],
+            "layout": "NCHW",
+            "channel_order": CHANNEL_ORDER,
+            "scale": IMAGE_SCALE,
+            "resize": "squash whole frame to 200x66, cv2.INTER_AREA",
+        },
+        "speed": {
+            "name": "speed",
+            "shape": [1, 1],
+            "throttle_duty_range": list(THROTTLE_DUTY_RANGE),
+            "feature": "(speed_pwm - mid) / half of throttle_duty_range; "
+            "speed_pwm = the commanded throttle duty (set speed nu)",
+        },
         "output": {"name": "theta_lec_scaled", "shape": [1, 1], "steering_duty_range": list(STEERING_DUTY_RANGE)},
         "onnx_opset": ONNX_OPSET,
         "layers": layers,
@@ -286,10 +325,18 @@ def _check_parity(model: Any, onnx_path: Path, data: LoadedData, idx: np.ndarray
     return worst
 
 
-def train(data_dirs: Sequence[str | Path], out_prefix: str | Path, search: int = 1, epochs: int = 10, seed: int = 0,
-          progress: bool = True, force: bool = False, params: TrainParams | None = None,
-          throttle_curve: Sequence[tuple[float, float]] | None = None,
-          log: Callable[[str], None] = print) -> dict[str, Any]:
+def train(
+    data_dirs: Sequence[str | Path],
+    out_prefix: str | Path,
+    search: int = 1,
+    epochs: int = 10,
+    seed: int = 0,
+    progress: bool = True,
+    force: bool = False,
+    params: TrainParams | None = None,
+    throttle_curve: Sequence[tuple[float, float]] | None = None,
+    log: Callable[[str], None] = print,
+) -> dict[str, Any]:
     """Train, pick the best of `search` trials by validation MSE, export. Returns the metadata written."""
     import torch
 
@@ -320,11 +367,14 @@ def train(data_dirs: Sequence[str | Path], out_prefix: str | Path, search: int =
             lr = float(math.exp(rng.uniform(math.log(lo), math.log(hi))))
             max_epochs = int(rng.integers(max(1, epochs // 2), epochs + 1))
         started = time.monotonic()
-        model, hist = train_trial(data, train_idx, val_idx, lr, max_epochs, params, seed + 1000 * t, progress,
-                                  f"trial {t + 1}/{search}", log)
+        model, hist = train_trial(
+            data, train_idx, val_idx, lr, max_epochs, params, seed + 1000 * t, progress, f"trial {t + 1}/{search}", log
+        )
         hist["seconds"] = round(time.monotonic() - started, 1)
-        log(f"trial {t + 1}/{search}: lr {lr:.2e}, epochs {hist['epochs_run']}/{max_epochs}, best epoch "
-            f"{hist['best_epoch']}, val MSE {hist['best_val_mse_scaled'] * 25:.4f} duty%^2")
+        log(
+            f"trial {t + 1}/{search}: lr {lr:.2e}, epochs {hist['epochs_run']}/{max_epochs}, best epoch "
+            f"{hist['best_epoch']}, val MSE {hist['best_val_mse_scaled'] * 25:.4f} duty%^2"
+        )
         trials.append(hist)
         models.append(model)
     chosen = int(np.argmin([h["best_val_mse_scaled"] for h in trials]))
@@ -334,26 +384,37 @@ def train(data_dirs: Sequence[str | Path], out_prefix: str | Path, search: int =
     export_onnx(best, paths["onnx"])
     meta = build_metadata(layers, total)
     val_scaled = trials[chosen]["best_val_mse_scaled"]
-    meta.update({
-        "validation": {
-            "mse_duty2": val_scaled * 25.0,
-            "mse_scaled": val_scaled,
-            "rmse_duty": math.sqrt(val_scaled * 25.0),
-            "paper_threshold": "paper 'LEC Controller': MSE < 0.1, compared against mse_duty2 (duty %^2)",
-            "n_train": len(train_idx),
-            "n_val": len(val_idx),
-            "split": f"random {params.val_fraction:.4f} of blocks of {params.block_len} consecutive records",
-        },
-        "data": data.sources,
-        "throttle_curve": [list(p) for p in throttle_curve],
-        "training": {"seed": seed, "search": search, "epochs": epochs, "chosen_trial": chosen + 1,
-                     "params": params.model_dump(), "trials": trials, "torch_version": torch.__version__},
-    })
+    meta.update(
+        {
+            "validation": {
+                "mse_duty2": val_scaled * 25.0,
+                "mse_scaled": val_scaled,
+                "rmse_duty": math.sqrt(val_scaled * 25.0),
+                "paper_threshold": "paper 'LEC Controller': MSE < 0.1, compared against mse_duty2 (duty %^2)",
+                "n_train": len(train_idx),
+                "n_val": len(val_idx),
+                "split": f"random {params.val_fraction:.4f} of blocks of {params.block_len} consecutive records",
+            },
+            "data": data.sources,
+            "throttle_curve": [list(p) for p in throttle_curve],
+            "training": {
+                "seed": seed,
+                "search": search,
+                "epochs": epochs,
+                "chosen_trial": chosen + 1,
+                "params": params.model_dump(),
+                "trials": trials,
+                "torch_version": torch.__version__,
+            },
+        }
+    )
     # Metadata must exist before LecModel can load the ONNX for the parity check; it is rewritten with the result.
     write_bytes_atomic(paths["json"], (json.dumps(meta, indent=2) + "\n").encode())
     meta["onnx_parity_max_abs_scaled"] = _check_parity(best, paths["onnx"], data, val_idx)
     write_bytes_atomic(paths["json"], (json.dumps(meta, indent=2) + "\n").encode())
     _plot(trials, chosen, paths["png"])
-    log(f"wrote {paths['onnx']}, {paths['json']}, {paths['png']}: val MSE {meta['validation']['mse_duty2']:.4f} "
-        f"duty%^2 ({val_scaled:.5f} scaled), ONNX parity {meta['onnx_parity_max_abs_scaled']:.2e}")
+    log(
+        f"wrote {paths['onnx']}, {paths['json']}, {paths['png']}: val MSE {meta['validation']['mse_duty2']:.4f} "
+        f"duty%^2 ({val_scaled:.5f} scaled), ONNX parity {meta['onnx_parity_max_abs_scaled']:.2e}"
+    )
     return meta

@@ -22,11 +22,7 @@ from deepnncar.errors import UserError
 
 _Z85_KEY_LEN = 40  # a 32-byte Curve25519 key in Z85
 
-_BANNER = (
-    "#   ****  Generated on {now} by deepnncar  ****\n"
-    "#   ZeroMQ CURVE {kind} Certificate\n"
-    "{warning}\n"
-)
+_BANNER = "#   ****  Generated on {now} by deepnncar  ****\n#   ZeroMQ CURVE {kind} Certificate\n{warning}\n"
 
 
 def _write_atomic(path: Path, text: str, mode: int) -> None:

@@ -102,8 +102,11 @@ def _log(msg: str) -> None:
 # ---- experiments from the runs ------------------------------------------------------------------------------------
 def _find_all(outcomes: Sequence[dict[str, Any]], strategy: str, speed: float, track: str) -> list[dict[str, Any]]:
     """The runs of one (strategy, set speed, track): one per seed."""
-    return [o for o in outcomes
-            if o["strategy"] == strategy and round(o["speed"], 2) == round(speed, 2) and o["track"] == track]
+    return [
+        o
+        for o in outcomes
+        if o["strategy"] == strategy and round(o["speed"], 2) == round(speed, 2) and o["track"] == track
+    ]
 
 
 def _find(outcomes: Sequence[dict[str, Any]], strategy: str, speed: float, track: str) -> dict[str, Any] | None:
@@ -120,8 +123,13 @@ def _oot_value(o: dict[str, Any], segments: Sequence[str] | None) -> float:
     return float(sum(int(o["out_of_track_by_segment"].get(g, 0)) for g in segments))
 
 
-def stat_table(outcomes: Sequence[dict[str, Any]], strategies: Sequence[str], speeds: Sequence[float], track: str,
-               value: Callable[[dict[str, Any]], float]) -> dict[str, list[Cell]]:
+def stat_table(
+    outcomes: Sequence[dict[str, Any]],
+    strategies: Sequence[str],
+    speeds: Sequence[float],
+    track: str,
+    value: Callable[[dict[str, Any]], float],
+) -> dict[str, list[Cell]]:
     """Per strategy per set speed: mean/min/max over the seeds of value(run)."""
     from deepnncar.report.runs import spread
 
@@ -132,19 +140,26 @@ def stat_table(outcomes: Sequence[dict[str, Any]], strategies: Sequence[str], sp
     return table
 
 
-def oot_table(outcomes: Sequence[dict[str, Any]], strategies: Sequence[str], speeds: Sequence[float], track: str,
-              segments: Sequence[str] | None = None) -> dict[str, list[Cell]]:
+def oot_table(
+    outcomes: Sequence[dict[str, Any]],
+    strategies: Sequence[str],
+    speeds: Sequence[float],
+    track: str,
+    segments: Sequence[str] | None = None,
+) -> dict[str, list[Cell]]:
     """Out-of-track counts per strategy per speed on a track (only the given ground-truth segments, if any)."""
     return stat_table(outcomes, strategies, speeds, track, lambda o: _oot_value(o, segments))
 
 
-def intervention_table(outcomes: Sequence[dict[str, Any]], strategies: Sequence[str], speeds: Sequence[float],
-                       track: str) -> dict[str, list[Cell]]:
+def intervention_table(
+    outcomes: Sequence[dict[str, Any]], strategies: Sequence[str], speeds: Sequence[float], track: str
+) -> dict[str, list[Cell]]:
     return stat_table(outcomes, strategies, speeds, track, lambda o: float(o["interventions"]))
 
 
-def speed_table(outcomes: Sequence[dict[str, Any]], strategies: Sequence[str], speeds: Sequence[float],
-                track: str) -> dict[str, list[Cell]]:
+def speed_table(
+    outcomes: Sequence[dict[str, Any]], strategies: Sequence[str], speeds: Sequence[float], track: str
+) -> dict[str, list[Cell]]:
     """Mean ground-truth speed (distance / time) per run, over seeds."""
     return stat_table(outcomes, strategies, speeds, track, lambda o: float(o["mean_speed_mps"]))
 
@@ -168,8 +183,13 @@ def _paper_at(values: Sequence[int], speed: float) -> str:
     return "-" if v is None else str(v)
 
 
-def md_oot_table(table: dict[str, list[Cell]], speeds: Sequence[float], ref: dict[str, Sequence[int]],
-                 speed: dict[str, list[Cell]] | None = None, seeds: int | None = None) -> str:
+def md_oot_table(
+    table: dict[str, list[Cell]],
+    speeds: Sequence[float],
+    ref: dict[str, Sequence[int]],
+    speed: dict[str, list[Cell]] | None = None,
+    seeds: int | None = None,
+) -> str:
     """Cells `mean [min-max]` over seeds, `@ mean speed` when given, `(paper)` where the paper has a figure."""
     head = "| strategy | " + " | ".join(f"{v:.2f} m/s" for v in speeds) + " |"
     lines = [head, "|---|" + "---|" * len(speeds)]
@@ -206,9 +226,13 @@ def smoothness(outcomes: Sequence[dict[str, Any]], track: str) -> dict[str, dict
         a["tv"] += w * o["steering_tv_deg_per_s"]
         a["sw"] += w * o["switches_per_min"]
     return {
-        s: {"steering_rate_rms_deg_s": a["rms"] / a["w"], "steering_tv_deg_s": a["tv"] / a["w"],
-            "switches_per_min": a["sw"] / a["w"]}
-        for s, a in acc.items() if a["w"] > 0
+        s: {
+            "steering_rate_rms_deg_s": a["rms"] / a["w"],
+            "steering_tv_deg_s": a["tv"] / a["w"],
+            "switches_per_min": a["sw"] / a["w"],
+        }
+        for s, a in acc.items()
+        if a["w"] > 0
     }
 
 
@@ -261,18 +285,33 @@ def section_oot(rep: Report, plan: ReportPlan, outcomes: list[dict[str, Any]], i
     else:
         table = oot_table(outcomes, ran, plan.speeds, track, segments=("in_curve",))
         near = oot_table(outcomes, ran, plan.speeds, track, segments=("near_curve",))
-        rep.results["curved_out_of_track"] = {"track": track, "speeds": list(plan.speeds), "in_curve": table,
-                                              "near_curve": near, "paper": paper.PAPER_CURVED_OOT}
-        rep.text(f"Out-of-track events whose ground-truth segment was `in_curve`, {plan.laps} lap(s) per run on "
-                 f"{track}, {seeds}; cell = mean [min-max] over seeds (paper). Events in `near_curve` are not "
-                 "counted here; their means are " + json.dumps(means(near)) + ".\n")
+        rep.results["curved_out_of_track"] = {
+            "track": track,
+            "speeds": list(plan.speeds),
+            "in_curve": table,
+            "near_curve": near,
+            "paper": paper.PAPER_CURVED_OOT,
+        }
+        rep.text(
+            f"Out-of-track events whose ground-truth segment was `in_curve`, {plan.laps} lap(s) per run on "
+            f"{track}, {seeds}; cell = mean [min-max] over seeds (paper). Events in `near_curve` are not "
+            "counted here; their means are " + json.dumps(means(near)) + ".\n"
+        )
         rep.text(md_oot_table(table, plan.speeds, paper.PAPER_CURVED_OOT, seeds=_n_seeds(plan)))
-        fig = figures.oot_bars(rep.out_dir / "fig1_curved_oot.png", plan.speeds, table, paper.PAPER_CURVED_OOT,
-                               f"out-of-track in curved segments, {track}, {plan.laps} lap(s)/run",
-                               paper.PAPER_SPEEDS_MPS)
-        rep.figure(fig, "Out-of-track occurrences in curved segments vs set speed; bars: our mean over seeds, "
-                        "whiskers: min-max; black marks the paper's figure 'lecperformance' (CV 0,2,5,8,10; LEC "
-                        "1,3,3,5,9 at 0.25..0.65 m/s).")
+        fig = figures.oot_bars(
+            rep.out_dir / "fig1_curved_oot.png",
+            plan.speeds,
+            table,
+            paper.PAPER_CURVED_OOT,
+            f"out-of-track in curved segments, {track}, {plan.laps} lap(s)/run",
+            paper.PAPER_SPEEDS_MPS,
+        )
+        rep.figure(
+            fig,
+            "Out-of-track occurrences in curved segments vs set speed; bars: our mean over seeds, "
+            "whiskers: min-max; black marks the paper's figure 'lecperformance' (CV 0,2,5,8,10; LEC "
+            "1,3,3,5,9 at 0.25..0.65 m/s).",
+        )
     rep.section(SECTIONS[1])
     rep.results["out_of_track"] = {}
     for track in plan.tracks:
@@ -282,30 +321,56 @@ def section_oot(rep: Report, plan: ReportPlan, outcomes: list[dict[str, Any]], i
         rep.results["out_of_track"][track] = table
         rep.results.setdefault("mean_speed_mps", {})[track] = speed
         note = "(paper, figure 'carsimples')" if ref else "(the paper reports track 1 only)"
-        rep.text(f"\n**{track}**, {plan.laps} lap(s) per run, {seeds}; cell = out-of-track mean [min-max] over "
-                 f"seeds @ the strategy's mean speed in m/s {note}. The column is the supervisor's set speed; for "
-                 "DW it is the ceiling ν_MAX under which the agent picks its own ν.\n")
+        rep.text(
+            f"\n**{track}**, {plan.laps} lap(s) per run, {seeds}; cell = out-of-track mean [min-max] over "
+            f"seeds @ the strategy's mean speed in m/s {note}. The column is the supervisor's set speed; for "
+            "DW it is the ceiling ν_MAX under which the agent picks its own ν.\n"
+        )
         rep.text(md_oot_table(table, plan.speeds, ref, speed=speed, seeds=_n_seeds(plan)))
         stalls = intervention_table(outcomes, inputs.runnable, plan.speeds, track)
         rep.results.setdefault("interventions", {})[track] = stalls
-        rep.text(f"Stall interventions on {track} (the car stopped, e.g. on the OpenCV controller's STOP, and the "
-                 "supervisor put it back; not counted as out-of-track above, no paper figure), mean [min-max]:\n")
+        rep.text(
+            f"Stall interventions on {track} (the car stopped, e.g. on the OpenCV controller's STOP, and the "
+            "supervisor put it back; not counted as out-of-track above, no paper figure), mean [min-max]:\n"
+        )
         rep.text(md_oot_table(stalls, plan.speeds, {}, seeds=_n_seeds(plan)))
         curved = oot_table(outcomes, inputs.runnable, plan.speeds, track, segments=("in_curve",))
         rep.results.setdefault("curved_out_of_track_all", {})[track] = curved
         rep.text(f"Of the out-of-track events on {track}, those in `in_curve` segments, mean [min-max]:\n")
         rep.text(md_oot_table(curved, plan.speeds, {}, seeds=_n_seeds(plan)))
-        fig = figures.oot_bars(rep.out_dir / f"fig2_oot_{Path(track).stem}.png", plan.speeds, table, ref,
-                               f"out-of-track vs speed, {track}, {plan.laps} lap(s)/run", paper.PAPER_SPEEDS_MPS)
-        rep.figure(fig, f"Out-of-track occurrences vs set speed on {track}; bars: mean over seeds, whiskers: "
-                        "min-max" + (
-            "; black marks: the paper (CV 2,3,10,12,13; LEC 1,3,4,7,12; FW 0,0,1,3,7; DW 0,0,0,1,3)." if ref
-            else "; the paper has no figures for this track."))
-        fig = figures.oot_bars(rep.out_dir / f"fig2_speed_{Path(track).stem}.png", plan.speeds, speed, {},
-                               f"mean speed vs set speed, {track}", paper.PAPER_SPEEDS_MPS,
-                               ylabel="mean speed (m/s)", digits=2)
-        rep.figure(fig, f"Mean speed (distance / time) per run on {track}; bars: mean over seeds, whiskers: min-max. "
-                        "DW's set speed is a ceiling: it may drive slower.")
+        fig = figures.oot_bars(
+            rep.out_dir / f"fig2_oot_{Path(track).stem}.png",
+            plan.speeds,
+            table,
+            ref,
+            f"out-of-track vs speed, {track}, {plan.laps} lap(s)/run",
+            paper.PAPER_SPEEDS_MPS,
+        )
+        rep.figure(
+            fig,
+            f"Out-of-track occurrences vs set speed on {track}; bars: mean over seeds, whiskers: "
+            "min-max"
+            + (
+                "; black marks: the paper (CV 2,3,10,12,13; LEC 1,3,4,7,12; FW 0,0,1,3,7; DW 0,0,0,1,3)."
+                if ref
+                else "; the paper has no figures for this track."
+            ),
+        )
+        fig = figures.oot_bars(
+            rep.out_dir / f"fig2_speed_{Path(track).stem}.png",
+            plan.speeds,
+            speed,
+            {},
+            f"mean speed vs set speed, {track}",
+            paper.PAPER_SPEEDS_MPS,
+            ylabel="mean speed (m/s)",
+            digits=2,
+        )
+        rep.figure(
+            fig,
+            f"Mean speed (distance / time) per run on {track}; bars: mean over seeds, whiskers: min-max. "
+            "DW's set speed is a ceiling: it may drive slower.",
+        )
     rep.results["goals"] = goals(outcomes, plan)
     rep.text("\n**The goals of the comparison** (computed from the runs above):\n")
     for g in rep.results["goals"]:
@@ -341,14 +406,21 @@ def goals(outcomes: Sequence[dict[str, Any]], plan: ReportPlan) -> list[dict[str
         ok = None not in o.values() and None not in sp.values()
         met = ok and o["dw"] <= o["fw"] < min(o["cv"], o["lec"]) and sp["dw"] >= max(sp["cv"], sp["lec"])
         checks.append((v, bool(met), o, sp))
-    out.append({
-        "goal": "paper's ordering on track1 at 0.55 and 0.65 m/s: DW <= FW < min(CV, LEC) out-of-track, and DW's mean "
-                "speed >= CV's and LEC's",
-        "met": all(c[1] for c in checks),
-        "detail": "; ".join(f"{v:.2f} m/s: out " + ", ".join(f"{k} {_fmt(x, 1)}" for k, x in o.items()) +
-                            ", speed " + ", ".join(f"{k} {_fmt(x, 3)}" for k, x in sp.items()) +
-                            (" (met)" if met else " (not met)") for v, met, o, sp in checks),
-    })
+    out.append(
+        {
+            "goal": "paper's ordering on track1 at 0.55 and 0.65 m/s: DW <= FW < min(CV, LEC) out-of-track, and DW's"
+            " mean speed >= CV's and LEC's",
+            "met": all(c[1] for c in checks),
+            "detail": "; ".join(
+                f"{v:.2f} m/s: out "
+                + ", ".join(f"{k} {_fmt(x, 1)}" for k, x in o.items())
+                + ", speed "
+                + ", ".join(f"{k} {_fmt(x, 3)}" for k, x in sp.items())
+                + (" (met)" if met else " (not met)")
+                for v, met, o, sp in checks
+            ),
+        }
+    )
     for track, goal, speeds, bound in (
         ("track3", "on track3 (never explored) DW <= min(CV, LEC) out-of-track at every speed", plan.speeds, None),
         ("track1", "beyond the paper: DW <= 1 out-of-track at 0.65 m/s on track1", (0.65,), 1.0),
@@ -357,8 +429,11 @@ def goals(outcomes: Sequence[dict[str, Any]], plan: ReportPlan) -> list[dict[str
         parts, met = [], True
         for v in speeds:
             dw = m("dw", v, track)
-            ref = bound if bound is not None else min(
-                (x for x in (m("cv", v, track), m("lec", v, track)) if x is not None), default=None)
+            ref = (
+                bound
+                if bound is not None
+                else min((x for x in (m("cv", v, track), m("lec", v, track)) if x is not None), default=None)
+            )
             ok = dw is not None and ref is not None and dw <= ref
             met = met and ok
             parts.append(f"{v:.2f} m/s: DW {_fmt(dw, 1)} vs {_fmt(ref, 1)}")
@@ -370,35 +445,52 @@ def section_speed(rep: Report, plan: ReportPlan, outcomes: list[dict[str, Any]])
     rep.section(SECTIONS[2])
     track = plan.tracks[0]
     samples = speed_samples(outcomes, track)
-    stats = {s: {"mean": float(np.mean(v)), "median": float(np.median(v)), "max": float(np.max(v))}
-             for s, v in samples.items() if v}
+    stats = {
+        s: {"mean": float(np.mean(v)), "median": float(np.median(v)), "max": float(np.max(v))}
+        for s, v in samples.items()
+        if v
+    }
     rep.results["speed"] = {"track": track, "stats": stats, "paper_avg_band_mps": paper.PAPER_AVG_SPEED_BAND_MPS}
     if not stats:
         rep.text(NOT_AVAILABLE)
         return
-    rep.text(f"Ground-truth speed at every cycle, pooled over the set speeds {list(plan.speeds)} m/s and the seeds "
-             f"on {track}. For cv/lec/simplex the supervisor's set speed decides and FW varies it by its rule; dw "
-             "picks its own ν under the set speed as a ceiling, so the spread of the others reflects the set-speed "
-             "sweep. Paper: CV and LEC average 0.29-0.39 m/s, DW the highest.\n")
+    rep.text(
+        f"Ground-truth speed at every cycle, pooled over the set speeds {list(plan.speeds)} m/s and the seeds "
+        f"on {track}. For cv/lec/simplex the supervisor's set speed decides and FW varies it by its rule; dw "
+        "picks its own ν under the set speed as a ceiling, so the spread of the others reflects the set-speed "
+        "sweep. Paper: CV and LEC average 0.29-0.39 m/s, DW the highest.\n"
+    )
     rep.text("| strategy | mean (m/s) | median | max | paper |\n|---|---|---|---|---|")
     ref = {"cv": "0.29-0.39 avg", "lec": "0.29-0.39 avg", "fw": "higher than CV/LEC", "dw": "highest"}
     for s, st in stats.items():
-        rep.row(f"| {figures.LABELS.get(s, s)} | {st['mean']:.3f} | {st['median']:.3f} | {st['max']:.3f} | "
-                 f"{ref.get(s, '-')} |")
-    fig = figures.horizontal_boxes(rep.out_dir / "fig3_speed.png", samples, "speed (m/s)",
-                                   f"speed per cycle, {track}", paper_band=paper.PAPER_AVG_SPEED_BAND_MPS,
-                                   band_label="paper CV/LEC average 0.29-0.39 m/s")
-    rep.figure(fig, "Speed distributions per strategy (box: quartiles, whiskers 1.5 IQR); grey band: the paper's "
-                    "CV/LEC average speed 0.29-0.39 m/s.")
+        rep.row(
+            f"| {figures.LABELS.get(s, s)} | {st['mean']:.3f} | {st['median']:.3f} | {st['max']:.3f} | "
+            f"{ref.get(s, '-')} |"
+        )
+    fig = figures.horizontal_boxes(
+        rep.out_dir / "fig3_speed.png",
+        samples,
+        "speed (m/s)",
+        f"speed per cycle, {track}",
+        paper_band=paper.PAPER_AVG_SPEED_BAND_MPS,
+        band_label="paper CV/LEC average 0.29-0.39 m/s",
+    )
+    rep.figure(
+        fig,
+        "Speed distributions per strategy (box: quartiles, whiskers 1.5 IQR); grey band: the paper's "
+        "CV/LEC average speed 0.29-0.39 m/s.",
+    )
 
 
 def section_pipeline_time(rep: Report, plan: ReportPlan) -> None:
     rep.section(SECTIONS[3])
     ref = ", ".join(f"{figures.LABELS[k]} {v:.0f} ms" for k, v in paper.PAPER_PIPELINE_TIME_MS.items())
     if not plan.up_reports:
-        rep.text(f"{NOT_AVAILABLE}: T_R comes from real multi-process runs (`deepnncar up --report FILE`), passed "
-                 f"with `--up-report FILE ...`; none were given. Lockstep runs charge the paper's T_R ({ref}) as "
-                 "actuation delay, so measuring it there would only echo the config. Paper means: " + ref + ".")
+        rep.text(
+            f"{NOT_AVAILABLE}: T_R comes from real multi-process runs (`deepnncar up --report FILE`), passed "
+            f"with `--up-report FILE ...`; none were given. Lockstep runs charge the paper's T_R ({ref}) as "
+            "actuation delay, so measuring it there would only echo the config. Paper means: " + ref + "."
+        )
         return
     data = hooks.load_up_reports(plan.up_reports)
     rep.results["pipeline_time_ms"] = data
@@ -406,16 +498,27 @@ def section_pipeline_time(rep: Report, plan: ReportPlan) -> None:
     for s, d in data.items():
         p50 = float(np.median(d["samples"])) if d["samples"] else (float(np.median(d["p50"])) if d["p50"] else None)
         p99 = float(np.percentile(d["samples"], 99)) if d["samples"] else (max(d["p99"]) if d["p99"] else None)
-        rep.row(f"| {figures.LABELS.get(s, s)} | {len(d['files'])} | {len(d['samples'])} | {_fmt(p50, 1)} | "
-                 f"{_fmt(p99, 1)} | {_fmt(paper.PAPER_PIPELINE_TIME_MS.get(s), 0)} |")
+        rep.row(
+            f"| {figures.LABELS.get(s, s)} | {len(d['files'])} | {len(d['samples'])} | {_fmt(p50, 1)} | "
+            f"{_fmt(p99, 1)} | {_fmt(paper.PAPER_PIPELINE_TIME_MS.get(s), 0)} |"
+        )
     path = rep.out_dir / "fig4_pipeline_time.png"
     if all(d["samples"] for d in data.values()):
-        fig = figures.horizontal_boxes(path, {s: d["samples"] for s, d in data.items()}, "T_R (ms)",
-                                       "pipeline time per cycle, real multi-process runs",
-                                       paper_marks=paper.PAPER_PIPELINE_TIME_MS)
+        fig = figures.horizontal_boxes(
+            path,
+            {s: d["samples"] for s, d in data.items()},
+            "T_R (ms)",
+            "pipeline time per cycle, real multi-process runs",
+            paper_marks=paper.PAPER_PIPELINE_TIME_MS,
+        )
     else:
-        fig = figures.marks(path, data, "T_R (ms)", "pipeline time p50/p99 per run (no raw samples in the files)",
-                            paper_marks=paper.PAPER_PIPELINE_TIME_MS)
+        fig = figures.marks(
+            path,
+            data,
+            "T_R (ms)",
+            "pipeline time p50/p99 per run (no raw samples in the files)",
+            paper_marks=paper.PAPER_PIPELINE_TIME_MS,
+        )
     rep.figure(fig, f"Pipeline time T_R per strategy from `up` runs; black diamonds: the paper's means ({ref}).")
 
 
@@ -435,33 +538,56 @@ def section_weights(rep: Report, plan: ReportPlan, outcomes: list[dict[str, Any]
         if s not in inputs.runnable:
             continue
         rows = segment_weights(blend_records(outcomes, s, track))
-        per[s] = {r.segment: {"w_lec": r.w_lec, "w_cv": r.w_cv, "share": r.share, "cycles": r.cycles,
-                              "mean_w_lec": r.mean_w_lec} for r in rows}
+        per[s] = {
+            r.segment: {
+                "w_lec": r.w_lec,
+                "w_cv": r.w_cv,
+                "share": r.share,
+                "cycles": r.cycles,
+                "mean_w_lec": r.mean_w_lec,
+            }
+            for r in rows
+        }
         ref = paper.PAPER_SEGMENT_WEIGHTS[s]
-        rep.text(f"\n**{s.upper()}** on {track}, all set speeds and seeds pooled (most frequent (W_L, W_C) per "
-                 "ground-truth segment, its share of the cycles, and the mean W_L); paper: "
-                 + ", ".join(f"{g} {ref[g][0]:.2f}/{ref[g][1]:.2f}" for g in SEGMENT_ORDER) + ".\n")
+        rep.text(
+            f"\n**{s.upper()}** on {track}, all set speeds and seeds pooled (most frequent (W_L, W_C) per "
+            "ground-truth segment, its share of the cycles, and the mean W_L); paper: "
+            + ", ".join(f"{g} {ref[g][0]:.2f}/{ref[g][1]:.2f}" for g in SEGMENT_ORDER)
+            + ".\n"
+        )
         rep.text(format_segment_table(rows))
     rep.results["segment_weights"] = {"ours": per, "paper": paper.PAPER_SEGMENT_WEIGHTS}
     inherit = failure_inheritance(outcomes)
     rep.results["dw_failure_inheritance"] = inherit
     if inherit:
-        rep.text(f"**Who steered when DW left the track** (all its runs; mean W_L over the {BEFORE_EVENT_CYCLES} "
-                 "cycles before each event: LEC-led when >= 0.5; and the lanes the OpenCV controller reported in the "
-                 "last cycle before, the only signal the reward r = ν(1 − t̂) has):\n")
-        rep.text("| track | events | LEC-led | mean W_L before | lanes seen in the last cycle (count) |\n"
-                 "|---|---|---|---|---|")
+        rep.text(
+            f"**Who steered when DW left the track** (all its runs; mean W_L over the {BEFORE_EVENT_CYCLES} "
+            "cycles before each event: LEC-led when >= 0.5; and the lanes the OpenCV controller reported in the "
+            "last cycle before, the only signal the reward r = ν(1 − t̂) has):\n"
+        )
+        rep.text(
+            "| track | events | LEC-led | mean W_L before | lanes seen in the last cycle (count) |\n"
+            "|---|---|---|---|---|"
+        )
         for t, a in inherit.items():
-            rep.row(f"| {t} | {a['events']} | {a['lec_led']} | {_fmt(a['mean_w_lec_before'])} | "
-                    f"{json.dumps(a['lanes_seen_last_cycle'])} |")
+            rep.row(
+                f"| {t} | {a['events']} | {a['lec_led']} | {_fmt(a['mean_w_lec_before'])} | "
+                f"{json.dumps(a['lanes_seen_last_cycle'])} |"
+            )
     if not per:
         rep.text(NOT_AVAILABLE + " (needs fw/dw runs).")
     else:
         series = {s: [per[s].get(g, {}).get("w_lec") for g in SEGMENT_ORDER] for s in per}
         ref_series = {s: [paper.PAPER_SEGMENT_WEIGHTS[s][g][0] for g in SEGMENT_ORDER] for s in per}
-        fig = figures.grouped_bars(rep.out_dir / "fig5_segment_weights.png", list(SEGMENT_ORDER), series,
-                                   ref_series, "W_L (W_C = 1 - W_L)", f"ensemble weight W_L per segment, {track}",
-                                   ylim=(0.0, 1.05))
+        fig = figures.grouped_bars(
+            rep.out_dir / "fig5_segment_weights.png",
+            list(SEGMENT_ORDER),
+            series,
+            ref_series,
+            "W_L (W_C = 1 - W_L)",
+            f"ensemble weight W_L per segment, {track}",
+            ylim=(0.0, 1.05),
+        )
         rep.figure(fig, "W_L per segment, DW vs FW; black marks: the paper (DW 0.95/0.85/0.80, FW 0.80 everywhere).")
     rep.section(SECTIONS[5])
     if "dw" not in inputs.runnable:
@@ -469,14 +595,18 @@ def section_weights(rep: Report, plan: ReportPlan, outcomes: list[dict[str, Any]
         return
     shares = unvisited_shares(outcomes, plan)
     rep.results["unvisited_share"] = shares
-    rep.text("Share of DW's decisions made in a state never updated during exploration (there the unvisited-state "
-             "rule decides), mean [min-max] over seeds:\n")
+    rep.text(
+        "Share of DW's decisions made in a state never updated during exploration (there the unvisited-state "
+        "rule decides), mean [min-max] over seeds:\n"
+    )
     rep.text(md_oot_table(shares, plan.speeds, {}, seeds=_n_seeds(plan)))
     grid = weights_over_steering(blend_records(outcomes, "dw", track))
     rep.results["weights_over_steering"] = {f"{k[0]:g},{k[1]:g}": v for k, v in grid.items()}
-    rep.text(f"Most frequent W_L/W_C per (θ_C, θ_L) cell while DW drove {track}; \"-\" = never visited (as in the "
-             "paper's table 'varyweights', where θ_C=20 row reads 0.95/0.05 for θ_L 14-16 falling to 0.80/0.20 for "
-             "θ_L 18-20).\n")
+    rep.text(
+        f'Most frequent W_L/W_C per (θ_C, θ_L) cell while DW drove {track}; "-" = never visited (as in the '
+        "paper's table 'varyweights', where θ_C=20 row reads 0.95/0.05 for θ_L 14-16 falling to 0.80/0.20 for "
+        "θ_L 18-20).\n"
+    )
     rep.text(format_steering_table(grid))
 
 
@@ -484,8 +614,13 @@ def unvisited_shares(outcomes: Sequence[dict[str, Any]], plan: ReportPlan) -> di
     """Per track (rows), the dw runs' share of decisions in never-updated states, in % per set speed."""
     out: dict[str, list[Cell]] = {}
     for track in plan.tracks:
-        table = stat_table([o for o in outcomes if o.get("unvisited_share") is not None], ["dw"], plan.speeds, track,
-                           lambda o: round(100.0 * float(o["unvisited_share"]), 1))
+        table = stat_table(
+            [o for o in outcomes if o.get("unvisited_share") is not None],
+            ["dw"],
+            plan.speeds,
+            track,
+            lambda o: round(100.0 * float(o["unvisited_share"]), 1),
+        )
         out[f"{track} (%)"] = table["dw"]
     return out
 
@@ -506,7 +641,7 @@ def failure_inheritance(outcomes: Sequence[dict[str, Any]], strategy: str = "dw"
         for i in range(1, len(recs)):
             if recs[i].get("out_of_track") is None or recs[i]["out_of_track"] <= recs[i - 1]["out_of_track"]:
                 continue
-            before = [r for r in recs[max(0, i - BEFORE_EVENT_CYCLES):i] if not r["stop"]]
+            before = [r for r in recs[max(0, i - BEFORE_EVENT_CYCLES) : i] if not r["stop"]]
             if not before:
                 continue
             w = float(np.mean([r["w_lec"] for r in before]))
@@ -514,9 +649,15 @@ def failure_inheritance(outcomes: Sequence[dict[str, Any]], strategy: str = "dw"
             acc["lec_led"] += int(w >= 0.5)
             acc["w_lec_before"].append(w)
             acc["lanes_before"][str(before[-1].get("lane_count"))] += 1
-    return {t: {"events": a["events"], "lec_led": a["lec_led"],
-                "mean_w_lec_before": float(np.mean(a["w_lec_before"])) if a["w_lec_before"] else None,
-                "lanes_seen_last_cycle": dict(a["lanes_before"])} for t, a in out.items()}
+    return {
+        t: {
+            "events": a["events"],
+            "lec_led": a["lec_led"],
+            "mean_w_lec_before": float(np.mean(a["w_lec_before"])) if a["w_lec_before"] else None,
+            "lanes_seen_last_cycle": dict(a["lanes_before"]),
+        }
+        for t, a in out.items()
+    }
 
 
 def section_ld(rep: Report, plan: ReportPlan, cfg: Config) -> None:
@@ -535,24 +676,40 @@ def section_ld(rep: Report, plan: ReportPlan, cfg: Config) -> None:
     _log(f"lane detection on {plan.ld_frames} frames")
     ld = lane_detection_accuracy(cfg, tracks, plan.ld_frames, seed=cfg.run.seed)
     rep.results["lane_detection"] = ld
-    rep.text(f"The pure-pursuit expert drove {', '.join(t.stem for t in tracks)} ({plan.ld_frames} frames in "
-             "all, set speed 0.25-0.65 m/s, small seeded steering perturbations); every frame went through the LD "
-             "algorithm. 2 lanes = straight, 1 lane = curved, 0 = out (counted wrong). Schemes: near_curve counted "
-             "straight (primary), near_curve counted curved, and the segment where the ROI looks "
-             f"({ld['roi_look_ahead_m']:.2f} m ahead). Paper: 3000 hand-labelled images.\n")
+    rep.text(
+        f"The pure-pursuit expert drove {', '.join(t.stem for t in tracks)} ({plan.ld_frames} frames in "
+        "all, set speed 0.25-0.65 m/s, small seeded steering perturbations); every frame went through the LD "
+        "algorithm. 2 lanes = straight, 1 lane = curved, 0 = out (counted wrong). Schemes: near_curve counted "
+        "straight (primary), near_curve counted curved, and the segment where the ROI looks "
+        f"({ld['roi_look_ahead_m']:.2f} m ahead). Paper: 3000 hand-labelled images.\n"
+    )
     for scheme in [*SCHEMES, VIEW_SCHEME]:
         if scheme in ld["schemes"]:
             rep.text("```\n" + format_table(ld, scheme) + "\n```")
     rep.text("Raw counts, ground-truth segment x LD class: " + json.dumps(ld["by_segment"]) + "\n")
     m = ld["schemes"][ld["primary_scheme"]]["classes"]
-    series = {"precision": [m[c]["precision"] for c in TRUTH_CLASSES], "recall": [m[c]["recall"] for c in
-                                                                                  TRUTH_CLASSES]}
-    ref = {"precision": [PAPER_LD[c]["precision"] for c in TRUTH_CLASSES],
-           "recall": [PAPER_LD[c]["recall"] for c in TRUTH_CLASSES]}
-    fig = figures.grouped_bars(rep.out_dir / "fig7_ld_precision_recall.png", list(TRUTH_CLASSES), series, ref,
-                               "%", f"lane detection vs ground truth ({ld['primary_scheme']})", ylim=(0, 105))
-    rep.figure(fig, "LD precision and recall per segment class; black marks: the paper's Table 'PR' "
-                    "(straight P 97.73 / R 87.78, curved P 90.78 / R 93.05).")
+    series = {
+        "precision": [m[c]["precision"] for c in TRUTH_CLASSES],
+        "recall": [m[c]["recall"] for c in TRUTH_CLASSES],
+    }
+    ref = {
+        "precision": [PAPER_LD[c]["precision"] for c in TRUTH_CLASSES],
+        "recall": [PAPER_LD[c]["recall"] for c in TRUTH_CLASSES],
+    }
+    fig = figures.grouped_bars(
+        rep.out_dir / "fig7_ld_precision_recall.png",
+        list(TRUTH_CLASSES),
+        series,
+        ref,
+        "%",
+        f"lane detection vs ground truth ({ld['primary_scheme']})",
+        ylim=(0, 105),
+    )
+    rep.figure(
+        fig,
+        "LD precision and recall per segment class; black marks: the paper's Table 'PR' "
+        "(straight P 97.73 / R 87.78, curved P 90.78 / R 93.05).",
+    )
 
 
 def section_resources(rep: Report, plan: ReportPlan) -> None:
@@ -564,50 +721,88 @@ def section_resources(rep: Report, plan: ReportPlan) -> None:
     else:
         f = hooks.load_forecast(plan.forecast)
         mape = hooks.mape_percent(f["actual_c"], f["predicted_c"])
-        res["forecast"] = {"file": str(plan.forecast), "n": len(f["actual_c"]), "mape_percent": mape,
-                           "paper_mape_percent": paper.PAPER_FORECAST_MAPE_PERCENT}
-        fig = figures.forecast(rep.out_dir / "fig8a_forecast.png", f["t_s"], f["actual_c"], f["predicted_c"], mape,
-                               paper.PAPER_FORECAST_MAPE_PERCENT)
+        res["forecast"] = {
+            "file": str(plan.forecast),
+            "n": len(f["actual_c"]),
+            "mape_percent": mape,
+            "paper_mape_percent": paper.PAPER_FORECAST_MAPE_PERCENT,
+        }
+        fig = figures.forecast(
+            rep.out_dir / "fig8a_forecast.png",
+            f["t_s"],
+            f["actual_c"],
+            f["predicted_c"],
+            mape,
+            paper.PAPER_FORECAST_MAPE_PERCENT,
+        )
         # persistence (repeat the last reading) on the same rows: the baseline that a forecaster must beat
         persistence = hooks.mape_percent(f["actual_c"][1:], f["actual_c"][:-1]) if len(f["actual_c"]) > 1 else None
         res["forecast"]["persistence_mape_percent"] = persistence
-        rep.text(f"MAPE {mape:.3f} % over {len(f['actual_c'])} predictions (paper 0.16 %)"
-                 + (f"; persistence, the previous row's actual, {persistence:.3f} % on the same rows." if
-                    persistence is not None else "."))
-        rep.text(" The paper's 0.16 % cannot be recomputed from the authors' own logs: in their NNtemp.csv the "
-                 "\"Predicted\" value of each row equals the \"Actual\" value of the next row "
-                 "(docs/resource-manager.md).")
+        rep.text(
+            f"MAPE {mape:.3f} % over {len(f['actual_c'])} predictions (paper 0.16 %)"
+            + (
+                f"; persistence, the previous row's actual, {persistence:.3f} % on the same rows."
+                if persistence is not None
+                else "."
+            )
+        )
+        rep.text(
+            " The paper's 0.16 % cannot be recomputed from the authors' own logs: in their NNtemp.csv the "
+            '"Predicted" value of each row equals the "Actual" value of the next row '
+            "(docs/resource-manager.md)."
+        )
         rep.figure(fig, f"Forecast vs actual temperature, MAPE {mape:.2f} % (paper 0.16 %).")
     rep.text("\n**Temperature and offload state over time** (paper: offload trigger 70 °C).\n")
     if plan.monitor_log is None:
         rep.text(NOT_AVAILABLE + " (pass `--monitor-log FILE`: the resource monitor's JSON-lines log).")
     else:
         m = hooks.load_monitor_log(plan.monitor_log)
-        res["monitor"] = {"file": str(plan.monitor_log), "samples": len(m["t_s"]),
-                          "max_temperature_c": float(m["temperature_c"].max()),
-                          "offloaded_fraction": float(m["offloaded"].mean())}
-        fig = figures.temperature_offload(rep.out_dir / "fig8b_temperature_offload.png", m["t_s"],
-                                          m["temperature_c"], m["offloaded"], paper.PAPER_OFFLOAD_TRIGGER_C)
-        rep.figure(fig, "Temperature (left axis) and whether the RL task ran on a fog device (right axis); dashed: "
-                        "the paper's 70 °C trigger.")
+        res["monitor"] = {
+            "file": str(plan.monitor_log),
+            "samples": len(m["t_s"]),
+            "max_temperature_c": float(m["temperature_c"].max()),
+            "offloaded_fraction": float(m["offloaded"].mean()),
+        }
+        fig = figures.temperature_offload(
+            rep.out_dir / "fig8b_temperature_offload.png",
+            m["t_s"],
+            m["temperature_c"],
+            m["offloaded"],
+            paper.PAPER_OFFLOAD_TRIGGER_C,
+        )
+        rep.figure(
+            fig,
+            "Temperature (left axis) and whether the RL task ran on a fog device (right axis); dashed: "
+            "the paper's 70 °C trigger.",
+        )
     rep.text("\n**Speed and T_R onboard vs offloaded** (paper: 0.42 vs 0.34 m/s; 130 vs 140 ms).\n")
     if plan.offload_runs is None:
         rep.text(NOT_AVAILABLE + " (pass `--offload-runs FILE`: columns offloaded, speed_mps, pipeline_time_ms).")
     else:
         o = hooks.load_offload_runs(plan.offload_runs)
-        res["offload_runs"] = {k: {kk: (float(np.mean(vv)) if vv else None) for kk, vv in v.items()}
-                               for k, v in o.items()}
+        res["offload_runs"] = {
+            k: {kk: (float(np.mean(vv)) if vv else None) for kk, vv in v.items()} for k, v in o.items()
+        }
         rep.text("| state | mean speed (m/s) | paper | mean T_R (ms) | paper |\n|---|---|---|---|---|")
         for k in ("onboard", "offloaded"):
             r = res["offload_runs"][k]
-            rep.row(f"| {k} | {_fmt(r['speed_mps'], 3)} | {paper.PAPER_OFFLOAD_SPEED_MPS[k]:.2f} | "
-                     f"{_fmt(r['pipeline_time_ms'], 1)} | {paper.PAPER_OFFLOAD_PIPELINE_TIME_MS[k]:.0f} |")
-        for key, unit, refs, name in (("speed_mps", "speed (m/s)", paper.PAPER_OFFLOAD_SPEED_MPS, "speed"),
-                                      ("pipeline_time_ms", "T_R (ms)", paper.PAPER_OFFLOAD_PIPELINE_TIME_MS, "t_r")):
+            rep.row(
+                f"| {k} | {_fmt(r['speed_mps'], 3)} | {paper.PAPER_OFFLOAD_SPEED_MPS[k]:.2f} | "
+                f"{_fmt(r['pipeline_time_ms'], 1)} | {paper.PAPER_OFFLOAD_PIPELINE_TIME_MS[k]:.0f} |"
+            )
+        for key, unit, refs, name in (
+            ("speed_mps", "speed (m/s)", paper.PAPER_OFFLOAD_SPEED_MPS, "speed"),
+            ("pipeline_time_ms", "T_R (ms)", paper.PAPER_OFFLOAD_PIPELINE_TIME_MS, "t_r"),
+        ):
             data = {k: o[k][key] for k in ("onboard", "offloaded")}
             if any(data.values()):
-                fig = figures.horizontal_boxes(rep.out_dir / f"fig8c_offload_{name}.png", data, unit,
-                                               f"{unit} onboard vs offloaded", paper_marks=refs)
+                fig = figures.horizontal_boxes(
+                    rep.out_dir / f"fig8c_offload_{name}.png",
+                    data,
+                    unit,
+                    f"{unit} onboard vs offloaded",
+                    paper_marks=refs,
+                )
                 rep.figure(fig, f"{unit} with the RL task onboard vs offloaded; black diamonds: the paper.")
     rep.results["resources"] = res
 
@@ -620,18 +815,29 @@ def section_smoothness(rep: Report, plan: ReportPlan, outcomes: list[dict[str, A
     if not sm:
         rep.text(NOT_AVAILABLE)
         return
-    rep.text(f"On {track}, time-weighted over the set speeds. Steering in degrees; RMS of the steering rate, total "
-             "variation Σ|Δθ| per second, and changes of the controller in charge per minute. The paper gives no "
-             "number; its claim is that blending avoids the sudden transitions of switching.\n")
+    rep.text(
+        f"On {track}, time-weighted over the set speeds. Steering in degrees; RMS of the steering rate, total "
+        "variation Σ|Δθ| per second, and changes of the controller in charge per minute. The paper gives no "
+        "number; its claim is that blending avoids the sudden transitions of switching.\n"
+    )
     rep.text("| strategy | steering-rate RMS (deg/s) | total variation (deg/s) | switches/min |\n|---|---|---|---|")
     for s, v in sm.items():
-        rep.row(f"| {figures.LABELS.get(s, s)} | {v['steering_rate_rms_deg_s']:.1f} | {v['steering_tv_deg_s']:.1f} "
-                 f"| {v['switches_per_min']:.1f} |")
+        rep.row(
+            f"| {figures.LABELS.get(s, s)} | {v['steering_rate_rms_deg_s']:.1f} | {v['steering_tv_deg_s']:.1f} "
+            f"| {v['switches_per_min']:.1f} |"
+        )
     names = list(sm)
-    fig = figures.grouped_bars(rep.out_dir / "fig9_smoothness.png", [figures.LABELS.get(s, s) for s in names],
-                               {"steering-rate RMS": [sm[s]["steering_rate_rms_deg_s"] for s in names],
-                                "total variation": [sm[s]["steering_tv_deg_s"] for s in names]},
-                               {}, "deg/s", f"steering smoothness, {track} (the paper gives no figure)")
+    fig = figures.grouped_bars(
+        rep.out_dir / "fig9_smoothness.png",
+        [figures.LABELS.get(s, s) for s in names],
+        {
+            "steering-rate RMS": [sm[s]["steering_rate_rms_deg_s"] for s in names],
+            "total variation": [sm[s]["steering_tv_deg_s"] for s in names],
+        },
+        {},
+        "deg/s",
+        f"steering smoothness, {track} (the paper gives no figure)",
+    )
     rep.figure(fig, "Steering smoothness per strategy (lower is smoother); no paper figure to compare with.")
 
 
@@ -646,30 +852,43 @@ def build_report(cfg: Config, plan: ReportPlan, log: Callable[[str], None] = _lo
         log(f"missing input: {line}")
     specs = [RunSpec(s, v, t, plan.laps) for t in plan.tracks for s in inputs.runnable for v in plan.speeds]
     seeds = plan.seeds or (cfg.run.seed,)
-    log(f"{len(specs) * len(seeds)} lockstep runs ({', '.join(inputs.runnable)} x {len(plan.speeds)} speeds x "
-        f"{len(plan.tracks)} tracks x {len(seeds)} seed(s), {plan.laps} lap(s) each), {plan.jobs} worker(s)")
+    log(
+        f"{len(specs) * len(seeds)} lockstep runs ({', '.join(inputs.runnable)} x {len(plan.speeds)} speeds x "
+        f"{len(plan.tracks)} tracks x {len(seeds)} seed(s), {plan.laps} lap(s) each), {plan.jobs} worker(s)"
+    )
     with tqdm(total=len(specs) * len(seeds), unit="run", desc="report") as bar:
+
         def done(spec: RunSpec, outcome: dict[str, Any]) -> None:
-            bar.set_postfix_str(f"{spec.strategy} {spec.speed_mps:.2f} m/s {spec.track} seed {outcome['seed']}: "
-                                f"{outcome['out_of_track']} out")
+            bar.set_postfix_str(
+                f"{spec.strategy} {spec.speed_mps:.2f} m/s {spec.track} seed {outcome['seed']}: "
+                f"{outcome['out_of_track']} out"
+            )
             bar.update(1)
 
         cache = RunCache(plan.cache, cfg) if plan.cache is not None else None
-        outcomes = run_all(cfg, specs, jobs=plan.jobs, on_done=done, seeds=seeds, cache=cache,
-                           cached_only=plan.cached_only)
+        outcomes = run_all(
+            cfg, specs, jobs=plan.jobs, on_done=done, seeds=seeds, cache=cache, cached_only=plan.cached_only
+        )
     rep = Report(plan.out_dir)
     mode = "quick (CI-sized)" if plan.quick else "full"
     rep.text("# DeepNNCar: the paper's experiments in the simulator\n")
-    rep.text(f"Generated by `{plan.command or 'deepnncar report'}` ({mode}; lockstep simulator, world seeds "
-             f"{', '.join(str(x) for x in seeds)}). Every table shows our figure beside the paper's; figures mark "
-             "the paper's numbers in black. Out-of-track events are counted by the simulator's supervisor (the "
-             "paper's human).\n")
+    rep.text(
+        f"Generated by `{plan.command or 'deepnncar report'}` ({mode}; lockstep simulator, world seeds "
+        f"{', '.join(str(x) for x in seeds)}). Every table shows our figure beside the paper's; figures mark "
+        "the paper's numbers in black. Out-of-track events are counted by the simulator's supervisor (the "
+        "paper's human).\n"
+    )
     rep.text("**Inputs missing:** " + ("; ".join(inputs.missing) if inputs.missing else "none") + ".")
-    rep.text(f"Strategies run: {', '.join(inputs.runnable) or 'none'}; tracks {', '.join(plan.tracks)}; "
-             f"set speeds {', '.join(f'{v:.2f}' for v in plan.speeds)} m/s (for DW the ceiling ν_MAX under "
-             f"which it picks its own ν); {plan.laps} lap(s) per run; {len(seeds)} seed(s) per cell"
-             + (" planned; built from the runs in the cache alone, a cell with fewer says n=k and `-` = not run."
-                if plan.cached_only else "."))
+    rep.text(
+        f"Strategies run: {', '.join(inputs.runnable) or 'none'}; tracks {', '.join(plan.tracks)}; "
+        f"set speeds {', '.join(f'{v:.2f}' for v in plan.speeds)} m/s (for DW the ceiling ν_MAX under "
+        f"which it picks its own ν); {plan.laps} lap(s) per run; {len(seeds)} seed(s) per cell"
+        + (
+            " planned; built from the runs in the cache alone, a cell with fewer says n=k and `-` = not run."
+            if plan.cached_only
+            else "."
+        )
+    )
     section_oot(rep, plan, outcomes, inputs)
     section_speed(rep, plan, outcomes)
     section_pipeline_time(rep, plan)
@@ -680,10 +899,18 @@ def build_report(cfg: Config, plan: ReportPlan, log: Callable[[str], None] = _lo
     elapsed = time.monotonic() - t0
     rep.text(f"\n---\nWall time {elapsed:.0f} s.")
     results = {
-        "command": plan.command, "quick": plan.quick, "seed": cfg.run.seed, "elapsed_s": elapsed,
+        "command": plan.command,
+        "quick": plan.quick,
+        "seed": cfg.run.seed,
+        "elapsed_s": elapsed,
         "inputs": {"runnable": inputs.runnable, "missing": inputs.missing},
-        "plan": {"tracks": list(plan.tracks), "speeds": list(plan.speeds), "laps": plan.laps,
-                 "ld_frames": plan.ld_frames, "seeds": list(seeds)},
+        "plan": {
+            "tracks": list(plan.tracks),
+            "speeds": list(plan.speeds),
+            "laps": plan.laps,
+            "ld_frames": plan.ld_frames,
+            "seeds": list(seeds),
+        },
         "runs": [for_json(o) for o in outcomes],
         "summary": summarise_seeds(outcomes),
         "experiments": rep.results,

@@ -41,9 +41,16 @@ def _save(fig: Any, path: Path) -> Path:
     return path
 
 
-def oot_bars(path: Path, speeds: Sequence[float], ours: Mapping[str, Sequence[Mapping[str, float] | None]],
-             paper: Mapping[str, Sequence[float]], title: str, paper_speeds: Sequence[float],
-             ylabel: str = "out-of-track occurrences", digits: int = 1) -> Path:
+def oot_bars(
+    path: Path,
+    speeds: Sequence[float],
+    ours: Mapping[str, Sequence[Mapping[str, float] | None]],
+    paper: Mapping[str, Sequence[float]],
+    title: str,
+    paper_speeds: Sequence[float],
+    ylabel: str = "out-of-track occurrences",
+    digits: int = 1,
+) -> Path:
     """Grouped bars of our mean per strategy and speed with min-max error bars over seeds; the paper's as black
     marks at the same position. `ours` cells are {"mean", "min", "max"} (None: not run)."""
     plt = _plt()
@@ -57,8 +64,15 @@ def oot_bars(path: Path, speeds: Sequence[float], ours: Mapping[str, Sequence[Ma
         lo = np.array([0.0 if c is None else c["mean"] - c["min"] for c in cells])
         hi = np.array([0.0 if c is None else c["max"] - c["mean"] for c in cells])
         pos = x + (k - (len(names) - 1) / 2) * width
-        bars = ax.bar(pos, vals, width, color=COLOURS.get(name, "grey"), label=f"{LABELS.get(name, name)} (ours)",
-                      yerr=np.vstack([lo, hi]), error_kw={"elinewidth": 0.8, "capsize": 2, "ecolor": "0.3"})
+        bars = ax.bar(
+            pos,
+            vals,
+            width,
+            color=COLOURS.get(name, "grey"),
+            label=f"{LABELS.get(name, name)} (ours)",
+            yerr=np.vstack([lo, hi]),
+            error_kw={"elinewidth": 0.8, "capsize": 2, "ecolor": "0.3"},
+        )
         ax.bar_label(bars, labels=["" if np.isnan(v) else f"{v:.{digits}f}" for v in vals], fontsize=6, padding=1)
         if name in paper:
             ref = dict(zip(paper_speeds, paper[name], strict=True))
@@ -75,25 +89,41 @@ def oot_bars(path: Path, speeds: Sequence[float], ours: Mapping[str, Sequence[Ma
     return _save(fig, path)
 
 
-def horizontal_boxes(path: Path, data: Mapping[str, Sequence[float]], xlabel: str, title: str,
-                     paper_marks: Mapping[str, float] | None = None,
-                     paper_band: tuple[float, float] | None = None, band_label: str = "") -> Path:
+def horizontal_boxes(
+    path: Path,
+    data: Mapping[str, Sequence[float]],
+    xlabel: str,
+    title: str,
+    paper_marks: Mapping[str, float] | None = None,
+    paper_band: tuple[float, float] | None = None,
+    band_label: str = "",
+) -> Path:
     """One horizontal box per strategy (as the paper's speed and T_R figures); paper means as black diamonds."""
     plt = _plt()
     names = [n for n in data if len(data[n]) > 0]
     fig, ax = plt.subplots(figsize=(7.5, 0.6 + 0.55 * max(len(names), 1)))
     if names:
-        box = ax.boxplot([list(data[n]) for n in names], patch_artist=True, widths=0.5,
-                         flierprops={"marker": "x", "markersize": 3}, **_horizontal())
+        box = ax.boxplot(
+            [list(data[n]) for n in names],
+            patch_artist=True,
+            widths=0.5,
+            flierprops={"marker": "x", "markersize": 3},
+            **_horizontal(),
+        )
         for patch, n in zip(box["boxes"], names, strict=True):
             patch.set_facecolor(COLOURS.get(n, "lightgrey"))
             patch.set_alpha(0.5)
         ax.set_yticks(range(1, len(names) + 1), [LABELS.get(n, n) for n in names])
         for i, n in enumerate(names, start=1):
             if paper_marks and n in paper_marks:
-                ax.scatter([paper_marks[n]], [i], marker="D", color="black", zorder=3,
-                           label="paper mean" if i == 1 or "paper mean" not in ax.get_legend_handles_labels()[1]
-                           else None)
+                ax.scatter(
+                    [paper_marks[n]],
+                    [i],
+                    marker="D",
+                    color="black",
+                    zorder=3,
+                    label="paper mean" if i == 1 or "paper mean" not in ax.get_legend_handles_labels()[1] else None,
+                )
     if paper_band is not None:
         ax.axvspan(*paper_band, color="grey", alpha=0.15, label=band_label)
     ax.set_xlabel(xlabel)
@@ -104,17 +134,32 @@ def horizontal_boxes(path: Path, data: Mapping[str, Sequence[float]], xlabel: st
     return _save(fig, path)
 
 
-def marks(path: Path, values: Mapping[str, Mapping[str, Sequence[float]]], xlabel: str, title: str,
-          paper_marks: Mapping[str, float] | None = None) -> Path:
+def marks(
+    path: Path,
+    values: Mapping[str, Mapping[str, Sequence[float]]],
+    xlabel: str,
+    title: str,
+    paper_marks: Mapping[str, float] | None = None,
+) -> Path:
     """T_R percentiles per strategy when only p50/p99 are known (no samples for a box)."""
     plt = _plt()
     names = list(values)
     fig, ax = plt.subplots(figsize=(7.5, 0.6 + 0.55 * max(len(names), 1)))
     for i, n in enumerate(names, start=1):
-        ax.scatter(values[n].get("p50", []), [i] * len(values[n].get("p50", [])), marker="o",
-                   color=COLOURS.get(n, "grey"), label="p50 (ours)" if i == 1 else None)
-        ax.scatter(values[n].get("p99", []), [i] * len(values[n].get("p99", [])), marker="^",
-                   color=COLOURS.get(n, "grey"), label="p99 (ours)" if i == 1 else None)
+        ax.scatter(
+            values[n].get("p50", []),
+            [i] * len(values[n].get("p50", [])),
+            marker="o",
+            color=COLOURS.get(n, "grey"),
+            label="p50 (ours)" if i == 1 else None,
+        )
+        ax.scatter(
+            values[n].get("p99", []),
+            [i] * len(values[n].get("p99", [])),
+            marker="^",
+            color=COLOURS.get(n, "grey"),
+            label="p99 (ours)" if i == 1 else None,
+        )
         if paper_marks and n in paper_marks:
             ax.scatter([paper_marks[n]], [i], marker="D", color="black", label="paper mean" if i == 1 else None)
     ax.set_yticks(range(1, len(names) + 1), [LABELS.get(n, n) for n in names])
@@ -125,9 +170,15 @@ def marks(path: Path, values: Mapping[str, Mapping[str, Sequence[float]]], xlabe
     return _save(fig, path)
 
 
-def grouped_bars(path: Path, groups: Sequence[str], series: Mapping[str, Sequence[float | None]],
-                 paper: Mapping[str, Sequence[float | None]], ylabel: str, title: str,
-                 ylim: tuple[float, float] | None = None) -> Path:
+def grouped_bars(
+    path: Path,
+    groups: Sequence[str],
+    series: Mapping[str, Sequence[float | None]],
+    paper: Mapping[str, Sequence[float | None]],
+    ylabel: str,
+    title: str,
+    ylim: tuple[float, float] | None = None,
+) -> Path:
     """Bars per group for each series; the paper's value for that series as a black mark."""
     plt = _plt()
     fig, ax = plt.subplots(figsize=(7.5, 3.4))
@@ -154,8 +205,9 @@ def grouped_bars(path: Path, groups: Sequence[str], series: Mapping[str, Sequenc
     return _save(fig, path)
 
 
-def forecast(path: Path, t: np.ndarray, actual: np.ndarray, predicted: np.ndarray, mape: float,
-             paper_mape: float) -> Path:
+def forecast(
+    path: Path, t: np.ndarray, actual: np.ndarray, predicted: np.ndarray, mape: float, paper_mape: float
+) -> Path:
     plt = _plt()
     fig, ax = plt.subplots(figsize=(7.5, 3.2))
     ax.plot(t, actual, color="tab:red", label="actual")
@@ -168,8 +220,9 @@ def forecast(path: Path, t: np.ndarray, actual: np.ndarray, predicted: np.ndarra
     return _save(fig, path)
 
 
-def temperature_offload(path: Path, t: np.ndarray, temperature: np.ndarray, offloaded: np.ndarray,
-                        trigger_c: float) -> Path:
+def temperature_offload(
+    path: Path, t: np.ndarray, temperature: np.ndarray, offloaded: np.ndarray, trigger_c: float
+) -> Path:
     plt = _plt()
     fig, ax = plt.subplots(figsize=(7.5, 3.2))
     ax.plot(t, temperature, color="tab:blue", label="temperature")

@@ -113,8 +113,9 @@ def load_offload_runs(path: Path) -> dict[str, dict[str, list[float]]]:
     """{"onboard"|"offloaded": {"speed_mps": [...], "pipeline_time_ms": [...]}}; empty cells are skipped."""
     rows = _read_rows(path)
     _columns(path, rows, ("offloaded",))
-    out: dict[str, dict[str, list[float]]] = {k: {"speed_mps": [], "pipeline_time_ms": []} for k in
-                                              ("onboard", "offloaded")}
+    out: dict[str, dict[str, list[float]]] = {
+        k: {"speed_mps": [], "pipeline_time_ms": []} for k in ("onboard", "offloaded")
+    }
     for i, r in enumerate(rows):
         where = f"{path}:{i + 1}"
         state = "offloaded" if _flag(r["offloaded"], where, "offloaded") else "onboard"

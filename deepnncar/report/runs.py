@@ -93,8 +93,20 @@ def run_one(cfg: Config, spec: RunSpec, seed: int | None = None) -> dict[str, An
 
 
 # The code a lockstep run's outcome depends on (the report's own code is not: it only reads outcomes).
-RUN_CODE = ("sim", "runtime", "rl", "lec", "lane_detection.py", "simplex.py", "strategies.py", "decision.py",
-            "actuation.py", "speed.py", "units.py", "config.py")
+RUN_CODE = (
+    "sim",
+    "runtime",
+    "rl",
+    "lec",
+    "lane_detection.py",
+    "simplex.py",
+    "strategies.py",
+    "decision.py",
+    "actuation.py",
+    "speed.py",
+    "units.py",
+    "config.py",
+)
 
 
 def sha256_file(path: Path) -> str:
@@ -159,10 +171,15 @@ class RunCache:
         os.replace(tmp, path)
 
 
-def run_all(cfg: Config, specs: Sequence[RunSpec], jobs: int = 1,
-            on_done: Callable[[RunSpec, dict[str, Any]], None] | None = None,
-            seeds: Sequence[int | None] = (None,), cache: RunCache | None = None,
-            cached_only: bool = False) -> list[dict[str, Any]]:
+def run_all(
+    cfg: Config,
+    specs: Sequence[RunSpec],
+    jobs: int = 1,
+    on_done: Callable[[RunSpec, dict[str, Any]], None] | None = None,
+    seeds: Sequence[int | None] = (None,),
+    cache: RunCache | None = None,
+    cached_only: bool = False,
+) -> list[dict[str, Any]]:
     """Every run of `specs` x `seeds`, in that order; `jobs` > 1 uses that many spawned worker processes. With a
     cache, finished runs are read from it and new ones written to it as they finish; `cached_only` runs nothing
     and returns the cached runs alone (a partial sweep, cells without runs left out)."""
@@ -234,8 +251,13 @@ def summarise_seeds(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
         groups.setdefault((r["strategy"], round(float(r["speed"]), 2), r["track"]), []).append(r)
     out = []
     for (strategy, speed, track), rs in groups.items():
-        entry: dict[str, Any] = {"strategy": strategy, "speed": speed, "track": track,
-                                 "seeds": [r.get("seed") for r in rs], "laps": [int(r["laps"]) for r in rs]}
+        entry: dict[str, Any] = {
+            "strategy": strategy,
+            "speed": speed,
+            "track": track,
+            "seeds": [r.get("seed") for r in rs],
+            "laps": [int(r["laps"]) for r in rs],
+        }
         for key in SEED_METRICS:
             entry[key] = spread([seed_metric(r, key) for r in rs])
         shares = [r["unvisited_share"] for r in rs if r.get("unvisited_share") is not None]

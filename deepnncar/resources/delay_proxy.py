@@ -16,8 +16,9 @@ import threading
 class DelayProxy:
     """Forwards 127.0.0.1:listen_port + i to target_host:target_port + i (i < ports), each chunk `delay_s` late."""
 
-    def __init__(self, listen_port: int, target_port: int, delay_s: float, ports: int = 2,
-                 target_host: str = "127.0.0.1") -> None:
+    def __init__(
+        self, listen_port: int, target_port: int, delay_s: float, ports: int = 2, target_host: str = "127.0.0.1"
+    ) -> None:
         self.listen_port = listen_port
         self.target_port = target_port
         self.target_host = target_host

@@ -20,7 +20,9 @@ class FogDevice(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
     name: str = Field(..., min_length=1, description="device name used in logs and the selection table")
-    address: str = Field(..., min_length=1, description="ZMQ endpoint of the device's offloaded task, e.g. tcp://host:port")
+    address: str = Field(
+        ..., min_length=1, description="ZMQ endpoint of the device's offloaded task, e.g. tcp://host:port"
+    )
 
 
 @dataclass(frozen=True)
@@ -47,8 +49,14 @@ class FogSelector:
     once when the selected device stops being eligible, so a dead device is never handed to the offload policy.
     """
 
-    def __init__(self, devices: list[FogDevice], ping_period_s: float = 10.0, select_after_s: float = 30.0,
-                 window: int = 3, history_rows: int = 100) -> None:
+    def __init__(
+        self,
+        devices: list[FogDevice],
+        ping_period_s: float = 10.0,
+        select_after_s: float = 30.0,
+        window: int = 3,
+        history_rows: int = 100,
+    ) -> None:
         if ping_period_s <= 0 or select_after_s <= 0 or window < 1:
             raise ValueError("ping_period_s and select_after_s must be > 0 and window >= 1")
         names = [d.name for d in devices]
@@ -96,8 +104,9 @@ class FogSelector:
         # ties go to the device listed first, so the choice is deterministic
         self._selected = min(eligible, key=lambda n: eligible[n]) if eligible else None
         latencies = {n: tuple(p.latency_ms for p in q) for n, q in self._pings.items()}
-        self._rows.append(FogSelectionRow(t_s=t_s, latencies_ms=latencies, averages_ms=averages,
-                                          selected=self._selected))
+        self._rows.append(
+            FogSelectionRow(t_s=t_s, latencies_ms=latencies, averages_ms=averages, selected=self._selected)
+        )
 
     def _average(self, name: str, t_s: float) -> float | None:
         pings = self._pings[name]

@@ -44,17 +44,23 @@ def device_bus(runtime_dir: Path, owner: str, log: logging.Logger, device: FogDe
     """A Bus whose fog.rl.decide / fog.control requesters reach `device`, as the CurveZMQ client `car`."""
     decide, control = fog_addresses(device.address)
     curve = CurveClient(Path(keys_dir) / f"{CAR_KEY}.key_secret", server_public_key(keys_dir, device.name))
-    return Bus(runtime_dir, f"{owner}->{device.name}", log,
-               tcp={"fog.rl.decide": TcpLink(decide, curve), "fog.control": TcpLink(control, curve)})
+    return Bus(
+        runtime_dir,
+        f"{owner}->{device.name}",
+        log,
+        tcp={"fog.rl.decide": TcpLink(decide, curve), "fog.control": TcpLink(control, curve)},
+    )
 
 
-def server_bus(runtime_dir: Path, owner: str, log: logging.Logger, listen: str, keys_dir: Path,
-               key_name: str = DEFAULT_FOG_KEY) -> Bus:
+def server_bus(
+    runtime_dir: Path, owner: str, log: logging.Logger, listen: str, keys_dir: Path, key_name: str = DEFAULT_FOG_KEY
+) -> Bus:
     """The fog side: binds both links as a CurveZMQ server accepting only keys in DIR/clients/."""
     decide, control = fog_addresses(listen)
     curve = CurveServer(Path(keys_dir) / f"{key_name}.key_secret", Path(keys_dir) / CLIENTS_DIR)
-    return Bus(runtime_dir, owner, log,
-               tcp={"fog.rl.decide": TcpLink(decide, curve), "fog.control": TcpLink(control, curve)})
+    return Bus(
+        runtime_dir, owner, log, tcp={"fog.rl.decide": TcpLink(decide, curve), "fog.control": TcpLink(control, curve)}
+    )
 
 
 def check_car_keys(keys_dir: Path, devices: list[FogDevice]) -> None:

@@ -46,8 +46,15 @@ FORMAT = "deepnncar-temperature-forecaster"
 VERSION = 1
 MAX_LAG = 4
 TEMP_CHANGES = tuple(f"temp_change_{k}" for k in range(1, MAX_LAG + 1))
-KNOWN_FEATURES = ("temperature_c", "cpu_percent", "trend_c_per_min", "offloaded", *TEMP_CHANGES, "cpu_change",
-                  "offload_switch")
+KNOWN_FEATURES = (
+    "temperature_c",
+    "cpu_percent",
+    "trend_c_per_min",
+    "offloaded",
+    *TEMP_CHANGES,
+    "cpu_change",
+    "offload_switch",
+)
 DEFAULT_FEATURES = ("temperature_c", "cpu_percent", "offloaded")
 ACTIVATIONS = ("relu", "tanh")
 
@@ -80,14 +87,15 @@ def _lagged(history: Sequence[ResourceSample], k: int, max_gap_s: float) -> Reso
     """The sample k periods before the last one, if the history has it without a gap."""
     if len(history) <= k:
         return None
-    window = history[-1 - k:]
+    window = history[-1 - k :]
     if any(not 0.0 < b.t_s - a.t_s <= max_gap_s for a, b in itertools.pairwise(window)):
         return None
     return window[0]
 
 
-def feature_vector(features: Sequence[str], history: Sequence[ResourceSample], offloaded: bool,
-                   max_gap_s: float) -> np.ndarray:
+def feature_vector(
+    features: Sequence[str], history: Sequence[ResourceSample], offloaded: bool, max_gap_s: float
+) -> np.ndarray:
     """The model inputs, in the order of `features`, before normalisation; history is oldest first. A lag the
     history lacks (start, or a gap) counts as no change."""
     cur = history[-1]
@@ -129,12 +137,21 @@ class ForecasterMeta:
 
     def to_json(self) -> dict[str, Any]:
         return {
-            "format": FORMAT, "version": VERSION, "features": list(self.features),
-            "x_mean": [float(v) for v in self.x_mean], "x_std": [float(v) for v in self.x_std],
-            "y_mean": float(self.y_mean), "y_std": float(self.y_std), "horizon_s": float(self.horizon_s),
-            "sample_period_s": float(self.sample_period_s), "activation": self.activation,
-            "output_step_c": float(self.output_step_c), "change_clip_c": float(self.change_clip_c),
-            "target": "temperature change over horizon_s, °C", "metrics": self.metrics, "trained_on": self.trained_on,
+            "format": FORMAT,
+            "version": VERSION,
+            "features": list(self.features),
+            "x_mean": [float(v) for v in self.x_mean],
+            "x_std": [float(v) for v in self.x_std],
+            "y_mean": float(self.y_mean),
+            "y_std": float(self.y_std),
+            "horizon_s": float(self.horizon_s),
+            "sample_period_s": float(self.sample_period_s),
+            "activation": self.activation,
+            "output_step_c": float(self.output_step_c),
+            "change_clip_c": float(self.change_clip_c),
+            "target": "temperature change over horizon_s, °C",
+            "metrics": self.metrics,
+            "trained_on": self.trained_on,
         }
 
 
@@ -234,8 +251,12 @@ def _load_meta(path: Path) -> ForecasterMeta:
     if raw.get("version") != VERSION:
         raise UserError(where, f"unsupported version {raw.get('version')!r} (expected {VERSION})")
     features = raw.get("features")
-    if (not isinstance(features, list) or not features or len(set(features)) != len(features)
-            or any(f not in KNOWN_FEATURES for f in features)):
+    if (
+        not isinstance(features, list)
+        or not features
+        or len(set(features)) != len(features)
+        or any(f not in KNOWN_FEATURES for f in features)
+    ):
         raise UserError(where, f"features must be a list of distinct names from {list(KNOWN_FEATURES)}")
     x_mean = _vector(raw, "x_mean", len(features), where)
     x_std = _vector(raw, "x_std", len(features), where)
@@ -255,11 +276,20 @@ def _load_meta(path: Path) -> ForecasterMeta:
     if isinstance(clip, bool) or not isinstance(clip, int | float) or not 0.0 <= clip <= 50.0:
         raise UserError(where, "change_clip_c must be a number in 0..50 °C")
     metrics = raw.get("metrics", {})
-    return ForecasterMeta(features=tuple(features), x_mean=x_mean, x_std=x_std, y_mean=y_mean, y_std=y_std,
-                          horizon_s=horizon, sample_period_s=period, activation=activation,
-                          output_step_c=float(step), change_clip_c=float(clip),
-                          metrics=metrics if isinstance(metrics, dict) else {},
-                          trained_on=str(raw.get("trained_on", "")))
+    return ForecasterMeta(
+        features=tuple(features),
+        x_mean=x_mean,
+        x_std=x_std,
+        y_mean=y_mean,
+        y_std=y_std,
+        horizon_s=horizon,
+        sample_period_s=period,
+        activation=activation,
+        output_step_c=float(step),
+        change_clip_c=float(clip),
+        metrics=metrics if isinstance(metrics, dict) else {},
+        trained_on=str(raw.get("trained_on", "")),
+    )
 
 
 def _scalar(raw: dict[str, Any], key: str, where: str) -> float:
@@ -271,8 +301,11 @@ def _scalar(raw: dict[str, Any], key: str, where: str) -> float:
 
 def _vector(raw: dict[str, Any], key: str, n: int, where: str) -> np.ndarray:
     v = raw.get(key)
-    if (not isinstance(v, list) or len(v) != n
-            or any(isinstance(x, bool) or not isinstance(x, int | float) or not math.isfinite(x) for x in v)):
+    if (
+        not isinstance(v, list)
+        or len(v) != n
+        or any(isinstance(x, bool) or not isinstance(x, int | float) or not math.isfinite(x) for x in v)
+    ):
         raise UserError(where, f"{key} must be a list of {n} finite numbers")
     return np.array(v, dtype=np.float64)
 

@@ -61,16 +61,27 @@ class Dataset:
         return self.temperature_c + self.delta_c
 
     def slice(self, sl: slice) -> Dataset:
-        return Dataset(self.x[sl], self.delta_c[sl], self.t_s[sl], self.temperature_c[sl], self.offloaded[sl],
-                       self.switched[sl], self.since_switch[sl])
+        return Dataset(
+            self.x[sl],
+            self.delta_c[sl],
+            self.t_s[sl],
+            self.temperature_c[sl],
+            self.offloaded[sl],
+            self.switched[sl],
+            self.since_switch[sl],
+        )
 
     @staticmethod
     def concat(parts: Sequence[Dataset], n_features: int) -> Dataset:
         if not parts:
             e = np.zeros(0)
             return Dataset(np.zeros((0, n_features)), e, e, e, e.astype(bool), e.astype(bool), e)
-        return Dataset(*(np.concatenate([getattr(p, f) for p in parts]) for f in
-                         ("x", "delta_c", "t_s", "temperature_c", "offloaded", "switched", "since_switch")))
+        return Dataset(
+            *(
+                np.concatenate([getattr(p, f) for p in parts])
+                for f in ("x", "delta_c", "t_s", "temperature_c", "offloaded", "switched", "since_switch")
+            )
+        )
 
 
 AUTHORS_LOG_COLUMNS = ("Sequence", "Temperature", "CPU", "Offloading")
@@ -122,8 +133,9 @@ def sample_period_s(samples: Sequence[ResourceSample]) -> float:
     return float(np.median(d))
 
 
-def build_dataset(samples: Sequence[ResourceSample], horizon_s: float, period_s: float,
-                  features: Sequence[str] = DEFAULT_FEATURES) -> Dataset:
+def build_dataset(
+    samples: Sequence[ResourceSample], horizon_s: float, period_s: float, features: Sequence[str] = DEFAULT_FEATURES
+) -> Dataset:
     """Pair each sample with the one `horizon_s` later (within a quarter period) in one log.
 
     The offload input is the state in the interval right after t (the next sample's flag): that is the state the
@@ -142,7 +154,7 @@ def build_dataset(samples: Sequence[ResourceSample], horizon_s: float, period_s:
         if j >= len(samples) or j <= i or abs(t[j] - cur.t_s - horizon_s) > tol:
             continue
         state = samples[i + 1].offloaded
-        rows.append(feature_vector(features, samples[max(0, i + 1 - back):i + 1], state, max_gap))
+        rows.append(feature_vector(features, samples[max(0, i + 1 - back) : i + 1], state, max_gap))
         switch_t = samples[i + 1].t_s if state != cur.offloaded else last_switch
         since.append(round((samples[j].t_s - switch_t) / period_s) + 1 if math.isfinite(switch_t) else np.inf)
         delta.append(samples[j].temperature_c - cur.temperature_c)
@@ -152,8 +164,15 @@ def build_dataset(samples: Sequence[ResourceSample], horizon_s: float, period_s:
         switched.append(state != cur.offloaded)
     if not rows:
         return Dataset.concat([], len(features))
-    return Dataset(np.array(rows), np.array(delta), np.array(t_target), np.array(temp), np.array(off, dtype=bool),
-                   np.array(switched, dtype=bool), np.array(since, dtype=float))
+    return Dataset(
+        np.array(rows),
+        np.array(delta),
+        np.array(t_target),
+        np.array(temp),
+        np.array(off, dtype=bool),
+        np.array(switched, dtype=bool),
+        np.array(since, dtype=float),
+    )
 
 
 def mape_percent(actual: np.ndarray, predicted: np.ndarray) -> float:
@@ -186,15 +205,26 @@ class TrainReport:
         return {k: (round(v, 6) if isinstance(v, float) else v) for k, v in self.__dict__.items()}
 
 
-def train_forecaster(train_logs: Sequence[Sequence[ResourceSample]],
-                     test_logs: Sequence[Sequence[ResourceSample]] | None = None, *,
-                     holdout_fraction: float = 0.2, horizon_s: float = 30.0, epochs: int = PAPER_EPOCHS,
-                     hidden: Sequence[int] = PAPER_HIDDEN, features: Sequence[str] = DEFAULT_FEATURES,
-                     activation: str = "relu", learning_rate: float = 3e-3, weight_decay: float = 0.0,
-                     batch_size: int = 32, seed: int = 0, loss_name: str = "mse", output_step_c: float = 0.0,
-                     change_clip_c: float = 0.0,
-                     extra_train_logs: Sequence[Sequence[ResourceSample]] = (),
-                     trained_on: str = "") -> tuple[Forecaster, TrainReport, Dataset]:
+def train_forecaster(
+    train_logs: Sequence[Sequence[ResourceSample]],
+    test_logs: Sequence[Sequence[ResourceSample]] | None = None,
+    *,
+    holdout_fraction: float = 0.2,
+    horizon_s: float = 30.0,
+    epochs: int = PAPER_EPOCHS,
+    hidden: Sequence[int] = PAPER_HIDDEN,
+    features: Sequence[str] = DEFAULT_FEATURES,
+    activation: str = "relu",
+    learning_rate: float = 3e-3,
+    weight_decay: float = 0.0,
+    batch_size: int = 32,
+    seed: int = 0,
+    loss_name: str = "mse",
+    output_step_c: float = 0.0,
+    change_clip_c: float = 0.0,
+    extra_train_logs: Sequence[Sequence[ResourceSample]] = (),
+    trained_on: str = "",
+) -> tuple[Forecaster, TrainReport, Dataset]:
     """Train the MLP on `train_logs`; report on `test_logs`, or, without them, on the pairs of the last
     `holdout_fraction` of each training log's samples, in time order (no future sample leaks into training).
     `extra_train_logs` (e.g. simulated hours) only add training pairs. loss_name "l1" fits the median, the
@@ -208,11 +238,13 @@ def train_forecaster(train_logs: Sequence[Sequence[ResourceSample]],
     period = float(np.median([sample_period_s(log) for log in all_logs]))
     train, test = split_train_test(train_logs, test_logs, holdout_fraction, horizon_s, period, features)
     if extra_train_logs:
-        train = Dataset.concat([train, *(build_dataset(log, horizon_s, period, features)
-                                         for log in extra_train_logs)], len(features))
+        train = Dataset.concat(
+            [train, *(build_dataset(log, horizon_s, period, features) for log in extra_train_logs)], len(features)
+        )
     if len(train) < 10 or len(test) < 1:
-        raise ValueError(f"too little data: {len(train)} training and {len(test)} test pairs "
-                         f"(need samples {horizon_s:g} s apart)")
+        raise ValueError(
+            f"too little data: {len(train)} training and {len(test)} test pairs (need samples {horizon_s:g} s apart)"
+        )
 
     train_x = clip_changes(train.x, features, change_clip_c)
     x_mean, x_std = train_x.mean(axis=0), train_x.std(axis=0)
@@ -231,7 +263,7 @@ def train_forecaster(train_logs: Sequence[Sequence[ResourceSample]],
     for _ in range(epochs):
         perm = torch.randperm(len(xs), generator=gen)
         for k in range(0, len(xs), batch_size):
-            idx = perm[k:k + batch_size]
+            idx = perm[k : k + batch_size]
             opt.zero_grad()
             loss = loss_fn(net(xs[idx]), ys[idx])
             loss.backward()
@@ -240,26 +272,44 @@ def train_forecaster(train_logs: Sequence[Sequence[ResourceSample]],
 
     linears = [m for m in net if isinstance(m, torch.nn.Linear)]
     weights = [(m.weight.detach().numpy().T.copy(), m.bias.detach().numpy().copy()) for m in linears]
-    meta = ForecasterMeta(features=tuple(features), x_mean=x_mean, x_std=x_std, y_mean=y_mean, y_std=y_std,
-                          horizon_s=horizon_s, sample_period_s=period, activation=activation,
-                          output_step_c=output_step_c, change_clip_c=change_clip_c, trained_on=trained_on)
+    meta = ForecasterMeta(
+        features=tuple(features),
+        x_mean=x_mean,
+        x_std=x_std,
+        y_mean=y_mean,
+        y_std=y_std,
+        horizon_s=horizon_s,
+        sample_period_s=period,
+        activation=activation,
+        output_step_c=output_step_c,
+        change_clip_c=change_clip_c,
+        trained_on=trained_on,
+    )
     model = Forecaster(meta, weights)
     report = evaluate(model, test, n_train=len(train), epochs=epochs, final_train_loss=float(loss.item()))
     model = Forecaster(ForecasterMeta(**{**meta.__dict__, "metrics": report.as_dict()}), weights)
     return model, report, test
 
 
-def split_train_test(train_logs: Sequence[Sequence[ResourceSample]],
-                     test_logs: Sequence[Sequence[ResourceSample]] | None, holdout_fraction: float, horizon_s: float,
-                     period: float, features: Sequence[str]) -> tuple[Dataset, Dataset]:
+def split_train_test(
+    train_logs: Sequence[Sequence[ResourceSample]],
+    test_logs: Sequence[Sequence[ResourceSample]] | None,
+    holdout_fraction: float,
+    horizon_s: float,
+    period: float,
+    features: Sequence[str],
+) -> tuple[Dataset, Dataset]:
     """(train, test) pairs: test from test_logs, else the pairs that start in the last holdout_fraction of each
     log's samples; training pairs end before that point."""
+
     def build(log: Sequence[ResourceSample]) -> Dataset:
         return build_dataset(log, horizon_s, period, features)
 
     if test_logs:
-        return (Dataset.concat([build(log) for log in train_logs], len(features)),
-                Dataset.concat([build(log) for log in test_logs], len(features)))
+        return (
+            Dataset.concat([build(log) for log in train_logs], len(features)),
+            Dataset.concat([build(log) for log in test_logs], len(features)),
+        )
     trains, tests = [], []
     for log in train_logs:
         times = sorted(s.t_s for s in log)
@@ -271,8 +321,9 @@ def split_train_test(train_logs: Sequence[Sequence[ResourceSample]],
     return Dataset.concat(trains, len(features)), Dataset.concat(tests, len(features))
 
 
-def evaluate(model: Forecaster, test: Dataset, *, n_train: int = 0, epochs: int = 0,
-             final_train_loss: float = float("nan")) -> TrainReport:
+def evaluate(
+    model: Forecaster, test: Dataset, *, n_train: int = 0, epochs: int = 0, final_train_loss: float = float("nan")
+) -> TrainReport:
     """The model's figures on `test`, with persistence ("T stays the same") on the same pairs."""
     predicted = test.temperature_c + model.predict_delta(test.x)
     err = predicted - test.actual_c
@@ -282,12 +333,18 @@ def evaluate(model: Forecaster, test: Dataset, *, n_train: int = 0, epochs: int 
         return mape_percent(test.actual_c[mask], values[mask]) if mask.any() else None
 
     return TrainReport(
-        n_train=n_train, n_test=len(test), mape_percent=mape_percent(test.actual_c, predicted),
+        n_train=n_train,
+        n_test=len(test),
+        mape_percent=mape_percent(test.actual_c, predicted),
         persistence_mape_percent=mape_percent(test.actual_c, test.temperature_c),
-        n_switches=int(test.switched.sum()), switch_mape_percent=on(test.switched, predicted),
-        n_after_switch=int(after.sum()), after_switch_mape_percent=on(after, predicted),
+        n_switches=int(test.switched.sum()),
+        switch_mape_percent=on(test.switched, predicted),
+        n_after_switch=int(after.sum()),
+        after_switch_mape_percent=on(after, predicted),
         after_switch_persistence_mape_percent=on(after, test.temperature_c),
-        rmse_c=float(np.sqrt(np.mean(err**2))), max_abs_error_c=float(np.max(np.abs(err))), epochs=epochs,
+        rmse_c=float(np.sqrt(np.mean(err**2))),
+        max_abs_error_c=float(np.max(np.abs(err))),
+        epochs=epochs,
         final_train_loss=final_train_loss,
     )
 
@@ -303,8 +360,9 @@ def _mlp(torch: Any, n_in: int, hidden: Sequence[int], activation: str) -> Any:
     return torch.nn.Sequential(*layers)
 
 
-def plot_predictions(path: str | Path, model: Forecaster, test: Dataset, report: TrainReport,
-                     max_points: int = 1000) -> None:
+def plot_predictions(
+    path: str | Path, model: Forecaster, test: Dataset, report: TrainReport, max_points: int = 1000
+) -> None:
     """PNG of predicted vs actual temperature on the held-out pairs (the paper's figure 'NNtemperatureOffloading'),
     with the offload state underneath."""
     import matplotlib
@@ -320,8 +378,10 @@ def plot_predictions(path: str | Path, model: Forecaster, test: Dataset, report:
     ax.plot(idx, sub.actual_c, label="actual", color="tab:blue", lw=1.2)
     ax.plot(idx, predicted, label=f"forecast {model.horizon_s:g} s ahead", color="tab:orange", lw=1.0, ls="--")
     ax.set_ylabel("temperature (°C)")
-    ax.set_title(f"held-out: MAPE {report.mape_percent:.3f} % over {report.n_test} predictions "
-                 f"(persistence {report.persistence_mape_percent:.3f} %)")
+    ax.set_title(
+        f"held-out: MAPE {report.mape_percent:.3f} % over {report.n_test} predictions "
+        f"(persistence {report.persistence_mape_percent:.3f} %)"
+    )
     ax.legend(loc="upper left")
     ax.grid(alpha=0.3)
     ax_off.step(idx, sub.offloaded.astype(int), where="post", color="tab:red")
@@ -350,11 +410,21 @@ def _default_thermal(t0_c: float) -> _ThermalLike:
     return Thermal(ThermalParams(), t0_c)
 
 
-def simulate_thermal_log(hours: float, seed: int = 0, *, period_s: float = 30.0, dt_s: float = 1.0,
-                         trigger_c: float = 70.0, hysteresis_c: float = 1.0, t0_c: float | None = None,
-                         sensor_noise_c: float = 0.1, cpu_noise_percent: float = 1.5, sensor_step_c: float = 0.0,
-                         segment_s: tuple[float, float] = (60.0, 900.0),
-                         thermal_factory: Callable[[float], _ThermalLike] | None = None) -> list[ResourceSample]:
+def simulate_thermal_log(
+    hours: float,
+    seed: int = 0,
+    *,
+    period_s: float = 30.0,
+    dt_s: float = 1.0,
+    trigger_c: float = 70.0,
+    hysteresis_c: float = 1.0,
+    t0_c: float | None = None,
+    sensor_noise_c: float = 0.1,
+    cpu_noise_percent: float = 1.5,
+    sensor_step_c: float = 0.0,
+    segment_s: tuple[float, float] = (60.0, 900.0),
+    thermal_factory: Callable[[float], _ThermalLike] | None = None,
+) -> list[ResourceSample]:
     """Monitoring samples every `period_s` from the thermal model stepped every `dt_s`, for `hours`.
 
     The load is a sequence of segments (`segment_s`, default 1-15 min) at random levels from idle to full (the
@@ -382,8 +452,9 @@ def simulate_thermal_log(hours: float, seed: int = 0, *, period_s: float = 30.0,
         if tick % block_ticks == 0:
             regime = str(rng.choice(["thermostat", "thermostat", "random", "never"]))
             episode_left = 0.0
-        offloaded, episode_left = _offload_decision(regime, offloaded, episode_left, measured, trigger_c,
-                                                    hysteresis_c, period_s, rng)
+        offloaded, episode_left = _offload_decision(
+            regime, offloaded, episode_left, measured, trigger_c, hysteresis_c, period_s, rng
+        )
         load_sum = 0.0
         for _ in range(steps_per_tick):
             if seg_left <= 0.0:
@@ -397,8 +468,14 @@ def simulate_thermal_log(hours: float, seed: int = 0, *, period_s: float = 30.0,
             load_sum += load
         measured = quantise_reading(temp + float(rng.normal(0.0, sensor_noise_c)), sensor_step_c)
         cpu = min(100.0, max(0.0, load_sum / steps_per_tick * 100.0 + float(rng.normal(0.0, cpu_noise_percent))))
-        samples.append(ResourceSample(t_s=(tick + 1) * steps_per_tick * dt_s, cpu_percent=round(cpu, 2),
-                                      temperature_c=round(measured, 3), offloaded=offloaded))
+        samples.append(
+            ResourceSample(
+                t_s=(tick + 1) * steps_per_tick * dt_s,
+                cpu_percent=round(cpu, 2),
+                temperature_c=round(measured, 3),
+                offloaded=offloaded,
+            )
+        )
     return samples
 
 
@@ -408,8 +485,16 @@ def _segment_level(rng: np.random.Generator) -> float:
     return float(rng.uniform(lo, hi))
 
 
-def _offload_decision(regime: str, offloaded: bool, episode_left: float, measured_c: float, trigger_c: float,
-                      hysteresis_c: float, period_s: float, rng: np.random.Generator) -> tuple[bool, float]:
+def _offload_decision(
+    regime: str,
+    offloaded: bool,
+    episode_left: float,
+    measured_c: float,
+    trigger_c: float,
+    hysteresis_c: float,
+    period_s: float,
+    rng: np.random.Generator,
+) -> tuple[bool, float]:
     if regime == "never":
         return False, 0.0
     if regime == "thermostat":

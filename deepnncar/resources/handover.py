@@ -15,8 +15,19 @@ import numpy as np
 
 from deepnncar.rl.agent import QLearningAgent
 
-STATE_KEYS = ("w_index", "nu_index", "nu_max_index", "prev_state", "prev_action", "run_steps", "run_updates", "updates",
-              "decisions", "learning", "shape")
+STATE_KEYS = (
+    "w_index",
+    "nu_index",
+    "nu_max_index",
+    "prev_state",
+    "prev_action",
+    "run_steps",
+    "run_updates",
+    "updates",
+    "decisions",
+    "learning",
+    "shape",
+)
 EMPTY_Q = np.zeros((0,) * 5, dtype="<f8")
 EMPTY_VISITS = np.zeros((0,) * 5, dtype="<i8")
 
@@ -40,8 +51,10 @@ def export_agent(agent: QLearningAgent, with_table: bool | None = None) -> tuple
     send = agent.learning if with_table is None else with_table
     if not send:
         return fields, empty_arrays()
-    arrays = {"q": np.ascontiguousarray(agent.table.q, dtype="<f8"),
-              "visits": np.ascontiguousarray(agent.table.visits, dtype="<i8")}
+    arrays = {
+        "q": np.ascontiguousarray(agent.table.q, dtype="<f8"),
+        "visits": np.ascontiguousarray(agent.table.visits, dtype="<i8"),
+    }
     return fields, arrays
 
 

@@ -22,12 +22,16 @@ class OffloadParams(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     trigger_c: float = Field(
-        70.0, ge=30.0, le=85.0,
+        70.0,
+        ge=30.0,
+        le=85.0,
         description="offload trigger on the forecast temperature in °C (paper: 70 °C soft limit), "
         "paper section 'Fog Device Selection and Task Offloading'",
     )
     hysteresis_c: float = Field(
-        1.0, ge=0.0, le=20.0,
+        1.0,
+        ge=0.0,
+        le=20.0,
         description="return on board when the forecast falls below trigger_c − hysteresis_c (°C); the paper returns "
         "below 70 °C, i.e. 0 — departure, see docs/resource-manager.md",
     )
@@ -107,7 +111,8 @@ class OffloadPolicy:
         self._failed_over = False
 
     def _go(self, state: OffloadState, device: str | None, reason: str) -> None:
-        self._last = OffloadTransition(state=state, device=device if state == "offloaded" else self._device,
-                                       reason=reason)
+        self._last = OffloadTransition(
+            state=state, device=device if state == "offloaded" else self._device, reason=reason
+        )
         self._state = state
         self._device = device

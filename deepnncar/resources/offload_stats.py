@@ -31,8 +31,14 @@ class OffloadStats:
             self.pipeline_time_s = float(f["pipeline_time_s"])
         label = int(f["label"])
         if f.get("rl_event"):
-            self.events.append({"t": float(f["t_sent"]), "t_run_s": float(f["t_sent"]) - self._t0, "label": label,
-                                "event": f["rl_event"]})
+            self.events.append(
+                {
+                    "t": float(f["t_sent"]),
+                    "t_run_s": float(f["t_sent"]) - self._t0,
+                    "label": label,
+                    "event": f["rl_event"],
+                }
+            )
         host, pid = f.get("rl_host"), f.get("rl_server_pid")
         if host is None:
             self.cycles_without_rl += 1
@@ -43,8 +49,16 @@ class OffloadStats:
             last["last_label"] = label
             last["cycles"] += 1
         else:
-            self.served_by.append({"first_label": label, "last_label": label, "cycles": 1, "host": host, "pid": pid,
-                                   "t_run_s": float(f["t_sent"]) - self._t0})
+            self.served_by.append(
+                {
+                    "first_label": label,
+                    "last_label": label,
+                    "cycles": 1,
+                    "host": host,
+                    "pid": pid,
+                    "t_run_s": float(f["t_sent"]) - self._t0,
+                }
+            )
         where = "onboard" if host == "local" else "offloaded"
         self.pipeline_s.setdefault(where, []).append(float(f["t_sent"]) - float(f["t_sample"]))
         self.speed_mps.setdefault(where, []).append(float(f["speed_mps"]))
@@ -72,12 +86,14 @@ class OffloadStats:
             "v_max_mps_last": self.v_max_mps,
             "pipeline_time_s_last": self.pipeline_time_s,
             "by_placement": {
-                where: {"cycles": len(self.pipeline_s[where]),
-                        "pipeline_ms": percentiles(self.pipeline_s[where], 1000.0),
-                        "pipeline_p90_ms": float(np.percentile(self.pipeline_s[where], 90)) * 1000.0,
-                        "mean_measured_speed_mps": mean(self.speed_mps[where]),
-                        # median: the first cycles after a move still carry the cap of the other placement
-                        "median_v_max_mps": median(self.v_max_in_force.get(where, []))}
+                where: {
+                    "cycles": len(self.pipeline_s[where]),
+                    "pipeline_ms": percentiles(self.pipeline_s[where], 1000.0),
+                    "pipeline_p90_ms": float(np.percentile(self.pipeline_s[where], 90)) * 1000.0,
+                    "mean_measured_speed_mps": mean(self.speed_mps[where]),
+                    # median: the first cycles after a move still carry the cap of the other placement
+                    "median_v_max_mps": median(self.v_max_in_force.get(where, [])),
+                }
                 for where in self.pipeline_s
             },
         }

@@ -56,8 +56,10 @@ class RlRouter:
                 self.host = self.where
                 return reply
             waited = (time.monotonic() - t0) * 1000.0
-            self._event(f"failover: no RL reply from {self.where} in {waited:.0f} ms; served locally from label "
-                        f"{fields['label']}")
+            self._event(
+                f"failover: no RL reply from {self.where} in {waited:.0f} ms; served locally from label "
+                f"{fields['label']}"
+            )
             self.where = LOCAL
         self.host = LOCAL
         return self.local.request("rl_request", fields, rt.rl_deadline_s)
@@ -108,8 +110,10 @@ class RlRouter:
             self._event(f"offload to {device} failed: {why}")
             return
         self.where = device
-        self._event(f"offload to {device} (pid {state.fields['server_pid']} -> {imported.fields['server_pid']}, "
-                    f"{state.fields['decisions']} decisions): {reason}")
+        self._event(
+            f"offload to {device} (pid {state.fields['server_pid']} -> {imported.fields['server_pid']}, "
+            f"{state.fields['decisions']} decisions): {reason}"
+        )
 
     def _move_in(self, reason: str) -> None:
         device = self.where
@@ -123,9 +127,11 @@ class RlRouter:
         fields = {k: state.fields[k] for k in (*STATE_KEYS, "table_digest")}
         imported = self._control(self.local_ctl, "import", fields, state.arrays)
         ok = imported is not None and imported.fields["ok"]
-        self._event(f"return from {device} (pid {state.fields['server_pid']} -> "
-                    f"{imported.fields['server_pid'] if imported is not None else '?'}"
-                    f"{'' if ok else ', state import failed'}): {reason}")
+        self._event(
+            f"return from {device} (pid {state.fields['server_pid']} -> "
+            f"{imported.fields['server_pid'] if imported is not None else '?'}"
+            f"{'' if ok else ', state import failed'}): {reason}"
+        )
 
     def _control(self, req: Requester, op: str, fields: dict[str, Any], arrays: dict[str, Any]) -> Message | None:
         self._label += 1
@@ -134,8 +140,9 @@ class RlRouter:
 
     def _link(self, device: str) -> tuple[Bus, Requester, Requester]:
         if device not in self._links:
-            bus = device_bus(self.runtime_dir, self.bus.owner, self.log, self.devices[device],
-                             Path(self.cfg.rm.keys_dir))
+            bus = device_bus(
+                self.runtime_dir, self.bus.owner, self.log, self.devices[device], Path(self.cfg.rm.keys_dir)
+            )
             self._links[device] = (bus, bus.requester("fog.rl.decide"), bus.requester("fog.control"))
         return self._links[device]
 

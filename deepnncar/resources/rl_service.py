@@ -33,15 +33,26 @@ class RlService:
         if not self.active and not self.serve_inactive:
             return None
         out = self.agent.decide(float(fields["theta_lec"]), float(fields["theta_cv"]), int(fields["lane_count"]))
-        return {"label": fields["label"], "w_lec": out.w_lec, "w_cv": out.w_cv, "speed_pwm": out.speed_pwm,
-                "t_done": self.clock(), "server_pid": self.pid}
+        return {
+            "label": fields["label"],
+            "w_lec": out.w_lec,
+            "w_cv": out.w_cv,
+            "speed_pwm": out.speed_pwm,
+            "t_done": self.clock(),
+            "server_pid": self.pid,
+        }
 
     def control(self, msg: Message) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
         """The rl_control_reply (fields, arrays) for one rl_control request."""
         f = msg.fields
         op = f["op"]
-        reply: dict[str, Any] = {"op": op, "label": f["label"], "ok": True, "active": self.active,
-                                 "server_pid": self.pid}
+        reply: dict[str, Any] = {
+            "op": op,
+            "label": f["label"],
+            "ok": True,
+            "active": self.active,
+            "server_pid": self.pid,
+        }
         arrays = empty_arrays()
         if op == "import":
             try:

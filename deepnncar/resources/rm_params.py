@@ -11,13 +11,16 @@ from deepnncar.resources.params import ResourceManagerParams
 class RmRuntimeParams(ResourceManagerParams):
     enabled: bool = Field(False, description="run the resource manager actor (paper section 'Resource Management')")
     keys_dir: str = Field(
-        "keys", min_length=1,
+        "keys",
+        min_length=1,
         description="CurveZMQ keys from `deepnncar keys`: car.key_secret (this car), fog.key or <device>.key "
         "(the fog devices' public keys); relative paths are taken from the working directory",
     )
     sample_log: str | None = Field(None, description="append the monitoring samples (JSON lines) here; None: off")
     fog_rl_deadline_s: float = Field(
-        0.06, gt=0.0, le=5.0,
+        0.06,
+        gt=0.0,
+        le=5.0,
         description="DMA waits this long for the fog device's RL reply before asking the local RL actor in the same "
         "cycle (failover); not in the paper",
     )
@@ -28,7 +31,9 @@ class RmRuntimeParams(ResourceManagerParams):
     vmax_period_s: float = Field(0.2, gt=0.0, le=10.0, description="how often nu_MAX is sent to the DMA")
     offload_republish_s: float = Field(1.0, gt=0.0, le=60.0, description="the offload decision is re-sent this often")
     pi3_cpu_scale: float = Field(
-        6.0, gt=0.0, le=100.0,
+        6.0,
+        gt=0.0,
+        le=100.0,
         description="simulated HAL: a Pi 3 core is this many times slower than one core of this machine on the "
         "stack's work (see docs/resource-manager.md 'Heating the simulated Pi'); load = sum(cpu%) * scale / 4 cores",
     )

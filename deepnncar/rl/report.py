@@ -103,8 +103,10 @@ def weights_over_steering(
 
 def format_segment_table(rows: list[SegmentWeights]) -> str:
     lines = ["| segment | W_L | W_C | share | cycles | mean W_L |", "|---|---|---|---|---|---|"]
-    lines += [f"| {r.segment} | {r.w_lec:.2f} | {r.w_cv:.2f} | {r.share:.0%} | {r.cycles} | {r.mean_w_lec:.2f} |"
-              for r in rows]
+    lines += [
+        f"| {r.segment} | {r.w_lec:.2f} | {r.w_cv:.2f} | {r.share:.0%} | {r.cycles} | {r.mean_w_lec:.2f} |"
+        for r in rows
+    ]
     return "\n".join(lines)
 
 

@@ -273,8 +273,10 @@ class Supervisor:
             if run.duration_s is not None and elapsed >= run.duration_s:
                 break
             if now >= next_status:
-                status.send("supervisor_status", {"actors": list(self.actors),
-                                                  "restarts": [p.restarts for p in self.actors.values()], "t": now})
+                status.send(
+                    "supervisor_status",
+                    {"actors": list(self.actors), "restarts": [p.restarts for p in self.actors.values()], "t": now},
+                )
                 if thermometer is not None:
                     self.stats.on_temperature(thermometer.read_celsius())
                 if self.status_out is not None:

@@ -101,8 +101,13 @@ def tape_components(
     mask[:top] = 0
     n, _, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
     blobs = [
-        {"row_first": int(y), "row_last": int(y + h - 1), "col_first": int(x), "col_last": int(x + w - 1),
-         "area": int(a)}
+        {
+            "row_first": int(y),
+            "row_last": int(y + h - 1),
+            "col_first": int(x),
+            "col_last": int(x + w - 1),
+            "area": int(a),
+        }
         for x, y, w, h, a in stats[1:n]
         if a >= min_area
     ]
@@ -173,8 +178,11 @@ def side_by_side(real: np.ndarray, sims: dict[str, np.ndarray], ld: LaneDetectio
     cols = []
     for label, img in tiles:
         small = cv2.resize(img, ld.frame_size, interpolation=cv2.INTER_AREA)
-        small = cv2.resize(small, (img.shape[1], round(img.shape[1] * ld.frame_size[1] / ld.frame_size[0])),
-                           interpolation=cv2.INTER_NEAREST)
+        small = cv2.resize(
+            small,
+            (img.shape[1], round(img.shape[1] * ld.frame_size[1] / ld.frame_size[0])),
+            interpolation=cv2.INTER_NEAREST,
+        )
         scale = small.shape[0] / ld.frame_size[1]
         for r in ld.roi_rows:
             cv2.line(small, (0, round(r * scale)), (small.shape[1] - 1, round(r * scale)), (0, 255, 0), 1)
@@ -202,8 +210,13 @@ def radial_profile(frame_bgr: np.ndarray, overlay_rows: int = OVERLAY_ROWS, step
     for r0 in range(0, math.ceil(r.max()), step_px):
         ring = tarp & (r >= r0) & (r < r0 + step_px)
         if ring.sum() >= 20:
-            out.append({"r_px": r0 + step_px / 2.0, "pixels": int(ring.sum()),
-                        "relative_v": float(np.median(hsv[..., 2][ring])) / centre})
+            out.append(
+                {
+                    "r_px": r0 + step_px / 2.0,
+                    "pixels": int(ring.sum()),
+                    "relative_v": float(np.median(hsv[..., 2][ring])) / centre,
+                }
+            )
     return out
 
 
@@ -214,8 +227,14 @@ def fit_vignetting(profile: list[dict[str, Any]]) -> tuple[float, float]:
     r = np.array([b["r_px"] for b in profile])
     v = np.array([b["relative_v"] for b in profile])
     wts = np.array([b["pixels"] for b in profile], float)
-    (r_half, n), _ = curve_fit(lambda x, a, b: 1.0 / (1.0 + (x / a) ** b), r, v, p0=(190.0, 20.0),
-                               sigma=1.0 / np.sqrt(wts), bounds=((50.0, 1.0), (1000.0, 100.0)))
+    (r_half, n), _ = curve_fit(
+        lambda x, a, b: 1.0 / (1.0 + (x / a) ** b),
+        r,
+        v,
+        p0=(190.0, 20.0),
+        sigma=1.0 / np.sqrt(wts),
+        bounds=((50.0, 1.0), (1000.0, 100.0)),
+    )
     return float(r_half), float(n)
 
 

@@ -50,11 +50,20 @@ class HumanParams(BaseModel):
 class HumanDriver:
     """Steering and speed from a person at the desk; call `steering_duty` then `speed_mps` once per frame."""
 
-    def __init__(self, track: Track, params: HumanParams, expert: ExpertParams, speeds: tuple[float, float],
-                 steering_range: tuple[float, float], rng: np.random.Generator) -> None:
+    def __init__(
+        self,
+        track: Track,
+        params: HumanParams,
+        expert: ExpertParams,
+        speeds: tuple[float, float],
+        steering_range: tuple[float, float],
+        rng: np.random.Generator,
+    ) -> None:
         self.p = params
-        self.aim = PurePursuitExpert(track, expert.model_copy(
-            update={"lookahead_m": params.lookahead_m, "lookahead_gain_s": params.lookahead_gain_s}))
+        self.aim = PurePursuitExpert(
+            track,
+            expert.model_copy(update={"lookahead_m": params.lookahead_m, "lookahead_gain_s": params.lookahead_gain_s}),
+        )
         self.speeds = speeds
         self.steering_range = steering_range
         self.rng = rng
@@ -101,4 +110,3 @@ class HumanDriver:
         self._trigger = self._ou(self._trigger, p.trigger_noise_mps, p.trigger_noise_tau_s, dt, self.rng)
         lo, hi = self.speeds
         return max(lo, min(hi, self._target_mps + self._trigger))
-

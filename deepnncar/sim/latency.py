@@ -26,7 +26,11 @@ PIPELINE_TIME_STREAM = 0x7E5  # the T_R sampler's own random stream, apart from 
 # which logged column stands for which strategy (paper 'Inference Times'): the OpenCV controller alone (SS), the
 # LEC alone (CNN), the fixed-weighted strategy (AMSimplex; simplex runs the same two controllers), dynamic (RLSimplex)
 DEFAULT_PIPELINE_COLUMNS: dict[str, str] = {
-    "cv": "SS", "lec": "CNN", "simplex": "AMSimplex", "fw": "AMSimplex", "dw": "RLSimplex",
+    "cv": "SS",
+    "lec": "CNN",
+    "simplex": "AMSimplex",
+    "fw": "AMSimplex",
+    "dw": "RLSimplex",
 }
 
 

@@ -74,8 +74,14 @@ class RenderParams(BaseModel):
 # What _build_texture reads: the texture cache's key (deepnncar.sim.render.cached_texture) holds these, and a test
 # checks the list against what the builder actually touches.
 TEXTURE_FIELDS = (
-    "texture_m_per_px", "floor_margin_m", "tarp_bgr", "tape_bgr", "floor_bgr", "light_unevenness",
-    "crinkle_slope", "crinkle_cell_m",
+    "texture_m_per_px",
+    "floor_margin_m",
+    "tarp_bgr",
+    "tape_bgr",
+    "floor_bgr",
+    "light_unevenness",
+    "crinkle_slope",
+    "crinkle_cell_m",
 )
 
 

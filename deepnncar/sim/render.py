@@ -115,8 +115,11 @@ class Renderer:
                 )
         self._draw_wall(frame, heading)
         self._add_glare(frame, map_x, map_y, cam_x, cam_y, c, s)
-        frame = _motion_blur(frame, 1 + round(abs(yaw_rate) * p.exposure_s * g.fx),
-                             1 + np.rint(abs(speed_mps) * p.exposure_s * g.blur_px_per_m).astype(int))
+        frame = _motion_blur(
+            frame,
+            1 + round(abs(yaw_rate) * p.exposure_s * g.fx),
+            1 + np.rint(abs(speed_mps) * p.exposure_s * g.blur_px_per_m).astype(int),
+        )
         if g.bumper is not None:  # rides with the camera: never motion-blurred
             frame[g.bumper] = np.array(p.bumper_bgr, np.uint8)
         frame = cv2.multiply(frame, g.shade, dtype=cv2.CV_8U) if g.shade is not None else frame
@@ -170,8 +173,9 @@ class Renderer:
             half = cv2.merge([g.low_v[0] + ux * inv, g.low_v[1] + uy * inv, g.low_v[2] + np.float32(lz) * inv])
             half /= np.sqrt((half * half).sum(axis=-1, keepdims=True))
             up = cv2.resize(half, size, interpolation=cv2.INTER_LINEAR)
-            cos_h = cv2.multiply(cv2.subtract(up[..., 2], cv2.add(cv2.multiply(up[..., 0], sx),
-                                                                   cv2.multiply(up[..., 1], sy))), inv_n)
+            cos_h = cv2.multiply(
+                cv2.subtract(up[..., 2], cv2.add(cv2.multiply(up[..., 0], sx), cv2.multiply(up[..., 1], sy))), inv_n
+            )
             # brightness falls with the lamp's distance along the reflected path (inverse square, 3 m reference)
             weight = 9.0 / (lx * lx + ly * ly + (h + lz) ** 2)
             cv2.scaleAdd(cv2.pow(cv2.max(cos_h, 0.0), p.glare_shininess), weight, total, dst=total)
@@ -214,8 +218,17 @@ def _camera_geometry(p: RenderParams) -> _Geometry:
     blur = np.where(sees_col, 1.0 / np.maximum(step, 1e-6), 0.0)
     blur[:row0] = blur[row0] if row0 < p.height else 0.0  # the wall: as the farthest floor row
     return _Geometry(
-        row0, tuple(bands), gx.astype(np.float32), gy.astype(np.float32), lgx, lgy, vec, fx, blur,
-        _shade_map(p), _bumper_mask(p),
+        row0,
+        tuple(bands),
+        gx.astype(np.float32),
+        gy.astype(np.float32),
+        lgx,
+        lgy,
+        vec,
+        fx,
+        blur,
+        _shade_map(p),
+        _bumper_mask(p),
     )
 
 

@@ -24,7 +24,9 @@ class ThermalParams(BaseModel):
     p_full_w: float = Field(4.0, ge=0.0, le=20.0, description="P at 100 % CPU load (W)")
     time_scale: float = Field(1.0, gt=0.0, le=10_000.0, description="speed-up of thermal time (1 = real)")
     sensor_step_c: float = Field(
-        0.538, ge=0.0, le=5.0,
+        0.538,
+        ge=0.0,
+        le=5.0,
         description="resolution of the simulated thermometer (°C; 0 = exact); the real Pi 3 reads in 0.538 °C steps",
     )
 

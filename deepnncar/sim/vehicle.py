@@ -62,11 +62,11 @@ class VehicleParams(BaseModel):
     battery_v_range: tuple[float, float] = Field(
         (7.8, 9.0), description="the pack's voltage under load at the start of a run, drawn per run from the seed (V)"
     )
-    battery_sag_v_per_min: float = Field(
-        0.03, ge=0.0, le=2.0, description="voltage lost per minute of driving (V/min)"
-    )
+    battery_sag_v_per_min: float = Field(0.03, ge=0.0, le=2.0, description="voltage lost per minute of driving (V/min)")
     wrinkle_steer_deg: float = Field(
-        0.0, ge=0.0, le=5.0,
+        0.0,
+        ge=0.0,
+        le=5.0,
         description="rms deflection of the front wheels by the tarp's wrinkles (deg); fitted, docs/simulator.md",
     )
     wrinkle_length_m: float = Field(

@@ -27,21 +27,49 @@ from deepnncar.lease import Lease
 
 # KeyboardEvent.key -> pygame.key.name(), for the keys the desk client knows
 BROWSER_KEYS = {
-    "ArrowLeft": "left", "ArrowRight": "right", "ArrowUp": "up", "ArrowDown": "down", " ": "space",
-    "Enter": "return", "a": "a", "b": "b", "x": "x", "y": "y", "A": "a", "B": "b", "X": "x", "Y": "y",
-    "+": "+", "=": "=", "-": "-", "]": "]", "[": "[",
+    "ArrowLeft": "left",
+    "ArrowRight": "right",
+    "ArrowUp": "up",
+    "ArrowDown": "down",
+    " ": "space",
+    "Enter": "return",
+    "a": "a",
+    "b": "b",
+    "x": "x",
+    "y": "y",
+    "A": "a",
+    "B": "b",
+    "X": "x",
+    "Y": "y",
+    "+": "+",
+    "=": "=",
+    "-": "-",
+    "]": "]",
+    "[": "[",
 }
 # Gamepad API "standard" layout: buttons 6/7 are the triggers (0..1), 12/13 the D-pad up/down
 PAD_TRIGGER_LEFT, PAD_TRIGGER_RIGHT, PAD_DPAD_UP, PAD_DPAD_DOWN = 6, 7, 12, 13
-PAD_FACE = {0: "button_a", 1: "button_b", 2: "button_x", 3: "button_y", 4: "button_lb", 5: "button_rb",
-            9: "button_start"}
+PAD_FACE = {
+    0: "button_a",
+    1: "button_b",
+    2: "button_x",
+    3: "button_y",
+    4: "button_lb",
+    5: "button_rb",
+    9: "button_start",
+}
 UI_REQUESTS = frozenset({"autonomous", "data-collection", "livestream", "estop", "resume", "record_toggle"})
 
 
 def calibration_of(a: ActuationParams) -> Calibration:
     """The car's own calibration: the web actor runs on the car, so it knows it from the start."""
-    return Calibration(tuple(a.steering_duty_range), a.neutral_steering_duty, a.neutral_throttle_duty,
-                       [tuple(p) for p in a.throttle_curve], True)
+    return Calibration(
+        tuple(a.steering_duty_range),
+        a.neutral_steering_duty,
+        a.neutral_throttle_duty,
+        [tuple(p) for p in a.throttle_curve],
+        True,
+    )
 
 
 @dataclass
@@ -56,8 +84,9 @@ class Browser:
 class WebControl:
     """All connected browsers, the lease among them, and what goes to the link actor."""
 
-    def __init__(self, actuation: ActuationParams, timeout_s: float, set_speed_mps: float,
-                 params: ClientParams | None = None) -> None:
+    def __init__(
+        self, actuation: ActuationParams, timeout_s: float, set_speed_mps: float, params: ClientParams | None = None
+    ) -> None:
         self.params = params or ClientParams()
         self.cal = calibration_of(actuation)
         self.lease = Lease(timeout_s)
@@ -129,8 +158,7 @@ class WebControl:
         if key is not None:
             before = s.request_id
             on_key(s, p, key, bool(fields.get("down")))
-            wants = wants or key in ("left", "right", "up", "down") or (s.request_id != before
-                                                                            and s.request != "estop")
+            wants = wants or key in ("left", "right", "up", "down") or (s.request_id != before and s.request != "estop")
         if fields.get("pad_axes") is not None and fields.get("pad_buttons") is not None:
             wants = self._pad(browser, list(fields["pad_axes"]), list(fields["pad_buttons"])) or wants
         return wants
@@ -143,8 +171,9 @@ class WebControl:
             on_axis(s, p, p.axis_throttle, 2.0 * buttons[PAD_TRIGGER_RIGHT] - 1.0)
             on_axis(s, p, p.axis_brake, 2.0 * buttons[PAD_TRIGGER_LEFT] - 1.0)
         before = s.request_id
-        pressed = [i for i, v in enumerate(buttons)
-                   if v > 0.5 and not (i < len(browser.buttons) and browser.buttons[i] > 0.5)]
+        pressed = [
+            i for i, v in enumerate(buttons) if v > 0.5 and not (i < len(browser.buttons) and browser.buttons[i] > 0.5)
+        ]
         browser.buttons = buttons
         for i in pressed:
             if i in PAD_FACE:

@@ -140,8 +140,15 @@ class Dashboard:
             "restarts": self.restarts,
             "steering_applied": self.applied.get("steering_duty"),
             "throttle_applied": self.applied.get("throttle_duty"),
-            "car": None if not truth else {"x": truth["x"], "y": truth["y"], "heading": truth["heading"],
-                                          "segment": truth["segment"], "speed_mps": truth["speed_mps"]},
+            "car": None
+            if not truth
+            else {
+                "x": truth["x"],
+                "y": truth["y"],
+                "heading": truth["heading"],
+                "segment": truth["segment"],
+                "speed_mps": truth["speed_mps"],
+            },
             "laps": int(truth["laps"]) - int(first["laps"]) if truth else 0,
             "out_of_track": int(truth["out_of_track"]) - int(first["out_of_track"]) if truth else 0,
             "lap_times_s": self.lap_times_s,
@@ -193,5 +200,11 @@ def track_geometry(track_name: str) -> dict[str, Any] | None:
     def line(xs: np.ndarray, ys: np.ndarray) -> list[list[float]]:
         return np.round(np.stack([xs, ys], 1), 3).tolist()
 
-    return {"name": track.name, "tarp": list(track.tarp), "length_m": track.length_m, "center": line(x, y),
-            "left": line(x + half * nx, y + half * ny), "right": line(x - half * nx, y - half * ny)}
+    return {
+        "name": track.name,
+        "tarp": list(track.tarp),
+        "length_m": track.length_m,
+        "center": line(x, y),
+        "left": line(x + half * nx, y + half * ny),
+        "right": line(x - half * nx, y - half * ny),
+    }

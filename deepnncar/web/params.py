@@ -22,7 +22,9 @@ class WebParams(BaseModel):
     host: str = Field(DEFAULT_HOST, description="address the dashboard listens on; off loopback it needs the token")
     port: int = Field(DEFAULT_PORT, ge=1, le=65535, description="dashboard port")
     token: str | None = Field(
-        None, min_length=16, max_length=128,
+        None,
+        min_length=16,
+        max_length=128,
         description="required on every request and socket when the host is not loopback; `up` makes one per run",
     )
     stream_hz: float = Field(15.0, gt=0.0, le=30.0, description="camera frames (with the LD overlay) per second")
@@ -87,5 +89,6 @@ def prepare(params: WebParams, address: str | None) -> WebParams:
     """`--web [HOST:]PORT` (None: as configured) -> enabled params with a fresh token off loopback."""
     host, port = parse_address(address) if address is not None else (params.host, params.port)
     check_port_free(host, port)
-    return params.model_copy(update={"enabled": True, "host": host, "port": port,
-                                     "token": params.token or new_token(host)})
+    return params.model_copy(
+        update={"enabled": True, "host": host, "port": port, "token": params.token or new_token(host)}
+    )

@@ -63,8 +63,15 @@ def read_image(fh: IO[bytes], offset: int) -> np.ndarray | None:
 class ReplaySource:
     """Plays a run log at real speed; the page's pause / play / seek control it."""
 
-    def __init__(self, path: Path, actuation: ActuationParams, lane_params: LaneDetectionParams, static: dict[str, Any],
-                 track: dict[str, Any] | None, jpeg_quality: int) -> None:
+    def __init__(
+        self,
+        path: Path,
+        actuation: ActuationParams,
+        lane_params: LaneDetectionParams,
+        static: dict[str, Any],
+        track: dict[str, Any] | None,
+        jpeg_quality: int,
+    ) -> None:
         self.entries = index_run_log(path)
         self.times = [e.t for e in self.entries]
         self.duration_s = self.times[-1]
@@ -126,8 +133,13 @@ class ReplaySource:
 
     def snapshot(self, session: int) -> dict[str, Any]:
         snap = self.dashboard.snapshot()
-        snap.update(driver="replay", lanes=self.renderer.lanes, replay_t_s=round(self.t, 2),
-                    replay_duration_s=round(self.duration_s, 2), replay_paused=self.paused)
+        snap.update(
+            driver="replay",
+            lanes=self.renderer.lanes,
+            replay_t_s=round(self.t, 2),
+            replay_duration_s=round(self.duration_s, 2),
+            replay_paused=self.paused,
+        )
         return snap
 
     def history(self) -> tuple[int, dict[str, Any]]:
