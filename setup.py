@@ -5,7 +5,7 @@
 - configs/, models/, qtables/ and data/ install as package data inside the package (deepnncar/configs, ...), where
   deepnncar/paths.py finds them in an installed wheel.
 - Every sub-package under those folders is found by setuptools' namespace discovery, so a new one (or a folder of
-  modules without __init__.py, such as deepnncar/runtime/chaos_site) is never left out by a hand-written list.
+  modules without __init__.py, such as deepnncar/lab/chaos_site) is never left out by a hand-written list.
 """
 
 from __future__ import annotations

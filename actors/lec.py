@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from typing import Any
 
+from deepnncar.build import load_lec
 from deepnncar.messaging.codec import Message
-from deepnncar.runtime.build import load_lec
 
 from .base import ActorContext
 from .controller import serve

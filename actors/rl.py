@@ -8,8 +8,8 @@ from __future__ import annotations
 
 import os
 
+from deepnncar.build import load_agent
 from deepnncar.resources.rl_service import RlService
-from deepnncar.runtime.build import load_agent
 
 from .base import ActorContext
 

@@ -13,9 +13,10 @@ from __future__ import annotations
 import argparse
 import time
 
+from deepnncar.build import build_pipeline, build_world, load_lec
 from deepnncar.config import load_config
-from deepnncar.runtime.build import build_lockstep, build_pipeline, build_world, load_lec
-from deepnncar.runtime.evaluation import RunSpec, run_config
+from deepnncar.lab.evaluation import RunSpec, run_config
+from deepnncar.lab.lockstep import build_lockstep
 
 
 def one(strategy: str, track: str, speed: float, seconds: float, lec: object | None) -> tuple[float, float, int]:

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import argparse
 
-from deepnncar.messaging.hops import measure_hops
+from deepnncar.lab.hops import measure_hops
 
 
 def main() -> None:

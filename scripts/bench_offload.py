@@ -21,7 +21,7 @@ import tempfile
 from pathlib import Path
 
 from deepnncar.commands.keys import make_keys
-from deepnncar.resources.delay_proxy import DelayProxy
+from deepnncar.lab.delay_proxy import DelayProxy
 
 SAFE_DISTANCE_M = 0.09
 

@@ -20,8 +20,8 @@ from typing import Any
 
 from deepnncar.commands.common import float_list, int_list, name_list, positive_int
 from deepnncar.config import load_config
+from deepnncar.lab.evaluation import RunSpec
 from deepnncar.report.runs import for_json, run_all, summarise_seeds
-from deepnncar.runtime.evaluation import RunSpec
 
 RULES = ("hold", "nearest", "cautious", "nearest_state")
 

@@ -28,7 +28,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from deepnncar.runtime.faults import (
+from deepnncar.lab.faults import (
     NEUTRAL_WITHIN_S,
     FailsafeProbe,
     FailsafeResult,

@@ -55,8 +55,8 @@ _LEC: Any = None
 
 def _init_worker() -> None:
     global _LEC
+    from deepnncar.build import load_lec
     from deepnncar.config import load_config
-    from deepnncar.runtime.build import load_lec
 
     _LEC = load_lec(load_config())
 
@@ -64,7 +64,7 @@ def _init_worker() -> None:
 def run_cell(overrides: dict[str, Any], strategy: str, speed: float, seed: int, laps: int) -> dict[str, Any]:
     """One lockstep run; its overall and curved out-of-track count."""
     from deepnncar.config import load_config
-    from deepnncar.runtime.evaluation import RunSpec, evaluate
+    from deepnncar.lab.evaluation import RunSpec, evaluate
 
     cfg = load_config(overrides={**overrides, "run.seed": seed})
     row, _ = evaluate(cfg, RunSpec(strategy, speed, TRACK, laps), lec=_LEC if strategy == "lec" else None)

@@ -13,9 +13,9 @@ import csv
 import json
 from pathlib import Path
 
+from deepnncar.lab.forecaster_train import evaluate, read_authors_log, split_train_test
 from deepnncar.paths import models_dir, project_root
 from deepnncar.resources.forecaster import Forecaster
-from deepnncar.resources.forecaster_train import evaluate, read_authors_log, split_train_test
 from deepnncar.resources.monitor import write_samples
 
 HOLDOUT = 0.3

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from deepnncar.resources.forecaster_train import read_authors_log, simulate_thermal_log, train_forecaster
+from deepnncar.lab.forecaster_train import read_authors_log, simulate_thermal_log, train_forecaster
 from deepnncar.sim.thermal import ThermalParams
 
 PAST = ["temp_change_1", "temp_change_2", "temp_change_3"]

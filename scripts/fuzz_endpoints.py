@@ -3,7 +3,7 @@
     .venv/bin/python scripts/fuzz_endpoints.py [--per-endpoint 3000] [--seed 8] [--actors gpio,dma,...] [--out F.json]
 
 Each actor (and `deepnncar fog`) runs alone against a fuzzer that holds the other side of all its endpoints
-(deepnncar.messaging.fuzz; the CurveZMQ ones of link and fog as an allow-listed client).
+(deepnncar.lab.fuzz; the CurveZMQ ones of link and fog as an allow-listed client).
 Per endpoint: messages sent (bad ones: random bytes, truncated multipart, wrong version/type, NaN/inf, oversized;
 good ones: extreme values, replayed/out-of-order labels). Per actor: its own rejected/handled counts (from its
 heartbeat), whether it is still alive and heartbeating, and (GPIO) every PWM the simulated car received, (DMA) every
@@ -20,7 +20,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from deepnncar.messaging.fuzz import ROLES, fuzz_actor
+from deepnncar.lab.fuzz import ROLES, fuzz_actor
 
 
 def main() -> int:

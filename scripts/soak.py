@@ -6,7 +6,7 @@ Samples every actor's RSS and CPU (and the supervisor's) every --sample-s second
 average, CPU pressure (/proc/pressure/cpu, "some avg10": the share of time a runnable task waited for a CPU) and how
 much of the machine's CPU our stack used against everything else. Memory growth is the last sample against the
 first one after the warm-up (imports, model load and caches settle in the first minute). Every missed deadline is
-explained from the DMA's traces (`deepnncar.runtime.misses`: which actor, which wait), next to the host sample
+explained from the DMA's traces (`deepnncar.lab.misses`: which actor, which wait), next to the host sample
 of that moment. Prints and saves: growth per actor and in total, missed deadlines and cycles (the run's report),
 each miss's attribution, and restarts (the report's events; with no fault injected, every restart is unexplained).
 Pass criteria (issues 8 and 15): total growth <= 5 %, zero unexplained restarts, and zero missed deadlines or every
@@ -28,8 +28,8 @@ from typing import Any
 import psutil
 
 from deepnncar.config import RuntimeParams, load_config
-from deepnncar.runtime.faults import StackUnderTest
-from deepnncar.runtime.misses import NEIGHBOURS, Miss, attribute, summary
+from deepnncar.lab.faults import StackUnderTest
+from deepnncar.lab.misses import NEIGHBOURS, Miss, attribute, summary
 
 PSI_CPU = Path("/proc/pressure/cpu")
 

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import least_squares
 
-from deepnncar.resources.forecaster_train import read_authors_log
+from deepnncar.lab.forecaster_train import read_authors_log
 from deepnncar.sim.thermal import Thermal, ThermalParams, quantise_reading
 
 SWITCH_ROWS = 10  # rows after an offload switch that are compared

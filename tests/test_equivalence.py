@@ -11,10 +11,10 @@ from pathlib import Path
 import pytest
 from stack_helpers import run_up
 
+from deepnncar.build import build_pipeline
 from deepnncar.config import load_config
 from deepnncar.decision import ControllerOutputs
-from deepnncar.runtime.build import build_pipeline
-from deepnncar.runtime.pipeline import Pipeline
+from deepnncar.pipeline import Pipeline
 from deepnncar.runtime.recording import RecordedSample, read_run_log
 
 pytestmark = pytest.mark.stack

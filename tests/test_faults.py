@@ -21,7 +21,7 @@ import pytest
 from pigpio_standin import PigpioStandin
 
 from deepnncar.config import load_config
-from deepnncar.runtime.faults import (
+from deepnncar.lab.faults import (
     CONTROLLERS,
     NEUTRAL_ON_LOSS,
     NEUTRAL_SLACK_S,

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from deepnncar.messaging.fuzz import BAD_KINDS, GOOD_KINDS, fuzz_actor, fuzz_message, is_rejected_by_codec
+from deepnncar.lab.fuzz import BAD_KINDS, GOOD_KINDS, fuzz_actor, fuzz_message, is_rejected_by_codec
 from deepnncar.messaging.schemas import SCHEMAS
 
 

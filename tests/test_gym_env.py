@@ -4,8 +4,8 @@ import gymnasium as gym
 import numpy as np
 from gymnasium.utils.env_checker import check_env
 
-import deepnncar.gym_env  # noqa: F401 - registers DeepNNCar-v0
-from deepnncar.gym_env import DeepNNCarEnv
+import deepnncar.sim.gym_env  # noqa: F401 - registers DeepNNCar-v0
+from deepnncar.sim.gym_env import DeepNNCarEnv
 
 
 def test_passes_gymnasiums_own_checker() -> None:

@@ -9,7 +9,7 @@ import pytest
 
 from deepnncar.config import load_config, resolve_track
 from deepnncar.decision import CvOutput
-from deepnncar.evaluation_ld import (
+from deepnncar.lab.ld_accuracy import (
     FrameResult,
     classification_metrics,
     confusion,

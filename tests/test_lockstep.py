@@ -7,12 +7,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from deepnncar.build import build_world, pipeline_time_sampler
 from deepnncar.config import load_config
 from deepnncar.decision import Command, ControllerOutputs
 from deepnncar.errors import UserError
+from deepnncar.lab.lockstep import build_lockstep
 from deepnncar.lane_detection import LaneDetector
-from deepnncar.runtime.build import build_lockstep, build_world, pipeline_time_sampler
-from deepnncar.runtime.pipeline import Pipeline
+from deepnncar.pipeline import Pipeline
 from deepnncar.sim.latency import load_pipeline_times
 
 

@@ -88,7 +88,7 @@ def test_the_wheel_holds_every_module_and_the_shipped_data(wheel: Path) -> None:
     assert expected - names == set()
     for must in (
         "deepnncar/report/build.py",
-        "deepnncar/runtime/chaos_site/sitecustomize.py",
+        "deepnncar/lab/chaos_site/sitecustomize.py",
         "deepnncar/actors/__main__.py",
         "deepnncar/hal/car/pwm.py",
         "deepnncar/configs/default.yaml",

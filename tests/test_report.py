@@ -8,10 +8,10 @@ import pytest
 
 from deepnncar.config import load_config
 from deepnncar.errors import UserError
+from deepnncar.lab.evaluation import RunSpec
 from deepnncar.report import SECTIONS, build_report, hooks, make_plan
 from deepnncar.report.build import NOT_AVAILABLE, check_inputs, fmt_cell, goals, oot_table, smoothness
 from deepnncar.report.runs import for_json, run_one, steering_total_variation, summarise_seeds
-from deepnncar.runtime.evaluation import RunSpec
 
 
 @pytest.fixture(scope="module")

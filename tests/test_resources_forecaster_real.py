@@ -6,9 +6,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from deepnncar.lab.forecaster_train import evaluate, mape_percent, read_authors_log, split_train_test
 from deepnncar.paths import models_dir, project_root
 from deepnncar.resources.forecaster import Forecaster
-from deepnncar.resources.forecaster_train import evaluate, mape_percent, read_authors_log, split_train_test
 
 REAL_LOG = project_root() / "data" / "real-car" / "rpi3-thermal.csv"
 

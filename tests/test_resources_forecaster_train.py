@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from deepnncar.errors import UserError
-from deepnncar.resources.forecaster_train import (
+from deepnncar.lab.forecaster_train import (
     POST_SWITCH_ROWS,
     build_dataset,
     mape_percent,
@@ -112,7 +112,7 @@ def test_since_switch_counts_rows_from_the_switch() -> None:
 @pytest.mark.train
 def test_tiny_train_exports_a_torch_free_model(tmp_path: Path) -> None:
     pytest.importorskip("torch")
-    from deepnncar.resources.forecaster_train import plot_predictions, train_forecaster
+    from deepnncar.lab.forecaster_train import plot_predictions, train_forecaster
 
     samples = simulate_thermal_log(3.0, seed=1)
     model, report, test = train_forecaster([samples], epochs=15, seed=0)

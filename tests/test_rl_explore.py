@@ -12,8 +12,9 @@ import pytest
 
 from deepnncar.config import Config
 from deepnncar.decision import Command, ControllerOutputs, CvOutput
+from deepnncar.lab.explore import EpisodeAgent, ExploreResult, exploration_params, explore
+from deepnncar.lab.lockstep import CycleRecord
 from deepnncar.rl.agent import QLearningAgent, QLearningParams
-from deepnncar.rl.explore import EpisodeAgent, ExploreResult, exploration_params, explore
 from deepnncar.rl.qtable import Discretisation, QTable, load_qtable, save_qtable
 from deepnncar.rl.report import (
     cycle_row,
@@ -21,7 +22,6 @@ from deepnncar.rl.report import (
     steering_table_from_records,
     weights_from_table,
 )
-from deepnncar.runtime.lockstep import CycleRecord
 
 D = Discretisation.paper()
 NOP = D.nop_action
@@ -70,7 +70,7 @@ def test_exploration_drives_the_nu_it_credits_across_the_whole_band(explored: Ex
 def test_a_cap_on_the_throttle_is_caught(cfg: Config, monkeypatch: pytest.MonkeyPatch) -> None:
     """Mutation check of the guard: put back the old cap (DW throttle <= the run's set speed, 0.30 m/s); exploration
     must refuse to credit the ν the car was not allowed to drive."""
-    from deepnncar.rl.explore import ThrottleMismatch
+    from deepnncar.lab.explore import ThrottleMismatch
     from deepnncar.rl.strategy import DynamicWeightedStrategy
 
     cap = cfg.actuation.speed_to_duty(0.30)
@@ -185,7 +185,7 @@ def test_leaving_the_track_between_frames_is_terminal_even_when_lanes_are_seen_a
 
 
 def test_cycle_rows_feed_the_paper_tables(cfg: Config) -> None:
-    from deepnncar.runtime.evaluation import RunSpec, evaluate
+    from deepnncar.lab.evaluation import RunSpec, evaluate
 
     agent = QLearningAgent(exploration_params(cfg), QTable.zeros(), np.random.default_rng(0), learning=False)
     _, result = evaluate(cfg, RunSpec("dw", 0.3, "track1", 1), lec=ConstantLec(), agent=agent)
@@ -247,7 +247,7 @@ def test_cli_writes_table_and_curve_and_refuses_to_overwrite(
 ) -> None:
     from deepnncar.cli import main
 
-    monkeypatch.setattr("deepnncar.runtime.build.load_lec", lambda cfg: ConstantLec())
+    monkeypatch.setattr("deepnncar.build.load_lec", lambda cfg: ConstantLec())
     out = tmp_path / "t.npz"
     args = ["explore", "--runs", "1", "--steps", "40", "--out", str(out), "--no-progress", "--seed", "1"]
     assert main(args) == 0

@@ -21,14 +21,15 @@ import pytest
 
 from deepnncar.actors.decision_manager import capped
 from deepnncar.actors.rm import FogPinger
+from deepnncar.build import load_agent
 from deepnncar.commands.keys import make_keys
 from deepnncar.config import Config
 from deepnncar.decision import Command
 from deepnncar.errors import UserError
+from deepnncar.lab.delay_proxy import DelayProxy
 from deepnncar.messaging.bus import Bus
 from deepnncar.messaging.curve import generate_keypair
 from deepnncar.messaging.runtime_dir import create_runtime_dir, remove_runtime_dir
-from deepnncar.resources.delay_proxy import DelayProxy
 from deepnncar.resources.fog import FogDevice, FogSelector
 from deepnncar.resources.fog_link import device_bus, fog_addresses
 from deepnncar.resources.handover import empty_arrays, export_agent, import_agent
@@ -36,7 +37,6 @@ from deepnncar.resources.offload_stats import OffloadStats
 from deepnncar.resources.rl_router import RlRouter
 from deepnncar.resources.rl_service import RlService
 from deepnncar.resources.speed_cap import PipelineTimeWindow, throttle_duty_cap, v_max_mps
-from deepnncar.runtime.build import load_agent
 
 LOG = logging.getLogger("test.rm")
 WAIT_S = 20.0  # generous: the machine is shared; nothing below asserts on speed

@@ -13,10 +13,10 @@ import pytest
 import zmq
 
 from deepnncar.errors import UserError
+from deepnncar.lab.fuzz import valid_arrays, valid_fields
 from deepnncar.messaging import codec, registry
 from deepnncar.messaging.bus import Bus, TcpLink
 from deepnncar.messaging.curve import CurveServer, configure_client, generate_keypair
-from deepnncar.messaging.fuzz import valid_arrays, valid_fields
 from deepnncar.messaging.runtime_dir import create_runtime_dir, remove_runtime_dir
 from deepnncar.messaging.schemas import schema
 

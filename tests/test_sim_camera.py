@@ -8,9 +8,10 @@ import cv2
 import numpy as np
 import pytest
 
+from deepnncar.lab import camera_compare
 from deepnncar.lane_detection import LaneDetectionParams
 from deepnncar.paths import tracks_dir
-from deepnncar.sim import camera, camera_compare
+from deepnncar.sim import camera
 from deepnncar.sim.params import TEXTURE_FIELDS, RenderParams
 from deepnncar.sim.render import Renderer, _bumper_mask, _shade_map
 from deepnncar.sim.track import load_track

@@ -64,7 +64,7 @@ def test_cv_stack_laps_track1(tmp_path: Path) -> None:
 def test_sigterm_shutdown_in_order_with_neutral_throttle(tmp_path: Path) -> None:
     """SIGTERM: the DMA stops first (no more decisions), then GPIO, which goes neutral, then the rest in reverse start
     order, one after the other; the last PWM applied is neutral and nothing drives after it."""
-    from deepnncar.runtime.faults import StackUnderTest
+    from deepnncar.lab.faults import StackUnderTest
 
     stack = StackUnderTest(tmp_path / "term", "cv", duration_s=60)
     try:

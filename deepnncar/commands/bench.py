@@ -31,7 +31,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from deepnncar.runtime.bench import format_bench, run_bench
+    from deepnncar.lab.bench import format_bench, run_bench
 
     cfg = config_from_args(args, {})
     check_writable_file(args.out)

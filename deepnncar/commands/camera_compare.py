@@ -46,7 +46,7 @@ def run(args: argparse.Namespace) -> int:
     from deepnncar.commands.common import check_writable_file, write_json_atomic
     from deepnncar.config import resolve_track
     from deepnncar.errors import UserError
-    from deepnncar.sim import camera_compare as cc
+    from deepnncar.lab import camera_compare as cc
     from deepnncar.sim.render import Renderer
     from deepnncar.sim.track import load_track
 

@@ -81,11 +81,11 @@ def oot_cell(e: dict) -> str:
 def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
+    from deepnncar.build import load_agent, load_lec
     from deepnncar.config import resolve_track
     from deepnncar.errors import UserError
+    from deepnncar.lab.evaluation import RunSpec, evaluate, run_config
     from deepnncar.report.runs import dw_extras, summarise_seeds, with_seed
-    from deepnncar.runtime.build import load_agent, load_lec
-    from deepnncar.runtime.evaluation import RunSpec, evaluate, run_config
     from deepnncar.sim.track import load_track
 
     cfg = config_from_args(args, {})

@@ -25,7 +25,7 @@ from deepnncar.commands.common import (
 
 if TYPE_CHECKING:
     from deepnncar.config import Config
-    from deepnncar.rl.explore import ExploreResult
+    from deepnncar.lab.explore import ExploreResult
 
 LEGEND_RUNS = 8  # more runs than this are drawn faint, with the first and last fifth averaged
 MOVING_WINDOW = 50  # decisions averaged in the learning curve (~6.5 s of driving at 130 ms per cycle)
@@ -65,12 +65,12 @@ def check_outputs(out: Path, force: bool) -> Path:
 
 
 def run(args: argparse.Namespace) -> int:
+    from deepnncar.build import load_lec
     from deepnncar.config import resolve_track
     from deepnncar.errors import UserError
-    from deepnncar.rl.explore import exploration_params, explore
+    from deepnncar.lab.explore import exploration_params, explore
     from deepnncar.rl.qtable import load_qtable, save_qtable
     from deepnncar.rl.report import coverage, format_steering_table, weights_from_table
-    from deepnncar.runtime.build import load_lec
     from deepnncar.sim.track import load_track
 
     cfg = config_from_args(args, {"track": "run.track"})

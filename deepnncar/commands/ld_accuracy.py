@@ -30,7 +30,7 @@ def _acc(v: float | None) -> str:
 def run(args: argparse.Namespace) -> int:
     from deepnncar.commands.common import check_writable_file
     from deepnncar.config import resolve_track
-    from deepnncar.evaluation_ld import format_table, lane_detection_accuracy
+    from deepnncar.lab.ld_accuracy import format_table, lane_detection_accuracy
 
     cfg = config_from_args(args, {})
     tracks = [resolve_track(t) for t in args.track]

@@ -29,9 +29,9 @@ def _features(text: str) -> list[str]:
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
+    from deepnncar.lab.forecaster_train import LOSSES
     from deepnncar.paths import models_dir
     from deepnncar.resources.forecaster import DEFAULT_FEATURES
-    from deepnncar.resources.forecaster_train import LOSSES
 
     p = subparsers.add_parser("train-forecaster", help="train the temperature forecaster (needs torch)")
     p.add_argument(
@@ -105,7 +105,7 @@ def _log_files(paths: list[Path], flag: str) -> list[Path]:
 
 
 def _simulate(paths: list[Path] | None, hours: float, seed: int, period_s: float, flag: str) -> None:
-    from deepnncar.resources.forecaster_train import simulate_thermal_log
+    from deepnncar.lab.forecaster_train import simulate_thermal_log
     from deepnncar.resources.monitor import write_samples
     from deepnncar.sim.thermal import ThermalParams
 
@@ -130,8 +130,8 @@ def run(args: argparse.Namespace) -> int:
         import torch  # noqa: F401  (only to fail early with a clear message)
     except ImportError as exc:
         raise UserError("torch", "not installed; install the train extra (pip install torch==2.13.0)") from exc
+    from deepnncar.lab.forecaster_train import plot_predictions, read_log, train_forecaster
     from deepnncar.resources.forecaster import model_paths
-    from deepnncar.resources.forecaster_train import plot_predictions, read_log, train_forecaster
 
     if args.simulate_test is not None and not args.test_data:
         raise UserError("--simulate-test", "needs --test-data, the file to write the held-out samples to")

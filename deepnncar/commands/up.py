@@ -177,8 +177,8 @@ def check_in_child(cfg) -> None:
 def check_actor_files(cfg) -> None:
     """Load the model and Q-table this run's actors will load, so a bad file is one line and exit 2 here, not an
     actor that exits and is restarted forever."""
+    from deepnncar.build import load_lec
     from deepnncar.rl.qtable import load_qtable
-    from deepnncar.runtime.build import load_lec
     from deepnncar.runtime.process_config import STRATEGY_CONTROLLERS
 
     needs = STRATEGY_CONTROLLERS.get(cfg.run.strategy, frozenset())

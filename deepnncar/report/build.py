@@ -19,9 +19,9 @@ from typing import Any
 import numpy as np
 
 from deepnncar.config import Config
+from deepnncar.lab.evaluation import RunSpec
 from deepnncar.report import figures, hooks, paper
 from deepnncar.report.runs import RunCache, for_json, run_all, summarise_seeds
-from deepnncar.runtime.evaluation import RunSpec
 
 NOT_AVAILABLE = "_not available in this report_"
 ALL_STRATEGIES = ("cv", "lec", "fw", "dw", "simplex")
@@ -662,7 +662,7 @@ def failure_inheritance(outcomes: Sequence[dict[str, Any]], strategy: str = "dw"
 
 def section_ld(rep: Report, plan: ReportPlan, cfg: Config) -> None:
     from deepnncar.config import resolve_track
-    from deepnncar.evaluation_ld import (
+    from deepnncar.lab.ld_accuracy import (
         PAPER_LD,
         SCHEMES,
         TRUTH_CLASSES,

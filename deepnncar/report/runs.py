@@ -1,7 +1,7 @@
 """The report's lockstep runs: one per (strategy, set speed, track, seed), each independent, optionally in parallel.
 
 A run's outcome is a plain dict (picklable, JSON-able apart from the per-cycle lists, which `for_json` drops):
-the evaluation row of `deepnncar.runtime.evaluation.evaluate`, plus what the report needs from the cycles.
+the evaluation row of `deepnncar.lab.evaluation.evaluate`, plus what the report needs from the cycles.
 `summarise_seeds` folds the runs of one (strategy, speed, track) over seeds into mean and min-max.
 """
 
@@ -19,8 +19,8 @@ from typing import Any
 import numpy as np
 
 from deepnncar.config import Config
-from deepnncar.runtime.evaluation import RunSpec
-from deepnncar.runtime.lockstep import CycleRecord, LockstepResult
+from deepnncar.lab.evaluation import RunSpec
+from deepnncar.lab.lockstep import CycleRecord, LockstepResult
 
 BLEND_STRATEGIES = frozenset({"simplex", "fw", "dw"})  # runs whose weights the report tabulates
 PER_CYCLE_KEYS = ("speed_samples", "blend_records")
@@ -78,8 +78,8 @@ def dw_extras(agent: Any) -> dict[str, Any]:
 
 def run_one(cfg: Config, spec: RunSpec, seed: int | None = None) -> dict[str, Any]:
     """One lockstep run (loads the LEC / Q-table it needs from cfg); top level so a spawned worker can call it."""
-    from deepnncar.runtime.build import load_agent, load_lec
-    from deepnncar.runtime.evaluation import evaluate, run_config
+    from deepnncar.build import load_agent, load_lec
+    from deepnncar.lab.evaluation import evaluate, run_config
 
     cfg = with_seed(cfg, seed)
     lec = load_lec(cfg) if spec.strategy in ("lec", "simplex", "fw", "dw") else None
@@ -131,7 +131,7 @@ def code_hash() -> str:
 
 def run_key(cfg: Config, spec: RunSpec, seed: int | None, code: str) -> str:
     """Names one run's outcome: config, spec, seed, run code, and the LEC / Q-table files the run loads."""
-    from deepnncar.runtime.evaluation import run_config
+    from deepnncar.lab.evaluation import run_config
 
     dump = run_config(with_seed(cfg, seed), spec).model_dump(mode="json")
     if spec.strategy != "dw":

@@ -13,11 +13,11 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+from deepnncar.build import load_agent
 from deepnncar.config import Config
 from deepnncar.messaging.bus import Bus
 from deepnncar.resources.fog_link import DEFAULT_FOG_KEY, server_bus
 from deepnncar.resources.rl_service import RlService
-from deepnncar.runtime.build import load_agent
 
 POLL_MS = 100
 RESTART_BACKOFF_S = (0.5, 10.0)  # first delay, and the cap it doubles up to

@@ -16,8 +16,8 @@ import numpy as np
 from deepnncar.rl.qtable import Discretisation, QTable
 
 if TYPE_CHECKING:
+    from deepnncar.lab.lockstep import CycleRecord
     from deepnncar.rl.agent import QLearningParams
-    from deepnncar.runtime.lockstep import CycleRecord
 
 SEGMENT_ORDER = ("straight", "near_curve", "in_curve")
 UNVISITED = "-"

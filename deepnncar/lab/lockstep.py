@@ -14,10 +14,12 @@ from dataclasses import dataclass, field
 from typing import Protocol
 
 from deepnncar.actuation import ActuationParams, limit_command, neutral
+from deepnncar.build import pipeline_time_sampler
+from deepnncar.config import Config
 from deepnncar.decision import Command, ControllerOutputs
-from deepnncar.runtime.pipeline import Pipeline
+from deepnncar.pipeline import Pipeline
 from deepnncar.sim.world import GroundTruth, World
-from deepnncar.speed import SpeedEstimator
+from deepnncar.speed import SpeedEstimator, estimator_from
 
 TICK_WRAP = 1 << 32
 
@@ -119,3 +121,14 @@ class Lockstep:
                 on_cycle(record)
         result.last = self.world.truth()
         return result
+
+
+def build_lockstep(cfg: Config, world: World, pipeline: Pipeline) -> Lockstep:
+    return Lockstep(
+        world=world,
+        pipeline=pipeline,
+        actuation=cfg.actuation,
+        speed_estimator=estimator_from(cfg.opto),
+        pipeline_time=pipeline_time_sampler(cfg),
+        frame_rate_hz=cfg.lockstep.frame_rate_hz,
+    )

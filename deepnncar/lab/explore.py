@@ -26,14 +26,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from deepnncar.build import build_pipeline, build_world
 from deepnncar.config import Config
 from deepnncar.decision import RlOutput
+from deepnncar.lab.lockstep import CycleRecord, build_lockstep
+from deepnncar.pipeline import SteeringModel
 from deepnncar.rl.agent import QLearningAgent, QLearningParams
 from deepnncar.rl.qtable import QTable
 from deepnncar.rl.report import Coverage, coverage
-from deepnncar.runtime.build import build_lockstep, build_pipeline, build_world
-from deepnncar.runtime.lockstep import CycleRecord
-from deepnncar.runtime.pipeline import SteeringModel
 from deepnncar.sim.world import World
 
 EXPLORE_STRATEGY = "dw"

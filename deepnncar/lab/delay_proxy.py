@@ -1,7 +1,7 @@
 """A TCP forwarder that delays every byte by a fixed time in each direction: a stand-in for the WiFi latency to a
 fog device, on loopback (tests and scripts/bench_offload.py). CurveZMQ passes through untouched (bytes only).
 
-`python -m deepnncar.resources.delay_proxy --listen 5581 --target 5571 --delay-ms 30` forwards 5581 -> 5571 and
+`python -m deepnncar.lab.delay_proxy --listen 5581 --target 5571 --delay-ms 30` forwards 5581 -> 5571 and
 5582 -> 5572 (a fog device's RL and control ports).
 """
 
@@ -77,7 +77,7 @@ class DelayProxy:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(prog="python -m deepnncar.resources.delay_proxy")
+    parser = argparse.ArgumentParser(prog="python -m deepnncar.lab.delay_proxy")
     parser.add_argument("--listen", type=int, required=True)
     parser.add_argument("--target", type=int, required=True)
     parser.add_argument("--delay-ms", type=float, required=True, help="one-way delay, ms")

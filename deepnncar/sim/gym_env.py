@@ -12,8 +12,8 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from deepnncar.build import build_world
 from deepnncar.config import Config, load_config
-from deepnncar.runtime.build import build_world
 from deepnncar.sim.world import GroundTruth
 
 OUT_OF_TRACK_PENALTY = 1.0
@@ -89,4 +89,4 @@ class DeepNNCarEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         return self._frame if self.render_mode == "rgb_array" else None
 
 
-gym.register(id="DeepNNCar-v0", entry_point="deepnncar.gym_env:DeepNNCarEnv")
+gym.register(id="DeepNNCar-v0", entry_point="deepnncar.sim.gym_env:DeepNNCarEnv")

@@ -1,6 +1,6 @@
 """Message-level fault injection for the fault tests: dropped and delayed messages on chosen links.
 
-Never imported by the runtime. `deepnncar.runtime.faults` puts this directory first on PYTHONPATH of a test run,
+Never imported by the runtime. `deepnncar.lab.faults` puts this directory first on PYTHONPATH of a test run,
 so every process of that stack (supervisor and actors) imports it at start-up and patches its Bus:
   - streams (SUB/PULL) and replies (DEALER) may be dropped after they arrive: the receiver never sees them;
   - streams and requests (REP) may be delayed: the receiving process stalls before it sees them.

@@ -16,9 +16,9 @@ from typing import Any
 
 import psutil
 
+from deepnncar.build import build_pipeline, build_world
 from deepnncar.config import Config
-from deepnncar.runtime.build import build_pipeline, build_world
-from deepnncar.runtime.evaluation import RunSpec, run_config
+from deepnncar.lab.evaluation import RunSpec, run_config
 from deepnncar.runtime.stats import percentiles
 
 PSS_SAMPLE_PERIOD_S = 1.0
@@ -89,7 +89,7 @@ def run_bench(
     hop_messages: int,
     progress: Callable[[str], None],
 ) -> dict[str, Any]:
-    from deepnncar.messaging.hops import measure_hops
+    from deepnncar.lab.hops import measure_hops
 
     result: dict[str, Any] = {"strategies": {}, "inprocess": {}, "machine": machine()}
     with tempfile.TemporaryDirectory(prefix="deepnncar-bench-") as tmp:

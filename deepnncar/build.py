@@ -7,8 +7,7 @@ from pathlib import Path
 
 from deepnncar.config import Config, resolve_track
 from deepnncar.lane_detection import LaneDetector
-from deepnncar.runtime.lockstep import Lockstep
-from deepnncar.runtime.pipeline import Pipeline
+from deepnncar.pipeline import Pipeline
 from deepnncar.runtime.process_config import STRATEGY_CONTROLLERS
 from deepnncar.sim.latency import ConstantPipelineTime, PipelineTimeSampler, sampler_from
 from deepnncar.sim.track import Track, load_track
@@ -63,14 +62,3 @@ def build_world(cfg: Config, track: Track | None = None) -> World:
 def pipeline_time_sampler(cfg: Config, seed: int | None = None) -> PipelineTimeSampler | ConstantPipelineTime:
     """The strategy's T_R per cycle: replayed from the real car's log, or the constant of pipeline_time_ms."""
     return sampler_from(cfg.lockstep, cfg.run.strategy, cfg.run.seed if seed is None else seed)
-
-
-def build_lockstep(cfg: Config, world: World, pipeline: Pipeline) -> Lockstep:
-    return Lockstep(
-        world=world,
-        pipeline=pipeline,
-        actuation=cfg.actuation,
-        speed_estimator=speed_estimator(cfg),
-        pipeline_time=pipeline_time_sampler(cfg),
-        frame_rate_hz=cfg.lockstep.frame_rate_hz,
-    )
