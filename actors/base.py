@@ -14,13 +14,7 @@ from pathlib import Path
 
 from deepnncar.config import Config
 from deepnncar.messaging.bus import Bus
-
-CONFIG_FILE = "config.json"
-
-
-def resolved_config_path(runtime_dir: Path) -> Path:
-    """Where the supervisor leaves the run's validated config for its actors."""
-    return runtime_dir / CONFIG_FILE
+from deepnncar.messaging.runtime_dir import resolved_config_path
 
 
 def die_with_parent() -> None:

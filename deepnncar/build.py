@@ -8,12 +8,11 @@ from pathlib import Path
 from deepnncar.config import Config, resolve_track
 from deepnncar.lane_detection import LaneDetector
 from deepnncar.pipeline import Pipeline
-from deepnncar.runtime.process_config import STRATEGY_CONTROLLERS
 from deepnncar.sim.latency import ConstantPipelineTime, PipelineTimeSampler, sampler_from
 from deepnncar.sim.track import Track, load_track
 from deepnncar.sim.world import World
 from deepnncar.speed import SpeedEstimator, estimator_from
-from deepnncar.strategies import make_strategy
+from deepnncar.strategies import STRATEGY_CONTROLLERS, make_strategy
 
 
 def speed_estimator(cfg: Config) -> SpeedEstimator:

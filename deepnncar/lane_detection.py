@@ -105,3 +105,20 @@ class LaneDetector:
         if seen.right_lane:
             return CvOutput(theta_cv=p.steer_left, lane_count=1, segment="left", stop=False)
         return CvOutput(theta_cv=p.steer_straight, lane_count=0, segment="out", stop=True)
+
+
+def overlay(image: np.ndarray, det: LaneDetection, p: LaneDetectionParams) -> np.ndarray:
+    """The LD algorithm's view on the frame: Canny edges (green), both ROIs (yellow: lane seen, red: not). Drawn by
+    the desk client and the web dashboard."""
+    import cv2  # lazily, like the detector: actors that only read the config stay small
+
+    h, w = image.shape[:2]
+    edges = cv2.resize(det.edges, (w, h), interpolation=cv2.INTER_NEAREST)
+    out = image.copy()
+    out[edges > 0] = (0, 255, 0)
+    sx, sy = w / p.frame_size[0], h / p.frame_size[1]
+    r0, r1 = p.roi_rows
+    for (c0, c1), seen in ((p.left_roi_cols, det.left_lane), (p.right_roi_cols, det.right_lane)):
+        color = (0, 220, 255) if seen else (0, 0, 255)
+        cv2.rectangle(out, (int(c0 * sx), int(r0 * sy)), (int(c1 * sx) - 1, int(r1 * sy) - 1), color, 2)
+    return out

@@ -5,6 +5,15 @@ from __future__ import annotations
 from deepnncar.config import Config
 from deepnncar.decision import Strategy
 
+# the controller actors each strategy asks every cycle
+STRATEGY_CONTROLLERS: dict[str, frozenset[str]] = {
+    "cv": frozenset({"cv"}),
+    "lec": frozenset({"cv", "lec"}),  # the OpenCV actor still runs: its STOP is the out-of-track signal
+    "simplex": frozenset({"cv", "lec"}),
+    "fw": frozenset({"cv", "lec"}),
+    "dw": frozenset({"cv", "lec", "rl"}),
+}
+
 
 def make_strategy(cfg: Config) -> Strategy:
     """The configured strategy; cv/lec/simplex/fw start at the supervisor's set speed (FW then varies it)."""

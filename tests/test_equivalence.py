@@ -15,7 +15,7 @@ from deepnncar.build import build_pipeline
 from deepnncar.config import load_config
 from deepnncar.decision import ControllerOutputs
 from deepnncar.pipeline import Pipeline
-from deepnncar.runtime.recording import RecordedSample, read_run_log
+from deepnncar.run_log import RecordedSample, read_run_log
 
 pytestmark = pytest.mark.stack
 

@@ -33,7 +33,7 @@ from deepnncar.client.controls import (
     on_key,
 )
 from deepnncar.errors import UserError
-from deepnncar.lane_detection import LaneDetection, LaneDetectionParams, LaneDetector
+from deepnncar.lane_detection import LaneDetection, LaneDetectionParams, LaneDetector, overlay
 from deepnncar.link import link_addresses
 from deepnncar.messaging.bus import Bus, TcpLink
 from deepnncar.messaging.curve import CurveClient
@@ -133,20 +133,6 @@ def receive(link: ClientLink, view: View, detector: LaneDetector, now: float) ->
     view.detection = detector.detect(image)
     view.fps = [*view.fps[-29:], now]
     return True
-
-
-def overlay(image: np.ndarray, det: LaneDetection, p: LaneDetectionParams) -> np.ndarray:
-    """The LD algorithm's view on the frame: Canny edges (green), both ROIs (yellow: lane seen, red: not)."""
-    h, w = image.shape[:2]
-    edges = cv2.resize(det.edges, (w, h), interpolation=cv2.INTER_NEAREST)
-    out = image.copy()
-    out[edges > 0] = (0, 255, 0)
-    sx, sy = w / p.frame_size[0], h / p.frame_size[1]
-    r0, r1 = p.roi_rows
-    for (c0, c1), seen in ((p.left_roi_cols, det.left_lane), (p.right_roi_cols, det.right_lane)):
-        color = (0, 220, 255) if seen else (0, 0, 255)
-        cv2.rectangle(out, (int(c0 * sx), int(r0 * sy)), (int(c1 * sx) - 1, int(r1 * sy) - 1), color, 2)
-    return out
 
 
 def _fmt(value: Any, spec: str = ".2f", unit: str = "") -> str:

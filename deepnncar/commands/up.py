@@ -104,7 +104,7 @@ def run(args: argparse.Namespace) -> int:
         check_car_keys(Path(cfg.rm.keys_dir), list(cfg.rm.fog_devices))  # missing keys: one line, before any actor
     if args.report is not None:
         check_writable_file(args.report)
-    from deepnncar.runtime.recording import RunRecorder  # (after the checks: a failing start stays quick)
+    from deepnncar.run_log import RunRecorder  # (after the checks: a failing start stays quick)
     from deepnncar.runtime.supervisor import Supervisor
 
     log_path = args.log or Path(tempfile.gettempdir()) / "deepnncar-up.log"

@@ -19,7 +19,7 @@ import psutil
 from deepnncar.build import build_pipeline, build_world
 from deepnncar.config import Config
 from deepnncar.lab.evaluation import RunSpec, run_config
-from deepnncar.runtime.stats import percentiles
+from deepnncar.stats import percentiles
 
 PSS_SAMPLE_PERIOD_S = 1.0
 

@@ -13,7 +13,7 @@ import numpy as np
 from deepnncar.build import build_pipeline, build_world
 from deepnncar.config import Config
 from deepnncar.lab.lockstep import CycleRecord, LockstepResult, build_lockstep
-from deepnncar.runtime.stats import rms_rate
+from deepnncar.stats import rms_rate
 
 SLOWEST_LAP_SPEED_MPS = 0.1  # bounds a run's simulated time when the car barely moves
 

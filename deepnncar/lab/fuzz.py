@@ -34,11 +34,10 @@ import msgpack
 import numpy as np
 import zmq
 
-from deepnncar.actors.base import resolved_config_path
 from deepnncar.config import Config
 from deepnncar.errors import BadMessage
 from deepnncar.messaging import codec, registry
-from deepnncar.messaging.runtime_dir import create_runtime_dir, remove_runtime_dir
+from deepnncar.messaging.runtime_dir import create_runtime_dir, remove_runtime_dir, resolved_config_path
 from deepnncar.messaging.schemas import SCHEMAS, Bool, Float, Int, List, Schema, Str
 
 BAD_KINDS = ("random_bytes", "truncated", "wrong_version", "unknown_type", "wrong_type", "nan_inf", "oversized")

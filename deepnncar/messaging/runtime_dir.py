@@ -15,6 +15,12 @@ from deepnncar.errors import UserError
 
 # sun_path is 108 bytes on Linux; keep room for the longest endpoint file name ("supervisor.heartbeat.sock").
 MAX_RUNTIME_DIR_LEN = 80
+CONFIG_FILE = "config.json"
+
+
+def resolved_config_path(runtime_dir: Path) -> Path:
+    """Where the supervisor leaves the run's validated config for its actors."""
+    return runtime_dir / CONFIG_FILE
 
 
 def _default_base() -> Path:

@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from deepnncar.runtime.stats import percentiles
+from deepnncar.stats import percentiles
 
 
 class OffloadStats:

@@ -9,15 +9,16 @@ from __future__ import annotations
 from collections import Counter
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
 from deepnncar.rl.qtable import Discretisation, QTable
 
 if TYPE_CHECKING:
-    from deepnncar.lab.lockstep import CycleRecord
+    from deepnncar.decision import Command, ControllerOutputs
     from deepnncar.rl.agent import QLearningParams
+    from deepnncar.sim.world import GroundTruth
 
 SEGMENT_ORDER = ("straight", "near_curve", "in_curve")
 UNVISITED = "-"
@@ -138,6 +139,21 @@ def coverage(table: QTable) -> Coverage:
 
 
 # ----- per-cycle rows from the lockstep simulator, and the tables from them -------------------------------------
+
+
+class CycleRecord(Protocol):
+    """What a row needs of one lockstep cycle (deepnncar/lab/lockstep.py's record; the lab imports this, not back)."""
+
+    @property
+    def t_s(self) -> float: ...
+    @property
+    def label(self) -> int: ...
+    @property
+    def outputs(self) -> ControllerOutputs: ...
+    @property
+    def command(self) -> Command: ...
+    @property
+    def truth(self) -> GroundTruth: ...
 
 
 def cycle_row(record: CycleRecord) -> dict[str, Any]:

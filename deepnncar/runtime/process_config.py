@@ -11,14 +11,7 @@ from dataclasses import dataclass
 
 from deepnncar.config import Config
 from deepnncar.link import link_runs
-
-STRATEGY_CONTROLLERS: dict[str, frozenset[str]] = {
-    "cv": frozenset({"cv"}),
-    "lec": frozenset({"cv", "lec"}),  # the OpenCV actor still runs: its STOP is the out-of-track signal
-    "simplex": frozenset({"cv", "lec"}),
-    "fw": frozenset({"cv", "lec"}),
-    "dw": frozenset({"cv", "lec", "rl"}),
-}
+from deepnncar.strategies import STRATEGY_CONTROLLERS
 
 
 @dataclass(frozen=True)

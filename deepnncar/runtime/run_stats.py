@@ -11,7 +11,7 @@ from typing import Any
 
 from deepnncar.messaging.codec import Message
 from deepnncar.resources.offload_stats import OffloadStats
-from deepnncar.runtime.stats import percentiles
+from deepnncar.stats import percentiles
 
 KEEP_CAPTURES = 64
 

@@ -17,14 +17,13 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import IO, TYPE_CHECKING, Any
 
-from deepnncar.actors.base import resolved_config_path
 from deepnncar.config import Config
 from deepnncar.errors import EXIT_USER_ERROR
 from deepnncar.messaging.bus import Bus
-from deepnncar.messaging.runtime_dir import create_runtime_dir, remove_runtime_dir
+from deepnncar.messaging.runtime_dir import create_runtime_dir, remove_runtime_dir, resolved_config_path
+from deepnncar.run_log import RunRecorder
 from deepnncar.runtime.actor_output import LogSink, OutputTap
 from deepnncar.runtime.process_config import ActorSpec, actors_for
-from deepnncar.runtime.recording import RunRecorder
 from deepnncar.runtime.run_stats import RunStats
 
 if TYPE_CHECKING:
@@ -265,7 +264,7 @@ class Supervisor:
                     else:
                         self.stats.on_message(msg, now)
                         if self.recorder is not None and msg.type in ("sample", "trace", "truth"):
-                            self.recorder.add(msg)
+                            self.recorder.add(msg.type, msg.fields, msg.arrays.get("image"))
             self._watch(now)
             elapsed = now - t0
             if run.laps is not None and self.stats.laps >= run.laps:

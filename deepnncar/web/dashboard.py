@@ -13,8 +13,8 @@ from typing import Any
 import numpy as np
 
 from deepnncar.actuation import ActuationParams
-from deepnncar.lane_detection import LaneDetectionParams, LaneDetector
-from deepnncar.runtime.stats import percentiles
+from deepnncar.lane_detection import LaneDetectionParams, LaneDetector, overlay
+from deepnncar.stats import percentiles
 
 T_R_WINDOW = 300  # cycles behind the T_R percentiles (10 s at 30 Hz)
 PLOT_WINDOW_S = 30.0  # the steering and weights plot
@@ -172,8 +172,6 @@ class FrameRenderer:
 
     def render(self, image: np.ndarray) -> bytes | None:
         import cv2
-
-        from deepnncar.client.app import overlay  # the desk client's drawing of the LD algorithm's view
 
         det = self.detector.detect(image)
         self.lanes = (det.left_lane, det.right_lane)

@@ -1,4 +1,4 @@
-"""A recorded run (`deepnncar up --record`, deepnncar/runtime/recording.py) as the dashboard's source: the same page,
+"""A recorded run (`deepnncar up --record`, deepnncar/run_log.py) as the dashboard's source: the same page,
 with pause and seek instead of the car's controls.
 
 The log is indexed once (file offsets of the samples, the traces and world truths kept); frames are read back one at
@@ -20,7 +20,7 @@ import numpy as np
 from deepnncar.actuation import ActuationParams
 from deepnncar.errors import UserError
 from deepnncar.lane_detection import LaneDetectionParams
-from deepnncar.runtime.recording import MAX_RECORD_BYTES, entries_at
+from deepnncar.run_log import MAX_RECORD_BYTES, entries_at
 from deepnncar.web.dashboard import Dashboard, FrameRenderer
 
 

@@ -17,7 +17,6 @@ import msgpack
 import numpy as np
 
 from deepnncar.errors import UserError
-from deepnncar.messaging.codec import Message
 
 FORMAT = "deepnncar-run-log/1"
 MAX_RECORD_BYTES = 64 * 1024 * 1024
@@ -33,9 +32,9 @@ class RunRecorder:
             raise UserError(str(path), f"cannot create: {exc.strerror}") from None
         self._fh.write(msgpack.packb({"kind": "header", "format": FORMAT}))
 
-    def add(self, msg: Message) -> None:
-        entry: dict[str, Any] = {"kind": msg.type, "fields": msg.fields}
-        image = msg.arrays.get("image")
+    def add(self, kind: str, fields: dict[str, Any], image: np.ndarray | None = None) -> None:
+        """One bus message: its type, its fields and, for samples, the image."""
+        entry: dict[str, Any] = {"kind": kind, "fields": fields}
         if image is not None:
             entry["image"] = {"dtype": str(image.dtype), "shape": list(image.shape), "data": image.tobytes()}
         self._fh.write(msgpack.packb(entry))
