@@ -71,7 +71,7 @@ def open_context(name: str, runtime_dir: Path) -> ActorContext:
     log = make_logger(name)
     ctx = ActorContext(name=name, config=config, runtime_dir=runtime_dir, bus=Bus(runtime_dir, name, log), log=log)
 
-    def request_stop(signum: int, _frame: object) -> None:
+    def request_stop(_signum: int, _frame: object) -> None:
         ctx.stopping = True
 
     signal.signal(signal.SIGTERM, request_stop)

@@ -162,7 +162,7 @@ class Config(BaseModel):
     web: WebParams = WebParams()  # web dashboard (docs/web.md)
 
 
-def _format_error(source: str, err: ValidationError) -> str:
+def _format_error(err: ValidationError) -> str:
     first = err.errors()[0]
     key = ".".join(str(p) for p in first["loc"]) or "(top level)"
     msg = first["msg"]
@@ -212,7 +212,7 @@ def build_config(raw: Any, source: str, overrides: dict[str, Any] | None = None)
     try:
         return Config.model_validate(raw)
     except ValidationError as exc:
-        raise UserError(source, _format_error(source, exc)) from None
+        raise UserError(source, _format_error(exc)) from None
 
 
 def load_config(path: Path | None = None, overrides: dict[str, Any] | None = None) -> Config:

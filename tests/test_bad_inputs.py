@@ -160,7 +160,7 @@ CASES: list[tuple[str, Callable[[Path], list[str]], str]] = [
     ),
     ("config missing", lambda t: ["eval", "--config", str(t / "none.yaml"), "--out", str(t / "o")], "none.yaml"),
     ("--set wrong type", lambda t: ["eval", "--set", "run.seed=abc", "--out", str(t / "o")], "run.seed"),
-    ("--set unknown key", lambda t: ["up", "--set", "run.nonsense=1"], "nonsense"),
+    ("--set unknown key", lambda _t: ["up", "--set", "run.nonsense=1"], "nonsense"),
     (
         "track self-crossing",
         lambda t: ["eval", "--track", str(write(t / "t.yaml", track_yaml(figure_eight()))), "--out", str(t / "o")],

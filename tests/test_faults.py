@@ -48,7 +48,7 @@ def neutral_bound_s() -> float:
 
 
 @pytest.fixture
-def stack_factory(tmp_path: Path) -> Iterator[list[StackUnderTest]]:
+def stack_factory() -> Iterator[list[StackUnderTest]]:
     made: list[StackUnderTest] = []
     yield made
     for s in made:

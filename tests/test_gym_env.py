@@ -4,13 +4,23 @@ import gymnasium as gym
 import numpy as np
 from gymnasium.utils.env_checker import check_env
 
-import deepnncar.sim.gym_env  # noqa: F401 - registers DeepNNCar-v0
+import deepnncar.sim.gym_env  # registers DeepNNCar-v0
 from deepnncar.sim.gym_env import DeepNNCarEnv
 
 
 def test_passes_gymnasiums_own_checker() -> None:
-    env = DeepNNCarEnv(max_episode_steps=50)
+    env = DeepNNCarEnv()
     check_env(env, skip_render_check=True)
+
+
+def test_registered_with_a_time_limit() -> None:
+    assert gym.spec("DeepNNCar-v0").max_episode_steps == deepnncar.sim.gym_env.MAX_EPISODE_STEPS
+    env = gym.make("DeepNNCar-v0", max_episode_steps=3)
+    check_env(env.unwrapped, skip_render_check=True)  # what make() builds passes too
+    env.reset(seed=1)
+    steps = [env.step(np.array([15.0, 15.0], np.float32)) for _ in range(3)]  # standing still at neutral
+    ends = [(terminated, truncated) for _, _, terminated, truncated, _ in steps]
+    assert ends == [(False, False), (False, False), (False, True)]
 
 
 def test_driving_straight_off_a_curve_ends_the_episode_with_a_penalty() -> None:

@@ -459,7 +459,7 @@ class PulseSink:
             return list(self.ticks)
 
 
-def estimator_for(p: CarHalParams) -> SpeedEstimator:
+def estimator_for(_p: CarHalParams) -> SpeedEstimator:
     return estimator_from(OptoParams())
 
 

@@ -19,7 +19,7 @@ from deepnncar.lab.ld_accuracy import (
 
 
 class AlwaysStraight:
-    def steer(self, image_bgr: np.ndarray) -> CvOutput:
+    def steer(self, _image_bgr: np.ndarray) -> CvOutput:
         return CvOutput(theta_cv=15.0, lane_count=2, segment="straight", stop=False)
 
 

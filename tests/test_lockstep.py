@@ -21,7 +21,7 @@ class TurnRight:
     name = "test"
     controllers = frozenset()
 
-    def decide(self, outputs: ControllerOutputs) -> Command:
+    def decide(self, _outputs: ControllerOutputs) -> Command:
         return Command(20.0, 15.60, 0.0, 1.0, False, "cv")
 
 

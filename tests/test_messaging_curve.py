@@ -109,9 +109,10 @@ def test_unlisted_client_is_refused(keys: Keys, curve_server: tuple[zmq.Context,
     assert not server.poll(0)  # the request never reached the server
 
 
-def test_plain_client_is_refused(keys: Keys, curve_server: tuple[zmq.Context, zmq.Socket]) -> None:
+@pytest.mark.usefixtures("keys")
+def test_plain_client_is_refused(curve_server: tuple[zmq.Context, zmq.Socket]) -> None:
     ctx, server = curve_server
-    reply, event = _talk(ctx, server, lambda s: None)
+    reply, event = _talk(ctx, server, lambda _s: None)
     assert reply is None
     assert event & zmq.EVENT_HANDSHAKE_FAILED_PROTOCOL
     assert not server.poll(0)

@@ -123,7 +123,7 @@ def venv(wheel: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     return root
 
 
-def run_installed(venv: Path, cwd: Path, *args: str, timeout: float = 120) -> subprocess.CompletedProcess[str]:
+def run_installed(cwd: Path, *args: str, timeout: float = 120) -> subprocess.CompletedProcess[str]:
     env = {k: v for k, v in os.environ.items() if k not in ("DEEPNNCAR_HOME", "PYTHONPATH", "XDG_RUNTIME_DIR")}
     env["TMPDIR"] = str(cwd)
     env["XDG_CONFIG_HOME"] = str(cwd / "xdg")
@@ -132,7 +132,6 @@ def run_installed(venv: Path, cwd: Path, *args: str, timeout: float = 120) -> su
 
 def test_the_installed_wheel_finds_its_own_files(venv: Path, tmp_path: Path) -> None:
     done = run_installed(
-        venv,
         tmp_path,
         venv / "bin" / "python",
         "-c",
@@ -154,12 +153,11 @@ def test_installed_commands_run_from_another_directory(venv: Path, tmp_path: Pat
         (exe, "report", "--help"),
         (venv / "bin" / "python", "-m", "deepnncar.actors", "--help"),
     ):
-        done = run_installed(venv, tmp_path, *args)
+        done = run_installed(tmp_path, *args)
         assert done.returncode == 0, (args, done.stderr)
         assert done.stdout.startswith("usage:")
     # dw: the run's checks load the shipped track, LEC model and Q-table from the wheel before any actor starts
     done = run_installed(
-        venv,
         tmp_path,
         exe,
         "up",

@@ -31,7 +31,7 @@ class ConstantLec:
     """Stand-in steering model: always a little right of centre. Blended with θ_C it drives straights and misses
     corners at high W_L, which is something for the agent to learn."""
 
-    def predict(self, image_bgr: np.ndarray, speed_pwm: float) -> float:
+    def predict(self, _image_bgr: np.ndarray, _speed_pwm: float) -> float:
         return 16.0
 
 
@@ -247,7 +247,7 @@ def test_cli_writes_table_and_curve_and_refuses_to_overwrite(
 ) -> None:
     from deepnncar.cli import main
 
-    monkeypatch.setattr("deepnncar.build.load_lec", lambda cfg: ConstantLec())
+    monkeypatch.setattr("deepnncar.build.load_lec", lambda _cfg: ConstantLec())
     out = tmp_path / "t.npz"
     args = ["explore", "--runs", "1", "--steps", "40", "--out", str(out), "--no-progress", "--seed", "1"]
     assert main(args) == 0

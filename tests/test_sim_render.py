@@ -121,6 +121,6 @@ def test_texture_is_cached_on_disk_and_reused(tmp_path, monkeypatch) -> None:
     files = list((tmp_path / "textures").glob("*.npz"))
     assert len(files) == 1
     calls = []
-    monkeypatch.setattr(render_mod, "_build_texture", lambda *a, **k: calls.append(1))
+    monkeypatch.setattr(render_mod, "_build_texture", lambda *_a, **_k: calls.append(1))
     second = render_mod.Renderer(track, render_mod.RenderParams())
     assert calls == [] and np.array_equal(first.texture, second.texture)

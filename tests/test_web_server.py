@@ -42,17 +42,17 @@ class FakeSource:
     def frame(self) -> tuple[int, bytes | None]:
         return 1, b"\xff\xd8jpeg"
 
-    def connect(self, session: int) -> None:
+    def connect(self, _session: int) -> None:
         self.connected += 1
 
-    def disconnect(self, session: int) -> None:
+    def disconnect(self, _session: int) -> None:
         self.connected -= 1
 
-    def on_input(self, session: int, fields: dict[str, Any]) -> None:
+    def on_input(self, _session: int, fields: dict[str, Any]) -> None:
         self.inputs.append(fields)
 
 
-async def _client(source: FakeSource, token: str | None, caplog: pytest.LogCaptureFixture) -> TestClient:
+async def _client(source: FakeSource, token: str | None) -> TestClient:
     params = WebParams(enabled=True, host="0.0.0.0" if token else "127.0.0.1", token=token)
     client = TestClient(TestServer(make_app(source, params, logging.getLogger("test-web"))))
     await client.start_server()
@@ -61,7 +61,7 @@ async def _client(source: FakeSource, token: str | None, caplog: pytest.LogCaptu
 
 def test_off_loopback_every_request_and_socket_needs_the_token(caplog: pytest.LogCaptureFixture) -> None:
     async def check() -> None:
-        client = await _client(FakeSource(), TOKEN, caplog)
+        client = await _client(FakeSource(), TOKEN)
         try:
             for path in ("/", "/static/app.js", "/api/state", "/ws", f"/?token={'x' * 32}"):
                 assert (await client.get(path)).status == 403, path
@@ -87,7 +87,7 @@ def test_bad_requests_get_a_4xx_and_a_log_line_and_the_socket_lives_on(caplog: p
     source = FakeSource()
 
     async def check() -> None:
-        client = await _client(source, None, caplog)
+        client = await _client(source, None)
         try:
             assert (await client.get("/static/../../etc/passwd")).status == 404
             assert (await client.get("/static/secret.py")).status == 404

@@ -45,7 +45,7 @@ def run(args: argparse.Namespace) -> int:
         return supervise([sys.executable, "-m", "deepnncar.cli", *child_args(args)], log)
     stop = {"now": False}
 
-    def request_stop(signum: int, _frame: object) -> None:
+    def request_stop(_signum: int, _frame: object) -> None:
         stop["now"] = True
 
     signal.signal(signal.SIGTERM, request_stop)

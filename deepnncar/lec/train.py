@@ -28,7 +28,6 @@ from tqdm import tqdm
 from deepnncar.actuation import ActuationParams
 from deepnncar.errors import UserError
 from deepnncar.lec.dataset import (
-    Record,
     decode_image,
     detect_format,
     read_dataset,
@@ -92,16 +91,7 @@ def output_paths(out_prefix: str | Path) -> dict[str, Path]:
     return {ext: prefix.with_name(prefix.name + "." + ext) for ext in ("onnx", "json", "png")}
 
 
-def _record_speed_pwm(rec: Record, curve: Sequence[tuple[float, float]]) -> float:
-    """nu, the speed PWM the paper feeds the LEC: the throttle duty commanded with this frame. The DMA passes the
-    current set speed the same way at run time. (The opto-coupler's one pulse per wheel turn reads 0 between pulses
-    at 0.25 m/s, too coarse an input.)"""
-    return rec.throttle_duty
-
-
-def load_training_data(
-    data_dirs: Sequence[str | Path], curve: Sequence[tuple[float, float]], block_len: int, progress: bool = True
-) -> LoadedData:
+def load_training_data(data_dirs: Sequence[str | Path], block_len: int, progress: bool = True) -> LoadedData:
     frames, speeds, targets, blocks, sources = [], [], [], [], []
     next_block = 0
     for d in data_dirs:
@@ -115,7 +105,7 @@ def load_training_data(
             digest.update(json.dumps(label).encode())
             digest.update(data)
             frames.append(resize_frame(decode_image(data, rec.image_path)))
-            speeds.append(speed_feature(_record_speed_pwm(rec, curve)))
+            speeds.append(speed_feature(rec.throttle_duty))  # nu: the duty commanded with this frame (docs/lec.md)
             targets.append(steering_to_scaled(rec.steering_duty))
             blocks.append(next_block + i // block_len)
         next_block = blocks[-1] + 1
@@ -354,7 +344,7 @@ def train(
     torch.set_num_threads(params.torch_threads)
     rng = np.random.default_rng(seed)
 
-    data = load_training_data(data_dirs, throttle_curve, params.block_len, progress)
+    data = load_training_data(data_dirs, params.block_len, progress)
     train_idx, val_idx = split_blocks(data.block, params.val_fraction, rng)
     log(f"{len(data.target)} records: {len(train_idx)} train, {len(val_idx)} validation")
 

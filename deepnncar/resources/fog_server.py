@@ -97,7 +97,7 @@ def supervise(cmd: list[str], log: logging.Logger, poll_s: float = 0.1) -> int:
     Backoff 0.5 s doubling to 10 s, back to 0.5 s after a run of a minute."""
     stop = {"now": False}
 
-    def request_stop(signum: int, _frame: object) -> None:
+    def request_stop(_signum: int, _frame: object) -> None:
         stop["now"] = True
 
     previous = {s: signal.signal(s, request_stop) for s in (signal.SIGTERM, signal.SIGINT)}

@@ -26,7 +26,7 @@ def _sim(cfg: Config) -> bool:
     return cfg.hal == "sim"
 
 
-def _always(cfg: Config) -> bool:
+def _always(_cfg: Config) -> bool:
     return True
 
 

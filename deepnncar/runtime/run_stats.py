@@ -53,7 +53,7 @@ class RunStats:
     def on_heartbeat(self, msg: Message) -> None:
         self.rejected[msg.fields["name"]] = int(msg.fields["rejected"])
 
-    def on_message(self, msg: Message, now: float) -> None:
+    def on_message(self, msg: Message, _now: float) -> None:
         if msg.type == "trace":
             self._on_trace(msg.fields)
         elif msg.type == "actuation":

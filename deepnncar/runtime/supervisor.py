@@ -232,7 +232,7 @@ class Supervisor:
             for s, handler in previous.items():
                 signal.signal(s, handler)
 
-    def _on_signal(self, signum: int, _frame: object) -> None:
+    def _on_signal(self, _signum: int, _frame: object) -> None:
         self.stop_requested = True
 
     def _loop(self, bus: Bus) -> dict[str, Any]:

@@ -2,6 +2,8 @@
 
 One step is one camera frame (1/30 s). The reward is the metres gained along the track, minus one per out-of-track
 event; an out-of-track event ends the episode (the world puts the car back, as the paper's supervisor did).
+Importing this module registers `DeepNNCar-v0`, whose episodes Gymnasium's TimeLimit truncates after
+MAX_EPISODE_STEPS frames; `gym.make("deepnncar.sim.gym_env:DeepNNCar-v0")` imports and makes it in one call.
 """
 
 from __future__ import annotations
@@ -14,17 +16,17 @@ from gymnasium import spaces
 
 from deepnncar.build import build_world
 from deepnncar.config import Config, load_config
-from deepnncar.sim.world import GroundTruth
+from deepnncar.sim.world import GroundTruth, World
 
 OUT_OF_TRACK_PENALTY = 1.0
+MAX_EPISODE_STEPS = 3000  # 100 s at 30 frames/s: several laps of the default track
 
 
 class DeepNNCarEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 30}
 
-    def __init__(self, config: Config | None = None, max_episode_steps: int = 3000, render_mode: str | None = None):
+    def __init__(self, config: Config | None = None, render_mode: str | None = None) -> None:
         self.cfg = config or load_config()
-        self.max_episode_steps = max_episode_steps
         self.render_mode = render_mode
         a = self.cfg.actuation
         lo, hi = a.steering_duty_range
@@ -40,8 +42,7 @@ class DeepNNCarEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
             }
         )
         self._dt = 1.0 / self.cfg.lockstep.frame_rate_hz
-        self._world = None
-        self._steps = 0
+        self._world: World | None = None
         self._frame: np.ndarray | None = None
 
     def _observe(self) -> dict[str, np.ndarray]:
@@ -67,7 +68,6 @@ class DeepNNCarEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         self._world = build_world(self.cfg.model_copy(update={"run": run}))
         start = (options or {}).get("s")
         self._world.reset(float(start) if start is not None else None)
-        self._steps = 0
         return self._observe(), self._info(self._world.truth())
 
     def step(self, action: np.ndarray):
@@ -77,16 +77,14 @@ class DeepNNCarEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         self._world.apply_pwm(float(steer), float(throttle))
         self._world.step(self._dt)
         after = self._world.truth()
-        self._steps += 1
         crashed = after.out_of_track > before.out_of_track
         reward = (after.distance_m - before.distance_m) - OUT_OF_TRACK_PENALTY * (
             after.out_of_track - before.out_of_track
         )
-        truncated = self._steps >= self.max_episode_steps
-        return self._observe(), float(reward), bool(crashed), bool(truncated and not crashed), self._info(after)
+        return self._observe(), float(reward), bool(crashed), False, self._info(after)  # TimeLimit truncates
 
     def render(self) -> np.ndarray | None:
         return self._frame if self.render_mode == "rgb_array" else None
 
 
-gym.register(id="DeepNNCar-v0", entry_point="deepnncar.sim.gym_env:DeepNNCarEnv")
+gym.register(id="DeepNNCar-v0", entry_point=DeepNNCarEnv, max_episode_steps=MAX_EPISODE_STEPS)

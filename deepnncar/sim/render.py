@@ -72,7 +72,7 @@ class Renderer:
         self.x0 = -params.floor_margin_m  # texture column 0 <-> tarp x = x0
         self.y_top = track.tarp[1] + params.floor_margin_m  # texture row 0 <-> tarp y = y_top
         self.floor_bgr = tuple(float(c) for c in self.texture[0, 0])
-        self.wall = _build_wall(self.geometry, params, np.random.default_rng(seed + 1))
+        self.wall = _build_wall(self.geometry, np.random.default_rng(seed + 1))
         self.noise_pos, self.noise_neg = _noise_bank(params, np.random.default_rng(seed + 2))
         self.lamp_bgr = np.array(params.lamp_bgr, np.float32)
 
@@ -453,7 +453,7 @@ def _diffuse_light(x: np.ndarray, y: np.ndarray, lights: np.ndarray, unevenness:
     return (1.0 + unevenness * (e - 1.0) / (e.std() + 1e-6)).astype(np.float32)
 
 
-def _build_wall(g: _Geometry, p: RenderParams, rng: np.random.Generator) -> np.ndarray:
+def _build_wall(g: _Geometry, rng: np.random.Generator) -> np.ndarray:
     """A 360° strip of lab wall for the rows above the floor: off-white paint, doors and cabinets."""
     rows = max(g.row0, 1)
     width = round(2 * math.pi * g.fx)

@@ -327,7 +327,7 @@ def _check_geometry(
     turn_net = (table["heading"][-1] - table["heading"][0]) + (
         _wrap_angle(float(table["heading"][0] - table["heading"][-1]))
     )
-    _check_crossing(x, y, s, length, where)
+    _check_crossing(x, y, s, where)
     _check_overlap(x, y, s, length, half, where)
     if abs(abs(turn_net) - 2 * math.pi) > 0.5:
         raise UserError(where, "centerline: the loop does not turn once around (it must not cross itself)")
@@ -345,7 +345,7 @@ def _coarse(x: np.ndarray, y: np.ndarray, s: np.ndarray, step: int) -> tuple[np.
     return x[::step], y[::step], s[::step]
 
 
-def _check_crossing(x: np.ndarray, y: np.ndarray, s: np.ndarray, length: float, where: str) -> None:
+def _check_crossing(x: np.ndarray, y: np.ndarray, s: np.ndarray, where: str) -> None:
     """Proper intersections between non-adjacent chords of the (2 cm) polyline."""
     cx, cy, _ = _coarse(x, y, s, 2)
     a = np.stack([cx, cy], axis=1)

@@ -131,7 +131,7 @@ class ReplaySource:
     def hello(self) -> dict[str, Any]:
         return {"replay": True, "track": self.track, "key_help": "", "pad_help": ""}
 
-    def snapshot(self, session: int) -> dict[str, Any]:
+    def snapshot(self, _session: int) -> dict[str, Any]:
         snap = self.dashboard.snapshot()
         snap.update(
             driver="replay",
@@ -154,7 +154,7 @@ class ReplaySource:
     def disconnect(self, session: int) -> None:
         pass
 
-    def on_input(self, session: int, fields: dict[str, Any]) -> None:
+    def on_input(self, _session: int, fields: dict[str, Any]) -> None:
         if fields.get("request") in ("pause", "play"):
             self.paused = fields["request"] == "pause"
         if fields.get("seek_s") is not None:

@@ -77,7 +77,7 @@ def make_app(source: Source, params: WebParams, log: logging.Logger) -> web.Appl
                 complain(_peer(request), f"{request.method} {request.path_qs[:80]}: {exc.status} {exc.reason}")
             raise
 
-    async def page(request: web.Request) -> web.Response:
+    async def page(_request: web.Request) -> web.Response:
         response = _static("index.html")
         if params.token:  # the page's own assets and socket then pass without the query
             response.set_cookie(TOKEN_COOKIE, params.token, httponly=True, samesite="Strict")
@@ -89,7 +89,7 @@ def make_app(source: Source, params: WebParams, log: logging.Logger) -> web.Appl
             raise web.HTTPNotFound()
         return _static(name)
 
-    async def state(request: web.Request) -> web.Response:
+    async def state(_request: web.Request) -> web.Response:
         return web.json_response(source.snapshot(0))
 
     async def socket(request: web.Request) -> web.StreamResponse:

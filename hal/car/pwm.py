@@ -238,7 +238,7 @@ def install_neutral_on_exit(pwm: PigpioPwm, *, handle_sigterm: bool = True) -> N
         return
     exiting = threading.Event()
 
-    def on_sigterm(signum: int, frame: FrameType | None) -> None:
+    def on_sigterm(signum: int, _frame: FrameType | None) -> None:
         if exiting.is_set():
             return
         exiting.set()

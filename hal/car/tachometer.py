@@ -48,7 +48,7 @@ class PigpioTachometer:
             self._on_pulse = on_pulse
             self._callback = self._pi.callback(self._p.tacho_pin, pigpio.RISING_EDGE, self._edge)
 
-    def _edge(self, gpio: int, level: int, tick: int) -> None:
+    def _edge(self, _gpio: int, level: int, tick: int) -> None:
         if level != 1 or self._on_pulse is None:
             return
         try:
