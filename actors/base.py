@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from deepnncar.config import Config
-from deepnncar.messaging.bus import Bus
+from deepnncar.messaging.bus import Bus, Pusher
 from deepnncar.messaging.runtime_dir import resolved_config_path
 
 
@@ -33,7 +33,7 @@ class ActorContext:
     log: logging.Logger
     stopping: bool = False
     _last_beat: float = field(default=0.0, repr=False)
-    _heartbeat: object = field(default=None, repr=False)
+    _heartbeat: Pusher | None = field(default=None, repr=False)
 
     def heartbeat(self, now: float | None = None) -> None:
         """Send a heartbeat when one is due; call it from the actor's loop at least every 100 ms."""

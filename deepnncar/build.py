@@ -4,6 +4,7 @@ actors, so every path constructs them the same way)."""
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from deepnncar.config import Config, resolve_track
 from deepnncar.lane_detection import LaneDetector
@@ -14,18 +15,22 @@ from deepnncar.sim.world import World
 from deepnncar.speed import SpeedEstimator, estimator_from
 from deepnncar.strategies import STRATEGY_CONTROLLERS, make_strategy
 
+if TYPE_CHECKING:
+    from deepnncar.lec.inference import LecModel
+    from deepnncar.rl.agent import QLearningAgent
+
 
 def speed_estimator(cfg: Config) -> SpeedEstimator:
     return estimator_from(cfg.opto)
 
 
-def load_lec(cfg: Config):
+def load_lec(cfg: Config) -> LecModel:
     from deepnncar.lec.inference import LecModel
 
     return LecModel.load(Path(cfg.lec.model), backend=cfg.lec.backend)
 
 
-def load_agent(cfg: Config, learning: bool = False, seed: int = 0):
+def load_agent(cfg: Config, learning: bool = False, seed: int = 0) -> QLearningAgent:
     import numpy as np
 
     from deepnncar.rl.agent import QLearningAgent

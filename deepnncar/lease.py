@@ -10,28 +10,31 @@ from __future__ import annotations
 
 from collections.abc import Hashable
 from dataclasses import dataclass
+from typing import Generic, TypeVar
+
+H = TypeVar("H", bound=Hashable)  # who may hold it: a session id
 
 
 @dataclass
-class Lease:
+class Lease(Generic[H]):
     timeout_s: float
-    _holder: Hashable | None = None
+    _holder: H | None = None
     _last_heard: float = 0.0
 
     def __post_init__(self) -> None:
         if not self.timeout_s > 0.0:
             raise ValueError(f"lease timeout must be > 0, got {self.timeout_s}")
 
-    def holder(self, now: float) -> Hashable | None:
+    def holder(self, now: float) -> H | None:
         """Who holds the lease now; None when nobody does (never taken, released, or the holder went silent)."""
         if self._holder is not None and now - self._last_heard >= self.timeout_s:
             self._holder = None
         return self._holder
 
-    def held_by(self, who: Hashable, now: float) -> bool:
+    def held_by(self, who: H, now: float) -> bool:
         return self.holder(now) == who
 
-    def acquire(self, who: Hashable, now: float) -> bool:
+    def acquire(self, who: H, now: float) -> bool:
         """Take the lease if it is free, or refresh it if `who` holds it. False: somebody else holds it."""
         current = self.holder(now)
         if current is not None and current != who:
@@ -39,14 +42,14 @@ class Lease:
         self._holder, self._last_heard = who, now
         return True
 
-    def refresh(self, who: Hashable, now: float) -> bool:
+    def refresh(self, who: H, now: float) -> bool:
         """Keep a lease `who` holds; never takes a free one."""
         if not self.held_by(who, now):
             return False
         self._last_heard = now
         return True
 
-    def release(self, who: Hashable, now: float) -> bool:
+    def release(self, who: H, now: float) -> bool:
         """Let go; only the holder can. True when `who` held it."""
         if not self.held_by(who, now):
             return False

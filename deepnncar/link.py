@@ -131,7 +131,7 @@ class LinkLogic:
             steering_duty=actuation.neutral_steering_duty,
             throttle_duty=actuation.neutral_throttle_duty,
         )
-        self.lease = Lease(max(params.lease_timeout_s, params.client_timeout_s))
+        self.lease: Lease[int] = Lease(max(params.lease_timeout_s, params.client_timeout_s))
 
     def alive(self, now: float) -> bool:
         """A driver holds the lease and spoke within client_timeout_s."""
@@ -140,8 +140,7 @@ class LinkLogic:
 
     def driver(self, now: float) -> int | None:
         """The driving client's session, None when nobody drives."""
-        holder = self.lease.holder(now)
-        return None if holder is None else int(holder)
+        return self.lease.holder(now)
 
     def on_command(self, fields: dict[str, Any], now: float) -> bool:
         """A client_command arrived (already schema-checked). False: not from the driver, so only an e-stop in it

@@ -7,7 +7,7 @@ from typing import Protocol
 
 import numpy as np
 
-PulseCallback = Callable[[int], None]
+PulseCallback = Callable[[int], object]  # what it returns is ignored
 """Called with the pulse's tick in microseconds (pigpio style: wraps at 2**32)."""
 
 

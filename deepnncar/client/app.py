@@ -7,6 +7,7 @@ screen), and `--screenshot` saves the window.
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 import secrets
@@ -332,7 +333,7 @@ def run_client(opts: ClientOptions) -> dict[str, Any]:
             if view.telemetry is not None and not cal.from_car:
                 cal = Calibration.from_telemetry(view.telemetry)
             snapshot = replace(state, keys_held=set())
-            link.sender.update(lambda seq, t, s=snapshot, c=cal: command_fields(s, c, session, seq, t))
+            link.sender.update(functools.partial(command_fields, snapshot, cal, session))
             if new_frame or now - view.t_telemetry < period:
                 screen.draw(view, state, now, pad_seen)
             if (

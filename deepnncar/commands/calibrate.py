@@ -39,12 +39,13 @@ class PrintPwm:
 def run(args: argparse.Namespace) -> int:
     from deepnncar import paths
     from deepnncar.calibration import TRY_LIMITS, base_mapping, run_calibration
+    from deepnncar.hal.interfaces import PwmOutputs
 
     default = paths.car_config_path()
     base = args.config or (default if default.exists() else None)
     out = args.out or default
     if args.dry_run:
-        pwm = PrintPwm()
+        pwm: PwmOutputs = PrintPwm()
     else:
         from deepnncar.hal.car.factory import open_pwm
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import Any
 
 from deepnncar.commands.common import add_config_options, config_from_args, positive_float
 
@@ -75,7 +76,7 @@ def run(args: argparse.Namespace) -> int:
     sim, sim_frames = cc.sim_stats(render, ld, pose.speed_mps, seed=cfg.run.seed)
     goals = cc.goals(real, sim)
     real_profile = cc.radial_profile(frames["frame0"])
-    result = {
+    result: dict[str, Any] = {
         "pose": vars(pose),
         "overlay_rows": cc.OVERLAY_ROWS,
         "real": real,

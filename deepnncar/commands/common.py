@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -45,7 +46,7 @@ def int_list(text: str) -> list[int]:
     return values
 
 
-def name_list(choices: tuple[str, ...] | None = None):
+def name_list(choices: tuple[str, ...] | None = None) -> Callable[[str], list[str]]:
     def parse(text: str) -> list[str]:
         names = [x.strip() for x in text.split(",") if x.strip()]
         if not names:

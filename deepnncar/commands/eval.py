@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from deepnncar.commands.common import (
     add_config_options,
@@ -21,6 +22,11 @@ from deepnncar.commands.common import (
     strategy_choices,
     write_json_atomic,
 )
+
+if TYPE_CHECKING:
+    from tqdm import tqdm
+
+    from deepnncar.lab.lockstep import CycleRecord
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -113,7 +119,7 @@ def run(args: argparse.Namespace) -> int:
             agent = load_agent(run_config(run_cfg, spec)) if spec.strategy == "dw" else None
             laps_done = [0]
 
-            def on_cycle(record, _done=laps_done, _bar=bar) -> None:
+            def on_cycle(record: CycleRecord, _done: list[int] = laps_done, _bar: tqdm = bar) -> None:
                 laps = record.truth.laps
                 if laps > _done[0]:
                     _bar.update(laps - _done[0])

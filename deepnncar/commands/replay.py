@@ -4,8 +4,13 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from deepnncar.commands.common import add_config_options, config_from_args, positive_float
+
+if TYPE_CHECKING:
+    from deepnncar.web.params import WebParams
+    from deepnncar.web.replay import ReplaySource
 
 FLAGS = {"track": "run.track"}
 POLL_S = 0.02
@@ -64,7 +69,7 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-async def _serve(source, params, duration_s: float | None, banner: str) -> None:
+async def _serve(source: ReplaySource, params: WebParams, duration_s: float | None, banner: str) -> None:
     import asyncio
     import logging
     import time

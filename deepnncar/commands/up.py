@@ -7,6 +7,7 @@ import json
 import sys
 import tempfile
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from deepnncar.commands.common import (
     add_config_options,
@@ -17,6 +18,9 @@ from deepnncar.commands.common import (
     strategy_choices,
     write_json_atomic,
 )
+
+if TYPE_CHECKING:
+    from deepnncar.config import Config
 
 FLAGS = {
     "mode": "run.mode",
@@ -158,7 +162,7 @@ def check_run_files(cfg_json: str) -> str | None:
     return None
 
 
-def check_in_child(cfg) -> None:
+def check_in_child(cfg: Config) -> None:
     """A bad track, model or Q-table, or no camera, fails here, in one line, not inside an actor. The check runs in a
     short-lived process so SciPy, OpenCV, onnxruntime and the Q-table do not stay resident in the supervisor for the
     whole drive."""
@@ -174,7 +178,7 @@ def check_in_child(cfg) -> None:
         raise UserError(where, what)
 
 
-def check_actor_files(cfg) -> None:
+def check_actor_files(cfg: Config) -> None:
     """Load the model and Q-table this run's actors will load, so a bad file is one line and exit 2 here, not an
     actor that exits and is restarted forever."""
     from deepnncar.build import load_lec

@@ -127,7 +127,7 @@ def _p50(block: dict[str, Any], name: str) -> float | None:
 def ratios(result: dict[str, Any]) -> dict[str, Any]:
     mp, ip = result["strategies"], result["inprocess"]
     dw, lec, dw_in = _p50(mp, "dw"), _p50(mp, "lec"), _p50(ip, "dw")
-    stack = mp.get("dw") or next(iter(mp.values()), {})
+    stack: dict[str, Any] = mp.get("dw") or next(iter(mp.values()), {})
     return {
         "ratio_dw_over_lec": None if dw is None or not lec else dw / lec,
         "ratio_multiprocess_over_inprocess": None if dw is None or not dw_in else dw / dw_in,

@@ -519,7 +519,7 @@ def write_track_video(path: Path, seconds: float = FAILSAFE_VIDEO_S, fps: float 
 
     cfg = load_config(None)
     frame = World(load_track(resolve_track(cfg.run.track)), cfg.sim, seed=0).render()
-    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), fps, (frame.shape[1], frame.shape[0]))
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter.fourcc(*"MJPG"), fps, (frame.shape[1], frame.shape[0]))
     writer.set(cv2.VIDEOWRITER_PROP_QUALITY, 60)
     try:
         for _ in range(round(seconds * fps)):
@@ -566,6 +566,8 @@ class FailsafeProbe:
         if not self.driving():
             raise RuntimeError(f"{fault}: the car is not driving before the fault")
         pid = self.stack.pids().get("gpio")
+        if pid is None:
+            raise RuntimeError(f"{fault}: no GPIO actor before the fault")
         t_fault = time.monotonic()
         if fault == "kill_gpio":
             os.kill(pid, signal.SIGKILL)

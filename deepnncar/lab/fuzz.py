@@ -78,10 +78,10 @@ def _valid_value(spec: Any, rng: np.random.Generator, extreme: bool) -> Any:
             return int(rng.choice([lo, hi]))
         return int(rng.integers(lo, min(hi, lo + 10**6) + 1))
     if isinstance(spec, Float):
-        lo = spec.min if spec.min is not None else (spec.gt + 1e-6 if spec.gt is not None else -1e6)
-        hi = spec.max if spec.max is not None else 1e6
+        flo = spec.min if spec.min is not None else (spec.gt + 1e-6 if spec.gt is not None else -1e6)
+        fhi = spec.max if spec.max is not None else 1e6
         if extreme:
-            return float(rng.choice([lo, hi]))
+            return float(rng.choice([flo, fhi]))
         return float(rng.uniform(lo, hi))
     if isinstance(spec, Str):
         if spec.enum:
@@ -429,13 +429,13 @@ class ActorUnderFuzz:
 
     def fuzz(self, per_endpoint: int, result: ActorResult) -> None:
         kinds = (*BAD_KINDS, *GOOD_KINDS)
-        streams: list[tuple[str, str, Callable[[list[bytes]], None]]] = []
+        streams: list[tuple[str, str, Callable[[list[bytes]], object]]] = []
         for n, s in self.pubs.items():
             streams.append((n, "sub", s.send_multipart))
         for n, s in self.pushers.items():
             streams.append((n, "pull", s.send_multipart))
         for n, s in self.dealers.items():
-            streams.append((n, "rep", lambda frames, s=s: s.send_multipart([b"", *frames])))
+            streams.append((n, "rep", _as_request(s)))
         results = {n: EndpointResult(n, role) for n, role, _ in streams}
         result.endpoints.extend(results.values())
         result.endpoints.extend(EndpointResult(n, "req") for n in self.routers)
@@ -531,6 +531,11 @@ class ActorUnderFuzz:
 
         for keys in self.runtime_dir.parent.glob(f"keys-{self.actor}"):
             shutil.rmtree(keys, ignore_errors=True)
+
+
+def _as_request(sock: zmq.Socket) -> Callable[[list[bytes]], object]:
+    """Send frames to a REP socket from a DEALER: REQ's empty delimiter first."""
+    return lambda frames: sock.send_multipart([b"", *frames])
 
 
 def _in_range(steering: float, throttle: float) -> bool:

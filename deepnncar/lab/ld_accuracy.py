@@ -37,7 +37,7 @@ VIEW_SCHEME = "camera_view"
 PRIMARY_SCHEME = "near_curve_straight"
 
 # Paper, 'OpenCV Controller': 3000 images, Table 'PR' and the F1 scores in the text.
-PAPER_LD = {
+PAPER_LD: dict[str, Any] = {
     "images": 3000,
     "accuracy": 89.6,
     "straight": {"precision": 97.73, "recall": 87.78, "f1": 92.4},

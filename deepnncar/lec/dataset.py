@@ -234,12 +234,16 @@ def _iter_complete_lines(path: Path) -> Iterator[tuple[int, dict[str, Any]]]:
             yield n, _parse_line(raw, path, n)
 
 
-def _number(obj: Mapping[str, Any], key: str, where: str, allow_none: bool = False) -> float | None:
+def _optional_number(obj: Mapping[str, Any], key: str, where: str) -> float | None:
+    if key not in obj:
+        raise UserError(where, f"missing key {key!r}")
+    return None if obj[key] is None else _number(obj, key, where)
+
+
+def _number(obj: Mapping[str, Any], key: str, where: str) -> float:
     if key not in obj:
         raise UserError(where, f"missing key {key!r}")
     value = obj[key]
-    if value is None and allow_none:
-        return None
     if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
         raise UserError(where, f"key {key!r} must be a finite number, got {value!r}")
     return float(value)
@@ -288,7 +292,7 @@ def _read_own(d: Path) -> list[Record]:
                 image_path=_image_path(d, obj.get("image"), where),
                 steering_duty=_number(obj, "steering_duty", where),
                 throttle_duty=_number(obj, "throttle_duty", where),
-                speed_mps=_number(obj, "speed_mps", where, allow_none=True),
+                speed_mps=_optional_number(obj, "speed_mps", where),
                 time_s=_number(obj, "time_s", where),
                 extra=extra,
             )
@@ -332,7 +336,7 @@ def _read_tub(d: Path) -> list[Record]:
     meta = _tub_catalog_meta(d)
     deleted = set(meta.get("deleted_indexes") or [])
     images = d / IMAGES
-    records = []
+    records: list[Record] = []
     for catalog in meta["paths"]:
         path = d / str(catalog)
         if not path.is_file():

@@ -7,6 +7,7 @@ Single-threaded on purpose: on the car the LEC shares four cores with the other 
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from pathlib import Path
 from typing import Literal, Protocol
 
@@ -123,7 +124,7 @@ class _CvRunner:
             raise UserError(str(self._path), f"cv2.dnn cannot run the model: {_first_line(e)}") from None
 
 
-_RUNNERS = {"onnxruntime": _OrtRunner, "opencv": _CvRunner}
+_RUNNERS: dict[str, Callable[[Path, LecMetadata], _Runner]] = {"onnxruntime": _OrtRunner, "opencv": _CvRunner}
 
 
 def _first_line(e: BaseException) -> str:

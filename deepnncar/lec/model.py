@@ -9,6 +9,7 @@ followed by DAVE-II's head (100 -> 50 -> 10 -> 1): 2 + 4 = 6 FC layers. The outp
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import torch
@@ -59,7 +60,7 @@ def layer_table(model: nn.Module | None = None) -> tuple[list[dict[str, Any]], i
     rows: list[dict[str, Any]] = []
     hooks = []
 
-    def record(name: str, module: nn.Module):
+    def record(name: str, module: nn.Module) -> Callable[[nn.Module, Any, torch.Tensor], None]:
         def hook(_m: nn.Module, _inp: Any, out: torch.Tensor) -> None:
             rows.append(
                 {

@@ -16,7 +16,7 @@ from collections import Counter
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any, Protocol, TypeVar
 
 import numpy as np
 import zmq
@@ -28,6 +28,8 @@ from deepnncar.messaging.codec import Message
 from deepnncar.messaging.curve import CurveServer, start_authenticator
 from deepnncar.messaging.runtime_dir import check_runtime_dir
 from deepnncar.messaging.schemas import schema
+
+W = TypeVar("W", bound="BusSocket")  # Bus.poll hands back the wrappers it was given
 
 MAX_WIRE_FRAME_BYTES = 32 * 1024 * 1024  # a peer sending a bigger frame is disconnected by libzmq (MAXMSGSIZE)
 MAX_DRAIN = 1000  # recv_latest gives up draining after this many, so a flooding peer cannot starve the actor
@@ -372,7 +374,7 @@ class Bus:
                 curve.apply(sock)
             if bind:
                 sock.bind(address)
-                address = sock.last_endpoint.decode()  # resolves "tcp://...:*" to the real port
+                address = sock.getsockopt_string(zmq.LAST_ENDPOINT)  # resolves "tcp://...:*" to the real port
             else:
                 sock.connect(address)
         except zmq.ZMQError as exc:
@@ -470,7 +472,7 @@ class Bus:
         return results
 
     # -- polling, logging, shutdown --------------------------------------------------------------------------
-    def poll(self, wrappers: Iterable[BusSocket], timeout_ms: float | None) -> list[BusSocket]:
+    def poll(self, wrappers: Iterable[W], timeout_ms: float | None) -> list[W]:
         """The wrappers with a message waiting (it may still turn out bad: then their recv(0) returns None).
 
         Polling a Replier that still holds an unanswered request answers that request with `error` first

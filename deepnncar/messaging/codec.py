@@ -78,7 +78,7 @@ def encode(msg_type: str, fields: Mapping[str, Any], arrays: Mapping[str, np.nda
         spec.check_shape(arr.shape, where)
         arr = np.ascontiguousarray(arr)
         meta.append({"n": spec.name, "d": spec.dtype, "s": list(arr.shape)})
-        buffers.append(memoryview(arr.reshape(-1).view(np.uint8)))  # no copy; keeps `arr` alive until sent
+        buffers.append(arr.reshape(-1).view(np.uint8).data)  # a memoryview, no copy; keeps `arr` alive until sent
     header = msgpack.packb({"t": msg_type, "v": sch.version, "f": wire_fields, "a": meta}, use_bin_type=True)
     if len(header) > MAX_HEADER_BYTES:
         raise BadMessage(f"{msg_type}: header {len(header)} bytes > cap {MAX_HEADER_BYTES}")

@@ -11,7 +11,7 @@ import json
 import os
 import time
 from collections import Counter
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -186,7 +186,7 @@ def _paper_at(values: Sequence[int], speed: float) -> str:
 def md_oot_table(
     table: dict[str, list[Cell]],
     speeds: Sequence[float],
-    ref: dict[str, Sequence[int]],
+    ref: Mapping[str, Sequence[int]],
     speed: dict[str, list[Cell]] | None = None,
     seeds: int | None = None,
 ) -> str:
@@ -377,12 +377,18 @@ def section_oot(rep: Report, plan: ReportPlan, outcomes: list[dict[str, Any]], i
         rep.text(f"- {'MET' if g['met'] else 'NOT MET'}: {g['goal']}. {g['detail']}")
 
 
+def _all_known(values: dict[str, float | None]) -> dict[str, float] | None:
+    """The values when none is missing, else None."""
+    known = {k: v for k, v in values.items() if v is not None}
+    return known if len(known) == len(values) else None
+
+
 def _n_seeds(plan: ReportPlan) -> int:
     return len(plan.seeds) or 1
 
 
 def _seeds_text(outcomes: Sequence[dict[str, Any]]) -> str:
-    seeds = sorted({o.get("seed") for o in outcomes if o.get("seed") is not None})
+    seeds = sorted({seed for o in outcomes if (seed := o.get("seed")) is not None})
     return f"{len(seeds)} seed(s) ({', '.join(str(s) for s in seeds)})" if seeds else "1 seed"
 
 
@@ -403,8 +409,13 @@ def goals(outcomes: Sequence[dict[str, Any]], plan: ReportPlan) -> list[dict[str
     for v in (0.55, 0.65):
         o = {s: m(s, v, "track1") for s in ("dw", "fw", "cv", "lec")}
         sp = {s: m(s, v, "track1", "mean_speed_mps") for s in ("dw", "cv", "lec")}
-        ok = None not in o.values() and None not in sp.values()
-        met = ok and o["dw"] <= o["fw"] < min(o["cv"], o["lec"]) and sp["dw"] >= max(sp["cv"], sp["lec"])
+        oo, ss = _all_known(o), _all_known(sp)
+        met = (
+            oo is not None
+            and ss is not None
+            and oo["dw"] <= oo["fw"] < min(oo["cv"], oo["lec"])
+            and ss["dw"] >= max(ss["cv"], ss["lec"])
+        )
         checks.append((v, bool(met), o, sp))
     out.append(
         {

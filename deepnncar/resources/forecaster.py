@@ -186,7 +186,7 @@ class Forecaster:
         for i, (w, b) in enumerate(self._layers):
             arrays[f"w{i}"] = w.astype(np.float32)
             arrays[f"b{i}"] = b.astype(np.float32)
-        _atomic_write(npz_path, lambda f: np.savez(f, **arrays))
+        _atomic_write(npz_path, lambda f: np.savez(f, allow_pickle=False, **arrays))
         text = json.dumps(self.meta.to_json(), indent=2, allow_nan=False) + "\n"
         _atomic_write(json_path, lambda f: f.write(text.encode("utf-8")))
 

@@ -317,7 +317,7 @@ class QLearningAgent:
         if any(c < 0 for c in counters):
             raise ValueError("agent state counters must be >= 0")
         self._iw, self._inu, self._inu_max = iw, inu, inu_max
-        self._prev_state = prev_state  # type: ignore[assignment]
+        self._prev_state = prev_state
         self._prev_action = prev_action if prev_state is not None else -1
         self.run_steps, self.run_updates, self.updates, self.decisions = counters
         self.learning = learning

@@ -208,7 +208,7 @@ def weights_from_table(
     from deepnncar.rl.agent import QLearningAgent
 
     d = table.discretisation
-    visited = table.visited_states().any(axis=(0, 1))  # (n_thl, n_thc)
+    visited = np.any(table.visited_states(), axis=(0, 1))  # (n_thl, n_thc)
     agent = QLearningAgent(params, table, np.random.default_rng(0), learning=False)
     grid: dict[tuple[float, float], tuple[float, float] | None] = {}
     for ic, thc in enumerate(d.theta_cv_levels):

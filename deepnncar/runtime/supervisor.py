@@ -95,7 +95,8 @@ class Supervisor:
         self._last_watch: float | None = None
 
     # --- processes -------------------------------------------------------------------------------------------
-    def _spawn(self, proc: ActorProcess, now: float) -> None:
+    def _spawn(self, proc: ActorProcess, now: float) -> int:
+        """Start the actor's process; its pid."""
         assert self.runtime_dir is not None
         cmd = [sys.executable, "-m", "deepnncar.actors", proc.spec.name, "--runtime-dir", str(self.runtime_dir)]
         proc.popen = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
@@ -105,6 +106,7 @@ class Supervisor:
         proc.last_beat = None
         proc.restart_at = None
         proc.pids.append(proc.popen.pid)
+        return proc.popen.pid
 
     def _watch(self, now: float) -> None:
         rt = self.cfg.runtime
@@ -113,8 +115,8 @@ class Supervisor:
             if proc.popen is None:
                 if proc.restart_at is not None and now >= proc.restart_at:
                     proc.restarts += 1
-                    self._spawn(proc, now)
-                    self.events.append({"t": now, "event": "restart", "actor": proc.spec.name, "pid": proc.popen.pid})
+                    pid = self._spawn(proc, now)
+                    self.events.append({"t": now, "event": "restart", "actor": proc.spec.name, "pid": pid})
                 continue
             code = proc.popen.poll()
             silent_since = proc.last_beat if proc.last_beat is not None else proc.started_at
@@ -257,9 +259,9 @@ class Supervisor:
             for sock in bus.poll([heartbeats, *feeds], 20):
                 while (msg := sock.recv(0)) is not None:
                     if sock is heartbeats:
-                        proc = self.actors.get(msg.fields["name"])
-                        if proc is not None and proc.popen is not None and msg.fields["pid"] == proc.popen.pid:
-                            proc.last_beat = now
+                        beating = self.actors.get(msg.fields["name"])
+                        if beating is not None and beating.popen is not None and msg.fields["pid"] == beating.popen.pid:
+                            beating.last_beat = now
                             self.stats.on_heartbeat(msg)
                     else:
                         self.stats.on_message(msg, now)
@@ -295,7 +297,7 @@ class Supervisor:
 
         log = logging.getLogger("deepnncar.supervisor")
         if not log.handlers:
-            handler = logging.StreamHandler(self.log)  # type: ignore[arg-type]  # LogSink writes text lines
+            handler = logging.StreamHandler(self.log)  # LogSink writes text lines
             handler.setFormatter(logging.Formatter("%(asctime)s supervisor[%(process)d] %(levelname)s %(message)s"))
             log.addHandler(handler)
             log.propagate = False

@@ -8,7 +8,7 @@ MAX_EPISODE_STEPS frames; `gym.make("deepnncar.sim.gym_env:DeepNNCar-v0")` impor
 
 from __future__ import annotations
 
-from typing import Any, ClassVar
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -22,19 +22,18 @@ OUT_OF_TRACK_PENALTY = 1.0
 MAX_EPISODE_STEPS = 3000  # 100 s at 30 frames/s: several laps of the default track
 
 
-class DeepNNCarEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
-    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 30}
+class DeepNNCarEnv(gym.Env[dict[str, Any], np.ndarray]):
+    # Gymnasium declares metadata an instance attribute, so no ClassVar
+    metadata: dict[str, Any] = {"render_modes": ["rgb_array"], "render_fps": 30}  # noqa: RUF012
 
     def __init__(self, config: Config | None = None, render_mode: str | None = None) -> None:
         self.cfg = config or load_config()
         self.render_mode = render_mode
         a = self.cfg.actuation
         lo, hi = a.steering_duty_range
-        self.action_space = spaces.Box(
-            low=np.array([lo, a.neutral_throttle_duty], np.float32),
-            high=np.array([hi, a.throttle_max_duty], np.float32),
-            dtype=np.float32,
-        )
+        self._low = np.array([lo, a.neutral_throttle_duty], np.float32)
+        self._high = np.array([hi, a.throttle_max_duty], np.float32)
+        self.action_space = spaces.Box(low=self._low, high=self._high, dtype=np.float32)
         self.observation_space = spaces.Dict(
             {
                 "image": spaces.Box(0, 255, (240, 320, 3), np.uint8),
@@ -61,7 +60,9 @@ class DeepNNCarEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
             "distance_m": truth.distance_m,
         }
 
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[dict[str, Any], dict[str, Any]]:
         super().reset(seed=seed)
         world_seed = int(self.np_random.integers(0, 2**31 - 1))
         run = self.cfg.run.model_copy(update={"seed": world_seed})
@@ -70,9 +71,9 @@ class DeepNNCarEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         self._world.reset(float(start) if start is not None else None)
         return self._observe(), self._info(self._world.truth())
 
-    def step(self, action: np.ndarray):
+    def step(self, action: np.ndarray) -> tuple[dict[str, Any], float, bool, bool, dict[str, Any]]:
         assert self._world is not None, "call reset() first"
-        steer, throttle = np.clip(np.asarray(action, np.float64), self.action_space.low, self.action_space.high)
+        steer, throttle = np.clip(np.asarray(action, np.float64), self._low, self._high)
         before = self._world.truth()
         self._world.apply_pwm(float(steer), float(throttle))
         self._world.step(self._dt)
@@ -87,4 +88,4 @@ class DeepNNCarEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         return self._frame if self.render_mode == "rgb_array" else None
 
 
-gym.register(id="DeepNNCar-v0", entry_point=DeepNNCarEnv, max_episode_steps=MAX_EPISODE_STEPS)
+gym.register(id="DeepNNCar-v0", entry_point="deepnncar.sim.gym_env:DeepNNCarEnv", max_episode_steps=MAX_EPISODE_STEPS)

@@ -45,7 +45,7 @@ class _Geometry:
     low_v: np.ndarray  # (3, rows, cols) unit vectors from the coarse floor points to the camera
     fx: float  # px per radian near the optical axis
     blur_px_per_m: np.ndarray  # (height,) image motion (px) per metre of forward travel, row by row
-    shade: np.ndarray  # (height, width, 1) float32: exposure x vignetting
+    shade: np.ndarray | None  # (height, width, 1) float32: exposure x vignetting
     bumper: np.ndarray | None  # (height, width) bool: pixels that see the car's bumper
 
 
@@ -87,7 +87,7 @@ class Renderer:
         inv = 1.0 / p.texture_m_per_px
         map_x = cv2.addWeighted(g.gx, c * inv, g.gy, -s * inv, (cam_x - self.x0) * inv)
         map_y = cv2.addWeighted(g.gx, -s * inv, g.gy, -c * inv, (self.y_top - cam_y) * inv)
-        frame = np.empty((p.height, p.width, 3), np.uint8)
+        frame: np.ndarray = np.empty((p.height, p.width, 3), np.uint8)
         for r0, r1, level in g.bands:
             dst = frame[g.row0 + r0 : g.row0 + r1]
             if level == 0:
@@ -346,7 +346,7 @@ def _build_texture(
     xs = -m + (np.arange(w_px) + 0.5) * res
     ys = th + m - (np.arange(h_px) + 0.5) * res
     x_grid, y_grid = np.meshgrid(xs.astype(np.float32), ys.astype(np.float32))
-    on_tarp = ((x_grid >= 0) & (x_grid <= tw) & (y_grid >= 0) & (y_grid <= th)).astype(np.float32)
+    on_tarp: np.ndarray = ((x_grid >= 0) & (x_grid <= tw) & (y_grid >= 0) & (y_grid <= th)).astype(np.float32)
     on_tarp = cv2.GaussianBlur(on_tarp, (3, 3), 0)
 
     # tape: the two lane lines, drawn anti-aliased with sub-pixel precision

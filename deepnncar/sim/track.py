@@ -163,7 +163,7 @@ class Track:
 
     def segment_at(self, s: float) -> Segment:
         code = int(self._segment_codes[self._nearest_index(s)])
-        return ("straight", "near_curve", "in_curve")[code]  # type: ignore[return-value]
+        return ("straight", "near_curve", "in_curve")[code]
 
     def curve_direction_at(self, s: float) -> CurveDirection | None:
         """Direction of the curve the car is in or near; None on a straight."""

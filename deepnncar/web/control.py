@@ -63,11 +63,12 @@ UI_REQUESTS = frozenset({"autonomous", "data-collection", "livestream", "estop",
 
 def calibration_of(a: ActuationParams) -> Calibration:
     """The car's own calibration: the web actor runs on the car, so it knows it from the start."""
+    lo, hi = a.steering_duty_range
     return Calibration(
-        tuple(a.steering_duty_range),
+        (lo, hi),
         a.neutral_steering_duty,
         a.neutral_throttle_duty,
-        [tuple(p) for p in a.throttle_curve],
+        [(duty, speed) for duty, speed in a.throttle_curve],
         True,
     )
 
@@ -89,7 +90,7 @@ class WebControl:
     ) -> None:
         self.params = params or ClientParams()
         self.cal = calibration_of(actuation)
-        self.lease = Lease(timeout_s)
+        self.lease: Lease[int] = Lease(timeout_s)
         self.set_speed_mps = set_speed_mps
         self.browsers: dict[int, Browser] = {}
 
@@ -106,8 +107,7 @@ class WebControl:
         return [self._command(session, browser, now)]
 
     def driver(self, now: float) -> int | None:
-        holder = self.lease.holder(now)
-        return None if holder is None else int(holder)
+        return self.lease.holder(now)
 
     def on_input(self, session: int, fields: dict[str, Any], now: float) -> list[dict[str, Any]]:
         """One web_input message (schema-checked) from a browser -> the client_command fields to forward."""

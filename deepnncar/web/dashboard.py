@@ -37,7 +37,9 @@ class Dashboard:
         self.missed_deadlines = 0
         self._last_label = 0
         self.pipeline_ms: deque[float] = deque(maxlen=T_R_WINDOW)
-        self.plot: deque[tuple[float, ...]] = deque()  # (t, theta_lec, theta_cv, theta_d, w_lec, w_cv)
+        self.plot: deque[tuple[float, float | None, float | None, float, float, float]] = (
+            deque()
+        )  # (t, theta_lec, theta_cv, theta_d, w_lec, w_cv)
         self.trail: deque[tuple[float, float]] = deque(maxlen=trail_points)
         self.offtrack_points: list[tuple[float, float]] = []
         self.lap_times_s: list[float] = []

@@ -93,9 +93,9 @@ def _install(text: str, log_path: str | None) -> None:
             return False, None  # the reply is lost: the requester keeps waiting until its deadline
         return finished, msg
 
-    bus_module._Waiting._take = chaos_waiting_take
-    bus_module.Replier._take = chaos_replier_take
-    bus_module.Requester._handle_reply = chaos_handle_reply
+    setattr(bus_module._Waiting, "_take", chaos_waiting_take)  # noqa: B010 - setattr: patching methods is the point
+    setattr(bus_module.Replier, "_take", chaos_replier_take)  # noqa: B010
+    setattr(bus_module.Requester, "_handle_reply", chaos_handle_reply)  # noqa: B010
 
 
 _text = os.environ.get("DEEPNNCAR_CHAOS")
