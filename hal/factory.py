@@ -37,9 +37,13 @@ def open_pwm(cfg: Config, bus: Bus) -> PwmOutputs:
         a = cfg.actuation
         return SimPwm(bus, a.neutral_steering_duty, a.neutral_throttle_duty)
     from deepnncar.hal.car import factory
+    from deepnncar.hal.car.pwm import install_neutral_on_exit
 
     # the fail-safe in pigpiod trips after the GPIO actor's own command watchdog time (docs/reliability.md)
-    return factory.open_pwm(cfg.car, failsafe_timeout_s=cfg.actuation.watchdog_s)
+    pwm = factory.open_pwm(cfg.car, failsafe_timeout_s=cfg.actuation.watchdog_s)
+    # the actor's own SIGTERM stop (actors/base.py) closes the outputs; atexit is the backstop for any other way out
+    install_neutral_on_exit(pwm, handle_sigterm=False)
+    return pwm
 
 
 def set_neutral_once(cfg: Config, bus: Bus) -> None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import signal
 import subprocess
 import sys
 import threading
@@ -39,6 +40,16 @@ def run_up(folder: Path, *args: str, timeout: float = 240) -> subprocess.Complet
     return subprocess.run(
         up_command(folder, *args), capture_output=True, text=True, timeout=timeout, env=private_env(folder)
     )
+
+
+def stop_up(up: subprocess.Popen[str], grace_s: float = 30) -> None:
+    """Ctrl-C, as a user stops the stack; killed only if it does not stop within grace_s."""
+    up.send_signal(signal.SIGINT)
+    try:
+        up.wait(timeout=grace_s)
+    except subprocess.TimeoutExpired:
+        up.kill()
+        up.wait()
 
 
 def record_actuations(

@@ -22,7 +22,7 @@ from typing import Any
 
 import cv2
 import pytest
-from stack_helpers import record_actuations
+from stack_helpers import record_actuations, stop_up
 
 from deepnncar.lec.dataset import read_dataset
 from deepnncar.messaging.bus import Bus, TcpLink
@@ -121,12 +121,7 @@ def car(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Car]:
     yield c
     stop.set()
     watcher.join(timeout=5)
-    up.send_signal(signal.SIGINT)
-    try:
-        up.wait(timeout=30)
-    except subprocess.TimeoutExpired:
-        up.kill()
-        up.wait()
+    stop_up(up)
 
 
 def _wait_for_link(car: Car) -> None:

@@ -14,7 +14,6 @@ import hashlib
 import json
 import os
 import shutil
-import signal
 import socket
 import subprocess
 import sys
@@ -27,7 +26,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from stack_helpers import private_env, record_actuations, up_command
+from stack_helpers import private_env, record_actuations, stop_up, up_command
 
 from deepnncar.lec.dataset import read_dataset
 from deepnncar.messaging.curve import generate_keypair
@@ -144,12 +143,7 @@ def stack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Stack]:
     yield s
     stop.set()
     watcher.join(timeout=5)
-    up.send_signal(signal.SIGINT)
-    try:
-        up.wait(timeout=30)
-    except subprocess.TimeoutExpired:
-        up.kill()
-        up.wait()
+    stop_up(up)
 
 
 def _wait_for_http(url: str, deadline: float) -> None:
