@@ -1,8 +1,8 @@
-"""The decision manager actor (DMA): runs the paper's cycle.
+"""The decision manager actor (DMA): runs the paper's cycle (deepnncar.cycle) over the bus.
 
-Tick the message buffer, ask the controllers (in parallel) for their output on that label, ask the RL agent for the
-weights when the strategy needs them, blend, cap the speed at nu_MAX, send the command to GPIO, trace the cycle.
-A missed reply follows the simplex rules of deepnncar.decision.
+Tick the message buffer for a labelled sample, run the cycle with the controller actors as its port
+(deepnncar.runtime.bus_controllers), send the command to GPIO, trace the cycle. No fresh sample: no command, so
+GPIO's watchdog goes neutral if that persists. When the desk-client link runs, its mode and e-stop come first.
 """
 
 from __future__ import annotations
@@ -10,62 +10,34 @@ from __future__ import annotations
 import time
 from typing import Any
 
-from deepnncar.decision import Command, ControllerOutputs, CvOutput, RlOutput
+from deepnncar.cycle import Cycle, Sample
 from deepnncar.link import link_runs
-from deepnncar.messaging.codec import Message
-from deepnncar.resources.rl_router import RlRouter
+from deepnncar.runtime.bus_controllers import BusControllers, send_command
+from deepnncar.runtime.link_gate import DmaLinkGate
 from deepnncar.runtime.process_config import STRATEGY_CONTROLLERS
 from deepnncar.strategies import make_strategy
 
 from .base import ActorContext
-from .link import DmaLinkGate
-
-
-def cv_output(reply: Message | None) -> CvOutput | None:
-    if reply is None:
-        return None
-    f = reply.fields
-    return CvOutput(theta_cv=f["theta_cv"], lane_count=f["lane_count"], segment=f["segment"], stop=f["stop"])
-
-
-def rl_output(reply: Message | None) -> RlOutput | None:
-    if reply is None:
-        return None
-    f = reply.fields
-    return RlOutput(w_lec=f["w_lec"], w_cv=f["w_cv"], speed_pwm=f["speed_pwm"])
-
-
-def capped(cmd: Command, speed_pwm_max: float | None) -> Command:
-    if speed_pwm_max is None or cmd.stop or cmd.throttle_duty <= speed_pwm_max:
-        return cmd
-    return Command(cmd.steering_duty, speed_pwm_max, cmd.w_lec, cmd.w_cv, cmd.stop, cmd.source)
 
 
 def main(ctx: ActorContext) -> None:
-    cfg = ctx.config
-    bus = ctx.bus
+    cfg, bus = ctx.config, ctx.bus
     needs = STRATEGY_CONTROLLERS[cfg.run.strategy]
-    strategy = make_strategy(cfg)
-    rt = cfg.runtime
+    controllers = BusControllers(bus, cfg, needs, ctx.runtime_dir, ctx.log)
+    cycle = Cycle(make_strategy(cfg), controllers, cfg.actuation.speed_to_duty(cfg.run.speed_mps), needs)
     tick = bus.requester("mba.tick")
-    cv = bus.requester("cv.steer")
-    lec = bus.requester("lec.steer") if "lec" in needs else None
-    rl = RlRouter(bus, cfg, ctx.runtime_dir, ctx.log) if "rl" in needs else None  # local / fog RL, failover
     vmax = bus.subscriber("rm.vmax")
     commands = bus.publisher("gpio.command")
     traces = bus.publisher("dma.trace")
-    speed_pwm_max: float | None = None
     throttle_floor, throttle_ceiling = cfg.actuation.neutral_throttle_duty, cfg.actuation.throttle_max_duty
     vmax_fields: dict[str, Any] = {}  # nu_MAX and the T_R behind it, for the trace
-    speed_pwm = cfg.actuation.speed_to_duty(cfg.run.speed_mps)
+    gate = DmaLinkGate(bus, cfg) if link_runs(cfg.run.mode, cfg.link, cfg.web.enabled) else None  # client, web
     label = 0
-    link = link_runs(cfg.run.mode, cfg.link, cfg.web.enabled)
-    gate = DmaLinkGate(ctx) if link else None  # desk client or web: modes, e-stop
     while not ctx.stopping:
         if gate is not None:
             ctx.heartbeat()
             action = gate.action()
-            speed_pwm = gate.update_speed(strategy) or speed_pwm
+            cycle.speed_pwm = gate.update_speed(cycle.strategy) or cycle.speed_pwm
             if action != "autonomous":  # manual mode, e-stop or lost client: no cycle, GPIO gets the link's word
                 gate.act(action, commands, label)
                 continue
@@ -74,100 +46,12 @@ def main(ctx: ActorContext) -> None:
         ctx.heartbeat(t_tick)
         cap = vmax.recv_latest(0)
         if cap is not None:  # a cap outside [neutral, throttle max] would make an invalid (or reversing) command
-            speed_pwm_max = min(max(float(cap.fields["speed_pwm_max"]), throttle_floor), throttle_ceiling)
+            cycle.speed_pwm_max = min(max(float(cap.fields["speed_pwm_max"]), throttle_floor), throttle_ceiling)
             vmax_fields = {"v_max_mps": cap.fields["v_max_mps"], "pipeline_time_s": cap.fields["pipeline_time_s"]}
-        sample = tick.request("tick", {"label": label, "t_tick": t_tick}, rt.tick_deadline_s)
+        sample = tick.request("tick", {"label": label, "t_tick": t_tick}, cfg.runtime.tick_deadline_s)
         if sample is None:
             continue  # no fresh sample: send nothing, so GPIO's watchdog goes neutral if this persists
-        missed: list[str] = []
-        request = {"label": label, "t_request": time.monotonic(), "speed_pwm": speed_pwm}
-        asks = [(cv, "steer_request", request)] + ([(lec, "steer_request", request)] if lec is not None else [])
-        replies = bus.request_all(asks, rt.controller_deadline_s)
-        cv_reply = replies[0]
-        lec_reply = replies[1] if lec is not None else None
-        if cv_reply is None:
-            missed.append("cv")
-        if lec is not None and lec_reply is None:
-            missed.append("lec")
-        theta_lec = float(lec_reply.fields["theta_lec"]) if lec_reply is not None else None
-        cv_out = cv_output(cv_reply)
-        rl_reply = None
-        if rl is not None and cv_out is not None and theta_lec is not None:
-            rl_reply = rl.request(
-                {
-                    "label": label,
-                    "theta_lec": theta_lec,
-                    "theta_cv": cv_out.theta_cv,
-                    "lane_count": cv_out.lane_count,
-                    "speed_mps": sample.fields["speed_mps"],
-                    "t_request": time.monotonic(),
-                }
-            )
-            if rl_reply is None:
-                missed.append("rl")
-        outputs = ControllerOutputs(
-            label=label,
-            speed_mps=float(sample.fields["speed_mps"]),
-            cv=cv_out,
-            theta_lec=theta_lec,
-            rl=rl_output(rl_reply),
-        )
-        cmd = capped(strategy.decide(outputs), speed_pwm_max)
-        if not cmd.stop:
-            speed_pwm = cmd.throttle_duty
-        t_sent = time.monotonic()
-        commands.send(
-            "command",
-            {
-                "label": label,
-                "steering_duty": cmd.steering_duty,
-                "throttle_duty": cmd.throttle_duty,
-                "stop": cmd.stop,
-                "w_lec": cmd.w_lec,
-                "w_cv": cmd.w_cv,
-                "source": cmd.source,
-                "t_tick": t_tick,
-                "t_sent": t_sent,
-            },
-        )
-        trace = trace_fields(label, t_tick, t_sent, sample, cv_reply, lec_reply, rl_reply, cmd, missed)
-        trace.update(vmax_fields, **(rl.trace_fields(rl_reply) if rl is not None else {}))
-        traces.send("trace", trace)
-        if rl is not None:
-            rl.between_cycles()  # a task move happens here, after this cycle's command went out
-
-
-def trace_fields(
-    label: int,
-    t_tick: float,
-    t_sent: float,
-    sample: Message,
-    cv_reply: Message | None,
-    lec_reply: Message | None,
-    rl_reply: Message | None,
-    cmd: Command,
-    missed: list[str],
-) -> dict[str, Any]:
-    fields: dict[str, Any] = {
-        "label": label,
-        "t_tick": t_tick,
-        "t_sample": sample.fields["t_published"],
-        "t_capture": sample.fields["t_capture"],
-        "frame_id": sample.fields["frame_id"],
-        "t_sent": t_sent,
-        "w_lec": cmd.w_lec,
-        "w_cv": cmd.w_cv,
-        "steering_duty": cmd.steering_duty,
-        "throttle_duty": cmd.throttle_duty,
-        "speed_mps": sample.fields["speed_mps"],
-        "source": cmd.source,
-        "missed": missed,
-    }
-    if cv_reply is not None:
-        f = cv_reply.fields
-        fields.update(t_cv=f["t_done"], theta_cv=f["theta_cv"], lane_count=f["lane_count"], segment=f["segment"])
-    if lec_reply is not None:
-        fields.update(t_lec=lec_reply.fields["t_done"], theta_lec=lec_reply.fields["theta_lec"])
-    if rl_reply is not None:
-        fields.update(t_rl=rl_reply.fields["t_done"])
-    return fields
+        cmd, trace = cycle.step(label, Sample(float(sample.fields["speed_mps"])))
+        t_sent = send_command(commands, label, cmd, t_tick)
+        traces.send("trace", {**controllers.trace_fields(t_tick, t_sent, sample, cmd, trace), **vmax_fields})
+        controllers.between_cycles()  # a task move happens here, after this cycle's command went out

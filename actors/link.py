@@ -17,10 +17,9 @@ from typing import Any
 import cv2
 import numpy as np
 
-from deepnncar.decision import Strategy
 from deepnncar.hal.factory import open_thermometer
 from deepnncar.lec.dataset import DatasetRecorder
-from deepnncar.link import LinkLogic, desk_link_on, dma_action, key_paths, link_addresses
+from deepnncar.link import LinkLogic, desk_link_on, key_paths, link_addresses
 from deepnncar.messaging.bus import Bus, Publisher, TcpLink
 from deepnncar.messaging.codec import Message
 from deepnncar.messaging.curve import CurveServer
@@ -233,63 +232,3 @@ def telemetry_fields(
         "driver": logic.driver(now),
         "t": now,
     }
-
-
-class DmaLinkGate:
-    """The DMA's view of the link: which action this cycle, and the client's command to forward.
-
-    Used by actors/decision_manager.py when the link runs. In the manual modes the DMA forwards the client's
-    command to GPIO (source "client"); an e-stop or a lost client is a `stop` command in every mode.
-    """
-
-    def __init__(self, ctx: ActorContext) -> None:
-        self.ctx = ctx
-        self.sub = ctx.bus.subscriber("link.control")
-        self.control: dict[str, Any] | None = None
-        self.received_at = 0.0
-        self.set_speed_mps = ctx.config.run.speed_mps
-        self.stale_s = 3 * ctx.config.link.control_period_s
-
-    def _take(self, timeout_ms: int) -> None:
-        msg = self.sub.recv_latest(timeout_ms)
-        if msg is not None:
-            self.control = msg.fields
-            self.received_at = time.monotonic()
-
-    def action(self) -> str:
-        self._take(0)
-        now = time.monotonic()
-        return dma_action(self.control, now - self.received_at, self.stale_s, self.ctx.config.run.mode)
-
-    def update_speed(self, strategy: Strategy) -> float | None:
-        """The client's set speed (D-pad) as nu for the strategy; the new speed_pwm when it changed."""
-        if self.control is None or self.control["set_speed_mps"] == self.set_speed_mps:
-            return None
-        self.set_speed_mps = float(self.control["set_speed_mps"])
-        speed_pwm = self.ctx.config.actuation.speed_to_duty(self.set_speed_mps)
-        if hasattr(strategy, "speed_pwm"):
-            strategy.speed_pwm = speed_pwm
-        return speed_pwm
-
-    def act(self, action: str, commands: Publisher, label: int) -> None:
-        """Send what a non-autonomous cycle sends, then wait for the next control (so the loop never spins)."""
-        a = self.ctx.config.actuation
-        now = time.monotonic()
-        c = self.control or {}
-        forward = action == "forward"
-        if action in ("forward", "stop"):
-            commands.send(
-                "command",
-                {
-                    "label": label,
-                    "steering_duty": c["steering_duty"] if forward else a.neutral_steering_duty,
-                    "throttle_duty": c["throttle_duty"] if forward else a.neutral_throttle_duty,
-                    "stop": not forward,
-                    "w_lec": 0.0,
-                    "w_cv": 0.0,
-                    "source": "client" if forward else "link-stop",
-                    "t_tick": now,
-                    "t_sent": now,
-                },
-            )
-        self._take(int(self.ctx.config.link.control_period_s * 1000))

@@ -6,8 +6,8 @@ from __future__ import annotations
 from pathlib import Path
 
 from deepnncar.config import Config, resolve_track
+from deepnncar.cycle import Cycle, LocalControllers
 from deepnncar.lane_detection import LaneDetector
-from deepnncar.pipeline import Pipeline
 from deepnncar.runtime.process_config import STRATEGY_CONTROLLERS
 from deepnncar.sim.latency import ConstantPipelineTime, PipelineTimeSampler, sampler_from
 from deepnncar.sim.track import Track, load_track
@@ -40,19 +40,20 @@ def load_agent(cfg: Config, learning: bool = False, seed: int = 0):
     return agent
 
 
-def build_pipeline(cfg: Config, lec: object | None = None, agent: object | None = None) -> Pipeline:
-    """The strategy's pipeline; the LEC model and RL agent are loaded from config unless given."""
+def build_cycle(cfg: Config, lec: object | None = None, agent: object | None = None) -> Cycle:
+    """The strategy's cycle over in-process controllers; the LEC model and RL agent are loaded from config unless
+    given. The LEC is first told the set speed, as on the car."""
     needs = STRATEGY_CONTROLLERS[cfg.run.strategy]
     if "lec" in needs and lec is None:
         lec = load_lec(cfg)
     if "rl" in needs and agent is None:
         agent = load_agent(cfg)
-    return Pipeline(
-        strategy=make_strategy(cfg),
-        detector=LaneDetector(cfg.lane_detection),
+    controllers = LocalControllers(
+        LaneDetector(cfg.lane_detection),
         lec=lec if "lec" in needs else None,  # type: ignore[arg-type]
         agent=agent if "rl" in needs else None,  # type: ignore[arg-type]
     )
+    return Cycle(make_strategy(cfg), controllers, cfg.actuation.speed_to_duty(cfg.run.speed_mps), needs)
 
 
 def build_world(cfg: Config, track: Track | None = None) -> World:

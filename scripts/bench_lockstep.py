@@ -13,7 +13,7 @@ from __future__ import annotations
 import argparse
 import time
 
-from deepnncar.build import build_pipeline, build_world, load_lec
+from deepnncar.build import build_cycle, build_world, load_lec
 from deepnncar.config import load_config
 from deepnncar.lab.evaluation import RunSpec, run_config
 from deepnncar.lab.lockstep import build_lockstep
@@ -23,7 +23,7 @@ def one(strategy: str, track: str, speed: float, seconds: float, lec: object | N
     cfg = run_config(load_config(), RunSpec(strategy, speed, track, 1))
     world = build_world(cfg)
     world.render()  # texture build and camera maps are start-up, not lockstep speed
-    lockstep = build_lockstep(cfg, world, build_pipeline(cfg, lec=lec))
+    lockstep = build_lockstep(cfg, world, build_cycle(cfg, lec=lec))
     t0, c0 = time.perf_counter(), time.process_time()
     result = lockstep.run(None, seconds, keep_records=True)
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0

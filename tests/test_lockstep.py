@@ -8,12 +8,12 @@ import numpy as np
 import pytest
 
 from deepnncar.build import build_world, pipeline_time_sampler
-from deepnncar.config import load_config
+from deepnncar.config import Config, load_config
+from deepnncar.cycle import Cycle, LocalControllers
 from deepnncar.decision import Command, ControllerOutputs
 from deepnncar.errors import UserError
 from deepnncar.lab.lockstep import build_lockstep
 from deepnncar.lane_detection import LaneDetector
-from deepnncar.pipeline import Pipeline
 from deepnncar.sim.latency import load_pipeline_times
 
 
@@ -25,11 +25,15 @@ class TurnRight:
         return Command(20.0, 15.60, 0.0, 1.0, False, "cv")
 
 
+def in_process(strategy: TurnRight, cfg: Config) -> Cycle:
+    return Cycle(strategy, LocalControllers(LaneDetector(cfg.lane_detection)), cfg.actuation.neutral_throttle_duty)
+
+
 def run(pipeline_ms: float, seconds: float):
     cfg = load_config(overrides={"lockstep.pipeline_time_ms.cv": pipeline_ms, "lockstep.pipeline_time": "constant"})
     world = build_world(cfg)
     seen: list[tuple[float, float]] = []
-    lockstep = build_lockstep(cfg, world, Pipeline(TurnRight(), LaneDetector(cfg.lane_detection)))
+    lockstep = build_lockstep(cfg, world, in_process(TurnRight(), cfg))
 
     def on_cycle(record) -> None:
         seen.append((record.t_s, world.vehicle.target_steer_deg))
@@ -56,7 +60,7 @@ def test_command_takes_effect_only_after_the_pipeline_time() -> None:
             return super().decide(outputs)
 
     applied: list[float] = []
-    lockstep = build_lockstep(cfg, world, Pipeline(Recording(), LaneDetector(cfg.lane_detection)))
+    lockstep = build_lockstep(cfg, world, in_process(Recording(), cfg))
     lockstep.run(None, 1.0, lambda r: applied.append(world.time_s - r.t_s))
     assert at_decision[0] == 0.0  # the first frame is decided while the car still has the old (neutral) command
     assert at_decision[1] == pytest.approx(30.0)
@@ -96,7 +100,7 @@ def test_lockstep_charges_each_cycle_its_sampled_pipeline_time() -> None:
     cfg = load_config(overrides={"run.strategy": "cv"})
     world = build_world(cfg)
     expected = pipeline_time_sampler(cfg)
-    lockstep = build_lockstep(cfg, world, Pipeline(TurnRight(), LaneDetector(cfg.lane_detection)))
+    lockstep = build_lockstep(cfg, world, in_process(TurnRight(), cfg))
     charged: list[float] = []
     lockstep.run(None, 3.0, lambda r: charged.append(world.time_s - r.t_s))
     assert len(charged) > 20

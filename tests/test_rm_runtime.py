@@ -19,11 +19,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from deepnncar.actors.decision_manager import capped
 from deepnncar.actors.rm import FogPinger
 from deepnncar.build import load_agent
 from deepnncar.commands.keys import make_keys
 from deepnncar.config import Config
+from deepnncar.cycle import capped
 from deepnncar.decision import Command
 from deepnncar.errors import UserError
 from deepnncar.lab.delay_proxy import DelayProxy

@@ -16,8 +16,9 @@ from typing import Any
 
 import psutil
 
-from deepnncar.build import build_pipeline, build_world
+from deepnncar.build import build_cycle, build_world
 from deepnncar.config import Config
+from deepnncar.cycle import Sample
 from deepnncar.lab.evaluation import RunSpec, run_config
 from deepnncar.runtime.stats import percentiles
 
@@ -64,9 +65,9 @@ def run_up(strategy: str, duration_s: float, speed_mps: float, workdir: Path) ->
 
 
 def time_inprocess(cfg: Config, strategy: str, frames: int, speed_mps: float) -> dict[str, float | None]:
-    """The same pipeline, sequentially in one process, on frames of the simulated camera."""
+    """The same cycle, sequentially in one process, on frames of the simulated camera."""
     run_cfg = run_config(cfg, RunSpec(strategy, speed_mps, cfg.run.track, 1))
-    pipeline = build_pipeline(run_cfg)
+    cycle = build_cycle(run_cfg)
     world = build_world(run_cfg)
     world.apply_pwm(15.0, run_cfg.actuation.speed_to_duty(speed_mps))
     speed_pwm = run_cfg.actuation.speed_to_duty(speed_mps)
@@ -74,8 +75,9 @@ def time_inprocess(cfg: Config, strategy: str, frames: int, speed_mps: float) ->
     for label in range(1, frames + 1):
         world.step(1 / 30)
         image = world.render()
+        cycle.speed_pwm = speed_pwm  # every frame at the set speed
         t0 = time.perf_counter()
-        pipeline.cycle(label, image, speed_mps, speed_pwm)
+        cycle.step(label, Sample(speed_mps, image))
         times.append(time.perf_counter() - t0)
     return percentiles(times, 1000.0)
 

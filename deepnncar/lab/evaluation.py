@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from deepnncar.build import build_pipeline, build_world
+from deepnncar.build import build_cycle, build_world
 from deepnncar.config import Config
 from deepnncar.lab.lockstep import CycleRecord, LockstepResult, build_lockstep
 from deepnncar.runtime.stats import rms_rate
@@ -44,7 +44,7 @@ def evaluate(
 ) -> tuple[dict[str, Any], LockstepResult]:
     cfg = run_config(base, spec)
     world = build_world(cfg)
-    lockstep = build_lockstep(cfg, world, build_pipeline(cfg, lec=lec, agent=agent))
+    lockstep = build_lockstep(cfg, world, build_cycle(cfg, lec=lec, agent=agent))
     result = lockstep.run(spec.laps, max_sim_time_s(world.track.length_m, spec), on_cycle)
     return metrics(cfg, spec, result), result
 

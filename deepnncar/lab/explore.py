@@ -26,11 +26,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from deepnncar.build import build_pipeline, build_world
+from deepnncar.build import build_cycle, build_world
 from deepnncar.config import Config
+from deepnncar.cycle import LocalControllers, SteeringModel
 from deepnncar.decision import RlOutput
 from deepnncar.lab.lockstep import CycleRecord, build_lockstep
-from deepnncar.pipeline import SteeringModel
 from deepnncar.rl.agent import QLearningAgent, QLearningParams
 from deepnncar.rl.qtable import QTable
 from deepnncar.rl.report import Coverage, coverage
@@ -104,7 +104,7 @@ class _RunComplete(Exception):
 
 
 class EpisodeAgent:
-    """The pipeline's RL agent during exploration: the learning agent plus the episode rule in the module doc.
+    """The cycle's RL agent during exploration: the learning agent plus the episode rule in the module doc.
 
     `left_track` tells whether the world counted an out-of-track event since it was last asked.
     """
@@ -216,8 +216,8 @@ def _one_run(
     world.reset(start_s)
     agent.reset(w_lec=agent.params.w_lec_initial)
     episode = EpisodeAgent(agent, _world_counter(world))
-    pipeline = build_pipeline(rcfg, lec=lec, agent=episode)
-    lockstep = build_lockstep(rcfg, world, pipeline)
+    cycle = build_cycle(rcfg, lec=lec, agent=episode)
+    lockstep = build_lockstep(rcfg, world, cycle)
     done = [0]
     credited: list[float] = []
     applied: list[float] = []
@@ -226,7 +226,7 @@ def _one_run(
     def on_cycle(record: CycleRecord) -> None:
         n = agent.run_steps
         if n > done[0]:  # a decision this cycle: its ν must be what the car drove
-            drove = neutral if record.command.stop else lockstep.speed_pwm
+            drove = neutral if record.command.stop else cycle.speed_pwm
             credited.append(agent.speed_pwm)
             applied.append(drove)
             if abs(drove - agent.speed_pwm) > THROTTLE_ATOL:
@@ -243,7 +243,8 @@ def _one_run(
     with contextlib.suppress(_RunComplete):
         lockstep.run(None, MAX_SIM_S_PER_STEP * steps + MAX_SIM_SLACK_S, on_cycle, keep_records=False)
     if episode.pending:  # the last decision is credited with the lanes its command led to
-        episode.end_episode(pipeline.detector.steer(world.render()).lane_count)
+        assert isinstance(cycle.controllers, LocalControllers)
+        episode.end_episode(cycle.controllers.detector.steer(world.render()).lane_count)
     truth = world.truth()
     return RunStats(
         start_s=start_s,

@@ -1,9 +1,10 @@
-"""The simulator's fast clock: the pipeline and the world in one process, in lockstep, faster than real time.
+"""The simulator's fast clock: the cycle and the world in one process, in lockstep, faster than real time.
 
-Each cycle takes the next fresh camera frame, runs the pipeline on it, and applies the command T_R later: the
-on-car pipeline time is charged as actuation delay, and the next cycle starts only after it, as the DMA does on the
-car. T_R comes from a sampler: by default each cycle's value is replayed from the real car's measured log for the
-strategy (deepnncar.sim.latency); the camera's frame age is the world's (World.render shows the car as it was).
+Each cycle takes the next fresh camera frame, runs the cycle (deepnncar.cycle, in-process controllers) on it, and
+applies the command T_R later: the on-car pipeline time is charged as actuation delay, and the next cycle starts
+only after it, as the DMA does on the car. T_R comes from a sampler: by default each cycle's value is replayed from
+the real car's measured log for the strategy (deepnncar.sim.latency); the camera's frame age is the world's
+(World.render shows the car as it was).
 """
 
 from __future__ import annotations
@@ -16,8 +17,8 @@ from typing import Protocol
 from deepnncar.actuation import ActuationParams, limit_command, neutral
 from deepnncar.build import pipeline_time_sampler
 from deepnncar.config import Config
+from deepnncar.cycle import Cycle, Sample
 from deepnncar.decision import Command, ControllerOutputs
-from deepnncar.pipeline import Pipeline
 from deepnncar.sim.world import GroundTruth, World
 from deepnncar.speed import SpeedEstimator, estimator_from
 
@@ -52,20 +53,20 @@ class Lockstep:
     def __init__(
         self,
         world: World,
-        pipeline: Pipeline,
+        cycle: Cycle,
         actuation: ActuationParams,
         speed_estimator: SpeedEstimator,
         pipeline_time: PipelineTime,
         frame_rate_hz: float,
     ) -> None:
         self.world = world
-        self.pipeline = pipeline
+        self.cycle = cycle
         self.actuation = actuation
         self.speed = speed_estimator
         self.pipeline_time = pipeline_time
         self.frame_period_s = 1.0 / frame_rate_hz
         self.label = 0
-        self.speed_pwm = actuation.neutral_throttle_duty
+        cycle.speed_pwm = actuation.neutral_throttle_duty  # the car stands still before the first command
 
     def _advance(self, dt: float) -> None:
         if dt <= 0:
@@ -103,7 +104,7 @@ class Lockstep:
                 break
             self.label += 1
             speed_mps = self.speed.speed_mps(self.world.time_us % TICK_WRAP)
-            outputs, cmd = self.pipeline.cycle(self.label, self.world.render(), speed_mps, self.speed_pwm)
+            cmd, trace = self.cycle.step(self.label, Sample(speed_mps, self.world.render()))
             t_r = self.pipeline_time.next_s()
             self._advance(t_r)  # the car keeps going on the old command for T_R
             act = (
@@ -113,8 +114,8 @@ class Lockstep:
             )
             self.world.apply_pwm(act.steering_duty, act.throttle_duty)
             if not cmd.stop:
-                self.speed_pwm = act.throttle_duty
-            record = CycleRecord(t_frame - start, self.label, outputs, cmd, truth, t_r)
+                self.cycle.speed_pwm = act.throttle_duty
+            record = CycleRecord(t_frame - start, self.label, trace.outputs, cmd, truth, t_r)
             if keep_records:
                 result.records.append(record)
             if on_cycle is not None:
@@ -123,10 +124,10 @@ class Lockstep:
         return result
 
 
-def build_lockstep(cfg: Config, world: World, pipeline: Pipeline) -> Lockstep:
+def build_lockstep(cfg: Config, world: World, cycle: Cycle) -> Lockstep:
     return Lockstep(
         world=world,
-        pipeline=pipeline,
+        cycle=cycle,
         actuation=cfg.actuation,
         speed_estimator=estimator_from(cfg.opto),
         pipeline_time=pipeline_time_sampler(cfg),

@@ -1,7 +1,8 @@
 """A run's log: every labelled sample the message buffer sent and every cycle the DMA traced.
 
-`deepnncar up --record FILE` writes it; replaying it through the in-process pipeline checks that the actor stack
-and the lockstep path decide the same on the same frames (the openpilot way: replay logs, diff the outputs).
+`deepnncar up --record FILE` writes it; replaying it through the cycle with in-process controllers checks that the
+actor stack and the lockstep path decide the same on the same frames (the openpilot way: replay logs, diff the
+outputs).
 Format: a stream of msgpack maps (kind, fields, and for samples the raw image bytes with dtype/shape); a torn last
 record (a crash mid-write) is ignored on read.
 """
