@@ -12,8 +12,7 @@ from typing import Any
 
 from deepnncar.cycle import Cycle, Sample
 from deepnncar.link import link_runs
-from deepnncar.runtime.bus_controllers import BusControllers, send_command
-from deepnncar.runtime.link_gate import DmaLinkGate
+from deepnncar.runtime.bus_controllers import BusControllers, DmaLinkGate, send_command
 from deepnncar.runtime.process_config import STRATEGY_CONTROLLERS
 from deepnncar.strategies import make_strategy
 

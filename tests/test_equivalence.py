@@ -21,8 +21,6 @@ from deepnncar.runtime.recording import read_run_log
 
 pytestmark = pytest.mark.stack
 
-SECONDS = {"cv": 15, "lec": 25, "simplex": 25, "fw": 25, "dw": 25}
-
 
 def record_run(folder: Path, strategy: str, seconds: float) -> Path:
     log = folder / "run.log"
@@ -52,7 +50,7 @@ class MissedAsOnTheBus:
 
 @pytest.mark.parametrize("strategy", ["cv", "lec", "simplex", "fw", "dw"])
 def test_bus_and_in_process_controllers_agree(short_tmp: Path, strategy: str) -> None:
-    samples, traces = read_run_log(record_run(short_tmp, strategy, SECONDS[strategy]))
+    samples, traces = read_run_log(record_run(short_tmp, strategy, 25))
     labels = sorted(traces)
     assert len(labels) > 50, f"only {len(labels)} cycles recorded"
     # the DMA decides (and the strategy's state moves) exactly on traced labels: the labels before the first trace

@@ -1,6 +1,7 @@
-"""The cycle's Controllers port over the bus, and the decision manager's wire format (requests, replies, command,
-trace). The OpenCV controller and the LEC are asked in parallel under one deadline; the RL agent through the
-RlRouter (the local RL actor, or a fog device with failover to the local one). A missed reply is None."""
+"""The decision manager's side of the bus, and all its wire format: the cycle's Controllers port (requests and
+replies), the desk-client link's gate, the command and the trace. The OpenCV controller and the LEC are asked in
+parallel under one deadline; the RL agent through the RlRouter (the local RL actor, or a fog device with failover
+to the local one). A missed reply is None."""
 
 from __future__ import annotations
 
@@ -10,7 +11,8 @@ from typing import Any
 
 from deepnncar.config import Config
 from deepnncar.cycle import CycleTrace, Sample, Steer
-from deepnncar.decision import Command, CvOutput, RlOutput
+from deepnncar.decision import Command, CvOutput, RlOutput, Strategy
+from deepnncar.link import dma_action
 from deepnncar.messaging.bus import Bus, Publisher
 from deepnncar.messaging.codec import Message
 from deepnncar.resources.rl_router import RlRouter
@@ -81,3 +83,49 @@ def send_command(commands: Publisher, label: int, cmd: Command, t_tick: float | 
     fields = {"label": label, **vars(cmd), "t_tick": t_sent if t_tick is None else t_tick, "t_sent": t_sent}
     commands.send("command", fields)
     return t_sent
+
+
+class DmaLinkGate:
+    """The desk-client link as the DMA sees it (docs/client.md "Modes and mode switching"): this cycle's action
+    (deepnncar.link.dma_action), the client's set speed, and in the manual modes the client's command to forward
+    (source "client"); an e-stop or a lost client is a `stop` command in every mode."""
+
+    def __init__(self, bus: Bus, cfg: Config) -> None:
+        self.cfg = cfg
+        self.sub = bus.subscriber("link.control")
+        self.control: dict[str, Any] | None = None
+        self.received_at = 0.0
+        self.set_speed_mps = cfg.run.speed_mps
+        self.stale_s = 3 * cfg.link.control_period_s
+
+    def _take(self, timeout_ms: int) -> None:
+        msg = self.sub.recv_latest(timeout_ms)
+        if msg is not None:
+            self.control = msg.fields
+            self.received_at = time.monotonic()
+
+    def action(self) -> str:
+        self._take(0)
+        now = time.monotonic()
+        return dma_action(self.control, now - self.received_at, self.stale_s, self.cfg.run.mode)
+
+    def update_speed(self, strategy: Strategy) -> float | None:
+        """The client's set speed (D-pad) as nu for the strategy; the new speed_pwm when it changed."""
+        if self.control is None or self.control["set_speed_mps"] == self.set_speed_mps:
+            return None
+        self.set_speed_mps = float(self.control["set_speed_mps"])
+        speed_pwm = self.cfg.actuation.speed_to_duty(self.set_speed_mps)
+        if hasattr(strategy, "speed_pwm"):
+            strategy.speed_pwm = speed_pwm
+        return speed_pwm
+
+    def act(self, action: str, commands: Publisher, label: int) -> None:
+        """Send what a non-autonomous cycle sends, then wait for the next control (so the loop never spins)."""
+        a = self.cfg.actuation
+        c = self.control or {}
+        if action == "forward":
+            send_command(commands, label, Command(c["steering_duty"], c["throttle_duty"], 0.0, 0.0, False, "client"))
+        elif action == "stop":
+            neutral = Command(a.neutral_steering_duty, a.neutral_throttle_duty, 0.0, 0.0, True, "link-stop")
+            send_command(commands, label, neutral)
+        self._take(int(self.cfg.link.control_period_s * 1000))
