@@ -1,6 +1,8 @@
 """The cycle makes the same decisions through either Controllers port, for every strategy.
 
-A real `deepnncar up` run drives the cycle over the bus (BusControllers: the controller actors in their own
+In one process: the controller actors' own main() in threads on a private runtime directory, answering the cycle
+over BusControllers, and the same cycle over LocalControllers, on the same frames. Across processes: a real
+`deepnncar up` run drives the cycle over the bus (BusControllers: the controller actors in their own
 processes) and records every labelled sample the message buffer sent and every cycle the DMA traced. Replaying the
 samples through the same Cycle over LocalControllers, with the replies the bus missed missing here too, must give
 the traced decisions, cycle by cycle from the first: the strategies keep state (FW's speed steps, DW's agent and
@@ -8,18 +10,116 @@ held weights), so the replay skips none."""
 
 from __future__ import annotations
 
+import importlib
+import logging
+import threading
+import time
+from collections.abc import Iterator
+from dataclasses import astuple
 from pathlib import Path
+from typing import Any
 
 import pytest
 from stack_helpers import run_up
 
-from deepnncar.build import build_cycle
-from deepnncar.config import load_config
-from deepnncar.cycle import Controllers, Sample, Steer
+from deepnncar.actors.base import ActorContext
+from deepnncar.actuation import limit_command
+from deepnncar.build import build_cycle, build_world, load_agent
+from deepnncar.config import Config, load_config
+from deepnncar.cycle import Controllers, Cycle, Sample, Steer
 from deepnncar.decision import CvOutput, RlOutput
+from deepnncar.messaging.bus import Bus
+from deepnncar.messaging.runtime_dir import create_runtime_dir, remove_runtime_dir
+from deepnncar.runtime.bus_controllers import BusControllers
+from deepnncar.runtime.process_config import ACTORS_BY_NAME, STRATEGY_CONTROLLERS
 from deepnncar.runtime.recording import read_run_log
+from deepnncar.strategies import make_strategy
 
-pytestmark = pytest.mark.stack
+STRATEGIES = ["cv", "lec", "simplex", "fw", "dw"]
+
+
+@pytest.fixture
+def controller_actors(request: pytest.FixtureRequest) -> Iterator[tuple[Config, Path]]:
+    """The strategy's controller actors (cv, lec, rl) running their main() in threads, with deadlines long enough
+    that no reply misses on a loaded machine."""
+    cfg = load_config(
+        overrides={
+            "run.strategy": request.param,
+            "run.speed_mps": 0.45,
+            "runtime.controller_deadline_s": 5.0,
+            "runtime.rl_deadline_s": 5.0,
+        }
+    )
+    runtime_dir = create_runtime_dir()
+    contexts, threads = [], []
+    for name in sorted(STRATEGY_CONTROLLERS[request.param]):
+        log = logging.getLogger(f"test.{name}")
+        ctx = ActorContext(name, cfg, runtime_dir, Bus(runtime_dir, name, log), log)
+        main = importlib.import_module(f"deepnncar.actors.{ACTORS_BY_NAME[name].module}").main
+        contexts.append(ctx)
+        threads.append(threading.Thread(target=main, args=(ctx,), daemon=True))
+        threads[-1].start()
+    yield cfg, runtime_dir
+    for ctx in contexts:
+        ctx.stopping = True
+    for thread, ctx in zip(threads, contexts, strict=True):
+        thread.join(10.0)
+        ctx.bus.close()
+    remove_runtime_dir(runtime_dir)
+
+
+def publish_sample(samples: Any, label: int, image: Any, speed_mps: float) -> None:
+    """What the message buffer publishes for label L."""
+    now = time.monotonic()
+    fields = {"label": label, "frame_id": label, "speed_mps": speed_mps, "t_capture": now, "t_published": now}
+    samples.send("sample", fields, {"image": image})
+
+
+@pytest.mark.parametrize("controller_actors", STRATEGIES, indirect=True)
+def test_bus_port_gives_the_in_process_commands(controller_actors: tuple[Config, Path]) -> None:
+    """The same frames and speeds through Cycle over BusControllers and Cycle over LocalControllers, each with its
+    own strategy (and, for dw, its own agent loaded as the RL actor loads it), while the car drives on the
+    in-process commands: the same outputs, no misses, the same command every cycle."""
+    cfg, runtime_dir = controller_actors
+    needs = STRATEGY_CONTROLLERS[cfg.run.strategy]
+    mba, dma = Bus(runtime_dir, "mba"), Bus(runtime_dir, "dma")
+    samples = mba.publisher("mba.sample")
+    port = BusControllers(dma, cfg, needs, runtime_dir, logging.getLogger("test.dma"))
+    local = build_cycle(cfg, agent=load_agent(cfg, learning=cfg.rl.learning, seed=cfg.run.seed))
+    over_bus = Cycle(make_strategy(cfg), port, local.speed_pwm, needs)
+    world = build_world(cfg)
+    world.apply_pwm(cfg.actuation.neutral_steering_duty, local.speed_pwm)
+    try:
+        image, ready, give_up = world.render(), False, time.monotonic() + 60.0
+        port.deadline_s = 0.1
+        while not ready and time.monotonic() < give_up:  # a subscriber misses what was sent before it joined
+            publish_sample(samples, 1, image, 0.0)
+            first = port.steer(1, Sample(0.0), local.speed_pwm, "lec" in needs)
+            ready = first.cv is not None and (first.theta_lec is not None or "lec" not in needs)
+        assert ready, "the controller actors never answered"
+        port.deadline_s = cfg.runtime.controller_deadline_s
+        steering_seen = set()
+        for label in range(2, 152):
+            image, speed = world.render(), min(world.truth().speed_mps, 10.0)
+            publish_sample(samples, label, image, speed)
+            cmd, trace = over_bus.step(label, Sample(speed))
+            expected, expected_trace = local.step(label, Sample(speed, image))
+            where = f"{cfg.run.strategy} label {label}"
+            assert trace.missed == expected_trace.missed == (), where
+            assert trace.outputs.cv == expected_trace.outputs.cv, where
+            if "lec" in needs:
+                assert trace.outputs.theta_lec == pytest.approx(expected_trace.outputs.theta_lec, abs=1e-6), where
+            assert (trace.outputs.rl is None) == (expected_trace.outputs.rl is None), where
+            assert (cmd.stop, cmd.source) == (expected.stop, expected.source), where
+            assert astuple(cmd)[:4] == pytest.approx(astuple(expected)[:4]), where  # duties and weights
+            steering_seen.add(cmd.steering_duty)
+            act = limit_command(cfg.actuation, cmd.steering_duty, cmd.throttle_duty)
+            world.apply_pwm(act.steering_duty, cfg.actuation.neutral_throttle_duty if cmd.stop else act.throttle_duty)
+            world.step(0.1)  # about the cycle's period on the car
+        assert len(steering_seen) >= 2, "the car should have steered, not only gone straight"
+    finally:
+        dma.close()
+        mba.close()
 
 
 def record_run(folder: Path, strategy: str, seconds: float) -> Path:
@@ -48,7 +148,8 @@ class MissedAsOnTheBus:
         return None if "rl" in self.missed else decided
 
 
-@pytest.mark.parametrize("strategy", ["cv", "lec", "simplex", "fw", "dw"])
+@pytest.mark.stack
+@pytest.mark.parametrize("strategy", STRATEGIES)
 def test_bus_and_in_process_controllers_agree(short_tmp: Path, strategy: str) -> None:
     samples, traces = read_run_log(record_run(short_tmp, strategy, 25))
     labels = sorted(traces)
