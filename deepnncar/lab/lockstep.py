@@ -85,11 +85,11 @@ class Lockstep:
         on_cycle: Callable[[CycleRecord], None] | None = None,
         keep_records: bool = True,
     ) -> LockstepResult:
-        result = LockstepResult(first=self.world.truth())
+        first = previous = self.world.truth()
+        result = LockstepResult(first=first)
         last_index = -1
         start = self.world.time_s
-        oot_seen = result.first.out_of_track
-        previous = result.first
+        oot_seen = first.out_of_track
         while True:
             now = self.world.time_s
             last_index = self._next_frame_index(now - start, last_index)
@@ -100,7 +100,7 @@ class Lockstep:
                 result.out_of_track_segments.extend([previous.segment] * (truth.out_of_track - oot_seen))
                 oot_seen = truth.out_of_track
             previous = truth
-            if (laps is not None and truth.laps - result.first.laps >= laps) or truth.time_s - start >= max_time_s:
+            if (laps is not None and truth.laps - first.laps >= laps) or truth.time_s - start >= max_time_s:
                 break
             self.label += 1
             speed_mps = self.speed.speed_mps(self.world.time_us % TICK_WRAP)
