@@ -60,12 +60,12 @@ class LocalControllers:
     lec: SteeringModel | None = None
     agent: WeightAgent | None = None
 
-    def steer(self, label: int, sample: Sample, speed_pwm: float, lec: bool) -> Steer:
+    def steer(self, _label: int, sample: Sample, speed_pwm: float, lec: bool) -> Steer:
         assert sample.image is not None, "in-process controllers need the frame"
         theta_lec = self.lec.predict(sample.image, speed_pwm) if lec and self.lec is not None else None
         return Steer(self.detector.steer(sample.image), theta_lec)
 
-    def weights(self, label: int, sample: Sample, theta_lec: float, cv: CvOutput) -> RlOutput | None:
+    def weights(self, _label: int, _sample: Sample, theta_lec: float, cv: CvOutput) -> RlOutput | None:
         return None if self.agent is None else self.agent.decide(theta_lec, cv.theta_cv, cv.lane_count)
 
 
