@@ -58,6 +58,9 @@ class RuntimeParams(BaseModel):
     )
     startup_timeout_s: float = Field(20.0, gt=0, le=300, description="all actors must heartbeat within this time")
     status_period_s: float = Field(0.5, gt=0, le=60, description="live status line refresh")
+    process_start: Literal["zygote", "spawn"] = Field(
+        "zygote", description="actors forked from a preloaded zygote, or each spawned as a fresh interpreter"
+    )
 
 
 class LockstepParams(BaseModel):

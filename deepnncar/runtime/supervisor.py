@@ -24,6 +24,7 @@ from deepnncar.messaging.bus import Bus
 from deepnncar.messaging.runtime_dir import create_runtime_dir, remove_runtime_dir
 from deepnncar.runtime.actor_output import LogSink, OutputTap
 from deepnncar.runtime.process_config import ActorSpec, actors_for
+from deepnncar.runtime.process_start import ActorHandle, ProcessStarter, make_starter
 from deepnncar.runtime.recording import RunRecorder
 from deepnncar.runtime.run_stats import RunStats
 
@@ -38,7 +39,7 @@ STALL_S = 0.5  # a gap this long between two turns of the supervisor's loop (it 
 @dataclass
 class ActorProcess:
     spec: ActorSpec
-    popen: subprocess.Popen[bytes] | None = None
+    popen: ActorHandle | None = None
     restarts: int = 0
     started_at: float = 0.0
     last_beat: float | None = None
@@ -94,12 +95,12 @@ class Supervisor:
         self._told: set[tuple[str, str]] = set()  # (actor, line) already printed on the terminal
         self._bus: Bus | None = None
         self._last_watch: float | None = None
+        self._starter: ProcessStarter | None = None
 
     # --- processes -------------------------------------------------------------------------------------------
     def _spawn(self, proc: ActorProcess, now: float) -> None:
-        assert self.runtime_dir is not None
-        cmd = [sys.executable, "-m", "deepnncar.actors", proc.spec.name, "--runtime-dir", str(self.runtime_dir)]
-        proc.popen = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+        assert self.runtime_dir is not None and self._starter is not None
+        proc.popen = self._starter.start(proc.spec.name, self.runtime_dir)  # forked by the zygote, or spawned
         assert proc.popen.stdout is not None
         proc.tap = OutputTap(proc.spec.name, proc.popen.stdout, self.log)
         proc.started_at = now
@@ -224,14 +225,27 @@ class Supervisor:
         try:
             resolved_config_path(self.runtime_dir).write_text(self.cfg.model_dump_json())
             bus = Bus(self.runtime_dir, "supervisor")
+            self._starter = self._open_starter()
             return self._loop(bus)
         finally:
             self._shutdown()
+            if self._starter is not None:
+                self._starter.close()
             if bus is not None:
                 bus.close()
             remove_runtime_dir(self.runtime_dir)
             for s, handler in previous.items():
                 signal.signal(s, handler)
+
+    def _open_starter(self) -> ProcessStarter:
+        """Where actors come from (docs/architecture.md, "Process start"); the zygote's own output goes to the log."""
+        starter = make_starter(
+            self.cfg.runtime.process_start, [f"deepnncar.actors.{s.module}" for s in actors_for(self.cfg)]
+        )
+        starter.start_service()
+        if starter.output is not None:
+            OutputTap("zygote", starter.output, self.log)
+        return starter
 
     def _on_signal(self, signum: int, _frame: object) -> None:
         self.stop_requested = True
@@ -320,4 +334,6 @@ class Supervisor:
         }
         report["events"] = self.events
         report["supervisor_pid"] = os.getpid()
+        starter = self._starter
+        report["process_start"] = {"method": self.cfg.runtime.process_start, "zygote_pid": starter and starter.pid}
         return report

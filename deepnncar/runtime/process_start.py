@@ -1,0 +1,383 @@
+"""How the supervisor starts its actor processes: forked from a preloaded zygote (the default) or spawned cold.
+
+Spawning ran one fresh interpreter per actor, each importing numpy, pyzmq, pydantic and OpenCV by itself: ten
+cold imports at start-up on the Pi's slow cores, and ten private copies of the same libraries in memory. The zygote
+is one interpreter, started by the supervisor, that imports those libraries and the run's actor modules once and
+then forks an actor per request. The forked actors share the zygote's pages until they write to them.
+
+What spawn gave and the zygote keeps:
+- no inherited sockets or threads: the zygote opens no ZeroMQ context and runs one thread (OpenBLAS is held to one
+  thread, so importing numpy starts none; onnxruntime is not preloaded, since importing it starts a thread and opens
+  a telemetry database), and a forked actor closes every descriptor but its stdio before it runs;
+- PR_SET_PDEATHSIG: the zygote dies with the supervisor and each actor with the zygote, so no actor outlives the
+  supervisor (a SIGKILLed supervisor included);
+- restart: a restart is one more fork; exit statuses come back from the zygote, which reaps its children, in
+  Popen's convention (negative: killed by that signal).
+
+The link to the zygote is a private socketpair: JSON requests, the actor's output pipe passed as a descriptor
+(SCM_RIGHTS). Nothing is pickled. Run as `python -m deepnncar.runtime.process_start --fd N --preload a,b` (the
+supervisor does).
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import importlib
+import json
+import os
+import select
+import signal
+import socket
+import subprocess
+import sys
+import time
+import traceback
+from collections.abc import Iterable
+from pathlib import Path
+from typing import IO, Literal, Protocol
+
+StartMethod = Literal["zygote", "spawn"]
+
+# Imported once in the zygote: what (nearly) every actor imports. onnxruntime is left out on purpose (see above).
+PRELOAD_LIBRARIES = (
+    "numpy",
+    "zmq",
+    "msgpack",
+    "pydantic",
+    "yaml",
+    "cv2",
+    "deepnncar.config",
+    "deepnncar.messaging.bus",
+    "deepnncar.actors.__main__",
+)
+MAX_MESSAGE = 65536
+READY_TIMEOUT_S = 60.0
+
+
+class ActorHandle(Protocol):
+    """The part of subprocess.Popen the supervisor uses."""
+
+    pid: int
+    stdout: IO[bytes] | None
+    returncode: int | None
+
+    def poll(self) -> int | None: ...
+    def wait(self, timeout: float | None = None) -> int: ...
+    def send_signal(self, sig: int) -> None: ...
+    def kill(self) -> None: ...
+
+
+class ProcessStarter(Protocol):
+    method: StartMethod
+    pid: int | None  # the zygote's pid (None for spawn)
+    output: IO[bytes] | None  # the zygote's own output, for the run's log (None for spawn)
+
+    def start_service(self) -> None: ...
+    def start(self, name: str, runtime_dir: Path) -> ActorHandle: ...
+    def close(self) -> None: ...
+
+
+def actor_argv(name: str, runtime_dir: Path) -> list[str]:
+    return [name, "--runtime-dir", str(runtime_dir)]
+
+
+class SpawnStarter:
+    """One fresh interpreter per actor (`python -m deepnncar.actors NAME`)."""
+
+    method: StartMethod = "spawn"
+    pid = None
+    output = None
+
+    def start_service(self) -> None:
+        pass
+
+    def start(self, name: str, runtime_dir: Path) -> ActorHandle:
+        cmd = [sys.executable, "-m", "deepnncar.actors", *actor_argv(name, runtime_dir)]
+        return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+
+    def close(self) -> None:
+        pass
+
+
+class ZygoteChild:
+    """An actor forked by the zygote: Popen's poll/wait/kill, with its exit status reported by the zygote."""
+
+    def __init__(self, zygote: ZygoteStarter, pid: int, stdout: IO[bytes]) -> None:
+        self._zygote = zygote
+        self.pid = pid
+        self.stdout: IO[bytes] | None = stdout
+        self.returncode: int | None = None
+
+    def poll(self) -> int | None:
+        if self.returncode is None:
+            self._zygote.collect(0.0)
+            self.returncode = self._zygote.exit_code(self.pid)
+        return self.returncode
+
+    def wait(self, timeout: float | None = None) -> int:
+        deadline = None if timeout is None else time.monotonic() + timeout
+        while self.poll() is None:
+            left = None if deadline is None else deadline - time.monotonic()
+            if left is not None and left <= 0:
+                raise subprocess.TimeoutExpired(f"actor pid {self.pid}", timeout or 0.0)
+            self._zygote.collect(left)
+        assert self.returncode is not None
+        return self.returncode
+
+    def send_signal(self, sig: int) -> None:
+        if self.poll() is None:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(self.pid, sig)
+
+    def kill(self) -> None:
+        self.send_signal(signal.SIGKILL)
+
+
+class ZygoteStarter:
+    """The supervisor's end of the zygote: starts it on first use (and again if it died), asks it for actors."""
+
+    method: StartMethod = "zygote"
+
+    def __init__(self, preload: Iterable[str] = ()) -> None:
+        self.preload = tuple(dict.fromkeys((*PRELOAD_LIBRARIES, *preload)))
+        self.pid: int | None = None
+        self.output: IO[bytes] | None = None  # the zygote's own stdout/stderr (it writes only on failure)
+        self._popen: subprocess.Popen[bytes] | None = None
+        self._sock: socket.socket | None = None
+        self._exits: dict[int, int] = {}
+        self._live: set[int] = set()
+
+    def start_service(self) -> None:
+        """Start the zygote now, so its imports run before the first actor is asked for."""
+        self._ensure_running()
+
+    def _ensure_running(self) -> socket.socket:
+        if self._sock is not None and self._popen is not None and self._popen.poll() is None:
+            return self._sock
+        self._lost()
+        ours, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+        env = {**os.environ}
+        env.setdefault("OPENBLAS_NUM_THREADS", "1")  # importing numpy then starts no thread in the zygote
+        cmd = [sys.executable, "-m", "deepnncar.runtime.process_start", "--fd", str(theirs.fileno())]
+        cmd += ["--preload", ",".join(self.preload)]
+        with theirs:
+            self._popen = subprocess.Popen(
+                cmd,
+                pass_fds=[theirs.fileno()],
+                stdin=subprocess.DEVNULL,
+                stdout=subprocess.PIPE,
+                stderr=subprocess.STDOUT,
+                env=env,
+            )
+        self._sock = ours
+        self.pid = self._popen.pid
+        self.output = self._popen.stdout
+        reply = self._request_reply("ready", READY_TIMEOUT_S)
+        if not reply.get("ok"):
+            raise RuntimeError(f"process start: the zygote failed to preload: {reply.get('error')}")
+        return ours
+
+    def _lost(self) -> None:
+        """The zygote is gone (or was never started): its actors got SIGTERM from PR_SET_PDEATHSIG."""
+        if self._sock is not None:
+            self._sock.close()
+        self._sock = None
+        for pid in self._live:
+            self._exits.setdefault(pid, -signal.SIGTERM)
+        self._live.clear()
+
+    def _handle(self, msg: dict) -> None:
+        if "exited" in msg:
+            pid = int(msg["exited"])
+            self._live.discard(pid)
+            self._exits[pid] = int(msg["code"])
+
+    def _recv(self, timeout: float | None) -> dict | None:
+        """One message from the zygote, or None on timeout; a closed link counts the zygote lost."""
+        sock = self._sock
+        if sock is None:
+            return None
+        ready, _, _ = select.select([sock], [], [], timeout)
+        if not ready:
+            return None
+        data = sock.recv(MAX_MESSAGE)
+        if not data:
+            self._lost()
+            return None
+        return json.loads(data)
+
+    def _request_reply(self, kind: str, timeout: float) -> dict:
+        deadline = time.monotonic() + timeout
+        while (left := deadline - time.monotonic()) > 0:
+            msg = self._recv(left)
+            if msg is None:
+                if self._sock is None:
+                    break
+                continue
+            if kind in msg:
+                return msg
+            self._handle(msg)
+        raise RuntimeError(f"process start: no '{kind}' from the zygote within {timeout:g} s")
+
+    def collect(self, timeout: float | None) -> None:
+        """Take in the exit statuses the zygote has sent (waiting up to timeout for the first one)."""
+        msg = self._recv(timeout)
+        while msg is not None:
+            self._handle(msg)
+            msg = self._recv(0.0)
+
+    def exit_code(self, pid: int) -> int | None:
+        return self._exits.pop(pid, None)
+
+    def start(self, name: str, runtime_dir: Path) -> ActorHandle:
+        sock = self._ensure_running()
+        read_end, write_end = os.pipe()
+        try:
+            request = json.dumps({"argv": actor_argv(name, runtime_dir)}).encode()
+            socket.send_fds(sock, [request], [write_end])
+        finally:
+            os.close(write_end)  # the actor holds the only write end: its exit closes the pipe
+        reply = self._request_reply("started", READY_TIMEOUT_S)
+        if "error" in reply:
+            os.close(read_end)
+            raise OSError(f"process start: the zygote could not fork {name}: {reply['error']}")
+        pid = int(reply["started"])
+        self._live.add(pid)
+        return ZygoteChild(self, pid, os.fdopen(read_end, "rb"))
+
+    def close(self) -> None:
+        """Stop the zygote (its actors have been stopped by then); closing the link is its signal to exit."""
+        if self._sock is not None:
+            self._sock.close()
+            self._sock = None
+        if self._popen is not None:
+            try:
+                self._popen.wait(timeout=5.0)
+            except subprocess.TimeoutExpired:
+                self._popen.kill()
+                self._popen.wait()
+            if self._popen.stdout is not None:
+                self._popen.stdout.close()
+
+
+def make_starter(method: StartMethod, preload: Iterable[str] = ()) -> ProcessStarter:
+    return ZygoteStarter(preload) if method == "zygote" else SpawnStarter()
+
+
+# --- the zygote's side ---------------------------------------------------------------------------------------------
+
+
+def _send(sock: socket.socket, msg: dict) -> None:
+    with contextlib.suppress(OSError):  # the supervisor is gone: nothing to tell
+        sock.send(json.dumps(msg).encode())
+
+
+def _run_actor(argv: list[str], out_fd: int, zygote_pid: int) -> int:
+    """In the forked child: stdio to the supervisor's pipe, nothing else inherited, then the actor's main."""
+    from deepnncar.actors.base import die_with_parent
+
+    null = os.open(os.devnull, os.O_RDONLY)
+    os.dup2(null, 0)
+    os.dup2(out_fd, 1)
+    os.dup2(out_fd, 2)
+    os.closerange(3, os.sysconf("SC_OPEN_MAX"))  # the link to the supervisor, pidfds, the pipe's original fd
+    for sig in (signal.SIGTERM, signal.SIGINT, signal.SIGCHLD):
+        signal.signal(sig, signal.SIG_DFL)
+    die_with_parent()
+    if os.getppid() != zygote_pid:  # the zygote died before PDEATHSIG was armed
+        return 1
+    from deepnncar.actors.__main__ import main
+
+    return main(argv)
+
+
+def _fork_actor(sock: socket.socket, argv: list[str], out_fd: int) -> int:
+    zygote_pid = os.getpid()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    pid = os.fork()
+    if pid != 0:
+        os.close(out_fd)
+        return pid
+    code = 1
+    try:
+        code = _run_actor(argv, out_fd, zygote_pid)
+    except SystemExit as exc:
+        code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
+    except BaseException:
+        traceback.print_exc()
+    finally:
+        with contextlib.suppress(Exception):
+            sys.stdout.flush()
+            sys.stderr.flush()
+        os._exit(code)
+    return 0  # not reached
+
+
+def _request(sock: socket.socket) -> tuple[list[str], int] | None:
+    """The next fork request (argv, output fd); None once the supervisor has closed the link."""
+    data, fds, _flags, _addr = socket.recv_fds(sock, MAX_MESSAGE, 1)
+    if not data:
+        return None
+    try:
+        argv = json.loads(data)["argv"]
+        if not (isinstance(argv, list) and all(isinstance(a, str) for a in argv)) or len(fds) != 1:
+            raise ValueError("expected {'argv': [str, ...]} and one descriptor")
+    except (ValueError, KeyError, TypeError) as err:
+        for fd in fds:
+            os.close(fd)
+        _send(sock, {"started": None, "error": f"bad request: {err}"})
+        return _request(sock)
+    return argv, fds[0]
+
+
+def serve(sock: socket.socket) -> None:
+    """Fork an actor per request; report each child's exit status as it is reaped (pidfds: no polling)."""
+    children: dict[int, int] = {}  # pidfd -> pid
+    while True:
+        ready, _, _ = select.select([sock, *children], [], [])
+        for fd in ready:
+            if fd is sock:
+                continue
+            pid = children.pop(fd)
+            os.close(fd)
+            _, status = os.waitpid(pid, 0)
+            _send(sock, {"exited": pid, "code": os.waitstatus_to_exitcode(status)})
+        if sock not in ready:
+            continue
+        req = _request(sock)
+        if req is None:
+            return  # the supervisor closed the link; exiting SIGTERMs any actor left (PR_SET_PDEATHSIG)
+        argv, out_fd = req
+        try:
+            pid = _fork_actor(sock, argv, out_fd)
+            children[os.pidfd_open(pid)] = pid
+        except OSError as err:
+            _send(sock, {"started": None, "error": str(err)})
+            continue
+        _send(sock, {"started": pid})
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m deepnncar.runtime.process_start")
+    parser.add_argument("--fd", type=int, required=True, help="the zygote's end of the supervisor's socketpair")
+    parser.add_argument("--preload", default="", help="comma-separated modules to import before forking")
+    args = parser.parse_args(argv)
+    from deepnncar.actors.base import die_with_parent
+
+    die_with_parent()  # SIGTERM when the supervisor dies; the actors then get theirs from this process's death
+    sock = socket.socket(fileno=args.fd)
+    try:
+        for name in filter(None, args.preload.split(",")):
+            importlib.import_module(name)
+    except Exception as err:  # an actor module that fails to import: the supervisor says so and stops
+        _send(sock, {"ready": True, "ok": False, "error": f"{type(err).__name__}: {err}"})
+        return 1
+    _send(sock, {"ready": True, "ok": True, "pid": os.getpid()})
+    serve(sock)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
