@@ -58,6 +58,9 @@ class RuntimeParams(BaseModel):
     )
     startup_timeout_s: float = Field(20.0, gt=0, le=300, description="all actors must heartbeat within this time")
     status_period_s: float = Field(0.5, gt=0, le=60, description="live status line refresh")
+    supervisor_wake_s: float = Field(
+        0.1, ge=0, le=0.4, description="the supervisor takes in heartbeats and feeds this often (0: on every message)"
+    )
     process_start: Literal["zygote", "spawn"] = Field(
         "zygote", description="actors forked from a preloaded zygote, or each spawned as a fresh interpreter"
     )

@@ -19,13 +19,21 @@ from deepnncar.commands.common import (
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
-    p = subparsers.add_parser("bench", help="benchmark the runtime (multi-process T_R, hops, memory, start-up)")
+    p = subparsers.add_parser(
+        "bench", help="benchmark the runtime (CPU per cycle, T_R, hops, memory, start-up, a one-process peer)"
+    )
     p.add_argument("--out", type=Path, required=True, help="JSON file for the figures")
     p.add_argument("--strategy", type=name_list(strategy_choices()), default=["cv", "lec", "fw", "dw"])
     p.add_argument("--duration", type=positive_float, default=20.0, help="seconds of `up` per strategy")
     p.add_argument("--speed", type=positive_float, default=0.35, help="set speed, m/s")
     p.add_argument("--frames", type=positive_int, default=300, help="frames for the in-process timing")
     p.add_argument("--hops", type=positive_int, default=2000, help="messages of each kind for the hop timing")
+    p.add_argument(
+        "--start",
+        type=name_list(("zygote", "spawn")),
+        default=["zygote", "spawn"],
+        help="process starts to compare, run alternately (runtime.process_start; the first is the headline)",
+    )
     add_config_options(p)
     p.set_defaults(func=run)
 
@@ -39,7 +47,9 @@ def run(args: argparse.Namespace) -> int:
     def progress(line: str) -> None:
         print(f"bench: {line}", file=sys.stderr, flush=True)
 
-    result = run_bench(cfg, args.strategy, args.duration, args.speed, args.frames, args.hops, progress)
+    result = run_bench(
+        cfg, args.strategy, args.duration, args.speed, args.frames, args.hops, progress, tuple(args.start)
+    )
     write_json_atomic(args.out, result)
     print(format_bench(result))
     print(f"wrote {args.out}")

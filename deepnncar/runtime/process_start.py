@@ -51,6 +51,7 @@ PRELOAD_LIBRARIES = (
     "deepnncar.messaging.bus",
     "deepnncar.actors.__main__",
 )
+COMM_PREFIX = "dnc-"  # an actor's process name (/proc/PID/comm, 15 characters at most): dnc-cv, dnc-lec, ...
 MAX_MESSAGE = 65536
 READY_TIMEOUT_S = 60.0
 
@@ -287,6 +288,8 @@ def _run_actor(argv: list[str], out_fd: int, zygote_pid: int) -> int:
     die_with_parent()
     if os.getppid() != zygote_pid:  # the zygote died before PDEATHSIG was armed
         return 1
+    with contextlib.suppress(OSError):  # ps and top show the actor's name, not ten times the zygote's command
+        Path("/proc/self/comm").write_text(f"{COMM_PREFIX}{argv[0]}"[:15])
     from deepnncar.actors.__main__ import main
 
     return main(argv)

@@ -33,7 +33,7 @@ if TYPE_CHECKING:
 
 SHUTDOWN_FIRST = ("dma", "gpio")  # stop deciding, then go neutral, then the rest
 TERM_GRACE_S = 2.0
-STALL_S = 0.5  # a gap this long between two turns of the supervisor's loop (it polls every 20 ms) is a stall
+STALL_S = 0.5  # a gap this long between two turns of the supervisor's loop (runtime.supervisor_wake_s) is a stall
 
 
 @dataclass
@@ -267,9 +267,12 @@ class Supervisor:
             self._spawn(proc, t0)
         run = self.cfg.run
         next_status = t0
+        # Feeds come at the cycle rate: taken in batches every supervisor_wake_s, not one wake-up per message
+        # (0: wake on each, as before). Heartbeats are watched at the same few Hz (docs/results.md, "CPU").
+        wake_s = self.cfg.runtime.supervisor_wake_s
         while not self.stop_requested and self.failure is None:
             now = time.monotonic()
-            for sock in bus.poll([heartbeats, *feeds], 20):
+            for sock in bus.poll([heartbeats, *feeds], 0 if wake_s > 0 else 20):
                 while (msg := sock.recv(0)) is not None:
                     if sock is heartbeats:
                         proc = self.actors.get(msg.fields["name"])
@@ -297,6 +300,8 @@ class Supervisor:
                     self.status_out.write("\r" + self.stats.status_line(elapsed, self._restarts()) + "\x1b[K")
                     self.status_out.flush()
                 next_status = now + self.cfg.runtime.status_period_s
+            if wake_s > 0:
+                time.sleep(max(0.0, now + wake_s - time.monotonic()))
         if self.status_out is not None:
             self.status_out.write("\n")
         return self.report(time.monotonic() - t0)

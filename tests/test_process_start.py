@@ -1,0 +1,121 @@
+"""Actors forked from the preloaded zygote (deepnncar/runtime/process_start.py): what spawn gave must still hold.
+
+No leaked processes after a run, a killed actor is forked again, the zygote holds no thread, socket or file an actor
+could inherit, and a SIGKILLed supervisor takes the zygote and every actor with it (PR_SET_PDEATHSIG).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import time
+from pathlib import Path
+
+import psutil
+import pytest
+
+from deepnncar.runtime.process_start import COMM_PREFIX
+from tests.stack_helpers import run_up, start_up
+
+pytestmark = pytest.mark.stack
+
+CV_ACTORS = {"world", "gpio", "camera", "opto", "mba", "cv", "dma"}  # `up --strategy cv` on the simulated HAL
+
+
+def _zygote_of(up_pid: int) -> psutil.Process | None:
+    try:
+        kids = psutil.Process(up_pid).children()
+    except psutil.NoSuchProcess:
+        return None
+    zygotes = [k for k in kids if "deepnncar.runtime.process_start" in " ".join(k.cmdline())]
+    return zygotes[0] if zygotes else None
+
+
+def _actors(zygote: psutil.Process) -> dict[str, psutil.Process]:
+    out = {}
+    for child in zygote.children():
+        try:
+            name = Path(f"/proc/{child.pid}/comm").read_text().strip()
+        except OSError:
+            continue
+        if name.startswith(COMM_PREFIX):
+            out[name.removeprefix(COMM_PREFIX)] = child
+    return out
+
+
+def _wait_for(predicate, timeout_s: float, step_s: float = 0.2):
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        value = predicate()
+        if value:
+            return value
+        time.sleep(step_s)
+    return predicate()
+
+
+def _alive(pid: int) -> bool:
+    try:
+        return psutil.Process(pid).status() != psutil.STATUS_ZOMBIE
+    except psutil.NoSuchProcess:
+        return False
+
+
+def test_run_through_the_zygote_leaves_no_process(tmp_path: Path) -> None:
+    res = run_up(tmp_path, "--strategy", "cv", "--duration", "6")
+    assert res.returncode == 0, res.stderr
+    report = json.loads((tmp_path / "r.json").read_text())
+    assert report["process_start"]["method"] == "zygote"
+    assert set(report["actors"]) == CV_ACTORS
+    assert report["cycles"] > 0  # the forked actors ran the cycle
+    pids = [p for a in report["actors"].values() for p in a["pids"]] + [report["process_start"]["zygote_pid"]]
+    assert [p for p in pids if _alive(p)] == []
+    assert list(tmp_path.glob("deepnncar-*")) == []  # the runtime directory is gone too
+
+
+def test_spawn_is_still_there(tmp_path: Path) -> None:
+    res = run_up(tmp_path, "--strategy", "cv", "--duration", "15", "--set", "runtime.process_start=spawn")
+    assert res.returncode == 0, res.stderr
+    report = json.loads((tmp_path / "r.json").read_text())
+    assert report["process_start"] == {"method": "spawn", "zygote_pid": None}
+    assert report["cycles"] > 0
+    assert [p for a in report["actors"].values() for p in a["pids"] if _alive(p)] == []
+
+
+def test_zygote_inherits_nothing_restarts_and_dies_with_the_supervisor(tmp_path: Path) -> None:
+    up = start_up(tmp_path, "--strategy", "cv", "--duration", "120")
+    try:
+        zygote = _wait_for(lambda: _zygote_of(up.pid), 60)
+        assert zygote is not None, "no zygote under the supervisor"
+        actors = _wait_for(lambda: (a := _actors(zygote)) and set(a) == CV_ACTORS and a, 90)
+        assert actors and set(actors) == CV_ACTORS, f"actors under the zygote: {sorted(_actors(zygote))}"
+
+        # Nothing to inherit: one thread, and no descriptor but stdio, the link to the supervisor and one pidfd
+        # per actor (how it waits for them); a forked actor holds none of these.
+        assert zygote.num_threads() == 1
+        fds = {int(fd) for fd in os.listdir(f"/proc/{zygote.pid}/fd")}
+        links = sorted(os.readlink(f"/proc/{zygote.pid}/fd/{fd}") for fd in fds - {0, 1, 2})
+        sockets = [x for x in links if x.startswith("socket:")]
+        assert len(sockets) == 1 and links.count("anon_inode:[pidfd]") == len(actors), links
+        assert len(links) == 1 + len(actors), links
+        for actor in actors.values():
+            held = [os.readlink(f"/proc/{actor.pid}/fd/{fd}") for fd in os.listdir(f"/proc/{actor.pid}/fd")]
+            assert sockets[0] not in held and "anon_inode:[pidfd]" not in held, held
+
+        # Restart: a killed actor is forked again by the zygote.
+        old = actors["opto"].pid
+        os.kill(old, signal.SIGKILL)
+        again = _wait_for(lambda: (a := _actors(zygote).get("opto")) is not None and a.pid != old and a, 60)
+        assert again, "the killed opto actor was not restarted"
+        assert again.ppid() == zygote.pid
+
+        # PDEATHSIG: kill the supervisor outright; the zygote and every actor must go.
+        everyone = [zygote.pid, *(p.pid for p in _actors(zygote).values())]
+        os.kill(up.pid, signal.SIGKILL)
+        up.wait(30)
+        left = _wait_for(lambda: [p for p in everyone if _alive(p)] == [] or None, 30)
+        assert left, f"outlived their SIGKILLed supervisor: {[p for p in everyone if _alive(p)]}"
+    finally:
+        if up.poll() is None:
+            up.kill()
+            up.wait()
