@@ -27,6 +27,7 @@ from deepnncar.resources.handover import empty_arrays
 from deepnncar.resources.monitor import ResourceSample, SampleLog, read_cpu_percent
 from deepnncar.resources.offload import OffloadPolicy
 from deepnncar.resources.speed_cap import PipelineTimeWindow
+from deepnncar.runtime.process_start import actor_name, is_zygote
 
 from .base import ActorContext
 
@@ -49,16 +50,17 @@ class StackLoad:
     def _refresh(self) -> None:
         try:
             parent = psutil.Process(os.getppid())
-            procs = [parent, *parent.children(recursive=False)]
+            if is_zygote(parent):  # forked actors' parent; the supervisor is its parent
+                parent = parent.parent() or parent
+            procs = [parent, *parent.children(recursive=True)]
         except psutil.Error:
             procs = [psutil.Process()]
         alive = {}
         for p in procs:
             try:
-                cmd = p.cmdline()
+                if actor_name(p) in EXCLUDED_ACTORS:
+                    continue
             except psutil.Error:
-                continue
-            if any(f"deepnncar.actors {n}" in " ".join(cmd) for n in EXCLUDED_ACTORS):
                 continue
             alive[p.pid] = self._procs.get(p.pid, p)
             if p.pid not in self._procs:

@@ -25,6 +25,8 @@ from typing import Any
 
 import psutil
 
+from deepnncar.runtime.process_start import actor_name
+
 IMPORTS = {"aiohttp": "import aiohttp.web", "starlette+uvicorn": "import starlette.applications, uvicorn"}
 PSS_SNIPPET = "import psutil, sys; {imports}; print(psutil.Process().memory_full_info().pss)"
 CHROMIUM = "/usr/bin/chromium"
@@ -133,11 +135,11 @@ def actor_processes(up: psutil.Process) -> dict[str, psutil.Process]:
     found = {}
     for child in up.children(recursive=True):
         try:
-            cmd = child.cmdline()
+            name = actor_name(child)  # forked by the zygote or spawned
         except psutil.Error:
             continue
-        if "deepnncar.actors" in cmd:
-            found[cmd[cmd.index("deepnncar.actors") + 1]] = child
+        if name is not None:
+            found[name] = child
     return found
 
 

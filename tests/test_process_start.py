@@ -9,14 +9,15 @@ from __future__ import annotations
 import json
 import os
 import signal
+import threading
 import time
 from pathlib import Path
 
 import psutil
 import pytest
+from stack_helpers import record_actuations, run_up, start_up
 
 from deepnncar.runtime.process_start import COMM_PREFIX
-from tests.stack_helpers import run_up, start_up
 
 pytestmark = pytest.mark.stack
 
@@ -74,8 +75,29 @@ def test_run_through_the_zygote_leaves_no_process(tmp_path: Path) -> None:
 
 
 def test_spawn_is_still_there(tmp_path: Path) -> None:
-    res = run_up(tmp_path, "--strategy", "cv", "--duration", "15", "--set", "runtime.process_start=spawn")
-    assert res.returncode == 0, res.stderr
+    """Spawned actors drive: the run is stopped (SIGINT) once the GPIO actor has applied a command, however long
+    the cold start took on a loaded machine."""
+    up = start_up(tmp_path, "--strategy", "cv", "--duration", "300", "--set", "runtime.process_start=spawn")
+    seen: list[tuple[float, dict]] = []
+    lock, stop = threading.Lock(), threading.Event()
+    watcher = None
+    try:
+        runtime_dir = _wait_for(lambda: next(tmp_path.glob("deepnncar-*"), None), 60)
+        assert runtime_dir is not None, "no runtime directory"
+        watcher = threading.Thread(target=record_actuations, args=(runtime_dir, seen, lock, stop), daemon=True)
+        watcher.start()
+        driving = _wait_for(lambda: any(f.get("reason") == "command" for _t, f in list(seen)), 200)
+        assert driving, "the spawned stack never applied a command"
+        up.send_signal(signal.SIGINT)
+        up.communicate(timeout=60)
+    finally:
+        stop.set()
+        if watcher is not None:
+            watcher.join(5)
+        if up.poll() is None:
+            up.kill()
+            up.wait()
+    assert up.returncode == 0
     report = json.loads((tmp_path / "r.json").read_text())
     assert report["process_start"] == {"method": "spawn", "zygote_pid": None}
     assert report["cycles"] > 0

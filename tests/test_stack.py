@@ -12,6 +12,8 @@ import psutil
 import pytest
 from stack_helpers import run_up, start_up
 
+from deepnncar.runtime.process_start import actor_name
+
 pytestmark = pytest.mark.stack
 
 
@@ -111,8 +113,8 @@ def test_lec_stack_drives_without_torch_in_any_process(tmp_path: Path) -> None:
         time.sleep(12)
         stack = psutil.Process(proc.pid)
         processes = [stack, *stack.children(recursive=True)]
-        names = [" ".join(p.cmdline()[-3:]) for p in processes]
-        assert any("lec" in n for n in names), names
+        names = [actor_name(p) for p in processes]
+        assert "lec" in names, names
         for p in processes:
             maps = loaded_libraries(p.pid)
             assert maps, f"could not read the memory map of {p.pid}"

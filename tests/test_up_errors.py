@@ -338,22 +338,16 @@ def test_an_actors_user_error_after_the_checks_makes_up_exit_2(tmp_path: Path, s
 
 # --- a crash that is not a user error ------------------------------------------------------------------------------
 CRASH_SITE = '''
-"""Test only: the opto-coupler actor raises at start (a bug, not a user error)."""
-def _argv():
-    try:
-        with open("/proc/self/cmdline", "rb") as f:
-            return f.read().split(b"\\0")
-    except OSError:
-        return []
+"""Test only: the opto-coupler actor raises at start (a bug, not a user error). Patched in every process of the
+stack (the zygote included, so its forked actors inherit it): only the opto actor runs opto.main."""
+import deepnncar.actors.opto as _opto
 
 
-if b"deepnncar.actors" in _argv() and b"opto" in _argv():
-    import deepnncar.actors.opto as _opto
+def _crash(ctx):
+    raise RuntimeError("injected crash (test)")
 
-    def _crash(ctx):
-        raise RuntimeError("injected crash (test)")
 
-    _opto.main = _crash
+_opto.main = _crash
 '''
 
 

@@ -16,6 +16,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from deepnncar.decision import RlOutput
+from deepnncar.errors import UserError
 from deepnncar.rl.qtable import QTable
 from deepnncar.units import throttle_duty_to_mps
 
@@ -371,7 +372,10 @@ def _borrow_nearest_state(best: np.ndarray) -> np.ndarray:
     """Fill −1 cells with the greedy action of the nearest visited state over (W_L, ν, θ_L, θ_C), Euclidean in grid
     steps (scipy's exact distance transform; ties as it breaks them, deterministic). The actions are relative
     steps, so one learned where W_L or ν differ still says which way to move."""
-    from scipy.ndimage import distance_transform_edt
+    try:
+        from scipy.ndimage import distance_transform_edt
+    except ImportError as err:  # the car's install has no SciPy (docs/car-setup.md)
+        raise UserError("rl.agent.unvisited_rule", "nearest_state needs SciPy: pip install 'deepnncar[sim]'") from err
 
     unvisited = best < 0
     if unvisited.all() or not unvisited.any():

@@ -30,6 +30,7 @@ import numpy as np
 import psutil
 
 from deepnncar.messaging.bus import Bus
+from deepnncar.runtime.process_start import actor_name
 
 CHAOS_SITE = Path(__file__).with_name("chaos_site")
 NEUTRAL_WITHIN_S = 0.25  # the bound: throttle neutral this long after losing the command path
@@ -129,9 +130,9 @@ def _children_by_actor(root: psutil.Process) -> dict[str, int]:
     with contextlib.suppress(psutil.NoSuchProcess):
         for child in root.children(recursive=True):
             with contextlib.suppress(psutil.NoSuchProcess, psutil.AccessDenied):
-                cmd = child.cmdline()
-                if "deepnncar.actors" in cmd and child.status() != psutil.STATUS_ZOMBIE:
-                    out[cmd[cmd.index("deepnncar.actors") + 1]] = child.pid
+                name = actor_name(child)  # forked by the zygote or spawned (deepnncar/runtime/process_start.py)
+                if name is not None and child.status() != psutil.STATUS_ZOMBIE:
+                    out[name] = child.pid
     return out
 
 

@@ -37,6 +37,8 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import IO, Literal, Protocol
 
+import psutil
+
 StartMethod = Literal["zygote", "spawn"]
 
 # Imported once in the zygote: what (nearly) every actor imports. onnxruntime is left out on purpose (see above).
@@ -51,6 +53,7 @@ PRELOAD_LIBRARIES = (
     "deepnncar.messaging.bus",
     "deepnncar.actors.__main__",
 )
+ZYGOTE_MODULE = "deepnncar.runtime.process_start"
 COMM_PREFIX = "dnc-"  # an actor's process name (/proc/PID/comm, 15 characters at most): dnc-cv, dnc-lec, ...
 MAX_MESSAGE = 65536
 READY_TIMEOUT_S = 60.0
@@ -77,6 +80,23 @@ class ProcessStarter(Protocol):
     def start_service(self) -> None: ...
     def start(self, name: str, runtime_dir: Path) -> ActorHandle: ...
     def close(self) -> None: ...
+
+
+def actor_name(proc: psutil.Process) -> str | None:
+    """The actor a process of the stack runs, or None: a forked actor by its process name (dnc-NAME), a spawned one
+    by its command line (`-m deepnncar.actors NAME`). Raises psutil.Error for a process that is gone."""
+    comm = proc.name()
+    if comm.startswith(COMM_PREFIX) and proc.cmdline()[1:3] == ["-m", ZYGOTE_MODULE]:
+        return comm.removeprefix(COMM_PREFIX)
+    cmd = proc.cmdline()
+    if "deepnncar.actors" in cmd and cmd.index("deepnncar.actors") + 1 < len(cmd):
+        return cmd[cmd.index("deepnncar.actors") + 1]
+    return None
+
+
+def is_zygote(proc: psutil.Process) -> bool:
+    cmd = proc.cmdline()
+    return cmd[1:3] == ["-m", ZYGOTE_MODULE] and not proc.name().startswith(COMM_PREFIX)
 
 
 def actor_argv(name: str, runtime_dir: Path) -> list[str]:
@@ -160,7 +180,7 @@ class ZygoteStarter:
         ours, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
         env = {**os.environ}
         env.setdefault("OPENBLAS_NUM_THREADS", "1")  # importing numpy then starts no thread in the zygote
-        cmd = [sys.executable, "-m", "deepnncar.runtime.process_start", "--fd", str(theirs.fileno())]
+        cmd = [sys.executable, "-m", ZYGOTE_MODULE, "--fd", str(theirs.fileno())]
         cmd += ["--preload", ",".join(self.preload)]
         with theirs:
             self._popen = subprocess.Popen(

@@ -272,17 +272,7 @@ class Supervisor:
         wake_s = self.cfg.runtime.supervisor_wake_s
         while not self.stop_requested and self.failure is None:
             now = time.monotonic()
-            for sock in bus.poll([heartbeats, *feeds], 0 if wake_s > 0 else 20):
-                while (msg := sock.recv(0)) is not None:
-                    if sock is heartbeats:
-                        proc = self.actors.get(msg.fields["name"])
-                        if proc is not None and proc.popen is not None and msg.fields["pid"] == proc.popen.pid:
-                            proc.last_beat = now
-                            self.stats.on_heartbeat(msg)
-                    else:
-                        self.stats.on_message(msg, now)
-                        if self.recorder is not None and msg.type in ("sample", "trace", "truth"):
-                            self.recorder.add(msg)
+            self._take_in(bus, heartbeats, feeds, now, 0 if wake_s > 0 else 20)
             self._watch(now)
             elapsed = now - t0
             if run.laps is not None and self.stats.laps >= run.laps:
@@ -302,9 +292,24 @@ class Supervisor:
                 next_status = now + self.cfg.runtime.status_period_s
             if wake_s > 0:
                 time.sleep(max(0.0, now + wake_s - time.monotonic()))
+        self._take_in(bus, heartbeats, feeds, time.monotonic(), 0)  # what came in since the last batch counts too
         if self.status_out is not None:
             self.status_out.write("\n")
         return self.report(time.monotonic() - t0)
+
+    def _take_in(self, bus: Bus, heartbeats: Any, feeds: list[Any], now: float, timeout_ms: int) -> None:
+        """Every message waiting on the heartbeat and feed sockets (waiting up to timeout_ms for the first)."""
+        for sock in bus.poll([heartbeats, *feeds], timeout_ms):
+            while (msg := sock.recv(0)) is not None:
+                if sock is heartbeats:
+                    proc = self.actors.get(msg.fields["name"])
+                    if proc is not None and proc.popen is not None and msg.fields["pid"] == proc.popen.pid:
+                        proc.last_beat = now
+                        self.stats.on_heartbeat(msg)
+                else:
+                    self.stats.on_message(msg, now)
+                    if self.recorder is not None and msg.type in ("sample", "trace", "truth"):
+                        self.recorder.add(msg)
 
     def _car_thermometer(self) -> Thermometer | None:
         """The car's thermometer, read by the supervisor for the status line and the report (None on the simulated

@@ -285,7 +285,10 @@ def _tabulate(points: np.ndarray, start: int, where: str) -> dict[str, np.ndarra
         k = int(np.argmin(chords))
         raise UserError(where, f"centerline: points {(k + start) % len(pts)} and next coincide")
     u = np.concatenate([[0.0], np.cumsum(chords)])
-    from scipy.interpolate import CubicSpline  # here, not at the top: only a track build needs SciPy
+    try:
+        from scipy.interpolate import CubicSpline  # here, not at the top: only a track build needs SciPy
+    except ImportError as err:  # the car's install has no simulator (docs/car-setup.md)
+        raise UserError(where, "the simulated track needs SciPy: pip install 'deepnncar[sim]'") from err
 
     spline = CubicSpline(u, closed, bc_type="periodic")
     # arc length s(u) by trapezoid integration of |c'(u)| on a fine grid
