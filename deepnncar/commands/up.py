@@ -7,6 +7,7 @@ import json
 import sys
 import tempfile
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from deepnncar.commands.common import (
     add_config_options,
@@ -17,6 +18,10 @@ from deepnncar.commands.common import (
     strategy_choices,
     write_json_atomic,
 )
+
+if TYPE_CHECKING:
+    from deepnncar.config import Config
+    from deepnncar.runtime.process_start import ProcessStarter
 
 FLAGS = {
     "mode": "run.mode",
@@ -78,7 +83,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from deepnncar.errors import EXIT_USER_ERROR, UserError
+    from deepnncar.errors import UserError
 
     args.config = args.config or default_config(args.hal)
     cfg = config_from_args(args, FLAGS)
@@ -97,6 +102,18 @@ def run(args: argparse.Namespace) -> int:
 
         cfg = cfg.model_copy(update={"web": prepare(cfg.web, args.web)})
         print(f"web dashboard: {page_url(cfg.web)}", flush=True)  # the token is shown here, once
+    from deepnncar.runtime.process_start import open_starter
+
+    starter = open_starter(cfg)  # the zygote imports while the run's files are checked (docs/architecture.md)
+    try:
+        return _checked_run(args, cfg, starter)
+    finally:
+        starter.close()
+
+
+def _checked_run(args: argparse.Namespace, cfg: Config, starter: ProcessStarter) -> int:
+    from deepnncar.errors import EXIT_USER_ERROR
+
     check_in_child(cfg)
     if cfg.rm.enabled and cfg.rm.fog_devices:
         from deepnncar.resources.fog_link import check_car_keys
@@ -113,7 +130,9 @@ def run(args: argparse.Namespace) -> int:
     recorder = RunRecorder(args.record) if args.record is not None else None
     try:
         with open(log_path, "ab") as log_file:
-            supervisor = Supervisor(cfg, log_file, None if args.quiet else sys.stderr, recorder, log_path=log_path)
+            supervisor = Supervisor(
+                cfg, log_file, None if args.quiet else sys.stderr, recorder, log_path=log_path, starter=starter
+            )
             report = supervisor.run()
     finally:
         if recorder is not None:

@@ -35,9 +35,12 @@ import time
 import traceback
 from collections.abc import Iterable
 from pathlib import Path
-from typing import IO, Literal, Protocol
+from typing import IO, TYPE_CHECKING, Literal, Protocol
 
 import psutil
+
+if TYPE_CHECKING:
+    from deepnncar.config import Config
 
 StartMethod = Literal["zygote", "spawn"]
 
@@ -168,15 +171,33 @@ class ZygoteStarter:
         self._sock: socket.socket | None = None
         self._exits: dict[int, int] = {}
         self._live: set[int] = set()
+        self._ready = False
 
     def start_service(self) -> None:
-        """Start the zygote now, so its imports run before the first actor is asked for."""
-        self._ensure_running()
+        """Launch the zygote now, without waiting: its imports run while the caller goes on (`up` checks the run's
+        files meanwhile); the first start() waits for it to be ready."""
+        if self._popen is None:
+            self._launch()
 
     def _ensure_running(self) -> socket.socket:
         if self._sock is not None and self._popen is not None and self._popen.poll() is None:
+            if not self._ready:
+                self._await_ready()
             return self._sock
+        self._launch()
+        self._await_ready()
+        assert self._sock is not None
+        return self._sock
+
+    def _await_ready(self) -> None:
+        reply = self._request_reply("ready", READY_TIMEOUT_S)
+        if not reply.get("ok"):
+            raise RuntimeError(f"process start: the zygote failed to preload: {reply.get('error')}")
+        self._ready = True
+
+    def _launch(self) -> None:
         self._lost()
+        self._ready = False
         ours, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
         env = {**os.environ}
         env.setdefault("OPENBLAS_NUM_THREADS", "1")  # importing numpy then starts no thread in the zygote
@@ -194,10 +215,6 @@ class ZygoteStarter:
         self._sock = ours
         self.pid = self._popen.pid
         self.output = self._popen.stdout
-        reply = self._request_reply("ready", READY_TIMEOUT_S)
-        if not reply.get("ok"):
-            raise RuntimeError(f"process start: the zygote failed to preload: {reply.get('error')}")
-        return ours
 
     def _lost(self) -> None:
         """The zygote is gone (or was never started): its actors got SIGTERM from PR_SET_PDEATHSIG."""
@@ -268,22 +285,33 @@ class ZygoteStarter:
         return ZygoteChild(self, pid, os.fdopen(read_end, "rb"))
 
     def close(self) -> None:
-        """Stop the zygote (its actors have been stopped by then); closing the link is its signal to exit."""
+        """Stop the zygote (its actors have been stopped by then); closing the link is its signal to exit. Closing
+        twice is harmless."""
         if self._sock is not None:
             self._sock.close()
             self._sock = None
         if self._popen is not None:
+            if not self._ready and self._popen.poll() is None:
+                self._popen.terminate()  # still importing (a run that failed its checks): no need to wait for it
             try:
                 self._popen.wait(timeout=5.0)
             except subprocess.TimeoutExpired:
                 self._popen.kill()
                 self._popen.wait()
-            if self._popen.stdout is not None:
-                self._popen.stdout.close()
 
 
 def make_starter(method: StartMethod, preload: Iterable[str] = ()) -> ProcessStarter:
     return ZygoteStarter(preload) if method == "zygote" else SpawnStarter()
+
+
+def open_starter(cfg: Config) -> ProcessStarter:
+    """The run's process start, launched: the zygote begins importing the run's actor modules at once."""
+    from deepnncar.runtime.process_config import actors_for
+
+    modules = [f"deepnncar.actors.{spec.module}" for spec in actors_for(cfg)]
+    starter = make_starter(cfg.runtime.process_start, modules)
+    starter.start_service()
+    return starter
 
 
 # --- the zygote's side ---------------------------------------------------------------------------------------------

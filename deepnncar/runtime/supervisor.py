@@ -24,7 +24,7 @@ from deepnncar.messaging.bus import Bus
 from deepnncar.messaging.runtime_dir import create_runtime_dir, remove_runtime_dir
 from deepnncar.runtime.actor_output import LogSink, OutputTap
 from deepnncar.runtime.process_config import ActorSpec, actors_for
-from deepnncar.runtime.process_start import ActorHandle, ProcessStarter, make_starter
+from deepnncar.runtime.process_start import ActorHandle, ProcessStarter, open_starter
 from deepnncar.runtime.recording import RunRecorder
 from deepnncar.runtime.run_stats import RunStats
 
@@ -80,6 +80,7 @@ class Supervisor:
         *,
         log_path: Path | None = None,
         errors_out: IO[str] | None = sys.stderr,
+        starter: ProcessStarter | None = None,
     ) -> None:
         self.cfg = cfg
         self.recorder = recorder
@@ -95,7 +96,7 @@ class Supervisor:
         self._told: set[tuple[str, str]] = set()  # (actor, line) already printed on the terminal
         self._bus: Bus | None = None
         self._last_watch: float | None = None
-        self._starter: ProcessStarter | None = None
+        self._starter: ProcessStarter | None = starter  # given: already launched by `up` (open_starter)
 
     # --- processes -------------------------------------------------------------------------------------------
     def _spawn(self, proc: ActorProcess, now: float) -> None:
@@ -225,7 +226,7 @@ class Supervisor:
         try:
             resolved_config_path(self.runtime_dir).write_text(self.cfg.model_dump_json())
             bus = Bus(self.runtime_dir, "supervisor")
-            self._starter = self._open_starter()
+            self._starter = self._open_starter(self._starter)
             return self._loop(bus)
         finally:
             self._shutdown()
@@ -237,12 +238,9 @@ class Supervisor:
             for s, handler in previous.items():
                 signal.signal(s, handler)
 
-    def _open_starter(self) -> ProcessStarter:
+    def _open_starter(self, starter: ProcessStarter | None) -> ProcessStarter:
         """Where actors come from (docs/architecture.md, "Process start"); the zygote's own output goes to the log."""
-        starter = make_starter(
-            self.cfg.runtime.process_start, [f"deepnncar.actors.{s.module}" for s in actors_for(self.cfg)]
-        )
-        starter.start_service()
+        starter = starter or open_starter(self.cfg)
         if starter.output is not None:
             OutputTap("zygote", starter.output, self.log)
         return starter
