@@ -405,6 +405,8 @@ def serve(sock: socket.socket) -> None:
             pid = _fork_actor(sock, argv, out_fd)
             children[os.pidfd_open(pid)] = pid
         except OSError as err:
+            with contextlib.suppress(OSError):
+                os.close(out_fd)  # fork failed: the descriptor is still ours
             _send(sock, {"started": None, "error": str(err)})
             continue
         _send(sock, {"started": pid})
