@@ -71,6 +71,14 @@ def test_help_without_the_lab(tmp_path: Path) -> None:
         assert "usage:" in done.stdout
 
 
+def test_the_simulator_without_the_sim_extra_is_one_line(tmp_path: Path) -> None:
+    done = deepnncar(car_env(tmp_path), "up", "--hal", "sim", "--duration", "2", "--quiet")
+    assert done.returncode == 2, done.stderr
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and "track1.yaml: the simulated track needs SciPy: pip install 'deepnncar[sim]'" in lines[0]
+    assert "Traceback" not in done.stderr
+
+
 @pytest.fixture
 def standin() -> Iterator[PigpioStandin]:
     with PigpioStandin() as server:
