@@ -145,7 +145,8 @@ class Supervisor:
         if code == EXIT_USER_ERROR:
             # A restart cannot fix pigpiod being down or a missing camera: stop the run with the actor's line.
             line = (tap.user_error if tap is not None else None) or last_line or f"{proc.spec.name}: exit status 2"
-            self.failure = ActorFailure(proc.spec.name, code, line)
+            if self.failure is None:  # two in one watch (gpio and opto without pigpiod): the first is the run's
+                self.failure = ActorFailure(proc.spec.name, code, line)
             exit_event["user_error"] = line
             self._say(line)
             return
