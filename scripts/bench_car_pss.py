@@ -19,8 +19,8 @@ from pathlib import Path
 
 from pigpio_standin import PigpioStandin
 
-from deepnncar.runtime.bench import CpuSampler, _tree_pss, actor_names, cpu_per_cycle
-from deepnncar.runtime.faults import write_track_video
+from deepnncar.lab.bench import CpuSampler, _tree_pss, actor_names, cpu_per_cycle
+from deepnncar.lab.faults import write_track_video
 
 
 def run_car(strategy: str, start: str, duration_s: float, video: Path, port: int, workdir: Path) -> dict:

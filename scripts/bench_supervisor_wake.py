@@ -15,7 +15,7 @@ import statistics
 import tempfile
 from pathlib import Path
 
-from deepnncar.runtime.bench import run_up
+from deepnncar.lab.bench import run_up
 
 WAKES = ("0", "0.1")
 

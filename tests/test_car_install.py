@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 from pigpio_standin import PigpioStandin
 
-from deepnncar.runtime.faults import write_track_video
+from deepnncar.lab.faults import write_track_video
 
 NOT_ON_THE_CAR = ("scipy", "matplotlib", "gymnasium", "tqdm", "torch")
 

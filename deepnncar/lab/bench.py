@@ -17,9 +17,10 @@ from typing import Any
 import numpy as np
 import psutil
 
+from deepnncar.build import build_cycle, build_world, load_lec
 from deepnncar.config import Config
-from deepnncar.runtime.build import build_pipeline, build_world, load_lec
-from deepnncar.runtime.evaluation import RunSpec, run_config
+from deepnncar.cycle import Sample
+from deepnncar.lab.evaluation import RunSpec, run_config
 from deepnncar.runtime.stats import percentiles
 
 SAMPLE_PERIOD_S = 1.0  # PSS and CPU of every process of the stack, this often
@@ -150,7 +151,7 @@ def run_up(
 
 
 def render_frames(cfg: Config, strategy: str, frames: int, speed_mps: float) -> list[Any]:
-    """Frames of the simulated camera, the car driven by the strategy's own pipeline (so they look like a run)."""
+    """Frames of the simulated camera at the set speed, rendered once so every timing below runs on the same ones."""
     run_cfg = run_config(cfg, RunSpec(strategy, speed_mps, cfg.run.track, 1))
     world = build_world(run_cfg)
     world.apply_pwm(15.0, run_cfg.actuation.speed_to_duty(speed_mps))
@@ -162,23 +163,24 @@ def render_frames(cfg: Config, strategy: str, frames: int, speed_mps: float) -> 
 
 
 def time_inprocess(cfg: Config, strategy: str, images: list[Any], speed_mps: float) -> dict[str, Any]:
-    """The same pipeline, sequentially in one process, on the same frames: wall time and CPU per cycle."""
+    """The same cycle, sequentially in one process, on the same frames: wall time and CPU per cycle."""
     run_cfg = run_config(cfg, RunSpec(strategy, speed_mps, cfg.run.track, 1))
-    pipeline = build_pipeline(run_cfg)
+    cycle = build_cycle(run_cfg)
     speed_pwm = run_cfg.actuation.speed_to_duty(speed_mps)
     times: list[float] = []
     cpu0 = time.process_time()
     for label, image in enumerate(images, start=1):
+        cycle.speed_pwm = speed_pwm  # every frame at the set speed
         t0 = time.perf_counter()
-        pipeline.cycle(label, image, speed_mps, speed_pwm)
+        cycle.step(label, Sample(speed_mps, image))
         times.append(time.perf_counter() - t0)
     cpu_ms = 1000.0 * (time.process_time() - cpu0) / len(images)
     return {"pipeline_ms": percentiles(times, 1000.0), "cpu_ms": cpu_ms}
 
 
 def run_peer(frames_path: Path, with_lec: bool, cycles: int) -> dict[str, Any]:
-    """The single-process 30 Hz loop (deepnncar.runtime.peer_loop) in its own interpreter, start-up included."""
-    cmd = [sys.executable, "-m", "deepnncar.runtime.peer_loop", "--frames", str(frames_path), "--cycles", str(cycles)]
+    """The single-process 30 Hz loop (deepnncar.lab.peer_loop) in its own interpreter, start-up included."""
+    cmd = [sys.executable, "-m", "deepnncar.lab.peer_loop", "--frames", str(frames_path), "--cycles", str(cycles)]
     launched = time.monotonic()
     out = subprocess.run([*cmd, *(["--lec"] if with_lec else [])], capture_output=True, text=True, check=True)
     result = json.loads(out.stdout.strip().splitlines()[-1])
@@ -226,7 +228,7 @@ def run_bench(
     progress: Callable[[str], None],
     starts: tuple[str, ...] = START_METHODS,
 ) -> dict[str, Any]:
-    from deepnncar.messaging.hops import measure_hops
+    from deepnncar.lab.hops import measure_hops
 
     result: dict[str, Any] = {"process_start": {s: {} for s in starts}, "inprocess": {}, "machine": machine()}
     with tempfile.TemporaryDirectory(prefix="deepnncar-bench-") as tmp:

@@ -8,7 +8,7 @@ limits the command as the GPIO actor does and drops it. It prints one JSON objec
 this process, all threads), frame->actuation (frame taken from memory -> actuator called), PSS at the end and the
 first actuation's monotonic time, so the bench can set it against its launch.
 
-    python -m deepnncar.runtime.peer_loop --frames FRAMES.npy --cycles 600 [--lec]
+    python -m deepnncar.lab.peer_loop --frames FRAMES.npy --cycles 600 [--lec]
 """
 
 from __future__ import annotations
@@ -57,7 +57,7 @@ def build_parts(frames: np.ndarray, with_lec: bool, cfg_path: Path | None) -> li
 
     parts: list[Part] = [(camera, [], ["cam/image", "cam/t"]), (cv, ["cam/image"], ["theta_cv"])]
     if with_lec:
-        from deepnncar.runtime.build import load_lec
+        from deepnncar.build import load_lec
 
         lec = load_lec(cfg)
         parts.append((lambda image: lec.predict(image, speed_pwm), ["cam/image"], ["theta_lec"]))
@@ -103,7 +103,7 @@ def run_loop(parts: list[Part], cycles: int) -> dict[str, Any]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m deepnncar.runtime.peer_loop")
+    parser = argparse.ArgumentParser(prog="python -m deepnncar.lab.peer_loop")
     parser.add_argument("--frames", type=Path, required=True, help=".npy array of BGR frames (N, H, W, 3)")
     parser.add_argument("--cycles", type=int, default=600)
     parser.add_argument("--lec", action="store_true", help="the LEC and the blend too (else the lane detector alone)")

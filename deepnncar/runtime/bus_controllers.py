@@ -1,0 +1,131 @@
+"""The decision manager's side of the bus, and all its wire format: the cycle's Controllers port (requests and
+replies), the desk-client link's gate, the command and the trace. The OpenCV controller and the LEC are asked in
+parallel under one deadline; the RL agent through the RlRouter (the local RL actor, or a fog device with failover
+to the local one). A missed reply is None."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any
+
+from deepnncar.config import Config
+from deepnncar.cycle import CycleTrace, Sample, Steer
+from deepnncar.decision import Command, CvOutput, RlOutput, Strategy
+from deepnncar.link import dma_action
+from deepnncar.messaging.bus import Bus, Publisher
+from deepnncar.messaging.codec import Message
+from deepnncar.resources.rl_router import RlRouter
+
+
+class BusControllers:
+    def __init__(self, bus: Bus, cfg: Config, needs: frozenset[str], runtime_dir: Path, log: Any) -> None:
+        self.bus = bus
+        self.deadline_s = cfg.runtime.controller_deadline_s
+        self.cv = bus.requester("cv.steer")
+        self.lec = bus.requester("lec.steer") if "lec" in needs else None
+        self.rl = RlRouter(bus, cfg, runtime_dir, log) if "rl" in needs else None
+        self.replies: dict[str, Message] = {}  # this cycle's, for the trace
+
+    def steer(self, label: int, sample: Sample, speed_pwm: float, lec: bool) -> Steer:
+        request = {"label": label, "t_request": time.monotonic(), "speed_pwm": speed_pwm}
+        asks = [(self.cv, "steer_request", request)]
+        if lec and self.lec is not None:
+            asks.append((self.lec, "steer_request", request))
+        replies = dict(zip(("cv", "lec"), self.bus.request_all(asks, self.deadline_s), strict=False))
+        self.replies = {name: reply for name, reply in replies.items() if reply is not None}
+        cv_reply, lec_reply = self.replies.get("cv"), self.replies.get("lec")
+        cv = None
+        if cv_reply is not None:
+            f = cv_reply.fields
+            cv = CvOutput(theta_cv=f["theta_cv"], lane_count=f["lane_count"], segment=f["segment"], stop=f["stop"])
+        return Steer(cv, None if lec_reply is None else float(lec_reply.fields["theta_lec"]))
+
+    def weights(self, label: int, sample: Sample, theta_lec: float, cv: CvOutput) -> RlOutput | None:
+        if self.rl is None:
+            return None
+        fields = {"label": label, "theta_lec": theta_lec, "theta_cv": cv.theta_cv, "lane_count": cv.lane_count}
+        reply = self.rl.request({**fields, "speed_mps": sample.speed_mps, "t_request": time.monotonic()})
+        if reply is None:
+            return None
+        self.replies["rl"] = reply
+        return RlOutput(w_lec=reply.fields["w_lec"], w_cv=reply.fields["w_cv"], speed_pwm=reply.fields["speed_pwm"])
+
+    def between_cycles(self) -> None:
+        if self.rl is not None:
+            self.rl.between_cycles()  # a task move happens here, after this cycle's command went out
+
+    def trace_fields(self, t_tick: float, t_sent: float, sample: Message, cmd: Command, trace: CycleTrace) -> dict:
+        """The cycle's `dma.trace`: when the sample and each reply came, what they said, the command, who missed."""
+        s, out = sample.fields, trace.outputs
+        fields: dict[str, Any] = {
+            "label": out.label,
+            "t_tick": t_tick,
+            "t_sample": s["t_published"],
+            "t_capture": s["t_capture"],
+            "frame_id": s["frame_id"],
+            "t_sent": t_sent,
+            "speed_mps": s["speed_mps"],
+            "missed": list(trace.missed),
+            **{k: getattr(cmd, k) for k in ("w_lec", "w_cv", "steering_duty", "throttle_duty", "source")},
+            **{f"t_{name}": reply.fields["t_done"] for name, reply in self.replies.items()},
+        }
+        if out.cv is not None:
+            fields.update(theta_cv=out.cv.theta_cv, lane_count=out.cv.lane_count, segment=out.cv.segment)
+        if out.theta_lec is not None:
+            fields.update(theta_lec=out.theta_lec)
+        return {**fields, **(self.rl.trace_fields(self.replies.get("rl")) if self.rl is not None else {})}
+
+
+def send_command(commands: Publisher, label: int, cmd: Command, t_tick: float | None = None) -> float:
+    """The command to GPIO, for the cycle ticked at `t_tick` (none: a link command); returns when it was sent."""
+    t_sent = time.monotonic()
+    fields = {"label": label, **vars(cmd), "t_tick": t_sent if t_tick is None else t_tick, "t_sent": t_sent}
+    commands.send("command", fields)
+    return t_sent
+
+
+class DmaLinkGate:
+    """The desk-client link as the DMA sees it (docs/client.md "Modes and mode switching"): this cycle's action
+    (deepnncar.link.dma_action), the client's set speed, and in the manual modes the client's command to forward
+    (source "client"); an e-stop or a lost client is a `stop` command in every mode."""
+
+    def __init__(self, bus: Bus, cfg: Config) -> None:
+        self.cfg = cfg
+        self.sub = bus.subscriber("link.control")
+        self.control: dict[str, Any] | None = None
+        self.received_at = 0.0
+        self.set_speed_mps = cfg.run.speed_mps
+        self.stale_s = 3 * cfg.link.control_period_s
+
+    def _take(self, timeout_ms: int) -> None:
+        msg = self.sub.recv_latest(timeout_ms)
+        if msg is not None:
+            self.control = msg.fields
+            self.received_at = time.monotonic()
+
+    def action(self) -> str:
+        self._take(0)
+        now = time.monotonic()
+        return dma_action(self.control, now - self.received_at, self.stale_s, self.cfg.run.mode)
+
+    def update_speed(self, strategy: Strategy) -> float | None:
+        """The client's set speed (D-pad) as nu for the strategy; the new speed_pwm when it changed."""
+        if self.control is None or self.control["set_speed_mps"] == self.set_speed_mps:
+            return None
+        self.set_speed_mps = float(self.control["set_speed_mps"])
+        speed_pwm = self.cfg.actuation.speed_to_duty(self.set_speed_mps)
+        if hasattr(strategy, "speed_pwm"):
+            strategy.speed_pwm = speed_pwm
+        return speed_pwm
+
+    def act(self, action: str, commands: Publisher, label: int) -> None:
+        """Send what a non-autonomous cycle sends, then wait for the next control (so the loop never spins)."""
+        a = self.cfg.actuation
+        c = self.control or {}
+        if action == "forward":
+            send_command(commands, label, Command(c["steering_duty"], c["throttle_duty"], 0.0, 0.0, False, "client"))
+        elif action == "stop":
+            neutral = Command(a.neutral_steering_duty, a.neutral_throttle_duty, 0.0, 0.0, True, "link-stop")
+            send_command(commands, label, neutral)
+        self._take(int(self.cfg.link.control_period_s * 1000))
