@@ -33,6 +33,7 @@ if TYPE_CHECKING:
 
 SHUTDOWN_FIRST = ("dma", "gpio")  # stop deciding, then go neutral, then the rest
 TERM_GRACE_S = 2.0
+RECORD_SAMPLES_HWM = 64  # about 2 s of labelled samples at 30 Hz (15 MB at most), for --record
 STALL_S = 0.5  # a gap this long between two turns of the supervisor's loop (runtime.supervisor_wake_s) is a stall
 
 
@@ -256,7 +257,8 @@ class Supervisor:
         if self.cfg.hal == "sim":
             feeds.append(bus.subscriber("world.truth"))
         if self.recorder is not None:
-            feeds.append(bus.subscriber("mba.sample"))
+            # every sample is recorded: a queue deep enough for the batches of supervisor_wake_s and a stall
+            feeds.append(bus.subscriber("mba.sample", hwm=RECORD_SAMPLES_HWM))
         status = bus.publisher("supervisor.status")  # restarts per actor, for the web dashboard
         thermometer = self._car_thermometer()
         t0 = time.monotonic()
