@@ -24,6 +24,7 @@ from deepnncar.messaging.runtime_dir import create_runtime_dir, remove_runtime_d
 from deepnncar.run_log import RunRecorder
 from deepnncar.runtime.actor_output import LogSink, OutputTap
 from deepnncar.runtime.process_config import ActorSpec, actors_for
+from deepnncar.runtime.process_start import ActorHandle, ProcessStarter, open_starter
 from deepnncar.runtime.run_stats import RunStats
 
 if TYPE_CHECKING:
@@ -31,13 +32,14 @@ if TYPE_CHECKING:
 
 SHUTDOWN_FIRST = ("dma", "gpio")  # stop deciding, then go neutral, then the rest
 TERM_GRACE_S = 2.0
-STALL_S = 0.5  # a gap this long between two turns of the supervisor's loop (it polls every 20 ms) is a stall
+RECORD_SAMPLES_HWM = 64  # about 2 s of labelled samples at 30 Hz (15 MB at most), for --record
+STALL_S = 0.5  # a gap this long between two turns of the supervisor's loop (runtime.supervisor_wake_s) is a stall
 
 
 @dataclass
 class ActorProcess:
     spec: ActorSpec
-    popen: subprocess.Popen[bytes] | None = None
+    popen: ActorHandle | None = None
     restarts: int = 0
     started_at: float = 0.0
     last_beat: float | None = None
@@ -78,6 +80,7 @@ class Supervisor:
         *,
         log_path: Path | None = None,
         errors_out: IO[str] | None = sys.stderr,
+        starter: ProcessStarter | None = None,
     ) -> None:
         self.cfg = cfg
         self.recorder = recorder
@@ -93,13 +96,13 @@ class Supervisor:
         self._told: set[tuple[str, str]] = set()  # (actor, line) already printed on the terminal
         self._bus: Bus | None = None
         self._last_watch: float | None = None
+        self._starter: ProcessStarter | None = starter  # given: already launched by `up` (open_starter)
 
     # --- processes -------------------------------------------------------------------------------------------
     def _spawn(self, proc: ActorProcess, now: float) -> int:
         """Start the actor's process; its pid."""
-        assert self.runtime_dir is not None
-        cmd = [sys.executable, "-m", "deepnncar.actors", proc.spec.name, "--runtime-dir", str(self.runtime_dir)]
-        proc.popen = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+        assert self.runtime_dir is not None and self._starter is not None
+        proc.popen = self._starter.start(proc.spec.name, self.runtime_dir)  # forked by the zygote, or spawned
         assert proc.popen.stdout is not None
         proc.tap = OutputTap(proc.spec.name, proc.popen.stdout, self.log)
         proc.started_at = now
@@ -144,7 +147,8 @@ class Supervisor:
         if code == EXIT_USER_ERROR:
             # A restart cannot fix pigpiod being down or a missing camera: stop the run with the actor's line.
             line = (tap.user_error if tap is not None else None) or last_line or f"{proc.spec.name}: exit status 2"
-            self.failure = ActorFailure(proc.spec.name, code, line)
+            if self.failure is None:  # two in one watch (gpio and opto without pigpiod): the first is the run's
+                self.failure = ActorFailure(proc.spec.name, code, line)
             exit_event["user_error"] = line
             self._say(line)
             return
@@ -225,14 +229,24 @@ class Supervisor:
         try:
             resolved_config_path(self.runtime_dir).write_text(self.cfg.model_dump_json())
             bus = Bus(self.runtime_dir, "supervisor")
+            self._starter = self._open_starter(self._starter)
             return self._loop(bus)
         finally:
             self._shutdown()
+            if self._starter is not None:
+                self._starter.close()
             if bus is not None:
                 bus.close()
             remove_runtime_dir(self.runtime_dir)
             for s, handler in previous.items():
                 signal.signal(s, handler)
+
+    def _open_starter(self, starter: ProcessStarter | None) -> ProcessStarter:
+        """Where actors come from (docs/architecture.md, "Process start"); the zygote's own output goes to the log."""
+        starter = starter or open_starter(self.cfg)
+        if starter.output is not None:
+            OutputTap("zygote", starter.output, self.log)
+        return starter
 
     def _on_signal(self, _signum: int, _frame: object) -> None:
         self.stop_requested = True
@@ -244,7 +258,8 @@ class Supervisor:
         if self.cfg.hal == "sim":
             feeds.append(bus.subscriber("world.truth"))
         if self.recorder is not None:
-            feeds.append(bus.subscriber("mba.sample"))
+            # every sample is recorded: a queue deep enough for the batches of supervisor_wake_s and a stall
+            feeds.append(bus.subscriber("mba.sample", hwm=RECORD_SAMPLES_HWM))
         status = bus.publisher("supervisor.status")  # restarts per actor, for the web dashboard
         thermometer = self._car_thermometer()
         t0 = time.monotonic()
@@ -254,19 +269,12 @@ class Supervisor:
             self._spawn(proc, t0)
         run = self.cfg.run
         next_status = t0
+        # Feeds come at the cycle rate: taken in batches every supervisor_wake_s, not one wake-up per message
+        # (0: wake on each, as before). Heartbeats are watched at the same few Hz (docs/results.md, "CPU").
+        wake_s = self.cfg.runtime.supervisor_wake_s
         while not self.stop_requested and self.failure is None:
             now = time.monotonic()
-            for sock in bus.poll([heartbeats, *feeds], 20):
-                while (msg := sock.recv(0)) is not None:
-                    if sock is heartbeats:
-                        beating = self.actors.get(msg.fields["name"])
-                        if beating is not None and beating.popen is not None and msg.fields["pid"] == beating.popen.pid:
-                            beating.last_beat = now
-                            self.stats.on_heartbeat(msg)
-                    else:
-                        self.stats.on_message(msg, now)
-                        if self.recorder is not None and msg.type in ("sample", "trace", "truth"):
-                            self.recorder.add(msg.type, msg.fields, msg.arrays.get("image"))
+            self._take_in(bus, heartbeats, feeds, now, 0 if wake_s > 0 else 20)
             self._watch(now)
             elapsed = now - t0
             if run.laps is not None and self.stats.laps >= run.laps:
@@ -284,9 +292,26 @@ class Supervisor:
                     self.status_out.write("\r" + self.stats.status_line(elapsed, self._restarts()) + "\x1b[K")
                     self.status_out.flush()
                 next_status = now + self.cfg.runtime.status_period_s
+            if wake_s > 0:
+                time.sleep(max(0.0, now + wake_s - time.monotonic()))
+        self._take_in(bus, heartbeats, feeds, time.monotonic(), 0)  # what came in since the last batch counts too
         if self.status_out is not None:
             self.status_out.write("\n")
         return self.report(time.monotonic() - t0)
+
+    def _take_in(self, bus: Bus, heartbeats: Any, feeds: list[Any], now: float, timeout_ms: int) -> None:
+        """Every message waiting on the heartbeat and feed sockets (waiting up to timeout_ms for the first)."""
+        for sock in bus.poll([heartbeats, *feeds], timeout_ms):
+            while (msg := sock.recv(0)) is not None:
+                if sock is heartbeats:
+                    proc = self.actors.get(msg.fields["name"])
+                    if proc is not None and proc.popen is not None and msg.fields["pid"] == proc.popen.pid:
+                        proc.last_beat = now
+                        self.stats.on_heartbeat(msg)
+                else:
+                    self.stats.on_message(msg, now)
+                    if self.recorder is not None and msg.type in ("sample", "trace", "truth"):
+                        self.recorder.add(msg.type, msg.fields, msg.arrays.get("image"))
 
     def _car_thermometer(self) -> Thermometer | None:
         """The car's thermometer, read by the supervisor for the status line and the report (None on the simulated
@@ -321,4 +346,6 @@ class Supervisor:
         }
         report["events"] = self.events
         report["supervisor_pid"] = os.getpid()
+        starter = self._starter
+        report["process_start"] = {"method": self.cfg.runtime.process_start, "zygote_pid": starter and starter.pid}
         return report
