@@ -9,8 +9,9 @@ from pathlib import Path
 
 from deepnncar.errors import EXIT_USER_ERROR, UserError
 from deepnncar.runtime.process_config import ACTORS_BY_NAME
+from deepnncar.runtime.process_start import die_with_parent
 
-from .base import die_with_parent, open_context
+from .base import open_context
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import contextlib
-import ctypes
 import logging
 import os
 import signal
@@ -15,13 +13,6 @@ from pathlib import Path
 from deepnncar.config import Config
 from deepnncar.messaging.bus import Bus, Pusher
 from deepnncar.messaging.runtime_dir import resolved_config_path
-
-
-def die_with_parent() -> None:
-    """Ask Linux to SIGTERM this process when the supervisor dies, so no actor outlives it."""
-    pr_set_pdeathsig = 1
-    with contextlib.suppress(OSError):
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(pr_set_pdeathsig, signal.SIGTERM)
 
 
 @dataclass

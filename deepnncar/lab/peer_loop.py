@@ -28,7 +28,7 @@ import psutil
 from deepnncar.actuation import limit_command
 from deepnncar.config import load_config
 from deepnncar.lane_detection import LaneDetector
-from deepnncar.runtime.stats import percentiles
+from deepnncar.stats import percentiles
 
 RATE_HZ = 30.0
 W_LEC, W_CV = 0.8, 0.2  # the fixed blend of the peer (the paper's FW strategy with these weights)

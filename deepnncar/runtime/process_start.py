@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import ctypes
 import importlib
 import json
 import os
@@ -33,7 +34,7 @@ import subprocess
 import sys
 import time
 import traceback
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import IO, TYPE_CHECKING, Literal, Protocol
 
@@ -110,8 +111,8 @@ class SpawnStarter:
     """One fresh interpreter per actor (`python -m deepnncar.actors NAME`)."""
 
     method: StartMethod = "spawn"
-    pid = None
-    output = None
+    pid: int | None = None
+    output: IO[bytes] | None = None
 
     def start_service(self) -> None:
         pass
@@ -314,6 +315,13 @@ def open_starter(cfg: Config) -> ProcessStarter:
     return starter
 
 
+def die_with_parent() -> None:
+    """Ask Linux to SIGTERM this process when the supervisor dies, so no actor outlives it."""
+    pr_set_pdeathsig = 1
+    with contextlib.suppress(OSError):
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(pr_set_pdeathsig, signal.SIGTERM)
+
+
 # --- the zygote's side ---------------------------------------------------------------------------------------------
 
 
@@ -324,8 +332,6 @@ def _send(sock: socket.socket, msg: dict) -> None:
 
 def _run_actor(argv: list[str], out_fd: int, zygote_pid: int) -> int:
     """In the forked child: stdio to the supervisor's pipe, nothing else inherited, then the actor's main."""
-    from deepnncar.actors.base import die_with_parent
-
     null = os.open(os.devnull, os.O_RDONLY)
     os.dup2(null, 0)
     os.dup2(out_fd, 1)
@@ -338,9 +344,10 @@ def _run_actor(argv: list[str], out_fd: int, zygote_pid: int) -> int:
         return 1
     with contextlib.suppress(OSError):  # ps and top show the actor's name, not ten times the zygote's command
         Path("/proc/self/comm").write_text(f"{COMM_PREFIX}{argv[0]}"[:15])
-    from deepnncar.actors.__main__ import main
-
-    return main(argv)
+    # the entry point spawn runs as `-m deepnncar.actors`, found by the same name: the runtime starts actors, it does
+    # not depend on their code (docs/architecture.md, "Layers")
+    entry: Callable[[list[str]], int] = importlib.import_module("deepnncar.actors.__main__").main
+    return entry(argv)
 
 
 def _fork_actor(argv: list[str], out_fd: int) -> int:
@@ -387,9 +394,10 @@ def serve(sock: socket.socket) -> None:
     """Fork an actor per request; report each child's exit status as it is reaped (pidfds: no polling)."""
     children: dict[int, int] = {}  # pidfd -> pid
     while True:
-        ready, _, _ = select.select([sock, *children], [], [])
+        watched: list[socket.socket | int] = [sock, *children]
+        ready = select.select(watched, [], [])[0]
         for fd in ready:
-            if fd is sock:
+            if not isinstance(fd, int):  # the supervisor's socket: requests are read below
                 continue
             pid = children.pop(fd)
             os.close(fd)
@@ -417,8 +425,6 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--fd", type=int, required=True, help="the zygote's end of the supervisor's socketpair")
     parser.add_argument("--preload", default="", help="comma-separated modules to import before forking")
     args = parser.parse_args(argv)
-    from deepnncar.actors.base import die_with_parent
-
     die_with_parent()  # SIGTERM when the supervisor dies; the actors then get theirs from this process's death
     sock = socket.socket(fileno=args.fd)
     try:
