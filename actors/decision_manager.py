@@ -14,8 +14,7 @@ from deepnncar.decision import Command, ControllerOutputs, CvOutput, RlOutput
 from deepnncar.link import link_runs
 from deepnncar.messaging.codec import Message
 from deepnncar.resources.rl_router import RlRouter
-from deepnncar.runtime.process_config import STRATEGY_CONTROLLERS
-from deepnncar.strategies import make_strategy
+from deepnncar.strategies import make_strategy, needed_controllers
 
 from .base import ActorContext
 from .link import DmaLinkGate
@@ -44,7 +43,7 @@ def capped(cmd: Command, speed_pwm_max: float | None) -> Command:
 def main(ctx: ActorContext) -> None:
     cfg = ctx.config
     bus = ctx.bus
-    needs = STRATEGY_CONTROLLERS[cfg.run.strategy]
+    needs = needed_controllers(cfg.run.strategy)
     strategy = make_strategy(cfg)
     rt = cfg.runtime
     tick = bus.requester("mba.tick")

@@ -27,11 +27,13 @@ from deepnncar.resources.handover import empty_arrays
 from deepnncar.resources.monitor import ResourceSample, SampleLog, read_cpu_percent
 from deepnncar.resources.offload import OffloadPolicy
 from deepnncar.resources.speed_cap import PipelineTimeWindow
+from deepnncar.runtime.process_config import names_where
 
 from .base import ActorContext
 
+NOT_ON_CAR = names_where(lambda a: not a.on_car)  # the simulated world is not software of the car
+
 POLL_MS = 20
-EXCLUDED_ACTORS = ("world",)  # the simulated world is not software of the car
 
 
 class StackLoad:
@@ -58,7 +60,7 @@ class StackLoad:
                 cmd = p.cmdline()
             except psutil.Error:
                 continue
-            if any(f"deepnncar.actors {n}" in " ".join(cmd) for n in EXCLUDED_ACTORS):
+            if any(f"deepnncar.actors {n}" in " ".join(cmd) for n in NOT_ON_CAR):
                 continue
             alive[p.pid] = self._procs.get(p.pid, p)
             if p.pid not in self._procs:

@@ -8,12 +8,11 @@ from pathlib import Path
 from deepnncar.config import Config, resolve_track
 from deepnncar.lane_detection import LaneDetector
 from deepnncar.pipeline import Pipeline
-from deepnncar.runtime.process_config import STRATEGY_CONTROLLERS
 from deepnncar.sim.latency import ConstantPipelineTime, PipelineTimeSampler, sampler_from
 from deepnncar.sim.track import Track, load_track
 from deepnncar.sim.world import World
 from deepnncar.speed import SpeedEstimator, estimator_from
-from deepnncar.strategies import make_strategy
+from deepnncar.strategies import make_strategy, needed_controllers
 
 
 def speed_estimator(cfg: Config) -> SpeedEstimator:
@@ -42,7 +41,7 @@ def load_agent(cfg: Config, learning: bool = False, seed: int = 0):
 
 def build_pipeline(cfg: Config, lec: object | None = None, agent: object | None = None) -> Pipeline:
     """The strategy's pipeline; the LEC model and RL agent are loaded from config unless given."""
-    needs = STRATEGY_CONTROLLERS[cfg.run.strategy]
+    needs = needed_controllers(cfg.run.strategy)
     if "lec" in needs and lec is None:
         lec = load_lec(cfg)
     if "rl" in needs and agent is None:

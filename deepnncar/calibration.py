@@ -8,7 +8,6 @@ validated by loading it back before it replaces the old file.
 
 from __future__ import annotations
 
-import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -17,6 +16,7 @@ from typing import Any
 
 import yaml
 
+from deepnncar.atomic import atomic_path
 from deepnncar.config import Config, load_config, read_yaml
 from deepnncar.errors import UserError
 from deepnncar.hal.interfaces import PwmOutputs
@@ -177,17 +177,10 @@ def apply(raw: dict[str, Any], cfg: Config, cal: Calibration) -> dict[str, Any]:
 def write_config(path: Path, data: dict[str, Any]) -> Config:
     """Write atomically; the temp file is validated by loading it back before it replaces `path`."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     text = "# DeepNNCar car config, written by `deepnncar calibrate`\n" + yaml.safe_dump(data, sort_keys=False)
-    try:
-        with open(tmp, "w") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
+    with atomic_path(path) as tmp:
+        tmp.write_text(text)
         cfg = load_config(tmp)
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
     return cfg
 
 

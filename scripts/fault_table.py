@@ -21,13 +21,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 import tempfile
 import time
 from pathlib import Path
 from typing import Any
 
+from deepnncar.commands.common import write_json_atomic
 from deepnncar.lab.faults import (
     NEUTRAL_WITHIN_S,
     FailsafeProbe,
@@ -163,9 +163,7 @@ def failsafe_markdown(rows: list[dict[str, Any]]) -> str:
 
 
 def write_out(path: Path, out: dict[str, Any], text: str) -> None:
-    tmp_out = path.with_name(f".{path.name}.tmp")
-    tmp_out.write_text(json.dumps(out, indent=2) + "\n")
-    os.replace(tmp_out, path)
+    write_json_atomic(path, out)
     path.with_suffix(".md").write_text(text + "\n")
     print(text)
     print()

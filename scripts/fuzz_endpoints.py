@@ -13,21 +13,20 @@ command it published, checked against the car's duty ranges.
 from __future__ import annotations
 
 import argparse
-import json
-import os
 import sys
 import tempfile
 import time
 from pathlib import Path
 
-from deepnncar.lab.fuzz import ROLES, fuzz_actor
+from deepnncar.commands.common import write_json_atomic
+from deepnncar.lab.fuzz import FUZZED, fuzz_actor
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--per-endpoint", type=int, default=3000)
     parser.add_argument("--seed", type=int, default=8)
-    parser.add_argument("--actors", default=",".join(ROLES))
+    parser.add_argument("--actors", default=",".join(FUZZED))
     parser.add_argument("--out", type=Path)
     args = parser.parse_args()
     rows = []
@@ -58,9 +57,7 @@ def main() -> int:
             sys.stdout.flush()
     print("all actors survived, no out-of-range PWM" if all_ok else "FAILURES above")
     if args.out is not None:
-        tmp_out = args.out.with_name(f".{args.out.name}.tmp")
-        tmp_out.write_text(json.dumps({"rows": rows, "command": " ".join(sys.argv)}, indent=2) + "\n")
-        os.replace(tmp_out, args.out)
+        write_json_atomic(args.out, {"rows": rows, "command": " ".join(sys.argv)})
     return 0 if all_ok else 1
 
 

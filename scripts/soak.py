@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import json
 import os
 import sys
 import tempfile
@@ -27,6 +26,7 @@ from typing import Any
 
 import psutil
 
+from deepnncar.commands.common import write_json_atomic
 from deepnncar.config import RuntimeParams, load_config
 from deepnncar.lab.faults import StackUnderTest
 from deepnncar.lab.misses import NEIGHBOURS, Miss, attribute, summary
@@ -228,9 +228,7 @@ def main() -> int:
         "rss_mb_last": {k: v / 2**20 for k, v in last.items()},
         "samples": samples,
     }
-    tmp_out = args.out.with_name(f".{args.out.name}.tmp")
-    tmp_out.write_text(json.dumps(result, indent=2) + "\n")
-    os.replace(tmp_out, args.out)
+    write_json_atomic(args.out, result)
     print(f"soak {args.strategy}, {result['duration_s']:.0f} s: cycles {result['cycles']}, missed deadlines "
           f"{result['missed_deadlines']}, unexplained restarts {len(restarts)}, T_R p50/p99 "
           f"{(result['cycle_ms'] or {}).get('p50')}/{(result['cycle_ms'] or {}).get('p99')} ms")  # fmt: skip

@@ -145,7 +145,7 @@ def test_allow_list_must_hold_valid_keys(tmp_path: Path) -> None:
 
 
 def test_bus_tcp_endpoint_with_curve(keys: Keys, runtime_dir: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    ep = registry.Endpoint("test.remote", "rep", "steer_request", None, reply="lec_reply", transport="tcp")
+    ep = registry.Endpoint("test.remote", "rep", "steer_request", reply="lec_reply", transport="tcp")
     monkeypatch.setitem(registry.ENDPOINTS_BY_NAME, ep.name, ep)
     server_link = TcpLink("tcp://127.0.0.1:*", curve.CurveServer(keys.server_secret, keys.allow_dir))
     with Bus(runtime_dir, "test-car", tcp={ep.name: server_link}) as car:

@@ -8,7 +8,6 @@ screen), and `--screenshot` saves the window.
 from __future__ import annotations
 
 import json
-import os
 import secrets
 import threading
 import time
@@ -20,6 +19,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+from deepnncar.atomic import atomic_path
 from deepnncar.client.controls import (
     KEY_HELP,
     PAD_HELP,
@@ -220,9 +220,8 @@ class Screen:
         pg.display.flip()
 
     def save(self, path: Path) -> None:
-        tmp = path.with_name(f".{path.stem}.tmp{os.getpid()}.png")
-        self.pg.image.save(self.surface, str(tmp))
-        os.replace(tmp, path)
+        with atomic_path(path, durable=False) as tmp:
+            self.pg.image.save(self.surface, str(tmp))
 
 
 def load_script(path: Path) -> list[dict[str, Any]]:

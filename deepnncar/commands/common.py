@@ -105,10 +105,6 @@ def check_writable_file(path: Path) -> None:
 
 
 def write_json_atomic(path: Path, data: Any) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    with open(tmp, "w") as fh:
-        json.dump(data, fh, indent=2)
-        fh.write("\n")
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
+    from deepnncar.atomic import atomic_write
+
+    atomic_write(path, json.dumps(data, indent=2) + "\n")

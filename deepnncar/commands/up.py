@@ -138,21 +138,17 @@ def fmt(value: float | None) -> str:
 
 
 def check_run_files(cfg_json: str) -> str | None:
-    """Open what this run's actors will open: the track (simulated HAL) or the camera (car HAL), then the model and
-    the Q-table; the first problem as one line, or None."""
-    from deepnncar.config import Config, resolve_track
+    """Run this run's actors' pre-flight checks (the track or the camera, the model, the Q-table: what the actors will
+    open); the first problem as one line, or None."""
+    from deepnncar.config import Config
     from deepnncar.errors import UserError
-    from deepnncar.sim.track import load_track
+    from deepnncar.runtime.process_config import actors_for
 
     cfg = Config.model_validate_json(cfg_json)
     try:
-        if cfg.hal == "sim":
-            load_track(resolve_track(cfg.run.track))
-        else:
-            from deepnncar.hal.car.preflight import check_camera
-
-            check_camera(cfg.car)
-        check_actor_files(cfg)
+        for spec in actors_for(cfg):
+            for check in spec.preflight:
+                check(cfg)
     except UserError as exc:
         return str(exc)
     return None
@@ -172,20 +168,6 @@ def check_in_child(cfg) -> None:
     if problem is not None:
         where, _, what = problem.partition(": ")
         raise UserError(where, what)
-
-
-def check_actor_files(cfg) -> None:
-    """Load the model and Q-table this run's actors will load, so a bad file is one line and exit 2 here, not an
-    actor that exits and is restarted forever."""
-    from deepnncar.build import load_lec
-    from deepnncar.rl.qtable import load_qtable
-    from deepnncar.runtime.process_config import STRATEGY_CONTROLLERS
-
-    needs = STRATEGY_CONTROLLERS.get(cfg.run.strategy, frozenset())
-    if "lec" in needs:
-        load_lec(cfg)
-    if "rl" in needs:
-        load_qtable(Path(cfg.rl.qtable))
 
 
 def summary(report: dict) -> str:

@@ -30,6 +30,7 @@ import numpy as np
 import psutil
 
 from deepnncar.messaging.bus import Bus
+from deepnncar.runtime.process_config import names_where
 
 CHAOS_SITE = Path(__file__).with_name("chaos_site")
 NEUTRAL_WITHIN_S = 0.25  # the bound: throttle neutral this long after losing the command path
@@ -38,9 +39,8 @@ NEUTRAL_WITHIN_S = 0.25  # the issue's bound: throttle neutral this long after l
 # table counts the faults over the strict bound separately.
 NEUTRAL_SLACK_S = 0.05
 RESTART_WITHIN_S = 2.0
-# losing one of these leaves the car without a safe command: the throttle must go neutral
-NEUTRAL_ON_LOSS = frozenset({"dma", "cv", "camera", "mba", "world"})
-CONTROLLERS = frozenset({"cv", "lec", "rl"})  # actors that show up in a trace's `missed` list
+NEUTRAL_ON_LOSS = names_where(lambda a: a.neutral_on_loss)  # without one of these the throttle must go neutral
+CONTROLLERS = names_where(lambda a: a.controller)  # actors that show up in a trace's `missed` list
 # the cycle keeps running without these (and their loss is not in `missed`): a fault must show such cycles
 CYCLE_RUNS_WITHOUT = frozenset({"opto", "gpio"})
 STEERING_RANGE = (10.0, 20.0)

@@ -40,32 +40,40 @@ from deepnncar.errors import BadMessage
 from deepnncar.messaging import codec, registry
 from deepnncar.messaging.runtime_dir import create_runtime_dir, remove_runtime_dir
 from deepnncar.messaging.schemas import SCHEMAS, Bool, Float, Int, List, Schema, Str
+from deepnncar.runtime.process_config import ACTORS, ACTORS_BY_NAME
 
 BAD_KINDS = ("random_bytes", "truncated", "wrong_version", "unknown_type", "wrong_type", "nan_inf", "oversized")
 GOOD_KINDS = ("valid_extreme", "replayed_label")
 STEERING_RANGE = (10.0, 20.0)
 THROTTLE_RANGE = (15.0, 15.70)
 
-# Which side of which endpoint each actor is on (simulated HAL, strategy dw). "sub": the actor subscribes (we bind
-# PUB); "rep": the actor binds REP (we connect DEALER); "req": the actor asks (we bind ROUTER and answer); "pull":
-# the actor binds PULL (we connect PUSH). Every actor also pushes heartbeats, which we pull.
-ROLES: dict[str, dict[str, tuple[str, ...]]] = {
-    "gpio": {"sub": ("gpio.command",)},
-    "mba": {"sub": ("camera.image", "opto.speed"), "rep": ("mba.tick",)},
-    "cv": {"sub": ("mba.sample",), "rep": ("cv.steer",)},
-    "lec": {"sub": ("mba.sample",), "rep": ("lec.steer",)},
-    "rl": {"rep": ("rl.decide",)},
-    "dma": {"req": ("mba.tick", "cv.steer", "lec.steer", "rl.decide"), "sub": ("rm.vmax",)},
-    "camera": {"sub": ("world.camera",)},
-    "opto": {"sub": ("world.tacho",)},
-    "world": {"pull": ("world.pwm",)},
-    # the thermometer of link and rm on the simulated HAL reads the world's truth stream
-    "link": {"sub": ("camera.image", "opto.speed", "dma.trace", "gpio.actuation", "world.truth"),
-             "pull": ("link.command",)},
-    "rm": {"sub": ("dma.trace", "world.truth")},
-    "fog": {"rep": ("fog.rl.decide", "fog.control")},
-}  # fmt: skip
 FOG = "fog"  # not an actor: `deepnncar fog`, the process on a fog device
+FOG_ROLES = {"rep": ("fog.rl.decide", "fog.control")}
+TCP_PEERS = {"link": ("link.command",), FOG: FOG_ROLES["rep"]}  # the tcp endpoints we reach as a CURVE client
+# the web actor's input is a browser over HTTP (docs/web.md), not a ZeroMQ endpoint
+FUZZED = (*(a.name for a in ACTORS if a.name != "web"), FOG)
+
+
+def fuzz_roles(actor: str) -> dict[str, tuple[str, ...]]:
+    """Which side of which endpoint the actor is on, from its ActorSpec. "sub": the actor subscribes (we bind PUB);
+    "rep": the actor binds REP (we connect DEALER); "req": the actor asks (we bind ROUTER and answer); "pull": the
+    actor binds PULL (we connect PUSH). Its own publishers and pushers are not inputs. Every actor also pushes
+    heartbeats, which we pull. A tcp endpoint is fuzzed only where we hold a client key for it (TCP_PEERS)."""
+    if actor == FOG:
+        return FOG_ROLES
+    spec = ACTORS_BY_NAME[actor]
+
+    def reachable(name: str) -> bool:
+        return registry.endpoint(name).transport == "ipc" or name in TCP_PEERS.get(actor, ())
+
+    found: dict[str, list[str]] = {}
+    sides = ((spec.uses, {"pub": "sub", "rep": "req"}), (spec.binds, {"rep": "rep", "pull": "pull"}))
+    for names, role_of in sides:
+        for name in filter(reachable, names):
+            role = role_of.get(registry.endpoint(name).pattern)
+            if role is not None:
+                found.setdefault(role, []).append(name)
+    return {role: tuple(names) for role, names in found.items()}
 
 
 # --- the generator ---------------------------------------------------------------------------------------------
@@ -328,7 +336,7 @@ class ActorUnderFuzz:
         resolved_config_path(self.runtime_dir).write_text(cfg.model_dump_json())
         self.heartbeats = self._sock(zmq.PULL, "supervisor.heartbeat", bind=True)
         self.pwm = self._sock(zmq.PULL, "world.pwm", bind=True) if self.actor == "gpio" else None
-        roles = ROLES[self.actor]
+        roles = fuzz_roles(self.actor)
         self.pubs = {n: self._sock(zmq.PUB, n, bind=True) for n in roles.get("sub", ())}
         self.routers = {n: self._sock(zmq.ROUTER, n, bind=True) for n in roles.get("req", ())}
         if self.actor == FOG:

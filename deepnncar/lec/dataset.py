@@ -23,6 +23,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+from deepnncar.atomic import atomic_write
 from deepnncar.errors import UserError
 from deepnncar.lec.preprocess import STEERING_DUTY_RANGE, THROTTLE_DUTY_RANGE
 
@@ -50,27 +51,6 @@ class Record:
 
 
 # ---------------------------------------------------------------------------------------------------------- writing
-
-
-def _fsync_dir(path: Path) -> None:
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
-def write_bytes_atomic(path: Path, data: bytes, durable: bool = True) -> None:
-    """Write a file so readers see either nothing or all of it: temp file in the same dir, fsync, os.replace."""
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    with open(tmp, "wb") as f:
-        f.write(data)
-        f.flush()
-        if durable:
-            os.fsync(f.fileno())
-    os.replace(tmp, path)
-    if durable:
-        _fsync_dir(path.parent)
 
 
 def _split_complete_lines(data: bytes) -> tuple[list[bytes], int]:
@@ -125,7 +105,7 @@ class DatasetRecorder:
             "images": IMAGES,
             "units": {"steering_duty": "percent", "throttle_duty": "percent", "speed_mps": "m/s", "time_s": "s"},
         }
-        write_bytes_atomic(d / MANIFEST, (json.dumps(manifest, indent=2) + "\n").encode(), self._durable)
+        atomic_write(d / MANIFEST, json.dumps(manifest, indent=2) + "\n", durable=self._durable)
         return 0
 
     def _recover_tail(self) -> int:
@@ -164,7 +144,7 @@ class DatasetRecorder:
             raise ValueError(f"could not encode image of shape {getattr(image_bgr, 'shape', None)}")
         index = self._next_index
         name = f"{index:06d}.{self._ext}"
-        write_bytes_atomic(self._images / name, buf.tobytes(), self._durable)
+        atomic_write(self._images / name, buf.tobytes(), durable=self._durable)
         record = {
             "index": index,
             "image": f"{IMAGES}/{name}",

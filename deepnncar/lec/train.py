@@ -14,7 +14,6 @@ import hashlib
 import io
 import json
 import math
-import os
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -26,6 +25,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from tqdm import tqdm
 
 from deepnncar.actuation import ActuationParams
+from deepnncar.atomic import atomic_path, atomic_write
 from deepnncar.errors import UserError
 from deepnncar.lec.dataset import (
     Record,
@@ -33,7 +33,6 @@ from deepnncar.lec.dataset import (
     detect_format,
     read_dataset,
     read_image_bytes,
-    write_bytes_atomic,
 )
 from deepnncar.lec.inference import METADATA_FORMAT, METADATA_VERSION, LecModel
 from deepnncar.lec.preprocess import (
@@ -255,7 +254,7 @@ def _plot(trials: list[dict[str, Any]], chosen: int, path: Path) -> None:
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=100)
     plt.close(fig)
-    write_bytes_atomic(path, buf.getvalue())
+    atomic_write(path, buf.getvalue())
 
 
 def export_onnx(model: Any, path: Path) -> None:
@@ -264,10 +263,9 @@ def export_onnx(model: Any, path: Path) -> None:
 
     import torch
 
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     image = torch.zeros(1, *IMAGE_SHAPE_CHW)
     speed = torch.zeros(1, 1)
-    with warnings.catch_warnings():
+    with warnings.catch_warnings(), atomic_path(path) as tmp:
         warnings.simplefilter("ignore", DeprecationWarning)  # the legacy exporter warns it is legacy
         torch.onnx.export(
             model.train(False),
@@ -278,9 +276,6 @@ def export_onnx(model: Any, path: Path) -> None:
             opset_version=ONNX_OPSET,
             dynamo=False,
         )
-    with open(tmp, "rb") as f:
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
 
 
 def build_metadata(layers: list[dict[str, Any]], param_count: int) -> dict[str, Any]:
@@ -409,9 +404,9 @@ def train(
         }
     )
     # Metadata must exist before LecModel can load the ONNX for the parity check; it is rewritten with the result.
-    write_bytes_atomic(paths["json"], (json.dumps(meta, indent=2) + "\n").encode())
+    atomic_write(paths["json"], json.dumps(meta, indent=2) + "\n")
     meta["onnx_parity_max_abs_scaled"] = _check_parity(best, paths["onnx"], data, val_idx)
-    write_bytes_atomic(paths["json"], (json.dumps(meta, indent=2) + "\n").encode())
+    atomic_write(paths["json"], json.dumps(meta, indent=2) + "\n")
     _plot(trials, chosen, paths["png"])
     log(
         f"wrote {paths['onnx']}, {paths['json']}, {paths['png']}: val MSE {meta['validation']['mse_duty2']:.4f} "

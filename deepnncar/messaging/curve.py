@@ -18,27 +18,12 @@ import zmq
 import zmq.auth
 from zmq.auth.thread import ThreadAuthenticator
 
+from deepnncar.atomic import atomic_write
 from deepnncar.errors import UserError
 
 _Z85_KEY_LEN = 40  # a 32-byte Curve25519 key in Z85
 
 _BANNER = "#   ****  Generated on {now} by deepnncar  ****\n#   ZeroMQ CURVE {kind} Certificate\n{warning}\n"
-
-
-def _write_atomic(path: Path, text: str, mode: int) -> None:
-    """Write `text` to `path` with `mode` from the first byte (the secret never exists world-readable)."""
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, mode)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.chmod(tmp, mode)  # os.open's mode is filtered by the umask
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
 
 
 def _cert_text(kind: str, public: bytes, secret: bytes | None) -> str:
@@ -60,8 +45,8 @@ def generate_keypair(directory: Path, name: str) -> tuple[Path, Path]:
     public, secret = zmq.curve_keypair()
     public_path = directory / f"{name}.key"
     secret_path = directory / f"{name}.key_secret"
-    _write_atomic(secret_path, _cert_text("**Secret**", public, secret), 0o600)
-    _write_atomic(public_path, _cert_text("Public", public, None), 0o644)
+    atomic_write(secret_path, _cert_text("**Secret**", public, secret), 0o600)  # never world-readable, not even once
+    atomic_write(public_path, _cert_text("Public", public, None))
     return public_path, secret_path
 
 

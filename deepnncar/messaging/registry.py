@@ -19,47 +19,40 @@ class Endpoint:
     name: str
     pattern: Pattern  # the binding side's socket type; the peer uses sub / req / push
     message: str  # schema name of what travels on it (the request, on rep endpoints)
-    rate_hz: float | None  # nominal rate, None when aperiodic
     reply: str | None = None  # schema name of the reply, on rep endpoints
     transport: Transport = "ipc"
     doc: str = ""
 
 
 ENDPOINTS: tuple[Endpoint, ...] = (
-    Endpoint("camera.image", "pub", "image", 30.0, doc="camera actor -> message buffer: newest frame"),
-    Endpoint("opto.speed", "pub", "speed", 20.0, doc="opto-coupler actor -> message buffer: measured speed"),
+    Endpoint("camera.image", "pub", "image", doc="camera actor -> message buffer: newest frame"),
+    Endpoint("opto.speed", "pub", "speed", doc="opto-coupler actor -> message buffer: measured speed"),
     Endpoint(
         "mba.tick",
         "rep",
         "tick",
-        None,
         reply="tick_reply",
         doc="DMA sampling tick -> message buffer; reply names the label",
     ),
-    Endpoint("mba.sample", "pub", "sample", None, doc="message buffer -> controllers: labelled image + speed"),
-    Endpoint(
-        "cv.steer", "rep", "steer_request", None, reply="cv_reply", doc="DMA asks the OpenCV controller for label L"
-    ),
-    Endpoint("lec.steer", "rep", "steer_request", None, reply="lec_reply", doc="DMA asks the LEC for label L"),
-    Endpoint(
-        "rl.decide", "rep", "rl_request", None, reply="rl_reply", doc="DMA asks the RL agent for W_L, W_C, nu_SET"
-    ),
-    Endpoint("gpio.command", "pub", "command", None, doc="DMA -> GPIO actor: steering and throttle duty"),
-    Endpoint("gpio.actuation", "pub", "actuation", None, doc="GPIO actor: what was applied, and when"),
-    Endpoint("dma.trace", "pub", "trace", None, doc="DMA: per-cycle trace (label, timestamps, decision)"),
-    Endpoint("rm.vmax", "pub", "vmax", 1.0, doc="resource manager -> DMA: speed cap nu_MAX"),
-    Endpoint("supervisor.heartbeat", "pull", "heartbeat", 5.0, doc="every actor -> supervisor"),
-    Endpoint("world.camera", "pub", "image", 30.0, doc="simulated world -> sim camera stand-in"),
-    Endpoint("world.tacho", "pub", "pulses", 50.0, doc="simulated world -> sim tachometer stand-in"),
-    Endpoint("world.pwm", "pull", "pwm", None, doc="sim PWM stand-in -> simulated world"),
-    Endpoint("world.truth", "pub", "truth", 10.0, doc="simulated world: ground truth and Pi temperature"),
+    Endpoint("mba.sample", "pub", "sample", doc="message buffer -> controllers: labelled image + speed"),
+    Endpoint("cv.steer", "rep", "steer_request", reply="cv_reply", doc="DMA asks the OpenCV controller for label L"),
+    Endpoint("lec.steer", "rep", "steer_request", reply="lec_reply", doc="DMA asks the LEC for label L"),
+    Endpoint("rl.decide", "rep", "rl_request", reply="rl_reply", doc="DMA asks the RL agent for W_L, W_C, nu_SET"),
+    Endpoint("gpio.command", "pub", "command", doc="DMA -> GPIO actor: steering and throttle duty"),
+    Endpoint("gpio.actuation", "pub", "actuation", doc="GPIO actor: what was applied, and when"),
+    Endpoint("dma.trace", "pub", "trace", doc="DMA: per-cycle trace (label, timestamps, decision)"),
+    Endpoint("rm.vmax", "pub", "vmax", doc="resource manager -> DMA: speed cap nu_MAX"),
+    Endpoint("supervisor.heartbeat", "pull", "heartbeat", doc="every actor -> supervisor"),
+    Endpoint("world.camera", "pub", "image", doc="simulated world -> sim camera stand-in"),
+    Endpoint("world.tacho", "pub", "pulses", doc="simulated world -> sim tachometer stand-in"),
+    Endpoint("world.pwm", "pull", "pwm", doc="sim PWM stand-in -> simulated world"),
+    Endpoint("world.truth", "pub", "truth", doc="simulated world: ground truth and Pi temperature"),
     # --- resource manager: task offloading (docs/resource-manager.md) ---
-    Endpoint("rm.offload", "pub", "offload", 1.0, doc="resource manager -> DMA: run RL onboard or on a fog device"),
+    Endpoint("rm.offload", "pub", "offload", doc="resource manager -> DMA: run RL onboard or on a fog device"),
     Endpoint(
         "rl.control",
         "rep",
         "rl_control",
-        None,
         reply="rl_control_reply",
         doc="DMA -> local RL actor: export / import the agent state when the task moves",
     ),
@@ -67,7 +60,6 @@ ENDPOINTS: tuple[Endpoint, ...] = (
         "fog.rl.decide",
         "rep",
         "rl_request",
-        None,
         reply="rl_reply",
         transport="tcp",
         doc="DMA asks the fog device's RL agent (CurveZMQ; the fog's --listen port)",
@@ -76,7 +68,6 @@ ENDPOINTS: tuple[Endpoint, ...] = (
         "fog.control",
         "rep",
         "rl_control",
-        None,
         reply="rl_control_reply",
         transport="tcp",
         doc="RM pings / DMA moves the task to and from a fog device (CurveZMQ; --listen port + 1)",
@@ -85,16 +76,14 @@ ENDPOINTS: tuple[Endpoint, ...] = (
         "world.cpu_load",
         "pull",
         "cpu_load",
-        1.0,
         doc="RM -> simulated world: the stack's CPU load scaled to a Pi 3 (heats the thermal model)",
     ),
     # --- desk client link (docs/client.md) ---
-    Endpoint("link.control", "pub", "link_control", 20.0, doc="link actor -> DMA: mode, e-stop, the client's command"),
+    Endpoint("link.control", "pub", "link_control", doc="link actor -> DMA: mode, e-stop, the client's command"),
     Endpoint(
         "link.command",
         "pull",
         "client_command",
-        30.0,
         transport="tcp",
         doc="desk client -> car (CurveZMQ, allow-listed clients): command + heartbeat; car binds port P",
     ),
@@ -102,7 +91,6 @@ ENDPOINTS: tuple[Endpoint, ...] = (
         "link.telemetry",
         "pub",
         "telemetry",
-        10.0,
         transport="tcp",
         doc="car -> desk client (CurveZMQ): state and telemetry; car binds port P+1",
     ),
@@ -110,24 +98,21 @@ ENDPOINTS: tuple[Endpoint, ...] = (
         "link.frames",
         "pub",
         "jpeg",
-        30.0,
         transport="tcp",
         doc="car -> desk client (CurveZMQ): JPEG camera frames for the live view; car binds port P+2",
     ),
-    Endpoint("supervisor.status", "pub", "supervisor_status", 2.0, doc="supervisor -> web: restarts per actor"),
+    Endpoint("supervisor.status", "pub", "supervisor_status", doc="supervisor -> web: restarts per actor"),
     # --- web dashboard (docs/web.md) ---
     Endpoint(
         "web.command",
         "pull",
         "client_command",
-        30.0,
         doc="web actor -> link actor: the driving browser's commands (each one also its heartbeat)",
     ),
     Endpoint(
         "web.http",
         "rep",
         "web_input",
-        30.0,
         transport="http",
         doc="browser <-> web actor (aiohttp, --web HOST:PORT): the page, GET /api/state, and /ws (web_input "
         "JSON in; telemetry JSON and JPEG frames out); a token on every request off loopback",

@@ -8,7 +8,6 @@ this report" and no number is invented.
 from __future__ import annotations
 
 import json
-import os
 import time
 from collections import Counter
 from collections.abc import Callable, Sequence
@@ -18,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from deepnncar.atomic import atomic_write
 from deepnncar.config import Config
 from deepnncar.lab.evaluation import RunSpec
 from deepnncar.report import figures, hooks, paper
@@ -930,9 +930,4 @@ def _json_default(x: Any) -> Any:
 
 
 def _write_text(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    with open(tmp, "w", encoding="utf-8") as fh:
-        fh.write(text)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
+    atomic_write(path, text)

@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
-import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from deepnncar.atomic import atomic_path
 
 COLOURS = {"cv": "tab:green", "lec": "tab:brown", "fw": "tab:red", "dw": "tab:blue", "simplex": "tab:purple"}
 LABELS = {"cv": "CV", "lec": "LEC", "fw": "FW", "dw": "DW", "simplex": "simplex"}
@@ -32,12 +33,9 @@ def _horizontal() -> dict[str, Any]:
 
 def _save(fig: Any, path: Path) -> Path:
     """Write atomically: a half-written PNG never replaces a good one."""
-    tmp = path.with_name(f".{path.stem}.tmp.png")
-    fig.savefig(tmp, dpi=110, bbox_inches="tight")
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110, bbox_inches="tight")
     _plt().close(fig)
-    with open(tmp, "rb") as fh:
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
     return path
 
 

@@ -10,7 +10,6 @@ from __future__ import annotations
 import hashlib
 import json
 import multiprocessing
-import os
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
@@ -18,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from deepnncar.atomic import atomic_write
 from deepnncar.config import Config
 from deepnncar.lab.evaluation import RunSpec
 from deepnncar.lab.lockstep import CycleRecord, LockstepResult
@@ -165,10 +165,7 @@ class RunCache:
             return None
 
     def put(self, spec: RunSpec, seed: int | None, outcome: dict[str, Any]) -> None:
-        path = self.path(spec, seed)
-        tmp = path.with_name(f".{path.name}.tmp")
-        tmp.write_text(json.dumps(outcome))
-        os.replace(tmp, path)
+        atomic_write(self.path(spec, seed), json.dumps(outcome), durable=False)
 
 
 def run_all(

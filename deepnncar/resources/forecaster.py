@@ -30,8 +30,6 @@ from __future__ import annotations
 import itertools
 import json
 import math
-import os
-import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -39,6 +37,7 @@ from typing import Any
 
 import numpy as np
 
+from deepnncar.atomic import atomic_path, atomic_write
 from deepnncar.errors import UserError
 from deepnncar.resources.monitor import ResourceSample
 
@@ -186,9 +185,10 @@ class Forecaster:
         for i, (w, b) in enumerate(self._layers):
             arrays[f"w{i}"] = w.astype(np.float32)
             arrays[f"b{i}"] = b.astype(np.float32)
-        _atomic_write(npz_path, lambda f: np.savez(f, **arrays))
-        text = json.dumps(self.meta.to_json(), indent=2, allow_nan=False) + "\n"
-        _atomic_write(json_path, lambda f: f.write(text.encode("utf-8")))
+        npz_path.parent.mkdir(parents=True, exist_ok=True)
+        with atomic_path(npz_path) as tmp:
+            np.savez(tmp, **arrays)  # type: ignore[arg-type]
+        atomic_write(json_path, json.dumps(self.meta.to_json(), indent=2, allow_nan=False) + "\n")
 
     def predict(self, history: Sequence[ResourceSample], offloaded: bool | None = None) -> float:
         """Temperature in °C `horizon_s` after the last sample of `history` (oldest first, ≥ 1 sample).
@@ -221,21 +221,6 @@ def clip_changes(x: np.ndarray, features: Sequence[str], clip_c: float) -> np.nd
         cols = [i for i, f in enumerate(features) if f in TEMP_CHANGES]
         x[:, cols] = np.clip(x[:, cols], -clip_c, clip_c)
     return x
-
-
-def _atomic_write(path: Path, write: Any) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        os.fchmod(fd, 0o644)  # mkstemp makes it 0600; shipped files must be readable by the car's user
-        with os.fdopen(fd, "wb") as f:
-            write(f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def _load_meta(path: Path) -> ForecasterMeta:

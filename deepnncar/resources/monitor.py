@@ -128,20 +128,8 @@ def read_samples(path: str | Path) -> list[ResourceSample]:
 
 def write_samples(path: str | Path, samples: list[ResourceSample]) -> None:
     """Write a whole log atomically (temp file in the same folder, fsync, replace) — for generated data sets."""
-    import os
-    import tempfile
+    from deepnncar.atomic import atomic_write
 
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.name}.", suffix=".tmp")
-    try:
-        os.fchmod(fd, 0o644)  # mkstemp makes it 0600
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            for s in samples:
-                f.write(json.dumps(s.to_dict(), allow_nan=False) + "\n")
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, p)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    atomic_write(p, "".join(json.dumps(s.to_dict(), allow_nan=False) + "\n" for s in samples))

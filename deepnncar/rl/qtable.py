@@ -8,14 +8,13 @@ learned is what is used — the original code wrote under one key shape and read
 from __future__ import annotations
 
 import itertools
-import os
-import tempfile
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from deepnncar.atomic import atomic_path
 from deepnncar.errors import UserError
 
 FORMAT_VERSION = 1
@@ -196,30 +195,8 @@ def save_qtable(path: Path, table: QTable) -> None:
     payload["q"] = np.ascontiguousarray(table.q, dtype=np.float64)
     payload["visits"] = np.ascontiguousarray(table.visits, dtype=np.int64)
     payload["format_version"] = np.asarray(FORMAT_VERSION, dtype=np.int64)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            np.savez_compressed(f, **payload)  # type: ignore[arg-type]
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    _fsync_dir(path.parent)
-
-
-def _fsync_dir(directory: Path) -> None:
-    try:
-        fd = os.open(directory, os.O_RDONLY)
-    except OSError:
-        return
-    try:
-        os.fsync(fd)
-    except OSError:
-        pass
-    finally:
-        os.close(fd)
+    with atomic_path(path) as tmp:
+        np.savez_compressed(tmp, **payload)  # type: ignore[arg-type]
 
 
 def load_qtable(path: Path, discretisation: Discretisation | None = None) -> QTable:

@@ -23,14 +23,13 @@ from deepnncar.errors import EXIT_USER_ERROR
 from deepnncar.messaging.bus import Bus
 from deepnncar.messaging.runtime_dir import create_runtime_dir, remove_runtime_dir
 from deepnncar.runtime.actor_output import LogSink, OutputTap
-from deepnncar.runtime.process_config import ActorSpec, actors_for
+from deepnncar.runtime.process_config import ActorSpec, actors_for, shutdown_order
 from deepnncar.runtime.recording import RunRecorder
 from deepnncar.runtime.run_stats import RunStats
 
 if TYPE_CHECKING:
     from deepnncar.hal.interfaces import Thermometer
 
-SHUTDOWN_FIRST = ("dma", "gpio")  # stop deciding, then go neutral, then the rest
 TERM_GRACE_S = 2.0
 STALL_S = 0.5  # a gap this long between two turns of the supervisor's loop (it polls every 20 ms) is a stall
 
@@ -198,9 +197,7 @@ class Supervisor:
             self.events.append({"t": time.monotonic(), "event": "neutral_failed", "actor": "gpio", "error": str(err)})
 
     def _shutdown(self) -> None:
-        ordered = [n for n in SHUTDOWN_FIRST if n in self.actors]
-        ordered += [n for n in reversed(list(self.actors)) if n not in ordered]
-        for name in ordered:
+        for name in shutdown_order(list(self.actors)):
             popen = self.actors[name].popen
             if popen is None or popen.poll() is not None:
                 continue

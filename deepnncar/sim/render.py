@@ -19,7 +19,6 @@ import hashlib
 import json
 import math
 import os
-import tempfile
 import zlib
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,6 +26,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from deepnncar.atomic import atomic_path
 from deepnncar.sim.camera import camera_to_car, floor_points, focal_px, pixel_rays
 from deepnncar.sim.params import TEXTURE_FIELDS, RenderParams
 from deepnncar.sim.track import Track
@@ -325,10 +325,8 @@ def cached_texture(
     texture, gloss, slope = _build_texture(track, p, lights, wrinkle, np.random.default_rng(seed))
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
-        with os.fdopen(fd, "wb") as fh:
-            np.savez(fh, texture=texture, gloss=gloss, slope=slope)
-        os.replace(tmp, path)
+        with atomic_path(path, durable=False) as tmp:
+            np.savez(tmp, texture=texture, gloss=gloss, slope=slope)
     except OSError:
         pass  # a read-only home is fine: we just build it every time
     return texture, gloss, slope
