@@ -23,7 +23,7 @@ actuation:
   # nu duty % -> m/s. Paper 'DeepNNCar': 15.58-15.70 % <-> 0-1 m/s; paper 'The Learning Approach':
   # [15.58, 15.62] % <-> [0, 0.65] m/s. A piecewise-linear curve through both statements:
   throttle_curve: [[15.58, 0.0], [15.62, 0.65], [15.70, 1.0]]
-  pwm_frequency_hz: 100.0             # paper 'DeepNNCar': 10 ms period
+  pwm_frequency_hz: 100               # paper 'DeepNNCar': 10 ms period
   watchdog_s: 0.20                    # neutral when no command arrives within this time: 200 ms, so a lost
                                       # command path is neutral within 250 ms of the fault (commands come every 33 ms)
 

@@ -20,9 +20,13 @@ class ActuationParams(BaseModel):
     max_steering_deg: float = Field(
         30.0, gt=0, le=45, description="steering angle at the ends of the duty range (paper: ±30°)"
     )
-    neutral_steering_duty: float = Field(15.0, description="steering centred, duty % (original code: 15 %)")
-    neutral_throttle_duty: float = Field(15.0, description="ESC neutral, duty % (original code: 15 %)")
-    throttle_max_duty: float = Field(15.70, description="highest throttle duty % allowed (paper: 15.70 % = 1 m/s)")
+    neutral_steering_duty: float = Field(15.0, ge=0, le=100, description="steering centred, duty % (original code)")
+    neutral_throttle_duty: float = Field(
+        15.0, ge=0, le=100, description="ESC neutral, duty % (original code); the lowest throttle: no reverse"
+    )
+    throttle_max_duty: float = Field(
+        15.70, ge=0, le=100, description="highest throttle duty % allowed (paper: 15.70 % = 1 m/s)"
+    )
     throttle_curve: list[tuple[float, float]] = Field(
         [(15.58, 0.0), (15.62, 0.65), (15.70, 1.0)],
         description=(
@@ -30,7 +34,7 @@ class ActuationParams(BaseModel):
             "'The Learning Approach': [15.58, 15.62] % <-> [0, 0.65] m/s; this curve satisfies both)"
         ),
     )
-    pwm_frequency_hz: float = Field(100.0, gt=0, description="PWM frequency (paper: 10 ms period, 100 Hz)")
+    pwm_frequency_hz: int = Field(100, ge=1, le=1000, description="PWM frequency (paper: 10 ms period, 100 Hz)")
     watchdog_s: float = Field(
         0.20,
         gt=0,
@@ -52,6 +56,11 @@ class ActuationParams(BaseModel):
         if not self.neutral_throttle_duty < duties[0] <= self.throttle_max_duty:
             raise ValueError("throttle_curve must start above neutral_throttle_duty and at or below throttle_max_duty")
         return self
+
+    def in_range(self, steering_duty: float, throttle_duty: float) -> bool:
+        """Inside the car's limits: steering in its duty band, throttle from neutral (no reverse) to its maximum."""
+        lo, hi = self.steering_duty_range
+        return lo <= steering_duty <= hi and self.neutral_throttle_duty <= throttle_duty <= self.throttle_max_duty
 
     def speed_to_duty(self, speed_mps: float) -> float:
         return units.throttle_mps_to_duty(speed_mps, self.throttle_curve)

@@ -161,15 +161,7 @@ def apply(raw: dict[str, Any], cfg: Config, cal: Calibration) -> dict[str, Any]:
         throttle_curve=scaled_curve(list(cfg.actuation.throttle_curve), cal.throttle_start, cal.throttle_top),
     )
     car = dict(out.get("car") or {})
-    car.update(
-        steering_neutral_duty=cal.steering_neutral,
-        steering_duty_min=cal.steering_left,
-        steering_duty_max=cal.steering_right,
-        throttle_neutral_duty=cal.throttle_neutral,
-        throttle_duty_min=cal.throttle_neutral,
-        throttle_duty_max=cal.throttle_top,
-        esc_arm_s=cal.esc_arm_s,
-    )
+    car.update(esc_arm_s=cal.esc_arm_s)
     out["actuation"], out["car"] = act, car
     return out
 

@@ -5,7 +5,8 @@ Every strategy turns one cycle's ControllerOutputs into a Command and follows th
 - no safe-controller reply (outputs.cv is None) -> stop;
 - the safe controller sees no lane (cv.stop, out of track) -> stop;
 - no LEC reply (outputs.theta_lec is None) -> the safe controller steers alone.
-STOP is steering centred (15 %) and throttle neutral (15 %). The dynamic-weighted strategy is in deepnncar.rl.strategy.
+STOP is steering centred and throttle neutral (the `actuation` config; 15 % each by default). The dynamic-weighted
+strategy is in deepnncar.rl.strategy.
 See docs/strategies.md for every rule, default and the choices the paper leaves open.
 """
 
@@ -15,42 +16,44 @@ import math
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from deepnncar.actuation import ActuationParams
 from deepnncar.decision import Command, ControllerOutputs, CvOutput
 
-NEUTRAL_DUTY = 15.0  # steering centre and throttle neutral, %
-STEERING_MIN_DUTY = 10.0  # full left, %
-STEERING_MAX_DUTY = 20.0  # full right, %
 FULL_LANES = 2  # the lane detector sees both lane lines
 
 
-def clip_steering(duty: float) -> float:
-    """Keep a steering command inside the servo's duty band (the LEC's regression can overshoot it)."""
-    return min(STEERING_MAX_DUTY, max(STEERING_MIN_DUTY, duty))
+class Commands:
+    """Commands inside the car's limits (the `actuation` config): steering clipped to the servo's duty band (the
+    LEC's regression can overshoot it), STOP at steering centre and throttle neutral."""
 
+    def __init__(self, limits: ActuationParams | None = None) -> None:
+        self.limits = limits or ActuationParams()
 
-def stop_command() -> Command:
-    """Neutral steering and throttle. The weights name the safe controller, whose STOP (or absence) caused it."""
-    return Command(NEUTRAL_DUTY, NEUTRAL_DUTY, w_lec=0.0, w_cv=1.0, stop=True, source="stop")
+    def clip(self, duty: float) -> float:
+        lo, hi = self.limits.steering_duty_range
+        return min(hi, max(lo, duty))
 
+    def stop(self) -> Command:
+        """Neutral steering and throttle. The weights name the safe controller, whose STOP (or absence) caused it."""
+        a = self.limits
+        return Command(a.neutral_steering_duty, a.neutral_throttle_duty, w_lec=0.0, w_cv=1.0, stop=True, source="stop")
 
-def cv_command(cv: CvOutput, throttle_duty: float) -> Command:
-    """The safe controller steering alone."""
-    return Command(clip_steering(cv.theta_cv), throttle_duty, w_lec=0.0, w_cv=1.0, stop=False, source="cv")
+    def cv(self, cv: CvOutput, throttle_duty: float) -> Command:
+        """The safe controller steering alone."""
+        return Command(self.clip(cv.theta_cv), throttle_duty, w_lec=0.0, w_cv=1.0, stop=False, source="cv")
 
+    def lec(self, theta_lec: float, throttle_duty: float) -> Command:
+        return Command(self.clip(theta_lec), throttle_duty, w_lec=1.0, w_cv=0.0, stop=False, source="lec")
 
-def lec_command(theta_lec: float, throttle_duty: float) -> Command:
-    return Command(clip_steering(theta_lec), throttle_duty, w_lec=1.0, w_cv=0.0, stop=False, source="lec")
-
-
-def blend_command(theta_lec: float, theta_cv: float, w_lec: float, throttle_duty: float) -> Command:
-    """theta = W_L·theta_L + W_C·theta_C with W_C = 1 − W_L (paper eq. for theta_D / theta_F)."""
-    w_cv = 1.0 - w_lec
-    if w_lec >= 1.0:
-        return lec_command(theta_lec, throttle_duty)
-    if w_cv >= 1.0:
-        return Command(clip_steering(theta_cv), throttle_duty, w_lec=0.0, w_cv=1.0, stop=False, source="cv")
-    steering = clip_steering(w_lec * theta_lec + w_cv * theta_cv)
-    return Command(steering, throttle_duty, w_lec=w_lec, w_cv=w_cv, stop=False, source="blend")
+    def blend(self, theta_lec: float, theta_cv: float, w_lec: float, throttle_duty: float) -> Command:
+        """theta = W_L·theta_L + W_C·theta_C with W_C = 1 − W_L (paper eq. for theta_D / theta_F)."""
+        w_cv = 1.0 - w_lec
+        if w_lec >= 1.0:
+            return self.lec(theta_lec, throttle_duty)
+        if w_cv >= 1.0:
+            return Command(self.clip(theta_cv), throttle_duty, w_lec=0.0, w_cv=1.0, stop=False, source="cv")
+        steering = self.clip(w_lec * theta_lec + w_cv * theta_cv)
+        return Command(steering, throttle_duty, w_lec=w_lec, w_cv=w_cv, stop=False, source="blend")
 
 
 def lec_reply(outputs: ControllerOutputs) -> float | None:
@@ -59,24 +62,20 @@ def lec_reply(outputs: ControllerOutputs) -> float | None:
     return theta if theta is not None and math.isfinite(theta) else None
 
 
-def must_stop(outputs: ControllerOutputs) -> bool:
-    """No safe-controller reply, or the safe controller reports no lane: the car stops."""
-    return outputs.cv is None or outputs.cv.stop
-
-
 class CvOnlyStrategy:
     """The OpenCV lane detector drives alone at a constant throttle (paper's "CV" runs)."""
 
     name = "cv"
     controllers: frozenset[str] = frozenset()
 
-    def __init__(self, speed_pwm: float) -> None:
+    def __init__(self, speed_pwm: float, limits: ActuationParams | None = None) -> None:
         self.speed_pwm = speed_pwm
+        self.commands = Commands(limits)
 
     def decide(self, outputs: ControllerOutputs) -> Command:
         if outputs.cv is None or outputs.cv.stop:
-            return stop_command()
-        return cv_command(outputs.cv, self.speed_pwm)
+            return self.commands.stop()
+        return self.commands.cv(outputs.cv, self.speed_pwm)
 
 
 class LecOnlyStrategy:
@@ -92,17 +91,18 @@ class LecOnlyStrategy:
     name = "lec"
     controllers: frozenset[str] = frozenset({"lec"})
 
-    def __init__(self, speed_pwm: float) -> None:
+    def __init__(self, speed_pwm: float, limits: ActuationParams | None = None) -> None:
         self.speed_pwm = speed_pwm
+        self.commands = Commands(limits)
 
     def decide(self, outputs: ControllerOutputs) -> Command:
         cv = outputs.cv
         if cv is None:
-            return stop_command()
+            return self.commands.stop()
         theta_lec = lec_reply(outputs)
         if theta_lec is None:
-            return stop_command() if cv.stop else cv_command(cv, self.speed_pwm)
-        return lec_command(theta_lec, self.speed_pwm)
+            return self.commands.stop() if cv.stop else self.commands.cv(cv, self.speed_pwm)
+        return self.commands.lec(theta_lec, self.speed_pwm)
 
 
 class SimplexParams(BaseModel):
@@ -142,8 +142,9 @@ class SimplexStrategy:
     name = "simplex"
     controllers: frozenset[str] = frozenset({"lec"})
 
-    def __init__(self, params: SimplexParams, speed_pwm: float) -> None:
+    def __init__(self, params: SimplexParams, speed_pwm: float, limits: ActuationParams | None = None) -> None:
         self.params = params
+        self.commands = Commands(limits)
         self.speed_pwm = speed_pwm
         self.lec_in_control = True
         self.safe_streak = 0
@@ -160,20 +161,20 @@ class SimplexStrategy:
     def decide(self, outputs: ControllerOutputs) -> Command:
         cv = outputs.cv
         if cv is None or cv.stop:
-            return stop_command()
+            return self.commands.stop()
         theta_lec = lec_reply(outputs)
         if theta_lec is None or self._unsafe(theta_lec, cv):
             self.lec_in_control = False
             self.safe_streak = 0
-            return cv_command(cv, self.speed_pwm)
+            return self.commands.cv(cv, self.speed_pwm)
         if not self.lec_in_control:
             self.safe_streak += 1
             n = self.params.switch_back_cycles
             if n is None or self.safe_streak < n:
-                return cv_command(cv, self.speed_pwm)
+                return self.commands.cv(cv, self.speed_pwm)
             self.lec_in_control = True
             self.safe_streak = 0
-        return lec_command(theta_lec, self.speed_pwm)
+        return self.commands.lec(theta_lec, self.speed_pwm)
 
 
 class FixedWeightedParams(BaseModel):
@@ -221,7 +222,8 @@ class FixedWeightedStrategy:
     name = "fixed_weighted"
     controllers: frozenset[str] = frozenset({"lec"})
 
-    def __init__(self, params: FixedWeightedParams, speed_pwm: float) -> None:
+    def __init__(self, params: FixedWeightedParams, speed_pwm: float, limits: ActuationParams | None = None) -> None:
+        self.commands = Commands(limits)
         if params.speed_min > params.speed_max:
             raise ValueError(f"speed_min {params.speed_min} > speed_max {params.speed_max}")
         self.params = params
@@ -241,12 +243,12 @@ class FixedWeightedStrategy:
     def decide(self, outputs: ControllerOutputs) -> Command:
         cv = outputs.cv
         if cv is None or cv.stop:
-            return stop_command()
+            return self.commands.stop()
         theta_lec = lec_reply(outputs)
         if theta_lec is None:
-            return cv_command(cv, self.speed_pwm)
+            return self.commands.cv(cv, self.speed_pwm)
         if abs(theta_lec - cv.theta_cv) > self.params.tau_sw:
             self._step_speed(-1.0)
-            return blend_command(theta_lec, cv.theta_cv, self.params.w_lec, self.speed_pwm)
+            return self.commands.blend(theta_lec, cv.theta_cv, self.params.w_lec, self.speed_pwm)
         self._step_speed(+1.0)
-        return lec_command(theta_lec, self.speed_pwm)
+        return self.commands.lec(theta_lec, self.speed_pwm)

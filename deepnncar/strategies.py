@@ -31,9 +31,10 @@ def make_strategy(cfg: Config) -> Strategy:
     speed_pwm = cfg.actuation.speed_to_duty(cfg.run.speed_mps)
     name = cfg.run.strategy
     cls = strategy_classes()[name]
+    limits = cfg.actuation
     if name in ("cv", "lec"):
-        return cls(speed_pwm)
+        return cls(speed_pwm, limits=limits)
     if name in ("simplex", "fw"):
-        return cls(getattr(cfg, name), speed_pwm)
+        return cls(getattr(cfg, name), speed_pwm, limits=limits)
     # DW: the set speed is the agent's ceiling ν_MAX (load_agent); until its first reply, the agent's start ν.
-    return cls(min(speed_pwm, cfg.rl.agent.speed_pwm_initial), cfg.rl.agent.w_lec_initial)
+    return cls(min(speed_pwm, cfg.rl.agent.speed_pwm_initial), cfg.rl.agent.w_lec_initial, limits=limits)

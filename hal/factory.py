@@ -39,7 +39,7 @@ def open_pwm(cfg: Config, bus: Bus) -> PwmOutputs:
     from deepnncar.hal.car import factory
 
     # the fail-safe in pigpiod trips after the GPIO actor's own command watchdog time (docs/reliability.md)
-    return factory.open_pwm(cfg.car, failsafe_timeout_s=cfg.actuation.watchdog_s)
+    return factory.open_pwm(cfg.car, cfg.actuation, failsafe_timeout_s=cfg.actuation.watchdog_s)
 
 
 def set_neutral_once(cfg: Config, bus: Bus) -> None:
@@ -50,7 +50,7 @@ def set_neutral_once(cfg: Config, bus: Bus) -> None:
         return
     from deepnncar.hal.car.pwm import neutral_once
 
-    neutral_once(cfg.car)
+    neutral_once(cfg.car, cfg.actuation)
 
 
 def open_thermometer(cfg: Config, bus: Bus, log: logging.Logger) -> Thermometer | None:

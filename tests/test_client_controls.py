@@ -168,7 +168,7 @@ def test_calibration_is_merged_written_atomically_and_validated(tmp_path: Path) 
     out = tmp_path / "car.yaml"
     written = write_config(out, apply({"run": {"seed": 4}}, cfg, cal))
     assert written.hal == "car" and written.run.seed == 4
-    assert written.actuation.steering_duty_range == (10.5, 19.6) and written.car.steering_neutral_duty == 15.2
+    assert written.actuation.steering_duty_range == (10.5, 19.6) and written.actuation.neutral_steering_duty == 15.2
     assert written.actuation.throttle_curve[0] == (15.59, 0.0) and written.actuation.throttle_curve[-1][0] == 15.72
     assert load_config(out) == written and [p.name for p in tmp_path.iterdir()] == ["car.yaml"]
     with pytest.raises(UserError, match="left"):

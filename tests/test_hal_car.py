@@ -38,6 +38,7 @@ from pigpio_standin import (
     parse_script,
 )  # fmt: skip
 
+from deepnncar.actuation import ActuationParams
 from deepnncar.config import OptoParams
 from deepnncar.errors import UserError
 from deepnncar.hal.car import factory
@@ -55,6 +56,8 @@ from deepnncar.hal.car.pwm import (
 from deepnncar.hal.car.tachometer import PigpioTachometer
 from deepnncar.hal.car.thermometer import SysfsThermometer, parse_vcgencmd
 from deepnncar.speed import SpeedEstimator, estimator_from
+
+LIMITS = ActuationParams()  # the duty ranges, neutral and frequency the PWM driver enforces
 
 NEUTRAL = 150_000
 WRAP = 1 << 32
@@ -95,8 +98,9 @@ def test_params_defaults_are_the_cars_wiring(monkeypatch: pytest.MonkeyPatch) ->
     monkeypatch.delenv("PIGPIO_PORT", raising=False)
     p = CarHalParams()
     assert (p.pigpio_host, p.pigpio_port) == ("localhost", 8888)
-    assert (p.throttle_pin, p.steering_pin, p.pwm_frequency_hz) == (18, 19, 100)
-    assert (p.steering_neutral_duty, p.throttle_neutral_duty) == (15.0, 15.0)
+    a = ActuationParams()  # the PWM outputs' duties and frequency: the brain's actuation section
+    assert (p.throttle_pin, p.steering_pin, a.pwm_frequency_hz) == (18, 19, 100)
+    assert (a.neutral_steering_duty, a.neutral_throttle_duty) == (15.0, 15.0)
     assert p.tacho_pin == 21
     assert (p.camera_width, p.camera_height, p.camera_fps) == (320, 240, 30.0)
     assert p.thermal_zone == "/sys/class/thermal/thermal_zone0/temp"
@@ -153,7 +157,7 @@ def test_duty_percent_rounds_to_hardware_pwm_millionths() -> None:
 def test_open_arms_the_esc_by_holding_neutral(pi: pigpio.pi, standin: PigpioStandin) -> None:
     held: list[tuple[float, list[tuple[int, int, int]]]] = []
     p = CarHalParams(pigpio_host="127.0.0.1", pigpio_port=standin.port, esc_arm_s=1.5)
-    pwm = PigpioPwm(pi, p, owns_pi=False, sleep=lambda s: held.append((s, standin.hardware_pwm_calls())))
+    pwm = PigpioPwm(pi, p, LIMITS, owns_pi=False, sleep=lambda s: held.append((s, standin.hardware_pwm_calls())))
     # Exactly one hold, of esc_arm_s, with both outputs already at neutral and nothing else sent.
     assert held == [(1.5, [(18, 100, NEUTRAL), (19, 100, NEUTRAL)])]
     pwm.set_duty(15.0, 15.6)
@@ -163,7 +167,7 @@ def test_open_arms_the_esc_by_holding_neutral(pi: pigpio.pi, standin: PigpioStan
 
 def test_set_duty_sends_exact_hardware_pwm_commands(pi: pigpio.pi, standin: PigpioStandin) -> None:
     p = CarHalParams(pigpio_host="127.0.0.1", pigpio_port=standin.port, esc_arm_s=0.0)
-    pwm = PigpioPwm(pi, p, owns_pi=False)
+    pwm = PigpioPwm(pi, p, LIMITS, owns_pi=False)
     standin.clear_commands()
     pwm.set_duty(10.0, 15.58)
     pwm.set_duty(20.0, 15.7)
@@ -180,7 +184,9 @@ def test_set_duty_sends_exact_hardware_pwm_commands(pi: pigpio.pi, standin: Pigp
 
 
 def test_out_of_range_and_non_finite_duties_are_made_safe(pi: pigpio.pi, standin: PigpioStandin) -> None:
-    pwm = PigpioPwm(pi, CarHalParams(pigpio_host="127.0.0.1", pigpio_port=standin.port, esc_arm_s=0.0), owns_pi=False)
+    pwm = PigpioPwm(
+        pi, CarHalParams(pigpio_host="127.0.0.1", pigpio_port=standin.port, esc_arm_s=0.0), LIMITS, owns_pi=False
+    )
     standin.clear_commands()
     pwm.set_duty(35.0, 19.0)
     pwm.set_duty(-1.0, 10.0)
@@ -194,7 +200,7 @@ def test_out_of_range_and_non_finite_duties_are_made_safe(pi: pigpio.pi, standin
 
 
 def test_close_goes_neutral_then_stops_pwm_and_releases_the_pi(standin: PigpioStandin, params: CarHalParams) -> None:
-    pwm = factory.open_pwm(params)
+    pwm = factory.open_pwm(params, LIMITS)
     pwm.set_duty(18.0, 15.65)
     pwm.close()
     pwm.close()  # idempotent
@@ -209,10 +215,12 @@ def test_neutral_after_sigterm_of_the_owning_process(standin: PigpioStandin, tmp
         f"""
         import time
         from deepnncar.hal.car import factory
+        from deepnncar.actuation import ActuationParams
         from deepnncar.hal.car.params import CarHalParams
         from deepnncar.hal.car.pwm import install_neutral_on_exit
 
-        pwm = factory.open_pwm(CarHalParams(pigpio_host="127.0.0.1", pigpio_port={standin.port}, esc_arm_s=0.0))
+        car = CarHalParams(pigpio_host="127.0.0.1", pigpio_port={standin.port}, esc_arm_s=0.0)
+        pwm = factory.open_pwm(car, ActuationParams())
         install_neutral_on_exit(pwm)
         pwm.set_duty(17.0, 15.65)
         print("ready", flush=True)
@@ -242,7 +250,7 @@ def test_neutral_after_sigterm_of_the_owning_process(standin: PigpioStandin, tmp
 def test_hardware_pwm_refused_is_a_user_error(pi: pigpio.pi, standin: PigpioStandin, params: CarHalParams) -> None:
     standin.fail_command(HP, PI_NOT_PERMITTED, p1=18)
     with pytest.raises(UserError, match=r"^pigpiod at 127\.0\.0\.1:\d+: hardware_PWM on GPIO18/GPIO19 refused"):
-        PigpioPwm(pi, params, owns_pi=False)
+        PigpioPwm(pi, params, LIMITS, owns_pi=False)
 
 
 # ---- fail-safe inside pigpiod --------------------------------------------------------------------------------------
@@ -268,7 +276,7 @@ def wait_until(predicate: object, timeout: float = 5.0) -> bool:
 
 
 def test_failsafe_script_is_pigpio_script_language_the_standin_interprets(params: CarHalParams) -> None:
-    text = failsafe_script(params, FAILSAFE_S).decode()
+    text = failsafe_script(params, LIMITS, FAILSAFE_S).decode()
     program = parse_script(text)
     assert program is not None, text
     ops = [op for op, _ in program]
@@ -289,7 +297,7 @@ def test_unsupported_script_is_refused(pi: pigpio.pi, standin: PigpioStandin) ->
 def test_failsafe_is_stored_and_run_with_the_marker(
     pi: pigpio.pi, standin: PigpioStandin, params: CarHalParams
 ) -> None:
-    pwm = PigpioPwm(pi, params, owns_pi=False, failsafe_timeout_s=FAILSAFE_S)
+    pwm = PigpioPwm(pi, params, LIMITS, owns_pi=False, failsafe_timeout_s=FAILSAFE_S)
     assert pwm.failsafe is not None
     scripts = standin.scripts()
     assert list(scripts) == [pwm.failsafe.script_id]
@@ -307,7 +315,7 @@ def test_failsafe_is_stored_and_run_with_the_marker(
 
 def test_fed_failsafe_never_trips(pi: pigpio.pi, standin: PigpioStandin, params: CarHalParams) -> None:
     # a long timeout, so a loaded test machine cannot starve the feeding loop into a trip
-    pwm = PigpioPwm(pi, params, owns_pi=False, failsafe_timeout_s=1.0)
+    pwm = PigpioPwm(pi, params, LIMITS, owns_pi=False, failsafe_timeout_s=1.0)
     t0 = time.monotonic()
     while time.monotonic() - t0 < 0.6:
         pwm.set_duty(17.0, 15.6)
@@ -320,7 +328,7 @@ def test_fed_failsafe_never_trips(pi: pigpio.pi, standin: PigpioStandin, params:
 def test_failsafe_trips_when_the_heartbeat_stops_and_rearms(
     pi: pigpio.pi, standin: PigpioStandin, params: CarHalParams
 ) -> None:
-    pwm = PigpioPwm(pi, params, owns_pi=False, failsafe_timeout_s=FAILSAFE_S)
+    pwm = PigpioPwm(pi, params, LIMITS, owns_pi=False, failsafe_timeout_s=FAILSAFE_S)
     pwm.set_duty(18.0, 15.65)
     t_last = time.monotonic()
     assert wait_until(lambda: script_neutrals(standin)), standin.pwm_log[-4:]
@@ -340,7 +348,7 @@ def test_failsafe_trips_when_the_heartbeat_stops_and_rearms(
 
 
 def test_close_stops_and_deletes_the_failsafe(standin: PigpioStandin, params: CarHalParams) -> None:
-    pwm = factory.open_pwm(params, failsafe_timeout_s=FAILSAFE_S)
+    pwm = factory.open_pwm(params, LIMITS, failsafe_timeout_s=FAILSAFE_S)
     pwm.set_duty(18.0, 15.65)
     pwm.close()
     assert standin.scripts() == {}
@@ -354,11 +362,11 @@ def test_new_owner_removes_the_script_a_killed_one_left(standin: PigpioStandin, 
     try:
         foreign = other.store_script(b"tag 1 mils 1000 jmp 1")  # somebody else's script: left alone
         other.run_script(foreign, [7])
-        first = factory.open_pwm(params, failsafe_timeout_s=FAILSAFE_S)
+        first = factory.open_pwm(params, LIMITS, failsafe_timeout_s=FAILSAFE_S)
         assert first.failsafe is not None
         stale = first.failsafe.script_id
         first._pi.stop()  # dies without close(): its script keeps running in the daemon
-        second = factory.open_pwm(params, failsafe_timeout_s=FAILSAFE_S)
+        second = factory.open_pwm(params, LIMITS, failsafe_timeout_s=FAILSAFE_S)
         assert second.failsafe is not None
         assert set(standin.scripts()) == {foreign, second.failsafe.script_id}
         assert stale not in standin.scripts() or stale == second.failsafe.script_id
@@ -373,14 +381,14 @@ def test_failsafe_that_cannot_start_is_a_user_error(
 ) -> None:
     standin.fail_command(PROC, PI_NO_SCRIPT_ROOM)
     with pytest.raises(UserError, match=r"^pigpiod at 127\.0\.0\.1:\d+: could not start the fail-safe script"):
-        PigpioPwm(pi, params, owns_pi=False, failsafe_timeout_s=FAILSAFE_S)
+        PigpioPwm(pi, params, LIMITS, owns_pi=False, failsafe_timeout_s=FAILSAFE_S)
     assert not standin.commands(PROCR)
 
 
 def test_neutral_once_sets_neutral_over_its_own_connection(standin: PigpioStandin, params: CarHalParams) -> None:
-    pwm = factory.open_pwm(params)
+    pwm = factory.open_pwm(params, LIMITS)
     pwm.set_duty(18.0, 15.65)
-    neutral_once(params)
+    neutral_once(params, LIMITS)
     assert standin.pwm == {18: (100, NEUTRAL), 19: (100, NEUTRAL)}
     last = standin.pwm_log[-2:]
     assert [c.gpio for c in last] == [18, 19] and last[0].source != standin.pwm_log[0].source
@@ -390,11 +398,13 @@ def test_neutral_once_sets_neutral_over_its_own_connection(standin: PigpioStandi
 OWNER_SCRIPT = """
 import time
 from deepnncar.hal.car import factory
+from deepnncar.actuation import ActuationParams
 from deepnncar.hal.car.params import CarHalParams
 from deepnncar.hal.car.pwm import install_neutral_on_exit
 
 pwm = factory.open_pwm(
-    CarHalParams(pigpio_host="127.0.0.1", pigpio_port={port}, esc_arm_s=0.0), failsafe_timeout_s={timeout}
+    CarHalParams(pigpio_host="127.0.0.1", pigpio_port={port}, esc_arm_s=0.0), ActuationParams(),
+    failsafe_timeout_s={timeout}
 )
 install_neutral_on_exit(pwm)
 pwm.set_duty(17.0, 15.65)

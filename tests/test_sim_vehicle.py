@@ -117,7 +117,9 @@ def test_grip_limits_lateral_acceleration() -> None:
     grippy = Vehicle(IDEAL)
     grippy.set_pwm(20.0, 15.70)
     drive(grippy, 4.0)
-    assert circle_radius(np.array(drive(grippy, 3.0))) == pytest.approx(p.min_turn_radius_m, rel=0.01)
+    assert circle_radius(np.array(drive(grippy, 3.0))) == pytest.approx(
+        p.wheelbase_m / math.tan(math.radians(p.max_steer_deg)), rel=0.01
+    )
 
 
 def test_understeer_widens_the_turn_with_speed() -> None:

@@ -229,7 +229,7 @@ def test_calibrate_writes_the_car_config_that_up_loads(tmp_path: Path, standin: 
     car_yaml = home / "configs" / "car.yaml"
     assert f"wrote {car_yaml} (validated)" in done.stdout
     assert "`deepnncar up --hal car` loads this file whenever no --config is given." in done.stdout
-    assert load_config(car_yaml).car.steering_neutral_duty == 15.3
+    assert load_config(car_yaml).actuation.neutral_steering_duty == 15.3
     camera = write_video(tmp_path / "cam.avi", 5)
     centre = (19, 100, 153_000)  # the calibrated steering centre, 15.3 %, in hardware_PWM millionths
     ran = up_until(

@@ -13,6 +13,7 @@ from typing import Any
 from pydantic import BaseModel, ConfigDict, Field
 
 from deepnncar import units
+from deepnncar.actuation import ActuationParams
 
 
 class ClientParams(BaseModel):
@@ -49,14 +50,17 @@ PAD_HELP = (
 )
 
 
+_PAPER_CAR = ActuationParams()  # what the client assumes until the car's telemetry says otherwise
+
+
 @dataclass
 class Calibration:
     """The car's actuation calibration, as its telemetry reports it (the client maps to duty % with it)."""
 
-    steering_duty_range: tuple[float, float] = (10.0, 20.0)
-    neutral_steering_duty: float = 15.0
-    neutral_throttle_duty: float = 15.0
-    throttle_curve: list[tuple[float, float]] = field(default_factory=lambda: [(15.58, 0.0), (15.70, 1.0)])
+    steering_duty_range: tuple[float, float] = _PAPER_CAR.steering_duty_range
+    neutral_steering_duty: float = _PAPER_CAR.neutral_steering_duty
+    neutral_throttle_duty: float = _PAPER_CAR.neutral_throttle_duty
+    throttle_curve: list[tuple[float, float]] = field(default_factory=lambda: list(_PAPER_CAR.throttle_curve))
     from_car: bool = False  # False until the car's first telemetry: throttle stays neutral
 
     @classmethod

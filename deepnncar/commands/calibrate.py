@@ -50,8 +50,8 @@ def run(args: argparse.Namespace) -> int:
 
         _, cfg = base_mapping(base)
         lo, hi = TRY_LIMITS  # let the driver pass what the user tries; the written config limits the runtime
-        wide = cfg.car.model_copy(update={"steering_duty_min": lo, "steering_duty_max": hi, "throttle_duty_max": hi})
-        pwm = open_pwm(wide)
+        wide = cfg.actuation.model_copy(update={"steering_duty_range": (lo, hi), "throttle_max_duty": hi})
+        pwm = open_pwm(cfg.car, wide)
     try:
         run_calibration(base, out, pwm, input, print)
     finally:

@@ -29,6 +29,9 @@ from typing import Any, Protocol
 import numpy as np
 import psutil
 
+from deepnncar.actors.base import resolved_config_path
+from deepnncar.actuation import ActuationParams
+from deepnncar.config import Config
 from deepnncar.messaging.bus import Bus
 from deepnncar.runtime.process_config import names_where
 
@@ -43,8 +46,6 @@ NEUTRAL_ON_LOSS = names_where(lambda a: a.neutral_on_loss)  # without one of the
 CONTROLLERS = names_where(lambda a: a.controller)  # actors that show up in a trace's `missed` list
 # the cycle keeps running without these (and their loss is not in `missed`): a fault must show such cycles
 CYCLE_RUNS_WITHOUT = frozenset({"opto", "gpio"})
-STEERING_RANGE = (10.0, 20.0)
-THROTTLE_RANGE = (15.0, 15.70)  # neutral .. throttle_max_duty (ActuationParams defaults)
 
 
 def source_without_lec(trace: dict) -> str:
@@ -166,6 +167,7 @@ class StackUnderTest:
         self.popen: subprocess.Popen[str] | None = None
         self.observer: Observer | None = None
         self.runtime_dir: Path | None = None
+        self.limits = ActuationParams()  # the run's own, once it has started
         self.seen_pids: set[int] = set()
         self.report: dict[str, Any] = {}
         self.stdout = ""
@@ -202,6 +204,7 @@ class StackUnderTest:
             elif time.monotonic() > deadline:
                 raise RuntimeError(f"stack did not start: {self._tail()}")
             time.sleep(0.05)
+        self.limits = Config.model_validate_json(resolved_config_path(self.runtime_dir).read_text()).actuation
         self.observer = Observer(self.runtime_dir)
         self.observer.start()
         self.wait_steady(timeout_s=timeout_s)
@@ -396,8 +399,7 @@ class StackUnderTest:
         for m in self.messages:
             if m.type != "actuation":
                 continue
-            s, t = m.fields["steering_duty"], m.fields["throttle_duty"]
-            if not (STEERING_RANGE[0] <= s <= STEERING_RANGE[1] and THROTTLE_RANGE[0] <= t <= THROTTLE_RANGE[1]):
+            if not self.limits.in_range(m.fields["steering_duty"], m.fields["throttle_duty"]):
                 bad.append(m.fields)
         return bad
 

@@ -44,8 +44,6 @@ from deepnncar.runtime.process_config import ACTORS, ACTORS_BY_NAME
 
 BAD_KINDS = ("random_bytes", "truncated", "wrong_version", "unknown_type", "wrong_type", "nan_inf", "oversized")
 GOOD_KINDS = ("valid_extreme", "replayed_label")
-STEERING_RANGE = (10.0, 20.0)
-THROTTLE_RANGE = (15.0, 15.70)
 
 FOG = "fog"  # not an actor: `deepnncar fog`, the process on a fog device
 FOG_ROLES = {"rep": ("fog.rl.decide", "fog.control")}
@@ -333,6 +331,7 @@ class ActorUnderFuzz:
     def start(self, log: Any) -> None:
         overrides, self.tcp, extra = _tcp_setup(self.actor, self.runtime_dir.parent)
         cfg = _config(overrides)
+        self.limits = cfg.actuation
         resolved_config_path(self.runtime_dir).write_text(cfg.model_dump_json())
         self.heartbeats = self._sock(zmq.PULL, "supervisor.heartbeat", bind=True)
         self.pwm = self._sock(zmq.PULL, "world.pwm", bind=True) if self.actor == "gpio" else None
@@ -398,7 +397,7 @@ class ActorUnderFuzz:
             f = codec.decode(frames, "pwm").fields
             if result is not None:
                 result.pwm_seen += 1
-                result.pwm_out_of_range += not _in_range(f["steering_duty"], f["throttle_duty"])
+                result.pwm_out_of_range += not self.limits.in_range(f["steering_duty"], f["throttle_duty"])
         elif s is getattr(self, "commands", None) and self.actor == "link":
             codec.decode(frames, "link_control")
             if result is not None:
@@ -407,7 +406,7 @@ class ActorUnderFuzz:
             f = codec.decode(frames, "command").fields
             if result is not None:
                 result.commands_seen += 1
-                steering_ok = STEERING_RANGE[0] <= f["steering_duty"] <= STEERING_RANGE[1]
+                steering_ok = self.limits.in_range(f["steering_duty"], self.limits.neutral_throttle_duty)
                 result.commands_out_of_range += not f["stop"] and not steering_ok
         else:
             self._answer(s, frames, result)
@@ -540,10 +539,6 @@ class ActorUnderFuzz:
 
         for keys in self.runtime_dir.parent.glob(f"keys-{self.actor}"):
             shutil.rmtree(keys, ignore_errors=True)
-
-
-def _in_range(steering: float, throttle: float) -> bool:
-    return STEERING_RANGE[0] <= steering <= STEERING_RANGE[1] and THROTTLE_RANGE[0] <= throttle <= THROTTLE_RANGE[1]
 
 
 def fuzz_actor(actor: str, per_endpoint: int, seed: int, base: Path, log_path: Path) -> ActorResult:

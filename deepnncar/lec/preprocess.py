@@ -11,14 +11,18 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from deepnncar.actuation import ActuationParams
+
 IMAGE_WIDTH = 200
 IMAGE_HEIGHT = 66
 IMAGE_SHAPE_CHW = (3, IMAGE_HEIGHT, IMAGE_WIDTH)
 CHANNEL_ORDER = "BGR"
 IMAGE_SCALE = 1.0 / 255.0
 
-STEERING_DUTY_RANGE = (10.0, 20.0)
-THROTTLE_DUTY_RANGE = (15.58, 15.70)
+# the scales a model is trained with (its metadata carries them to inference): the paper's car, the actuation defaults
+_PAPER_CAR = ActuationParams()
+STEERING_DUTY_RANGE = _PAPER_CAR.steering_duty_range
+THROTTLE_DUTY_RANGE = (_PAPER_CAR.throttle_curve[0][0], _PAPER_CAR.throttle_curve[-1][0])  # standstill .. 1 m/s
 
 
 def _mid_half(duty_range: tuple[float, float]) -> tuple[float, float]:

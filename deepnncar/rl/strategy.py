@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
+from deepnncar.actuation import ActuationParams
 from deepnncar.decision import Command, ControllerOutputs
-from deepnncar.simplex import blend_command, cv_command, lec_reply, stop_command
+from deepnncar.simplex import Commands, lec_reply
 
 
 class DynamicWeightedStrategy:
@@ -18,7 +19,10 @@ class DynamicWeightedStrategy:
     name = "dynamic_weighted"
     controllers: frozenset[str] = frozenset({"lec", "rl"})
 
-    def __init__(self, speed_pwm_initial: float, w_lec_initial: float = 0.5) -> None:
+    def __init__(
+        self, speed_pwm_initial: float, w_lec_initial: float = 0.5, limits: ActuationParams | None = None
+    ) -> None:
+        self.commands = Commands(limits)
         if not 0.0 <= w_lec_initial <= 1.0:
             raise ValueError(f"w_lec_initial {w_lec_initial} outside [0, 1]")
         self.initial = (w_lec_initial, speed_pwm_initial)
@@ -38,8 +42,8 @@ class DynamicWeightedStrategy:
             self.speed_pwm = rl.speed_pwm
         cv = outputs.cv
         if cv is None or cv.stop:
-            return stop_command()
+            return self.commands.stop()
         theta_lec = lec_reply(outputs)
         if theta_lec is None:
-            return cv_command(cv, self.speed_pwm)
-        return blend_command(theta_lec, cv.theta_cv, self.w_lec, self.speed_pwm)
+            return self.commands.cv(cv, self.speed_pwm)
+        return self.commands.blend(theta_lec, cv.theta_cv, self.w_lec, self.speed_pwm)

@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import IO, TYPE_CHECKING, Any
 
 from deepnncar.actors.base import resolved_config_path
+from deepnncar.atomic import atomic_write
 from deepnncar.config import Config
 from deepnncar.errors import EXIT_USER_ERROR
 from deepnncar.messaging.bus import Bus
@@ -219,7 +220,7 @@ class Supervisor:
         previous = {s: signal.signal(s, self._on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
         bus: Bus | None = None
         try:
-            resolved_config_path(self.runtime_dir).write_text(self.cfg.model_dump_json())
+            atomic_write(resolved_config_path(self.runtime_dir), self.cfg.model_dump_json(), durable=False)
             bus = Bus(self.runtime_dir, "supervisor")
             return self._loop(bus)
         finally:

@@ -15,10 +15,10 @@ from dataclasses import dataclass
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from deepnncar.actuation import ActuationParams
 from deepnncar.units import steering_duty_to_deg, throttle_duty_to_mps
 
-# The paper: 15.58-15.70 % <-> 0-1 m/s, and 15.58-15.62 % <-> 0-0.65 m/s; this curve satisfies both.
-DEFAULT_THROTTLE_CURVE: tuple[tuple[float, float], ...] = ((15.58, 0.0), (15.62, 0.65), (15.70, 1.0))
+_PAPER_CAR = ActuationParams()  # by default the simulated car answers duties as the paper's car does
 
 
 class VehicleParams(BaseModel):
@@ -27,10 +27,11 @@ class VehicleParams(BaseModel):
     wheelbase_m: float = Field(0.335, gt=0.05, le=1.0, description="L, Traxxas 1/10 wheelbase, section 'DeepNNCar'")
     max_steer_deg: float = Field(30.0, gt=0.0, le=60.0, description="theta range ±30°, section 'DeepNNCar'")
     steering_duty_range: tuple[float, float] = Field(
-        (10.0, 20.0), description="steering duty % at full left / full right, section 'DeepNNCar'"
+        _PAPER_CAR.steering_duty_range, description="steering duty % at full left / full right, section 'DeepNNCar'"
     )
     throttle_curve: tuple[tuple[float, float], ...] = Field(
-        DEFAULT_THROTTLE_CURVE, description="nu: (throttle duty %, steady speed m/s) points, section 'DeepNNCar'"
+        tuple(_PAPER_CAR.throttle_curve),
+        description="nu: (throttle duty %, steady speed m/s) points, section 'DeepNNCar'",
     )
     servo_tau_s: float = Field(0.08, gt=0.0, le=2.0, description="steering servo first-order time constant (s)")
     servo_rate_dps: float = Field(
@@ -79,10 +80,6 @@ class VehicleParams(BaseModel):
         if not 0.0 < lo <= hi <= 20.0:
             raise ValueError("battery_v_range must be [low, high] volts with 0 < low <= high <= 20")
         return self
-
-    @property
-    def min_turn_radius_m(self) -> float:
-        return self.wheelbase_m / math.tan(math.radians(self.max_steer_deg))
 
     @property
     def metres_per_pulse(self) -> float:

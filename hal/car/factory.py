@@ -6,6 +6,7 @@ from __future__ import annotations
 import logging
 from typing import TYPE_CHECKING
 
+from deepnncar.actuation import ActuationParams
 from deepnncar.hal.car.params import CarHalParams
 from deepnncar.hal.car.pigpio_link import connect_pigpio, release_pigpio
 from deepnncar.hal.car.pwm import PigpioPwm
@@ -33,13 +34,13 @@ def open_tachometer(params: CarHalParams) -> PigpioTachometer:
         raise
 
 
-def open_pwm(params: CarHalParams, failsafe_timeout_s: float | None = None) -> PigpioPwm:
+def open_pwm(params: CarHalParams, limits: ActuationParams, failsafe_timeout_s: float | None = None) -> PigpioPwm:
     """Both PWM outputs, neutral and with the ESC armed (blocks esc_arm_s); with failsafe_timeout_s, the fail-safe
     script runs in pigpiod. The caller should then call `deepnncar.hal.car.pwm.install_neutral_on_exit(pwm)` from
     its main thread."""
     pi = connect_pigpio(params.pigpio_host, params.pigpio_port)
     try:
-        return PigpioPwm(pi, params, owns_pi=True, failsafe_timeout_s=failsafe_timeout_s)
+        return PigpioPwm(pi, params, limits, owns_pi=True, failsafe_timeout_s=failsafe_timeout_s)
     except BaseException:
         release_pigpio(pi)
         raise

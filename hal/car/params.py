@@ -45,26 +45,11 @@ class CarHalParams(BaseModel):
         description="pigpiod port; default PIGPIO_PORT or 8888 (pigpio's own default)",
     )
 
-    # PWM outputs (duty-cycle percent, as on the wire)
+    # PWM outputs; their duty ranges, neutral and frequency are the brain's `actuation` section (ActuationParams)
     throttle_pin: int = Field(18, ge=0, le=53, description="ESC on GPIO18, hardware PWM channel 0 (original code)")
     steering_pin: int = Field(19, ge=0, le=53, description="servo on GPIO19, hardware PWM channel 1 (original code)")
-    pwm_frequency_hz: int = Field(100, ge=1, le=1000, description="PWM frequency, 100 Hz (original code)")
     esc_arm_s: float = Field(
         1.0, ge=0.0, le=10.0, description="hold neutral this long at start to arm the ESC; 0.5-2 s (original code)"
-    )
-    steering_neutral_duty: float = Field(
-        15.0, ge=0.0, le=100.0, description="steering centred, duty %; paper: 15 % (original DeepNNCar code)"
-    )
-    throttle_neutral_duty: float = Field(
-        15.0, ge=0.0, le=100.0, description="throttle neutral (stopped), duty %; paper: 15 % (original DeepNNCar code)"
-    )
-    steering_duty_min: float = Field(10.0, ge=0.0, le=100.0, description="full left, duty %; paper: 10 %")
-    steering_duty_max: float = Field(20.0, ge=0.0, le=100.0, description="full right, duty %; paper: 20 %")
-    throttle_duty_min: float = Field(
-        15.0, ge=0.0, le=100.0, description="lowest throttle the driver passes on, duty % (neutral: no reverse)"
-    )
-    throttle_duty_max: float = Field(
-        15.70, ge=0.0, le=100.0, description="highest throttle the driver passes on, duty %; paper band top 15.70 %"
     )
 
     # opto-coupler tachometer (wheel size, debounce and zero-speed timeout: the shared `opto` section)
@@ -96,10 +81,6 @@ class CarHalParams(BaseModel):
 
     @model_validator(mode="after")
     def _check_ranges(self) -> CarHalParams:
-        if not self.steering_duty_min <= self.steering_neutral_duty <= self.steering_duty_max:
-            raise ValueError("need steering_duty_min <= steering_neutral_duty <= steering_duty_max")
-        if not self.throttle_duty_min <= self.throttle_neutral_duty <= self.throttle_duty_max:
-            raise ValueError("need throttle_duty_min <= throttle_neutral_duty <= throttle_duty_max")
         for name, pin in (("throttle_pin", self.throttle_pin), ("steering_pin", self.steering_pin)):
             if pin not in HARDWARE_PWM_CHANNEL:
                 raise ValueError(f"{name} {pin} is not a hardware-PWM GPIO (one of {sorted(HARDWARE_PWM_CHANNEL)})")

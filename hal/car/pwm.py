@@ -26,6 +26,7 @@ from types import FrameType
 
 import pigpio
 
+from deepnncar.actuation import ActuationParams
 from deepnncar.errors import UserError
 from deepnncar.hal.car.params import CarHalParams
 from deepnncar.hal.car.pigpio_link import connect_pigpio, release_pigpio
@@ -53,15 +54,17 @@ def _clamp(value: float, lo: float, hi: float, fallback: float) -> float:
     return min(hi, max(lo, value))
 
 
-def failsafe_script(params: CarHalParams, timeout_s: float, poll_ms: int = FAILSAFE_POLL_MS) -> bytes:
+def failsafe_script(
+    params: CarHalParams, limits: ActuationParams, timeout_s: float, poll_ms: int = FAILSAFE_POLL_MS
+) -> bytes:
     """The fail-safe in pigpio's script language (pigs(1), "Scripts"). Every poll_ms: compare heartbeat p0 with the
     last value seen (v0); when it moved, note the time (v1, pigpio's microsecond tick: a command's result lands in
     the accumulator). Once timeout_s have passed since the last move, set throttle neutral, then steering centre,
     once, and wait for the heartbeat to move again (a new GPIO actor) before watching anew. Timing by the tick, not
     by counting polls, so a late wake-up of the script thread does not stretch the timeout."""
     timeout_us = round(timeout_s * 1e6)
-    f = params.pwm_frequency_hz
-    throttle, steering = (duty_percent_to_hpwm(d) for d in (params.throttle_neutral_duty, params.steering_neutral_duty))
+    f = limits.pwm_frequency_hz
+    throttle, steering = (duty_percent_to_hpwm(d) for d in (limits.neutral_throttle_duty, limits.neutral_steering_duty))
     lines = [
         "ld v0 p0 tick sta v1",
         f"tag 1 mils {poll_ms} lda p0 cmp v0 jz 2",  # watching
@@ -87,11 +90,11 @@ class DaemonFailsafe:
         self._beat = 0
 
     @classmethod
-    def start(cls, pi: pigpio.pi, params: CarHalParams, timeout_s: float) -> DaemonFailsafe:
+    def start(cls, pi: pigpio.pi, params: CarHalParams, limits: ActuationParams, timeout_s: float) -> DaemonFailsafe:
         removed = remove_stale_failsafes(pi)
         if removed:
             _log.info("removed %d fail-safe script(s) left by an earlier GPIO actor: %s", len(removed), removed)
-        script_id = int(pi.store_script(failsafe_script(params, timeout_s)))
+        script_id = int(pi.store_script(failsafe_script(params, limits, timeout_s)))
         deadline = time.monotonic() + SCRIPT_READY_S
         while pi.script_status(script_id)[0] == pigpio.PI_SCRIPT_INITING and time.monotonic() < deadline:
             time.sleep(0.005)
@@ -127,8 +130,8 @@ def remove_stale_failsafes(pi: pigpio.pi) -> list[int]:
 class PigpioPwm:
     """`PwmOutputs` over pigpio hardware PWM. Construction arms the ESC by holding neutral for `esc_arm_s`.
 
-    Duties outside [steering_duty_min, steering_duty_max] / [throttle_duty_min, throttle_duty_max] are clamped and a
-    non-finite duty becomes neutral: the driver is the last line of defence, whatever the caller sends.
+    Duties outside `limits` (steering_duty_range; neutral_throttle_duty .. throttle_max_duty: no reverse) are clamped
+    and a non-finite duty becomes neutral: the driver is the last line of defence, whatever the caller sends.
     Writes are serialised by a lock (the GPIO actor's loop and its watchdog may both write).
 
     With `failsafe_timeout_s`, a `DaemonFailsafe` script is started in pigpiod and every write bumps its heartbeat
@@ -139,6 +142,7 @@ class PigpioPwm:
         self,
         pi: pigpio.pi,
         params: CarHalParams,
+        limits: ActuationParams,
         *,
         owns_pi: bool = True,
         sleep: Callable[[float], None] = time.sleep,
@@ -146,6 +150,7 @@ class PigpioPwm:
     ) -> None:
         self._pi = pi
         self._p = params
+        self._limits = limits
         self._owns_pi = owns_pi
         self._lock = threading.RLock()
         self._closed = False
@@ -159,7 +164,7 @@ class PigpioPwm:
             ) from err
         if failsafe_timeout_s is not None:
             try:
-                self.failsafe = DaemonFailsafe.start(pi, params, failsafe_timeout_s)
+                self.failsafe = DaemonFailsafe.start(pi, params, limits, failsafe_timeout_s)
             except pigpio.error as err:  # no fail-safe, no driving: a car that cannot stop itself must not start
                 raise UserError(daemon, f"could not start the fail-safe script: {err}") from err
         # ESCs arm only after seeing neutral for a while; commands before that are ignored or mis-calibrate.
@@ -170,13 +175,13 @@ class PigpioPwm:
         return self._closed
 
     def set_duty(self, steering_duty: float, throttle_duty: float) -> None:
-        p = self._p
-        steering = _clamp(steering_duty, p.steering_duty_min, p.steering_duty_max, p.steering_neutral_duty)
-        throttle = _clamp(throttle_duty, p.throttle_duty_min, p.throttle_duty_max, p.throttle_neutral_duty)
+        a = self._limits
+        steering = _clamp(steering_duty, *a.steering_duty_range, a.neutral_steering_duty)
+        throttle = _clamp(throttle_duty, a.neutral_throttle_duty, a.throttle_max_duty, a.neutral_throttle_duty)
         self._write(steering, throttle)
 
     def neutral(self) -> None:
-        self._write(self._p.steering_neutral_duty, self._p.throttle_neutral_duty)
+        self._write(self._limits.neutral_steering_duty, self._limits.neutral_throttle_duty)
 
     def close(self) -> None:
         """Neutral, then PWM off on both pins, then release the pi (if owned). Idempotent, never raises."""
@@ -185,8 +190,8 @@ class PigpioPwm:
                 return
             self._closed = True
             try:
-                self._hpwm(self._p.throttle_pin, self._p.throttle_neutral_duty)
-                self._hpwm(self._p.steering_pin, self._p.steering_neutral_duty)
+                self._hpwm(self._p.throttle_pin, self._limits.neutral_throttle_duty)
+                self._hpwm(self._p.steering_pin, self._limits.neutral_steering_duty)
                 if self.failsafe is not None:  # neutral is set: the watcher can go before the PWM stops
                     self.failsafe.close()
                 for pin in (self._p.throttle_pin, self._p.steering_pin):
@@ -208,17 +213,17 @@ class PigpioPwm:
             self._hpwm(self._p.steering_pin, steering_duty)
 
     def _hpwm(self, pin: int, duty_percent: float) -> None:
-        self._pi.hardware_PWM(pin, self._p.pwm_frequency_hz, duty_percent_to_hpwm(duty_percent))
+        self._pi.hardware_PWM(pin, self._limits.pwm_frequency_hz, duty_percent_to_hpwm(duty_percent))
 
 
-def neutral_once(params: CarHalParams) -> None:
+def neutral_once(params: CarHalParams, limits: ActuationParams) -> None:
     """Throttle neutral and steering centre over a fresh pigpiod connection, then release it: for the supervisor,
     the moment it reaps a dead GPIO actor (no ESC arming, no fail-safe script: the next GPIO actor does those)."""
     pi = connect_pigpio(params.pigpio_host, params.pigpio_port)
     try:
-        for pin, duty in ((params.throttle_pin, params.throttle_neutral_duty),
-                          (params.steering_pin, params.steering_neutral_duty)):  # fmt: skip
-            pi.hardware_PWM(pin, params.pwm_frequency_hz, duty_percent_to_hpwm(duty))
+        for pin, duty in ((params.throttle_pin, limits.neutral_throttle_duty),
+                          (params.steering_pin, limits.neutral_steering_duty)):  # fmt: skip
+            pi.hardware_PWM(pin, limits.pwm_frequency_hz, duty_percent_to_hpwm(duty))
     finally:
         release_pigpio(pi)
 
