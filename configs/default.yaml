@@ -3,6 +3,8 @@
 # line with --set KEY=VALUE, e.g. --set run.seed=3; named flags (--speed, --strategy, ...) override both.
 # Values on the wire and here are duty-cycle percent, as in the paper (steering 10-20 %, throttle 15.58-15.70 %).
 # "paper" below = Ramakrishna et al., Dynamic-Weighted Simplex Strategy for LE-CPS; sections named in quotes.
+# Every value here is the config models' default (their Field descriptions are the reference): this file documents
+# them, tests/test_config.py checks that it sets nothing else. Change a default in the model, then here.
 
 hal: sim                       # sim: the simulated car (world process + stand-ins); car: the real DeepNNCar
 

@@ -4,7 +4,7 @@ Paper 'Operating Modes': data collection (the client drives, the car records), a
 tracking (frames to the client). All modes' actors run together; the link actor owns the current mode and tells the
 DMA over `link.control`, so a mode switch from the client is one message, not a restart. GPIO stays the only writer
 of PWM: in the manual modes the DMA forwards the client's command, in every mode an e-stop or a lost link becomes a
-`stop` command, and GPIO's own 250 ms watchdog covers a dead link actor or DMA.
+`stop` command, and GPIO's own watchdog (actuation.watchdog_s, 200 ms) covers a dead link actor or DMA.
 """
 
 from __future__ import annotations
@@ -43,14 +43,15 @@ class LinkParams(BaseModel):
     )
     keys_dir: str = Field(
         "~/.config/deepnncar/keys",
-        description="holds car.key_secret and the allow-list clients/*.key (made by `deepnncar keys`)",
+        description=f"holds car.key_secret (made by `deepnncar keys`) and the allow-list {ALLOWED_CLIENTS}/*.key "
+        "(docs/client.md)",
     )
     client_timeout_s: float = Field(
         0.12,
         gt=0.0,
         le=0.2,
         description="a client silent this long has lost the link: neutral (3-4 commands at 30 Hz; leaves 130 ms "
-        "for link -> DMA -> GPIO on a loaded Pi, the issue's bound is 250 ms)",
+        "for link -> DMA -> GPIO on a loaded Pi, the bound of docs/reliability.md is 250 ms)",
     )
     lease_timeout_s: float = Field(
         1.0,

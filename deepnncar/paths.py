@@ -41,10 +41,6 @@ def models_dir() -> Path:
     return project_root() / "models"
 
 
-def qtables_dir() -> Path:
-    return project_root() / "qtables"
-
-
 def car_config_path() -> Path:
     """The car's calibrated config, which `deepnncar calibrate` writes and `deepnncar up --hal car` loads.
 

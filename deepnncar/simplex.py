@@ -84,7 +84,7 @@ class LecOnlyStrategy:
     The paper's LEC-only car had no safe controller in the loop: θ_C never enters the steering while the LEC
     answers, and the lane detector's STOP does not stop it (a false "no lane" is the OpenCV controller's failure,
     not the LEC's; real out-of-track events are counted by the supervisor/world). The CV actor still runs, so the
-    DESIGN rules apply when replies go missing: no safe controller at all -> stop; a missed LEC reply falls back to
+    missing-reply rules of docs/strategies.md apply: no safe controller at all -> stop; a missed LEC reply falls back to
     θ_C (source "cv", visible in the trace and countable against the LEC-only run).
     """
 

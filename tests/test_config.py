@@ -66,3 +66,19 @@ def test_overrides_apply_over_the_file() -> None:
 def test_unknown_track_lists_the_known_ones() -> None:
     with pytest.raises(UserError, match="known tracks: track1, track2, track3"):
         resolve_track("track9")
+
+
+def _leaves(tree: object, prefix: str = "") -> dict[str, object]:
+    if not isinstance(tree, dict):
+        return {prefix: tree}
+    return {k: v for key, sub in tree.items() for k, v in _leaves(sub, f"{prefix}.{key}" if prefix else key).items()}
+
+
+def test_default_yaml_repeats_the_models_defaults_and_sets_nothing_else() -> None:
+    """Defaults live once, in the config models: configs/default.yaml only documents them, so editing a value there
+    without the model (or the model without the file) fails here, naming the key."""
+    from deepnncar.config import Config
+
+    shipped = _leaves(load_config(configs_dir() / "default.yaml").model_dump(mode="json"))
+    models = _leaves(Config().model_dump(mode="json"))
+    assert {k: (v, models.get(k)) for k, v in shipped.items() if models.get(k) != v} == {}

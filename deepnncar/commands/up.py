@@ -52,7 +52,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--quiet", action="store_true", help="no live status line")
     p.add_argument("--link", action="store_const", const=True, help="run the desk-client link in autonomous mode too")
     p.add_argument("--listen", help="link address tcp://HOST:PORT (commands P, telemetry P+1, frames P+2)")
-    p.add_argument("--keys", help="link keys folder: car.key_secret + clients/*.key (see `deepnncar keys`)")
+    p.add_argument("--keys", help="link keys folder: car.key_secret + desk-clients/*.key (see docs/client.md)")
     p.add_argument("--dataset", help="data-collection mode records here (docs/dataset.md)")
     p.add_argument(
         "--web",

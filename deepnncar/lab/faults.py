@@ -36,10 +36,10 @@ from deepnncar.messaging.bus import Bus
 from deepnncar.runtime.process_config import names_where
 
 CHAOS_SITE = Path(__file__).with_name("chaos_site")
-NEUTRAL_WITHIN_S = 0.25  # the bound: throttle neutral this long after losing the command path
-# The GPIO watchdog (watchdog_s = 0.25) counts from the last command, which may leave just before the fault, and the
-# GPIO loop needs a few ms to wake on a loaded machine: a fault "survives" within the bound plus this slack, and the
-# table counts the faults over the strict bound separately.
+NEUTRAL_WITHIN_S = 0.25  # the bound (docs/reliability.md): throttle neutral this long after losing the command path
+# The GPIO watchdog (actuation.watchdog_s, 0.20 s) counts from the last command, which may leave just before the
+# fault, and the GPIO loop needs a few ms to wake on a loaded machine: a fault "survives" within the bound plus this
+# slack, and the table counts the faults over the strict bound separately.
 NEUTRAL_SLACK_S = 0.05
 RESTART_WITHIN_S = 2.0
 NEUTRAL_ON_LOSS = names_where(lambda a: a.neutral_on_loss)  # without one of these the throttle must go neutral

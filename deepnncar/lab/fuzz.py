@@ -553,14 +553,3 @@ def fuzz_actor(actor: str, per_endpoint: int, seed: int, base: Path, log_path: P
         finally:
             under.close()
     return result
-
-
-def summary_rows(results: list[ActorResult]) -> list[dict[str, Any]]:
-    rows = []
-    for r in results:
-        for e in r.endpoints:
-            rows.append({
-                "actor": r.actor, "endpoint": e.endpoint, "role": e.role, "sent": e.sent.total(),
-                "sent_bad": e.sent_bad,
-            })  # fmt: skip
-    return rows

@@ -68,11 +68,3 @@ def scaled_to_steering(scaled: float, steering_range: tuple[float, float] = STEE
     mid, half = _mid_half(steering_range)
     lo, hi = steering_range
     return float(min(hi, max(lo, mid + scaled * half)))
-
-
-def mirror_steering(
-    theta_duty: float | np.ndarray, steering_range: tuple[float, float] = STEERING_DUTY_RANGE
-) -> float | np.ndarray:
-    """The steering that matches a horizontally flipped image (used for training augmentation)."""
-    lo, hi = steering_range
-    return lo + hi - theta_duty

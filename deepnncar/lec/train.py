@@ -153,7 +153,7 @@ def _to_tensors(data: LoadedData, idx: np.ndarray, flip: np.ndarray | None = Non
     if flip is not None and flip.any():
         frames = frames.copy()
         frames[flip] = frames[flip, :, ::-1, :]
-        target[flip] = -target[flip]  # scaled steering is symmetric about 0: mirror_steering in scaled units
+        target[flip] = -target[flip]  # scaled steering is symmetric about 0: a flipped image mirrors it
     return (torch.from_numpy(normalise_batch(frames)), torch.from_numpy(data.speed[idx]), torch.from_numpy(target))
 
 

@@ -109,11 +109,6 @@ def _find_all(outcomes: Sequence[dict[str, Any]], strategy: str, speed: float, t
     ]
 
 
-def _find(outcomes: Sequence[dict[str, Any]], strategy: str, speed: float, track: str) -> dict[str, Any] | None:
-    found = _find_all(outcomes, strategy, speed, track)
-    return found[0] if found else None
-
-
 Cell = dict[str, float] | None  # {"mean", "min", "max"} over seeds, None = not run
 
 

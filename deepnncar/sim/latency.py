@@ -73,10 +73,6 @@ class PipelineTimeSampler:
         self._index = (self._index + 1) % self._samples_s.size
         return value
 
-    @property
-    def mean_s(self) -> float:
-        return float(self._samples_s.mean())
-
 
 class ConstantPipelineTime:
     """The same T_R every cycle (the paper's mean figures; tests that need exact timing)."""
@@ -85,10 +81,6 @@ class ConstantPipelineTime:
         self._value = float(pipeline_time_s)
 
     def next_s(self) -> float:
-        return self._value
-
-    @property
-    def mean_s(self) -> float:
         return self._value
 
 
