@@ -137,7 +137,7 @@ def test_pigpiod_not_running_is_one_line_user_error() -> None:
 
 def test_factory_reports_missing_pigpiod_for_pwm_and_tachometer() -> None:
     p = CarHalParams(pigpio_host="127.0.0.1", pigpio_port=free_port(), esc_arm_s=0.0)
-    for opener in (factory.open_pwm, factory.open_tachometer):
+    for opener in (lambda car: factory.open_pwm(car, LIMITS), factory.open_tachometer):
         with pytest.raises(UserError, match="sudo pigpiod"):
             opener(p)
 

@@ -910,8 +910,8 @@ def build_report(cfg: Config, plan: ReportPlan, log: Callable[[str], None] = _lo
         "summary": summarise_seeds(outcomes),
         "experiments": rep.results,
     }
-    _write_text(plan.out_dir / "report.md", rep.markdown())
-    _write_text(plan.out_dir / "results.json", json.dumps(results, indent=2, default=_json_default) + "\n")
+    atomic_write(plan.out_dir / "report.md", rep.markdown())
+    atomic_write(plan.out_dir / "results.json", json.dumps(results, indent=2, default=_json_default) + "\n")
     log(f"wrote {plan.out_dir / 'report.md'} and results.json in {elapsed:.0f} s")
     return results
 
@@ -922,7 +922,3 @@ def _json_default(x: Any) -> Any:
     if isinstance(x, tuple | Path):
         return list(x) if isinstance(x, tuple) else str(x)
     raise TypeError(f"cannot serialise {type(x).__name__}")
-
-
-def _write_text(path: Path, text: str) -> None:
-    atomic_write(path, text)
