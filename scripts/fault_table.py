@@ -28,6 +28,7 @@ from pathlib import Path
 from typing import Any
 
 from deepnncar.commands.common import write_json_atomic
+from deepnncar.config import load_config
 from deepnncar.lab.faults import (
     NEUTRAL_WITHIN_S,
     FailsafeProbe,
@@ -39,10 +40,11 @@ from deepnncar.lab.faults import (
     table,
     write_track_video,
 )
+from deepnncar.runtime.process_config import actors_for
 
 TESTS = Path(__file__).resolve().parents[1] / "tests"  # the pigpiod stand-in lives with the tests
 
-ACTORS = ["world", "gpio", "camera", "opto", "mba", "cv", "lec", "rl", "dma"]
+ACTORS = [a.name for a in actors_for(load_config(None, {"run.strategy": "dw"}))]  # what `up --strategy dw` runs
 CHAOS = "seed={seed},drop=0.08,delay=0.04,delay_ms=20:300,links=all"
 
 

@@ -35,10 +35,11 @@ from deepnncar.lab.faults import (
     source_without_lec,
     write_track_video,
 )
+from deepnncar.runtime.process_config import actors_for
 
 pytestmark = [pytest.mark.stack, pytest.mark.faults, pytest.mark.timeout(400)]
 
-ACTORS = ["world", "gpio", "camera", "opto", "mba", "cv", "lec", "rl", "dma"]
+ACTORS = [a.name for a in actors_for(load_config(None, {"run.strategy": "dw"}))]  # what `up --strategy dw` runs
 
 
 def neutral_bound_s() -> float:
