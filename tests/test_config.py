@@ -39,6 +39,7 @@ def write(tmp_path: Path, text: str) -> Path:
         ("lane_detection:\n  blur_kernel: 4\n", "key lane_detection"),
         ("run: [1, 2\n", "not valid YAML"),
         ("- a\n- b\n", "top level must be a mapping"),
+        ("car:\n  steering_duty_min: 10.5\n", "steering_duty_min is now actuation.steering_duty_range"),  # moved
     ],
 )
 def test_bad_config_is_one_line_naming_file_and_key(tmp_path: Path, text: str, needle: str) -> None:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 from collections.abc import Mapping
 from types import MappingProxyType
+from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
@@ -25,6 +26,18 @@ def _env_pigpio_port() -> int:
         return int(value)
     except ValueError:
         return 8888
+
+
+# the PWM keys this section had before the car's limits moved to `actuation` (one source), and where they went
+MOVED_TO_ACTUATION = {
+    "steering_neutral_duty": "neutral_steering_duty",
+    "throttle_neutral_duty": "neutral_throttle_duty",
+    "steering_duty_min": "steering_duty_range",
+    "steering_duty_max": "steering_duty_range",
+    "throttle_duty_min": "neutral_throttle_duty",
+    "throttle_duty_max": "throttle_max_duty",
+    "pwm_frequency_hz": "pwm_frequency_hz",
+}
 
 
 class CarHalParams(BaseModel):
@@ -78,6 +91,16 @@ class CarHalParams(BaseModel):
     use_vcgencmd: bool = Field(
         True, description="fall back to `vcgencmd measure_temp` (costs a fork) only when the sysfs file is missing"
     )
+
+    @model_validator(mode="before")
+    @classmethod
+    def _moved(cls, data: Any) -> Any:
+        moved = sorted(set(data) & MOVED_TO_ACTUATION.keys()) if isinstance(data, dict) else []
+        if moved:
+            raise ValueError(
+                f"{moved[0]} is now actuation.{MOVED_TO_ACTUATION[moved[0]]} (or run `deepnncar calibrate`)"
+            )
+        return data
 
     @model_validator(mode="after")
     def _check_ranges(self) -> CarHalParams:
