@@ -295,7 +295,8 @@ def _tcp_setup(actor: str, base: Path) -> tuple[dict[str, Any], dict[str, TcpPee
         peers = {"fog.rl.decide": TcpPeer(decide, secret, public), "fog.control": TcpPeer(control, secret, public)}
         # --no-restart: a crash under fuzz must show, not be hidden by the fog command's own restarts
         return {}, peers, ["--listen", listen, "--keys", str(keys), "--no-restart"]
-    return ({"rm.enabled": True} if actor == "rm" else {}), {}, []
+    # rl binds rl.control, and the world pulls world.cpu_load, only with the resource manager on
+    return ({"rm.enabled": True} if actor in ("rm", "rl", "world") else {}), {}, []
 
 
 class ActorUnderFuzz:
