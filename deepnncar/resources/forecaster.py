@@ -186,8 +186,8 @@ class Forecaster:
             arrays[f"w{i}"] = w.astype(np.float32)
             arrays[f"b{i}"] = b.astype(np.float32)
         npz_path.parent.mkdir(parents=True, exist_ok=True)
-        with atomic_path(npz_path) as tmp:
-            np.savez(tmp, **arrays)  # type: ignore[arg-type]
+        with atomic_path(npz_path) as tmp, tmp.open("wb") as f:
+            np.savez(f, **arrays)  # type: ignore[arg-type]
         atomic_write(json_path, json.dumps(self.meta.to_json(), indent=2, allow_nan=False) + "\n")
 
     def predict(self, history: Sequence[ResourceSample], offloaded: bool | None = None) -> float:

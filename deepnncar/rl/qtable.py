@@ -195,8 +195,8 @@ def save_qtable(path: Path, table: QTable) -> None:
     payload["q"] = np.ascontiguousarray(table.q, dtype=np.float64)
     payload["visits"] = np.ascontiguousarray(table.visits, dtype=np.int64)
     payload["format_version"] = np.asarray(FORMAT_VERSION, dtype=np.int64)
-    with atomic_path(path) as tmp:
-        np.savez_compressed(tmp, **payload)  # type: ignore[arg-type]
+    with atomic_path(path) as tmp, tmp.open("wb") as f:  # a file, not a name: numpy would append .npz to a name
+        np.savez_compressed(f, **payload)  # type: ignore[arg-type]
 
 
 def load_qtable(path: Path, discretisation: Discretisation | None = None) -> QTable:

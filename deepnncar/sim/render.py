@@ -325,8 +325,8 @@ def cached_texture(
     texture, gloss, slope = _build_texture(track, p, lights, wrinkle, np.random.default_rng(seed))
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        with atomic_path(path, durable=False) as tmp:
-            np.savez(tmp, texture=texture, gloss=gloss, slope=slope)
+        with atomic_path(path, durable=False) as tmp, tmp.open("wb") as f:
+            np.savez(f, texture=texture, gloss=gloss, slope=slope)
     except OSError:
         pass  # a read-only home is fine: we just build it every time
     return texture, gloss, slope
