@@ -13,14 +13,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from deepnncar.config import Config
-from deepnncar.messaging.bus import Bus
-
-CONFIG_FILE = "config.json"
-
-
-def resolved_config_path(runtime_dir: Path) -> Path:
-    """Where the supervisor leaves the run's validated config for its actors."""
-    return runtime_dir / CONFIG_FILE
+from deepnncar.messaging.bus import Bus, Pusher
+from deepnncar.messaging.runtime_dir import resolved_config_path
 
 
 def die_with_parent() -> None:
@@ -39,7 +33,7 @@ class ActorContext:
     log: logging.Logger
     stopping: bool = False
     _last_beat: float = field(default=0.0, repr=False)
-    _heartbeat: object = field(default=None, repr=False)
+    _heartbeat: Pusher | None = field(default=None, repr=False)
 
     def heartbeat(self, now: float | None = None) -> None:
         """Send a heartbeat when one is due; call it from the actor's loop at least every 100 ms."""
@@ -77,7 +71,7 @@ def open_context(name: str, runtime_dir: Path) -> ActorContext:
     log = make_logger(name)
     ctx = ActorContext(name=name, config=config, runtime_dir=runtime_dir, bus=Bus(runtime_dir, name, log), log=log)
 
-    def request_stop(signum: int, _frame: object) -> None:
+    def request_stop(_signum: int, _frame: object) -> None:
         ctx.stopping = True
 
     signal.signal(signal.SIGTERM, request_stop)

@@ -45,8 +45,8 @@ def test_the_car_pwm_driver_and_its_failsafe_get_the_configured_limits(
     from deepnncar.hal.car.pwm import duty_percent_to_hpwm, failsafe_script
 
     seen: list[object] = []
-    monkeypatch.setattr(car_factory, "open_pwm", lambda car, limits, **_: seen.append(limits))
-    monkeypatch.setattr(pwm, "neutral_once", lambda car, limits: seen.append(limits))
+    monkeypatch.setattr(car_factory, "open_pwm", lambda _car, limits, **_: seen.append(limits))
+    monkeypatch.setattr(pwm, "neutral_once", lambda _car, limits: seen.append(limits))
     monkeypatch.setattr(pwm, "install_neutral_on_exit", lambda *_, **__: None)
     factory.open_pwm(cfg, bus=None)  # type: ignore[arg-type]
     factory.set_neutral_once(cfg, bus=None)  # type: ignore[arg-type]

@@ -20,7 +20,7 @@ HELPERS = {
     "opto": ["hal/sim/standins.py"],
     "cv": ["actors/controller.py"],
     "lec": ["actors/controller.py"],
-    "dma": ["actors/link.py", "deepnncar/resources/rl_router.py"],
+    "dma": ["deepnncar/runtime/bus_controllers.py", "deepnncar/resources/rl_router.py"],
     "link": ["hal/sim/standins.py"],
     "rm": ["hal/sim/standins.py"],
     "web": ["hal/sim/standins.py"],

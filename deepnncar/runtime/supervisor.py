@@ -17,15 +17,14 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import IO, TYPE_CHECKING, Any
 
-from deepnncar.actors.base import resolved_config_path
 from deepnncar.atomic import atomic_write
 from deepnncar.config import Config
 from deepnncar.errors import EXIT_USER_ERROR
 from deepnncar.messaging.bus import Bus
-from deepnncar.messaging.runtime_dir import create_runtime_dir, remove_runtime_dir
+from deepnncar.messaging.runtime_dir import create_runtime_dir, remove_runtime_dir, resolved_config_path
+from deepnncar.run_log import RunRecorder
 from deepnncar.runtime.actor_output import LogSink, OutputTap
 from deepnncar.runtime.process_config import ActorSpec, actors_for, shutdown_order
-from deepnncar.runtime.recording import RunRecorder
 from deepnncar.runtime.run_stats import RunStats
 
 if TYPE_CHECKING:
@@ -96,7 +95,8 @@ class Supervisor:
         self._last_watch: float | None = None
 
     # --- processes -------------------------------------------------------------------------------------------
-    def _spawn(self, proc: ActorProcess, now: float) -> None:
+    def _spawn(self, proc: ActorProcess, now: float) -> int:
+        """Start the actor's process; its pid."""
         assert self.runtime_dir is not None
         cmd = [sys.executable, "-m", "deepnncar.actors", proc.spec.name, "--runtime-dir", str(self.runtime_dir)]
         proc.popen = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
@@ -106,6 +106,7 @@ class Supervisor:
         proc.last_beat = None
         proc.restart_at = None
         proc.pids.append(proc.popen.pid)
+        return proc.popen.pid
 
     def _watch(self, now: float) -> None:
         rt = self.cfg.runtime
@@ -114,8 +115,8 @@ class Supervisor:
             if proc.popen is None:
                 if proc.restart_at is not None and now >= proc.restart_at:
                     proc.restarts += 1
-                    self._spawn(proc, now)
-                    self.events.append({"t": now, "event": "restart", "actor": proc.spec.name, "pid": proc.popen.pid})
+                    pid = self._spawn(proc, now)
+                    self.events.append({"t": now, "event": "restart", "actor": proc.spec.name, "pid": pid})
                 continue
             code = proc.popen.poll()
             silent_since = proc.last_beat if proc.last_beat is not None else proc.started_at
@@ -231,7 +232,7 @@ class Supervisor:
             for s, handler in previous.items():
                 signal.signal(s, handler)
 
-    def _on_signal(self, signum: int, _frame: object) -> None:
+    def _on_signal(self, _signum: int, _frame: object) -> None:
         self.stop_requested = True
 
     def _loop(self, bus: Bus) -> dict[str, Any]:
@@ -256,14 +257,14 @@ class Supervisor:
             for sock in bus.poll([heartbeats, *feeds], 20):
                 while (msg := sock.recv(0)) is not None:
                     if sock is heartbeats:
-                        proc = self.actors.get(msg.fields["name"])
-                        if proc is not None and proc.popen is not None and msg.fields["pid"] == proc.popen.pid:
-                            proc.last_beat = now
+                        beating = self.actors.get(msg.fields["name"])
+                        if beating is not None and beating.popen is not None and msg.fields["pid"] == beating.popen.pid:
+                            beating.last_beat = now
                             self.stats.on_heartbeat(msg)
                     else:
                         self.stats.on_message(msg, now)
                         if self.recorder is not None and msg.type in ("sample", "trace", "truth"):
-                            self.recorder.add(msg)
+                            self.recorder.add(msg.type, msg.fields, msg.arrays.get("image"))
             self._watch(now)
             elapsed = now - t0
             if run.laps is not None and self.stats.laps >= run.laps:
@@ -294,7 +295,7 @@ class Supervisor:
 
         log = logging.getLogger("deepnncar.supervisor")
         if not log.handlers:
-            handler = logging.StreamHandler(self.log)  # type: ignore[arg-type]  # LogSink writes text lines
+            handler = logging.StreamHandler(self.log)  # LogSink writes text lines
             handler.setFormatter(logging.Formatter("%(asctime)s supervisor[%(process)d] %(levelname)s %(message)s"))
             log.addHandler(handler)
             log.propagate = False

@@ -13,8 +13,8 @@ from typing import Any
 import numpy as np
 
 from deepnncar.actuation import ActuationParams
-from deepnncar.lane_detection import LaneDetectionParams, LaneDetector
-from deepnncar.runtime.stats import percentiles
+from deepnncar.lane_detection import LaneDetectionParams, LaneDetector, overlay
+from deepnncar.stats import percentiles
 
 T_R_WINDOW = 300  # cycles behind the T_R percentiles (10 s at 30 Hz)
 PLOT_WINDOW_S = 30.0  # the steering and weights plot
@@ -37,7 +37,9 @@ class Dashboard:
         self.missed_deadlines = 0
         self._last_label = 0
         self.pipeline_ms: deque[float] = deque(maxlen=T_R_WINDOW)
-        self.plot: deque[tuple[float, ...]] = deque()  # (t, theta_lec, theta_cv, theta_d, w_lec, w_cv)
+        self.plot: deque[tuple[float, float | None, float | None, float, float, float]] = (
+            deque()
+        )  # (t, theta_lec, theta_cv, theta_d, w_lec, w_cv)
         self.trail: deque[tuple[float, float]] = deque(maxlen=trail_points)
         self.offtrack_points: list[tuple[float, float]] = []
         self.lap_times_s: list[float] = []
@@ -172,8 +174,6 @@ class FrameRenderer:
 
     def render(self, image: np.ndarray) -> bytes | None:
         import cv2
-
-        from deepnncar.client.app import overlay  # the desk client's drawing of the LD algorithm's view
 
         det = self.detector.detect(image)
         self.lanes = (det.left_lane, det.right_lane)

@@ -1,7 +1,8 @@
 """A run's log: every labelled sample the message buffer sent and every cycle the DMA traced.
 
-`deepnncar up --record FILE` writes it; replaying it through the in-process pipeline checks that the actor stack
-and the lockstep path decide the same on the same frames (the openpilot way: replay logs, diff the outputs).
+`deepnncar up --record FILE` writes it; replaying it through the cycle with in-process controllers checks that the
+actor stack and the lockstep path decide the same on the same frames (the openpilot way: replay logs, diff the
+outputs).
 Format: a stream of msgpack maps (kind, fields, and for samples the raw image bytes with dtype/shape); a torn last
 record (a crash mid-write) is ignored on read.
 """
@@ -17,7 +18,6 @@ import msgpack
 import numpy as np
 
 from deepnncar.errors import UserError
-from deepnncar.messaging.codec import Message
 
 FORMAT = "deepnncar-run-log/1"
 MAX_RECORD_BYTES = 64 * 1024 * 1024
@@ -33,9 +33,9 @@ class RunRecorder:
             raise UserError(str(path), f"cannot create: {exc.strerror}") from None
         self._fh.write(msgpack.packb({"kind": "header", "format": FORMAT}))
 
-    def add(self, msg: Message) -> None:
-        entry: dict[str, Any] = {"kind": msg.type, "fields": msg.fields}
-        image = msg.arrays.get("image")
+    def add(self, kind: str, fields: dict[str, Any], image: np.ndarray | None = None) -> None:
+        """One bus message: its type, its fields and, for samples, the image."""
+        entry: dict[str, Any] = {"kind": kind, "fields": fields}
         if image is not None:
             entry["image"] = {"dtype": str(image.dtype), "shape": list(image.shape), "data": image.tobytes()}
         self._fh.write(msgpack.packb(entry))
