@@ -45,7 +45,7 @@ BAD_KINDS = ("random_bytes", "truncated", "wrong_version", "unknown_type", "wron
 GOOD_KINDS = ("valid_extreme", "replayed_label")
 
 FOG = "fog"  # not an actor: `deepnncar fog`, the process on a fog device
-FOG_ROLES = {"rep": ("fog.rl.decide", "fog.control")}
+FOG_ROLES: dict[str, tuple[str, ...]] = {"rep": ("fog.rl.decide", "fog.control")}
 TCP_PEERS = {"link": ("link.command",), FOG: FOG_ROLES["rep"]}  # the tcp endpoints we reach as a CURVE client
 # the web actor's input is a browser over HTTP (docs/web.md), not a ZeroMQ endpoint
 FUZZED = (*(a.name for a in ACTORS if a.name != "web"), FOG)

@@ -187,7 +187,7 @@ class Forecaster:
             arrays[f"b{i}"] = b.astype(np.float32)
         npz_path.parent.mkdir(parents=True, exist_ok=True)
         with atomic_path(npz_path) as tmp, tmp.open("wb") as f:
-            np.savez(f, allow_pickle=False, **arrays)  # type: ignore[arg-type]
+            np.savez(f, allow_pickle=False, **arrays)
         atomic_write(json_path, json.dumps(self.meta.to_json(), indent=2, allow_nan=False) + "\n")
 
     def predict(self, history: Sequence[ResourceSample], offloaded: bool | None = None) -> float:
