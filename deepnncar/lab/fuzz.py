@@ -88,7 +88,7 @@ def _valid_value(spec: Any, rng: np.random.Generator, extreme: bool) -> Any:
         fhi = spec.max if spec.max is not None else 1e6
         if extreme:
             return float(rng.choice([flo, fhi]))
-        return float(rng.uniform(lo, hi))
+        return float(rng.uniform(flo, fhi))
     if isinstance(spec, Str):
         if spec.enum:
             return str(rng.choice(sorted(spec.enum)))
