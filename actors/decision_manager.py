@@ -13,15 +13,14 @@ from typing import Any
 from deepnncar.cycle import Cycle, Sample
 from deepnncar.link import link_runs
 from deepnncar.runtime.bus_controllers import BusControllers, DmaLinkGate, send_command
-from deepnncar.runtime.process_config import STRATEGY_CONTROLLERS
-from deepnncar.strategies import make_strategy
+from deepnncar.strategies import make_strategy, needed_controllers
 
 from .base import ActorContext
 
 
 def main(ctx: ActorContext) -> None:
     cfg, bus = ctx.config, ctx.bus
-    needs = STRATEGY_CONTROLLERS[cfg.run.strategy]
+    needs = needed_controllers(cfg.run.strategy)
     controllers = BusControllers(bus, cfg, needs, ctx.runtime_dir, ctx.log)
     cycle = Cycle(make_strategy(cfg), controllers, cfg.actuation.speed_to_duty(cfg.run.speed_mps), needs)
     tick = bus.requester("mba.tick")

@@ -27,12 +27,14 @@ from deepnncar.resources.handover import empty_arrays
 from deepnncar.resources.monitor import ResourceSample, SampleLog, read_cpu_percent
 from deepnncar.resources.offload import OffloadPolicy
 from deepnncar.resources.speed_cap import PipelineTimeWindow
+from deepnncar.runtime.process_config import names_where
 from deepnncar.runtime.process_start import actor_name, is_zygote
 
 from .base import ActorContext
 
+NOT_ON_CAR = names_where(lambda a: not a.on_car)  # the simulated world is not software of the car
+
 POLL_MS = 20
-EXCLUDED_ACTORS = ("world",)  # the simulated world is not software of the car
 
 
 class StackLoad:
@@ -58,7 +60,7 @@ class StackLoad:
         alive = {}
         for p in procs:
             try:
-                if actor_name(p) in EXCLUDED_ACTORS:
+                if actor_name(p) in NOT_ON_CAR:
                     continue
             except psutil.Error:
                 continue

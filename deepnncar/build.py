@@ -13,7 +13,7 @@ from deepnncar.sim.latency import ConstantPipelineTime, PipelineTimeSampler, sam
 from deepnncar.sim.track import Track, load_track
 from deepnncar.sim.world import World
 from deepnncar.speed import SpeedEstimator, estimator_from
-from deepnncar.strategies import STRATEGY_CONTROLLERS, make_strategy
+from deepnncar.strategies import make_strategy, needed_controllers
 
 if TYPE_CHECKING:
     from deepnncar.lec.inference import LecModel
@@ -47,7 +47,7 @@ def load_agent(cfg: Config, learning: bool = False, seed: int = 0) -> QLearningA
 def build_cycle(cfg: Config, lec: object | None = None, agent: object | None = None) -> Cycle:
     """The strategy's cycle over in-process controllers; the LEC model and RL agent are loaded from config unless
     given. The LEC is first told the set speed, as on the car."""
-    needs = STRATEGY_CONTROLLERS[cfg.run.strategy]
+    needs = needed_controllers(cfg.run.strategy)
     if "lec" in needs and lec is None:
         lec = load_lec(cfg)
     if "rl" in needs and agent is None:

@@ -40,7 +40,7 @@ def open_pwm(cfg: Config, bus: Bus) -> PwmOutputs:
     from deepnncar.hal.car.pwm import install_neutral_on_exit
 
     # the fail-safe in pigpiod trips after the GPIO actor's own command watchdog time (docs/reliability.md)
-    pwm = factory.open_pwm(cfg.car, failsafe_timeout_s=cfg.actuation.watchdog_s)
+    pwm = factory.open_pwm(cfg.car, cfg.actuation, failsafe_timeout_s=cfg.actuation.watchdog_s)
     # the actor's own SIGTERM stop (actors/base.py) closes the outputs; atexit is the backstop for any other way out
     install_neutral_on_exit(pwm, handle_sigterm=False)
     return pwm
@@ -54,7 +54,7 @@ def set_neutral_once(cfg: Config, bus: Bus) -> None:
         return
     from deepnncar.hal.car.pwm import neutral_once
 
-    neutral_once(cfg.car)
+    neutral_once(cfg.car, cfg.actuation)
 
 
 def open_thermometer(cfg: Config, bus: Bus, log: logging.Logger) -> Thermometer | None:

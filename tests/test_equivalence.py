@@ -33,7 +33,7 @@ from deepnncar.messaging.runtime_dir import create_runtime_dir, remove_runtime_d
 from deepnncar.run_log import read_run_log
 from deepnncar.runtime.bus_controllers import BusControllers
 from deepnncar.runtime.process_config import ACTORS_BY_NAME
-from deepnncar.strategies import STRATEGY_CONTROLLERS, make_strategy
+from deepnncar.strategies import make_strategy, needed_controllers
 
 STRATEGIES = ["cv", "lec", "simplex", "fw", "dw"]
 
@@ -52,7 +52,7 @@ def controller_actors(request: pytest.FixtureRequest) -> Iterator[tuple[Config, 
     )
     runtime_dir = create_runtime_dir()
     contexts, threads = [], []
-    for name in sorted(STRATEGY_CONTROLLERS[request.param]):
+    for name in sorted(needed_controllers(request.param)):
         log = logging.getLogger(f"test.{name}")
         ctx = ActorContext(name, cfg, runtime_dir, Bus(runtime_dir, name, log), log)
         main = importlib.import_module(f"deepnncar.actors.{ACTORS_BY_NAME[name].module}").main
@@ -81,7 +81,7 @@ def test_bus_port_gives_the_in_process_commands(controller_actors: tuple[Config,
     own strategy (and, for dw, its own agent loaded as the RL actor loads it), while the car drives on the
     in-process commands: the same outputs, no misses, the same command every cycle."""
     cfg, runtime_dir = controller_actors
-    needs = STRATEGY_CONTROLLERS[cfg.run.strategy]
+    needs = needed_controllers(cfg.run.strategy)
     mba, dma = Bus(runtime_dir, "mba"), Bus(runtime_dir, "dma")
     samples = mba.publisher("mba.sample")
     port = BusControllers(dma, cfg, needs, runtime_dir, logging.getLogger("test.dma"))

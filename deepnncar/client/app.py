@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import functools
 import json
-import os
 import secrets
 import threading
 import time
@@ -21,6 +20,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+from deepnncar.atomic import atomic_path
 from deepnncar.client.controls import (
     KEY_HELP,
     PAD_HELP,
@@ -207,9 +207,8 @@ class Screen:
         pg.display.flip()
 
     def save(self, path: Path) -> None:
-        tmp = path.with_name(f".{path.stem}.tmp{os.getpid()}.png")
-        self.pg.image.save(self.surface, str(tmp))
-        os.replace(tmp, path)
+        with atomic_path(path, durable=False) as tmp:
+            self.pg.image.save(self.surface, str(tmp))
 
 
 def load_script(path: Path) -> list[dict[str, Any]]:

@@ -29,23 +29,24 @@ from typing import Any, Protocol
 import numpy as np
 import psutil
 
+from deepnncar.actuation import ActuationParams
+from deepnncar.config import Config
 from deepnncar.messaging.bus import Bus
+from deepnncar.messaging.runtime_dir import resolved_config_path
+from deepnncar.runtime.process_config import names_where
 from deepnncar.runtime.process_start import actor_name
 
 CHAOS_SITE = Path(__file__).with_name("chaos_site")
-NEUTRAL_WITHIN_S = 0.25  # the bound: throttle neutral this long after losing the command path
-# The GPIO watchdog (watchdog_s = 0.25) counts from the last command, which may leave just before the fault, and the
-# GPIO loop needs a few ms to wake on a loaded machine: a fault "survives" within the bound plus this slack, and the
-# table counts the faults over the strict bound separately.
+NEUTRAL_WITHIN_S = 0.25  # the bound (docs/reliability.md): throttle neutral this long after losing the command path
+# The GPIO watchdog (actuation.watchdog_s, 0.20 s) counts from the last command, which may leave just before the
+# fault, and the GPIO loop needs a few ms to wake on a loaded machine: a fault "survives" within the bound plus this
+# slack, and the table counts the faults over the strict bound separately.
 NEUTRAL_SLACK_S = 0.05
 RESTART_WITHIN_S = 2.0
-# losing one of these leaves the car without a safe command: the throttle must go neutral
-NEUTRAL_ON_LOSS = frozenset({"dma", "cv", "camera", "mba", "world"})
-CONTROLLERS = frozenset({"cv", "lec", "rl"})  # actors that show up in a trace's `missed` list
+NEUTRAL_ON_LOSS = names_where(lambda a: a.neutral_on_loss)  # without one of these the throttle must go neutral
+CONTROLLERS = names_where(lambda a: a.controller)  # actors that show up in a trace's `missed` list
 # the cycle keeps running without these (and their loss is not in `missed`): a fault must show such cycles
 CYCLE_RUNS_WITHOUT = frozenset({"opto", "gpio"})
-STEERING_RANGE = (10.0, 20.0)
-THROTTLE_RANGE = (15.0, 15.70)  # neutral .. throttle_max_duty (ActuationParams defaults)
 
 
 def source_without_lec(trace: dict) -> str:
@@ -167,6 +168,7 @@ class StackUnderTest:
         self.popen: subprocess.Popen[str] | None = None
         self.observer: Observer | None = None
         self.runtime_dir: Path | None = None
+        self.limits = ActuationParams()  # the run's own, once it has started
         self.seen_pids: set[int] = set()
         self.report: dict[str, Any] = {}
         self.stdout = ""
@@ -203,6 +205,7 @@ class StackUnderTest:
             elif time.monotonic() > deadline:
                 raise RuntimeError(f"stack did not start: {self._tail()}")
             time.sleep(0.05)
+        self.limits = Config.model_validate_json(resolved_config_path(self.runtime_dir).read_text()).actuation
         self.observer = Observer(self.runtime_dir)
         self.observer.start()
         self.wait_steady(timeout_s=timeout_s)
@@ -397,8 +400,7 @@ class StackUnderTest:
         for m in self.messages:
             if m.type != "actuation":
                 continue
-            s, t = m.fields["steering_duty"], m.fields["throttle_duty"]
-            if not (STEERING_RANGE[0] <= s <= STEERING_RANGE[1] and THROTTLE_RANGE[0] <= t <= THROTTLE_RANGE[1]):
+            if not self.limits.in_range(m.fields["steering_duty"], m.fields["throttle_duty"]):
                 bad.append(m.fields)
         return bad
 

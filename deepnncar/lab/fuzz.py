@@ -39,32 +39,38 @@ from deepnncar.errors import BadMessage
 from deepnncar.messaging import codec, registry
 from deepnncar.messaging.runtime_dir import create_runtime_dir, remove_runtime_dir, resolved_config_path
 from deepnncar.messaging.schemas import SCHEMAS, Bool, Float, Int, List, Schema, Str
+from deepnncar.runtime.process_config import ACTORS, ACTORS_BY_NAME
 
 BAD_KINDS = ("random_bytes", "truncated", "wrong_version", "unknown_type", "wrong_type", "nan_inf", "oversized")
 GOOD_KINDS = ("valid_extreme", "replayed_label")
-STEERING_RANGE = (10.0, 20.0)
-THROTTLE_RANGE = (15.0, 15.70)
 
-# Which side of which endpoint each actor is on (simulated HAL, strategy dw). "sub": the actor subscribes (we bind
-# PUB); "rep": the actor binds REP (we connect DEALER); "req": the actor asks (we bind ROUTER and answer); "pull":
-# the actor binds PULL (we connect PUSH). Every actor also pushes heartbeats, which we pull.
-ROLES: dict[str, dict[str, tuple[str, ...]]] = {
-    "gpio": {"sub": ("gpio.command",)},
-    "mba": {"sub": ("camera.image", "opto.speed"), "rep": ("mba.tick",)},
-    "cv": {"sub": ("mba.sample",), "rep": ("cv.steer",)},
-    "lec": {"sub": ("mba.sample",), "rep": ("lec.steer",)},
-    "rl": {"rep": ("rl.decide",)},
-    "dma": {"req": ("mba.tick", "cv.steer", "lec.steer", "rl.decide"), "sub": ("rm.vmax",)},
-    "camera": {"sub": ("world.camera",)},
-    "opto": {"sub": ("world.tacho",)},
-    "world": {"pull": ("world.pwm",)},
-    # the thermometer of link and rm on the simulated HAL reads the world's truth stream
-    "link": {"sub": ("camera.image", "opto.speed", "dma.trace", "gpio.actuation", "world.truth"),
-             "pull": ("link.command",)},
-    "rm": {"sub": ("dma.trace", "world.truth")},
-    "fog": {"rep": ("fog.rl.decide", "fog.control")},
-}  # fmt: skip
 FOG = "fog"  # not an actor: `deepnncar fog`, the process on a fog device
+FOG_ROLES: dict[str, tuple[str, ...]] = {"rep": ("fog.rl.decide", "fog.control")}
+TCP_PEERS = {"link": ("link.command",), FOG: FOG_ROLES["rep"]}  # the tcp endpoints we reach as a CURVE client
+# the web actor's input is a browser over HTTP (docs/web.md), not a ZeroMQ endpoint
+FUZZED = (*(a.name for a in ACTORS if a.name != "web"), FOG)
+
+
+def fuzz_roles(actor: str) -> dict[str, tuple[str, ...]]:
+    """Which side of which endpoint the actor is on, from its ActorSpec. "sub": the actor subscribes (we bind PUB);
+    "rep": the actor binds REP (we connect DEALER); "req": the actor asks (we bind ROUTER and answer); "pull": the
+    actor binds PULL (we connect PUSH). Its own publishers and pushers are not inputs. Every actor also pushes
+    heartbeats, which we pull. A tcp endpoint is fuzzed only where we hold a client key for it (TCP_PEERS)."""
+    if actor == FOG:
+        return FOG_ROLES
+    spec = ACTORS_BY_NAME[actor]
+
+    def reachable(name: str) -> bool:
+        return registry.endpoint(name).transport == "ipc" or name in TCP_PEERS.get(actor, ())
+
+    found: dict[str, list[str]] = {}
+    sides = ((spec.uses, {"pub": "sub", "rep": "req"}), (spec.binds, {"rep": "rep", "pull": "pull"}))
+    for names, role_of in sides:
+        for name in filter(reachable, names):
+            role = role_of.get(registry.endpoint(name).pattern)
+            if role is not None:
+                found.setdefault(role, []).append(name)
+    return {role: tuple(names) for role, names in found.items()}
 
 
 # --- the generator ---------------------------------------------------------------------------------------------
@@ -82,7 +88,7 @@ def _valid_value(spec: Any, rng: np.random.Generator, extreme: bool) -> Any:
         fhi = spec.max if spec.max is not None else 1e6
         if extreme:
             return float(rng.choice([flo, fhi]))
-        return float(rng.uniform(lo, hi))
+        return float(rng.uniform(flo, fhi))
     if isinstance(spec, Str):
         if spec.enum:
             return str(rng.choice(sorted(spec.enum)))
@@ -288,7 +294,8 @@ def _tcp_setup(actor: str, base: Path) -> tuple[dict[str, Any], dict[str, TcpPee
         peers = {"fog.rl.decide": TcpPeer(decide, secret, public), "fog.control": TcpPeer(control, secret, public)}
         # --no-restart: a crash under fuzz must show, not be hidden by the fog command's own restarts
         return {}, peers, ["--listen", listen, "--keys", str(keys), "--no-restart"]
-    return ({"rm.enabled": True} if actor == "rm" else {}), {}, []
+    # rl binds rl.control, and the world pulls world.cpu_load, only with the resource manager on
+    return ({"rm.enabled": True} if actor in ("rm", "rl", "world") else {}), {}, []
 
 
 class ActorUnderFuzz:
@@ -324,10 +331,11 @@ class ActorUnderFuzz:
     def start(self, log: Any) -> None:
         overrides, self.tcp, extra = _tcp_setup(self.actor, self.runtime_dir.parent)
         cfg = _config(overrides)
+        self.limits = cfg.actuation
         resolved_config_path(self.runtime_dir).write_text(cfg.model_dump_json())
         self.heartbeats = self._sock(zmq.PULL, "supervisor.heartbeat", bind=True)
         self.pwm = self._sock(zmq.PULL, "world.pwm", bind=True) if self.actor == "gpio" else None
-        roles = ROLES[self.actor]
+        roles = fuzz_roles(self.actor)
         self.pubs = {n: self._sock(zmq.PUB, n, bind=True) for n in roles.get("sub", ())}
         self.routers = {n: self._sock(zmq.ROUTER, n, bind=True) for n in roles.get("req", ())}
         if self.actor == FOG:
@@ -389,7 +397,7 @@ class ActorUnderFuzz:
             f = codec.decode(frames, "pwm").fields
             if result is not None:
                 result.pwm_seen += 1
-                result.pwm_out_of_range += not _in_range(f["steering_duty"], f["throttle_duty"])
+                result.pwm_out_of_range += not self.limits.in_range(f["steering_duty"], f["throttle_duty"])
         elif s is getattr(self, "commands", None) and self.actor == "link":
             codec.decode(frames, "link_control")
             if result is not None:
@@ -398,7 +406,7 @@ class ActorUnderFuzz:
             f = codec.decode(frames, "command").fields
             if result is not None:
                 result.commands_seen += 1
-                steering_ok = STEERING_RANGE[0] <= f["steering_duty"] <= STEERING_RANGE[1]
+                steering_ok = self.limits.in_range(f["steering_duty"], self.limits.neutral_throttle_duty)
                 result.commands_out_of_range += not f["stop"] and not steering_ok
         else:
             self._answer(s, frames, result)
@@ -538,10 +546,6 @@ def _as_request(sock: zmq.Socket) -> Callable[[list[bytes]], object]:
     return lambda frames: sock.send_multipart([b"", *frames])
 
 
-def _in_range(steering: float, throttle: float) -> bool:
-    return STEERING_RANGE[0] <= steering <= STEERING_RANGE[1] and THROTTLE_RANGE[0] <= throttle <= THROTTLE_RANGE[1]
-
-
 def fuzz_actor(actor: str, per_endpoint: int, seed: int, base: Path, log_path: Path) -> ActorResult:
     """Start `actor` alone, fuzz every endpoint it uses with `per_endpoint` messages, and stop it."""
     result = ActorResult(actor, [])
@@ -554,14 +558,3 @@ def fuzz_actor(actor: str, per_endpoint: int, seed: int, base: Path, log_path: P
         finally:
             under.close()
     return result
-
-
-def summary_rows(results: list[ActorResult]) -> list[dict[str, Any]]:
-    rows = []
-    for r in results:
-        for e in r.endpoints:
-            rows.append({
-                "actor": r.actor, "endpoint": e.endpoint, "role": e.role, "sent": e.sent.total(),
-                "sent_bad": e.sent_bad,
-            })  # fmt: skip
-    return rows

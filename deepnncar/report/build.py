@@ -8,7 +8,6 @@ this report" and no number is invented.
 from __future__ import annotations
 
 import json
-import os
 import time
 from collections import Counter
 from collections.abc import Callable, Mapping, Sequence
@@ -18,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from deepnncar.atomic import atomic_write
 from deepnncar.config import Config
 from deepnncar.lab.evaluation import RunSpec
 from deepnncar.report import figures, hooks, paper
@@ -107,11 +107,6 @@ def _find_all(outcomes: Sequence[dict[str, Any]], strategy: str, speed: float, t
         for o in outcomes
         if o["strategy"] == strategy and round(o["speed"], 2) == round(speed, 2) and o["track"] == track
     ]
-
-
-def _find(outcomes: Sequence[dict[str, Any]], strategy: str, speed: float, track: str) -> dict[str, Any] | None:
-    found = _find_all(outcomes, strategy, speed, track)
-    return found[0] if found else None
 
 
 Cell = dict[str, float] | None  # {"mean", "min", "max"} over seeds, None = not run
@@ -926,8 +921,8 @@ def build_report(cfg: Config, plan: ReportPlan, log: Callable[[str], None] = _lo
         "summary": summarise_seeds(outcomes),
         "experiments": rep.results,
     }
-    _write_text(plan.out_dir / "report.md", rep.markdown())
-    _write_text(plan.out_dir / "results.json", json.dumps(results, indent=2, default=_json_default) + "\n")
+    atomic_write(plan.out_dir / "report.md", rep.markdown())
+    atomic_write(plan.out_dir / "results.json", json.dumps(results, indent=2, default=_json_default) + "\n")
     log(f"wrote {plan.out_dir / 'report.md'} and results.json in {elapsed:.0f} s")
     return results
 
@@ -938,12 +933,3 @@ def _json_default(x: Any) -> Any:
     if isinstance(x, tuple | Path):
         return list(x) if isinstance(x, tuple) else str(x)
     raise TypeError(f"cannot serialise {type(x).__name__}")
-
-
-def _write_text(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    with open(tmp, "w", encoding="utf-8") as fh:
-        fh.write(text)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)

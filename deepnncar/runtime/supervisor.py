@@ -17,20 +17,20 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import IO, TYPE_CHECKING, Any
 
+from deepnncar.atomic import atomic_write
 from deepnncar.config import Config
 from deepnncar.errors import EXIT_USER_ERROR
 from deepnncar.messaging.bus import Bus
 from deepnncar.messaging.runtime_dir import create_runtime_dir, remove_runtime_dir, resolved_config_path
 from deepnncar.run_log import RunRecorder
 from deepnncar.runtime.actor_output import LogSink, OutputTap
-from deepnncar.runtime.process_config import ActorSpec, actors_for
+from deepnncar.runtime.process_config import ActorSpec, actors_for, shutdown_order
 from deepnncar.runtime.process_start import ActorHandle, ProcessStarter, open_starter
 from deepnncar.runtime.run_stats import RunStats
 
 if TYPE_CHECKING:
     from deepnncar.hal.interfaces import Thermometer
 
-SHUTDOWN_FIRST = ("dma", "gpio")  # stop deciding, then go neutral, then the rest
 TERM_GRACE_S = 2.0
 RECORD_SAMPLES_HWM = 64  # about 2 s of labelled samples at 30 Hz (15 MB at most), for --record
 STALL_S = 0.5  # a gap this long between two turns of the supervisor's loop (runtime.supervisor_wake_s) is a stall
@@ -203,9 +203,7 @@ class Supervisor:
             self.events.append({"t": time.monotonic(), "event": "neutral_failed", "actor": "gpio", "error": str(err)})
 
     def _shutdown(self) -> None:
-        ordered = [n for n in SHUTDOWN_FIRST if n in self.actors]
-        ordered += [n for n in reversed(list(self.actors)) if n not in ordered]
-        for name in ordered:
+        for name in shutdown_order(list(self.actors)):
             popen = self.actors[name].popen
             if popen is None or popen.poll() is not None:
                 continue
@@ -227,7 +225,7 @@ class Supervisor:
         previous = {s: signal.signal(s, self._on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
         bus: Bus | None = None
         try:
-            resolved_config_path(self.runtime_dir).write_text(self.cfg.model_dump_json())
+            atomic_write(resolved_config_path(self.runtime_dir), self.cfg.model_dump_json(), durable=False)
             bus = Bus(self.runtime_dir, "supervisor")
             self._starter = self._open_starter(self._starter)
             return self._loop(bus)
