@@ -32,7 +32,7 @@ def drive(params: HumanParams, frames: int, seed: int = 0):
 
 
 def test_the_person_acts_on_what_they_saw_reaction_time_ago() -> None:
-    exact = HumanParams(reaction_s=0.3, hand_lag_s=0.0, stick_noise_duty=0.0, deadzone=0.0)
+    exact = HumanParams(reaction_s=0.3, hand_lag_s=0.0, stick_noise_duty=0.0, deadzone=0.0, anticipation=False)
     track, truths, steer, _ = drive(exact, 150)
     aim = PurePursuitExpert(track, ExpertParams(lookahead_m=exact.lookahead_m, lookahead_gain_s=exact.lookahead_gain_s))
     delay = round(0.3 / DT)  # 9 frames
@@ -40,6 +40,44 @@ def test_the_person_acts_on_what_they_saw_reaction_time_ago() -> None:
     now = np.array([aim.steering_duty(truths[k]) for k in range(delay, len(truths))])
     assert steer[delay:] == pytest.approx(stale, abs=1e-9)
     assert np.abs(steer[delay:] - now).max() > 0.2  # and that is not what a ground-truth expert would do now
+
+
+def best_lag_frames(steer: np.ndarray, ideal: np.ndarray, max_lag: int = 20) -> int:
+    mse = [np.mean((steer[k:] - ideal[: len(ideal) - k]) ** 2) for k in range(max_lag + 1)]
+    return int(np.argmin(mse))
+
+
+def test_anticipation_cancels_most_of_the_persons_delay() -> None:
+    clean = {"reaction_s": 0.35, "stick_noise_duty": 0.0, "deadzone": 0.0}
+    lags = {}
+    for anticipate in (False, True):
+        params = HumanParams(**clean, anticipation=anticipate)
+        track, truths, steer, _ = drive(params, 600)
+        aim = PurePursuitExpert(
+            track, ExpertParams(lookahead_m=params.lookahead_m, lookahead_gain_s=params.lookahead_gain_s)
+        )
+        ideal = np.array([aim.steering_duty(t) for t in truths])
+        lags[anticipate] = best_lag_frames(steer[60:], ideal[60:])
+    assert lags[False] >= round(0.35 / DT)  # steers for where the car was: reaction time and thumb lag late
+    assert lags[True] <= round(0.12 / DT)  # the internal model carries the view to now
+
+
+def test_the_prediction_dead_reckons_the_seen_state_with_the_sticks_commands() -> None:
+    track = load_track(tracks_dir() / "track1.yaml")
+    params = HumanParams(reaction_s=0.3, hand_lag_s=0.1)
+    human = HumanDriver(track, params, ExpertParams(), (0.25, 0.65), (10.0, 20.0), np.random.default_rng(0))
+    world = World(track, SimParams(), seed=0)
+    seen = world.truth()
+    seen = type(seen)(**{**seen.__dict__, "speed_mps": 0.5, "time_s": 1.0})
+    human._issued.extend([(1.0, 15.0), (1.2, 15.0)])  # straight ahead since the view
+    ahead = human._predicted(seen, now_s=1.3)  # carried to now + hand lag = 1.4 s: 0.4 s at 0.5 m/s
+    assert np.hypot(ahead.x - seen.x, ahead.y - seen.y) == pytest.approx(0.2, abs=1e-9)
+    assert ahead.heading == pytest.approx(seen.heading)
+    human._issued.clear()
+    human._issued.append((1.0, 20.0))  # full right since the view: the heading turns clockwise
+    turned = human._predicted(seen, now_s=1.3)
+    yaw = -0.5 * np.tan(np.radians(ExpertParams().vehicle.max_steer_deg)) / ExpertParams().vehicle.wheelbase_m
+    assert turned.heading - seen.heading == pytest.approx(yaw * 0.4, rel=1e-9)
 
 
 def test_the_stick_wobbles_around_the_intended_position() -> None:
