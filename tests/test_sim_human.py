@@ -32,7 +32,9 @@ def drive(params: HumanParams, frames: int, seed: int = 0):
 
 
 def test_the_person_acts_on_what_they_saw_reaction_time_ago() -> None:
-    exact = HumanParams(reaction_s=0.3, hand_lag_s=0.0, stick_noise_duty=0.0, deadzone=0.0, anticipation=False)
+    exact = HumanParams(
+        reaction_s=0.3, hand_lag_s=0.0, stick_noise_duty=0.0, deadzone=0.0, anticipation=False, line_wander_m=0.0
+    )
     track, truths, steer, _ = drive(exact, 150)
     aim = PurePursuitExpert(track, ExpertParams(lookahead_m=exact.lookahead_m, lookahead_gain_s=exact.lookahead_gain_s))
     delay = round(0.3 / DT)  # 9 frames
@@ -48,7 +50,7 @@ def best_lag_frames(steer: np.ndarray, ideal: np.ndarray, max_lag: int = 20) -> 
 
 
 def test_anticipation_cancels_most_of_the_persons_delay() -> None:
-    clean = {"reaction_s": 0.35, "stick_noise_duty": 0.0, "deadzone": 0.0}
+    clean = {"reaction_s": 0.35, "stick_noise_duty": 0.0, "deadzone": 0.0, "line_wander_m": 0.0}
     lags = {}
     for anticipate in (False, True):
         params = HumanParams(**clean, anticipation=anticipate)
@@ -78,6 +80,24 @@ def test_the_prediction_dead_reckons_the_seen_state_with_the_sticks_commands() -
     turned = human._predicted(seen, now_s=1.3)
     yaw = -0.5 * np.tan(np.radians(ExpertParams().vehicle.max_steer_deg)) / ExpertParams().vehicle.wheelbase_m
     assert turned.heading - seen.heading == pytest.approx(yaw * 0.4, rel=1e-9)
+
+
+def test_the_persons_line_wanders_within_the_lane() -> None:
+    quiet = {"stick_noise_duty": 0.0, "deadzone": 0.0}
+    offsets = {}
+    for wander in (0.0, 0.08):
+        _, truths, _, _ = drive(HumanParams(**quiet, line_wander_m=wander), 900, seed=3)
+        offsets[wander] = np.array([t.lateral_offset_m for t in truths[60:]])
+    assert np.sqrt(np.mean(offsets[0.08] ** 2)) > 1.3 * np.sqrt(np.mean(offsets[0.0] ** 2))
+    assert np.abs(offsets[0.08]).max() < 0.3  # still between the tapes (0.35 m from the centreline)
+
+
+def test_the_aim_point_moves_with_the_line() -> None:
+    track = load_track(tracks_dir() / "track1.yaml")
+    world = World(track, SimParams(), seed=0)
+    aim = PurePursuitExpert(track, ExpertParams())
+    truth = world.truth()
+    assert aim.steering_deg(truth, 0.1) < aim.steering_deg(truth, 0.0) < aim.steering_deg(truth, -0.1)  # + = right
 
 
 def test_the_stick_wobbles_around_the_intended_position() -> None:

@@ -25,14 +25,16 @@ class PurePursuitExpert:
         self.track = track
         self.params = params or ExpertParams()
 
-    def steering_deg(self, truth: GroundTruth) -> float:
-        """Steering angle in the paper's convention (+ = right), clamped to the servo's range."""
+    def steering_deg(self, truth: GroundTruth, line_offset_m: float = 0.0) -> float:
+        """Steering angle in the paper's convention (+ = right), clamped to the servo's range; aims at the line
+        line_offset_m left of the centreline (0: the centreline)."""
         p, vp = self.params, self.params.vehicle
         lookahead = p.lookahead_m + p.lookahead_gain_s * max(truth.speed_mps, 0.0)
         half = vp.wheelbase_m / 2.0
         rx = truth.x - half * math.cos(truth.heading)  # pure pursuit steers the rear axle
         ry = truth.y - half * math.sin(truth.heading)
-        gx, gy, _ = self.track.pose_at(truth.s + lookahead)
+        gx, gy, gh = self.track.pose_at(truth.s + lookahead)
+        gx, gy = gx - line_offset_m * math.sin(gh), gy + line_offset_m * math.cos(gh)
         dx, dy = gx - rx, gy - ry
         alpha = math.atan2(dy, dx) - truth.heading
         dist = max(math.hypot(dx, dy), 1e-6)
@@ -40,9 +42,9 @@ class PurePursuitExpert:
         deg = -math.degrees(delta_left)
         return max(-vp.max_steer_deg, min(vp.max_steer_deg, deg))
 
-    def steering_duty(self, truth: GroundTruth) -> float:
+    def steering_duty(self, truth: GroundTruth, line_offset_m: float = 0.0) -> float:
         """Steering duty % in [10, 20] (10 = full left)."""
         vp = self.params.vehicle
-        duty = steering_deg_to_duty(self.steering_deg(truth), vp.steering_duty_range, vp.max_steer_deg)
+        duty = steering_deg_to_duty(self.steering_deg(truth, line_offset_m), vp.steering_duty_range, vp.max_steer_deg)
         lo, hi = sorted(vp.steering_duty_range)
         return max(lo, min(hi, duty))
