@@ -91,3 +91,18 @@ rm:                                   # resource manager (paper 'Resource Manage
 
 link:                                 # the desk client's link (paper 'Operating Modes'); docs/client.md
   enabled: false                      # also on in data-collection and livestream modes
+
+# The simulated world, frozen by issue 11's calibration (docs/simulator.md "Calibration"): the parameters the
+# reference data cannot pin down, at the values the committed fit (docs/fit/fit.json) evaluated. Every other world
+# parameter keeps its default in deepnncar/sim/ (each with its measurement in docs/simulator.md);
+# tests/test_fit_world.py checks that this config's whole `sim` section, and models/lec.onnx, are the ones
+# docs/fit/fit.json ran on, so the world cannot drift under issue 12's comparison without a new fit.
+sim:
+  world:
+    frame_age_s: 0.30        # fitted (0.03-0.40 s plausible): exposure + USB + frames queued by cv2.VideoCapture
+  render:
+    glare_gain: 1.0          # set by frame0's bright-pixel fraction (deepnncar camera-compare)
+  vehicle:
+    grip_mu: 0.45            # argued: rubber on a dusty tarp; never binds at the paper's speeds
+    cornering_drag: 0.4      # read off speed.csv's per-revolution dips (measured on the real DeepNNCar)
+    wrinkle_steer_deg: 0.0   # off: at 2 deg rms it changed nothing measurable

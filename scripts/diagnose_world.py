@@ -6,7 +6,9 @@ For each (strategy, set speed) on one seed it prints and writes as JSON:
   current ground truth (the peak of their cross-match; a controller that steers for where the car was shows a
   large lag), and the MSE at lag 0;
 - the share of cycles at full lock (|steering| >= 0.95 of its range) and the mean speed, by ground-truth segment;
-- for CV: what the lane detector answered on each ground-truth segment (straight / left / right / out).
+- for CV: what the lane detector answered on each ground-truth segment (straight / left / right / out);
+- each out-of-track event: where (arc length, curvature, segment) and the last second before it, every 5th cycle:
+  lateral offset, commanded and pure-pursuit steering.
 
 Usage: python scripts/diagnose_world.py --strategy cv,lec --speed 0.45,0.65 [--laps 3] [--seed 0]
        [--set KEY=VALUE ...] [--out J]
@@ -61,8 +63,25 @@ def diagnose(cfg: Any, strategy: str, speed: float, laps: int, lec: Any) -> dict
         seg["cycles"] += 1
         seg["full_lock"] += int(f)
         seg["speed"] += r.truth.speed_mps
+    events = []
+    everything = result.records
+    for i in range(1, len(everything)):
+        r = everything[i]
+        if r.truth.out_of_track > everything[i - 1].truth.out_of_track:
+            before = everything[max(0, i - 30) : i : 5]
+            events.append(
+                {
+                    "s_m": round(r.truth.s, 2),
+                    "curvature": round(track.curvature_at(r.truth.s), 2),
+                    "segment": str(r.truth.segment),
+                    "offset_m": [round(w.truth.lateral_offset_m, 3) for w in before],
+                    "command_duty": [round(w.command.steering_duty, 2) for w in before],
+                    "ideal_duty": [round(expert.steering_duty(w.truth), 2) for w in before],
+                }
+            )
     return {
         "strategy": strategy,
+        "events": events,
         "speed": speed,
         "laps": row["laps"],
         "out_of_track": row["out_of_track"],

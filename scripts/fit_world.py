@@ -123,6 +123,23 @@ def goal(table: dict[str, Any]) -> dict[str, Any]:
     }
 
 
+def world_record(overrides: dict[str, Any]) -> dict[str, Any]:
+    """Every parameter of the simulated world the final evaluation ran on (the config's `sim` section with the
+    fitted values), and the LEC it drove: what configs/default.yaml freezes (tests/test_fit_world.py)."""
+    import hashlib
+
+    from deepnncar.config import load_config
+    from deepnncar.paths import project_root
+
+    cfg = load_config(overrides=overrides)
+    lec = project_root() / cfg.lec.model
+    return {
+        "sim": json.loads(cfg.sim.model_dump_json()),
+        "lec_model": cfg.lec.model,
+        "lec_onnx_sha256": hashlib.sha256(lec.read_bytes()).hexdigest() if lec.exists() else None,
+    }
+
+
 def objective(table: dict[str, Any], curved_weight: float) -> float:
     return sum(abs(c["residual"]) + curved_weight * abs(c["curved_residual"]) for s in STRATEGIES for c in table[s])
 
@@ -227,6 +244,7 @@ class Fit:
             values = tuple(best["values"][p.key] for p in FREE_PARAMETERS)
         final = self.evaluate(values, a.seeds, a.laps, "final")
         return {
+            "world": world_record({**self.base, **final["values"]}),
             "paper": {
                 "track1": {s: PAPER_TRACK1_OOT[s] for s in STRATEGIES},
                 "curved": {s: PAPER_CURVED_OOT[s] for s in STRATEGIES},

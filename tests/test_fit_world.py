@@ -76,3 +76,19 @@ def test_a_flat_curve_misses_the_goal(fit) -> None:
     g = fit.goal(fit.cell_table(rows, laps=10))
     assert g["rise_0.65_minus_0.25"] == {"cv": 0, "lec": 0}
     assert not g["met"]
+
+
+def test_the_config_freezes_the_world_the_committed_fit_ran_on() -> None:
+    """Issue 12 compares the blended strategies on this world: its parameters and the LEC are the fit's."""
+    import hashlib
+    import json
+
+    fit_json = json.loads((project_root() / "docs" / "fit" / "fit.json").read_text())
+    world = fit_json["world"]
+    cfg = load_config()
+    assert json.loads(cfg.sim.model_dump_json()) == world["sim"]
+    assert cfg.lec.model == world["lec_model"]
+    assert hashlib.sha256((project_root() / cfg.lec.model).read_bytes()).hexdigest() == world["lec_onnx_sha256"]
+    for key, value in fit_json["fitted"].items():  # the fitted values are written in the config, not only defaults
+        section, name = key.split(".")[1:]
+        assert getattr(getattr(cfg.sim, section), name) == value
