@@ -11,8 +11,9 @@ data-collection), so its labels are that person's stick, not a perfect controlle
   of the car, the Smith-predictor account of how people cancel their reaction time in tracking tasks; in preview
   tracking their effective delay falls to a small fraction of the reaction time). The prediction uses the stale speed
   and the bicycle model, so it errs where the car slides, sags or the servo lags;
-- holds no centreline (none is taped): the line they aim along wanders slowly within the lane (`line_wander_m`,
-  `line_wander_tau_s`), as a person keeps the car between the tapes rather than on an exact line;
+- holds no centreline (none is taped): the line they aim along wanders slowly and smoothly within the lane
+  (`line_wander_m`, `line_wander_tau_s`, smoothed over `line_smooth_s`: a person drifts from one line to another,
+  they do not jump), as a person keeps the car between the tapes rather than on an exact line;
 - moves the thumb with a lag (`hand_lag_s`) and an unsteady hand: an Ornstein-Uhlenbeck wobble (`stick_noise_duty`,
   `stick_noise_tau_s`) on top of the intended position;
 - reads 0 inside the stick's dead zone (the desk client's `deadzone`, docs/client.md);
@@ -53,6 +54,7 @@ class HumanParams(BaseModel):
         0.06, ge=0.0, le=0.3, description="std of the line the person aims along, left of the centreline (m)"
     )
     line_wander_tau_s: float = Field(4.0, gt=0.0, le=60.0, description="correlation time of that line (s)")
+    line_smooth_s: float = Field(1.0, ge=0.0, le=10.0, description="the line drifts, smoothed over this long (s)")
     hand_lag_s: float = Field(0.12, ge=0.0, le=2.0, description="thumb's first-order lag (s)")
     stick_noise_duty: float = Field(
         0.25, ge=0.0, le=5.0, description="std of the hand's wobble, duty % (5 % of the throw; see docs/lec.md)"
@@ -87,6 +89,7 @@ class HumanDriver:
         self._seen: deque[GroundTruth] = deque()
         self._stick = (steering_range[0] + steering_range[1]) / 2.0  # the thumb's position, duty %
         self._wobble = 0.0
+        self._line_target_m = 0.0
         self._line_m = 0.0
         self._target_mps = 0.0
         self._trigger = 0.0
@@ -141,7 +144,9 @@ class HumanDriver:
         lo, hi = self.steering_range
         centre, span = (lo + hi) / 2.0, (hi - lo) / 2.0
         seen = self._stale_view(truth)
-        self._line_m = self._ou(self._line_m, p.line_wander_m, p.line_wander_tau_s, dt, self.rng)
+        self._line_target_m = self._ou(self._line_target_m, p.line_wander_m, p.line_wander_tau_s, dt, self.rng)
+        drift = 1.0 - math.exp(-dt / p.line_smooth_s) if p.line_smooth_s > 0 else 1.0
+        self._line_m += drift * (self._line_target_m - self._line_m)
         view = self._predicted(seen, truth.time_s) if p.anticipation else seen
         intended = self.aim.steering_duty(view, self._line_m)
         follow = 1.0 - math.exp(-dt / p.hand_lag_s) if p.hand_lag_s > 0 else 1.0
