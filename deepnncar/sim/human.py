@@ -51,7 +51,7 @@ class HumanParams(BaseModel):
         True, description="predict the car's state over the delay from the stick's own commands (an internal model)"
     )
     line_wander_m: float = Field(
-        0.06, ge=0.0, le=0.3, description="std of the line the person aims along, left of the centreline (m)"
+        0.0, ge=0.0, le=0.3, description="std of the line the person aims along, left of the centreline (m)"
     )
     line_wander_tau_s: float = Field(4.0, gt=0.0, le=60.0, description="correlation time of that line (s)")
     line_smooth_s: float = Field(1.0, ge=0.0, le=10.0, description="the line drifts, smoothed over this long (s)")
@@ -144,7 +144,8 @@ class HumanDriver:
         lo, hi = self.steering_range
         centre, span = (lo + hi) / 2.0, (hi - lo) / 2.0
         seen = self._stale_view(truth)
-        self._line_target_m = self._ou(self._line_target_m, p.line_wander_m, p.line_wander_tau_s, dt, self.rng)
+        if p.line_wander_m > 0:  # no draw when off, so the random stream is the same as without the option
+            self._line_target_m = self._ou(self._line_target_m, p.line_wander_m, p.line_wander_tau_s, dt, self.rng)
         drift = 1.0 - math.exp(-dt / p.line_smooth_s) if p.line_smooth_s > 0 else 1.0
         self._line_m += drift * (self._line_target_m - self._line_m)
         view = self._predicted(seen, truth.time_s) if p.anticipation else seen
