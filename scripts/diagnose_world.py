@@ -23,11 +23,11 @@ from typing import Any
 
 import numpy as np
 
+from deepnncar.build import load_lec
 from deepnncar.commands.common import parse_set
 from deepnncar.config import load_config
+from deepnncar.lab.evaluation import RunSpec, evaluate
 from deepnncar.paths import tracks_dir
-from deepnncar.runtime.build import load_lec
-from deepnncar.runtime.evaluation import RunSpec, evaluate
 from deepnncar.sim.expert import ExpertParams, PurePursuitExpert
 from deepnncar.sim.track import load_track
 

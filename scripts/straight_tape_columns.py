@@ -20,9 +20,9 @@ import numpy as np
 
 from deepnncar.commands.common import parse_set
 from deepnncar.config import load_config
+from deepnncar.lab.camera_compare import Pose, pose_renderer
 from deepnncar.lane_detection import LaneDetector
 from deepnncar.paths import tracks_dir
-from deepnncar.sim.camera_compare import Pose, pose_renderer
 from deepnncar.sim.render import Renderer
 from deepnncar.sim.track import load_track
 
