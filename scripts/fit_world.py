@@ -123,6 +123,14 @@ def goal(table: dict[str, Any]) -> dict[str, Any]:
     }
 
 
+def lec_model_name(model: str | Path) -> str:
+    """The LEC's path as the checkout names it (models/lec.onnx), so the record holds on another clone."""
+    from deepnncar.paths import project_root
+
+    path = Path(model)
+    return path.relative_to(project_root()).as_posix() if path.is_relative_to(project_root()) else str(path)
+
+
 def world_record(overrides: dict[str, Any]) -> dict[str, Any]:
     """Every parameter of the simulated world the final evaluation ran on (the config's `sim` section with the
     fitted values), and the LEC it drove: what configs/default.yaml freezes (tests/test_fit_world.py)."""
@@ -135,7 +143,7 @@ def world_record(overrides: dict[str, Any]) -> dict[str, Any]:
     lec = project_root() / cfg.lec.model
     return {
         "sim": json.loads(cfg.sim.model_dump_json()),
-        "lec_model": cfg.lec.model,
+        "lec_model": lec_model_name(cfg.lec.model),
         "lec_onnx_sha256": hashlib.sha256(lec.read_bytes()).hexdigest() if lec.exists() else None,
     }
 

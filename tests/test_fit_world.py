@@ -78,7 +78,7 @@ def test_a_flat_curve_misses_the_goal(fit) -> None:
     assert not g["met"]
 
 
-def test_the_config_freezes_the_world_the_committed_fit_ran_on() -> None:
+def test_the_config_freezes_the_world_the_committed_fit_ran_on(fit) -> None:
     """Issue 12 compares the blended strategies on this world: its parameters and the LEC are the fit's."""
     import hashlib
     import json
@@ -87,7 +87,7 @@ def test_the_config_freezes_the_world_the_committed_fit_ran_on() -> None:
     world = fit_json["world"]
     cfg = load_config()
     assert json.loads(cfg.sim.model_dump_json()) == world["sim"]
-    assert cfg.lec.model == world["lec_model"]
+    assert fit.lec_model_name(cfg.lec.model) == world["lec_model"] == "models/lec.onnx"
     assert hashlib.sha256((project_root() / cfg.lec.model).read_bytes()).hexdigest() == world["lec_onnx_sha256"]
     for key, value in fit_json["fitted"].items():  # the fitted values are written in the config, not only defaults
         section, name = key.split(".")[1:]
