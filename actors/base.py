@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from deepnncar.config import Config
+from deepnncar.messages import Heartbeat
 from deepnncar.messaging.bus import Bus
 
 CONFIG_FILE = "config.json"
@@ -50,14 +51,13 @@ class ActorContext:
         if self._heartbeat is None:
             self._heartbeat = self.bus.pusher("supervisor.heartbeat")
         self._heartbeat.send(
-            "heartbeat",
-            {
-                "name": self.name,
-                "pid": os.getpid(),
-                "t": now,
-                "rejected": int(self.bus.rejected.total()),
-                "handled": int(self.bus.handled.total()),
-            },
+            Heartbeat(
+                name=self.name,
+                pid=os.getpid(),
+                t=now,
+                rejected=int(self.bus.rejected.total()),
+                handled=int(self.bus.handled.total()),
+            )
         )
 
 
@@ -75,7 +75,13 @@ def make_logger(name: str) -> logging.Logger:
 def open_context(name: str, runtime_dir: Path) -> ActorContext:
     config = Config.model_validate_json(resolved_config_path(runtime_dir).read_text())
     log = make_logger(name)
-    ctx = ActorContext(name=name, config=config, runtime_dir=runtime_dir, bus=Bus(runtime_dir, name, log), log=log)
+    ctx = ActorContext(
+        name=name,
+        config=config,
+        runtime_dir=runtime_dir,
+        bus=Bus(runtime_dir, name, log, dims=config.image_dims()),
+        log=log,
+    )
 
     def request_stop(signum: int, _frame: object) -> None:
         ctx.stopping = True

@@ -5,6 +5,7 @@ from __future__ import annotations
 import time
 
 from deepnncar.hal.factory import open_camera
+from deepnncar.messages import ImageMsg
 
 from .base import ActorContext
 
@@ -19,7 +20,7 @@ def main(ctx: ActorContext) -> None:
             now = time.monotonic()
             if ok and frame is not None:
                 t_capture = getattr(camera, "last_capture_s", 0.0) or now
-                images.send("image", {"frame_id": frame_id, "t_capture": t_capture}, {"image": frame})
+                images.send(ImageMsg(frame_id=frame_id, t_capture=t_capture, image=frame))
                 frame_id += 1
             ctx.heartbeat(now)
     finally:

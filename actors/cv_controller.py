@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
-from typing import Any
+import time
 
 from deepnncar.lane_detection import LaneDetector
-from deepnncar.messaging.codec import Message
+from deepnncar.messages import CvReply, Sample, SteerRequest
 
 from .base import ActorContext
 from .controller import serve
@@ -14,8 +14,15 @@ from .controller import serve
 def main(ctx: ActorContext) -> None:
     detector = LaneDetector(ctx.config.lane_detection)
 
-    def compute(sample: Message, _request: Message) -> dict[str, Any]:
-        out = detector.steer(sample.arrays["image"])
-        return {"theta_cv": out.theta_cv, "lane_count": out.lane_count, "segment": out.segment, "stop": out.stop}
+    def compute(sample: Sample, request: SteerRequest) -> CvReply:
+        out = detector.steer(sample.image)
+        return CvReply(
+            label=request.label,
+            theta_cv=out.theta_cv,
+            lane_count=out.lane_count,
+            segment=out.segment,  # type: ignore[arg-type]  # the detector's segments are the declared ones
+            stop=out.stop,
+            t_done=time.monotonic(),
+        )
 
-    serve(ctx, "cv.steer", "cv_reply", compute)
+    serve(ctx, "cv.steer", compute)

@@ -12,7 +12,18 @@ from typing import Any
 
 from deepnncar.decision import Command, ControllerOutputs, CvOutput, RlOutput
 from deepnncar.link import link_runs
-from deepnncar.messaging.codec import Message
+from deepnncar.messages import (
+    CommandMsg,
+    CvReply,
+    LecReply,
+    RlReply,
+    RlRequest,
+    SteerRequest,
+    Tick,
+    TickReply,
+    Trace,
+    Vmax,
+)
 from deepnncar.resources.rl_router import RlRouter
 from deepnncar.runtime.process_config import STRATEGY_CONTROLLERS
 from deepnncar.strategies import make_strategy
@@ -21,18 +32,16 @@ from .base import ActorContext
 from .link import DmaLinkGate
 
 
-def cv_output(reply: Message | None) -> CvOutput | None:
+def cv_output(reply: CvReply | None) -> CvOutput | None:
     if reply is None:
         return None
-    f = reply.fields
-    return CvOutput(theta_cv=f["theta_cv"], lane_count=f["lane_count"], segment=f["segment"], stop=f["stop"])
+    return CvOutput(theta_cv=reply.theta_cv, lane_count=reply.lane_count, segment=reply.segment, stop=reply.stop)
 
 
-def rl_output(reply: Message | None) -> RlOutput | None:
+def rl_output(reply: RlReply | None) -> RlOutput | None:
     if reply is None:
         return None
-    f = reply.fields
-    return RlOutput(w_lec=f["w_lec"], w_cv=f["w_cv"], speed_pwm=f["speed_pwm"])
+    return RlOutput(w_lec=reply.w_lec, w_cv=reply.w_cv, speed_pwm=reply.speed_pwm)
 
 
 def capped(cmd: Command, speed_pwm_max: float | None) -> Command:
@@ -73,41 +82,41 @@ def main(ctx: ActorContext) -> None:
         t_tick = time.monotonic()
         ctx.heartbeat(t_tick)
         cap = vmax.recv_latest(0)
-        if cap is not None:  # a cap outside [neutral, throttle max] would make an invalid (or reversing) command
-            speed_pwm_max = min(max(float(cap.fields["speed_pwm_max"]), throttle_floor), throttle_ceiling)
-            vmax_fields = {"v_max_mps": cap.fields["v_max_mps"], "pipeline_time_s": cap.fields["pipeline_time_s"]}
-        sample = tick.request("tick", {"label": label, "t_tick": t_tick}, rt.tick_deadline_s)
-        if sample is None:
+        if isinstance(cap, Vmax):  # a cap outside [neutral, throttle max] would make an invalid (or reversing) command
+            speed_pwm_max = min(max(cap.speed_pwm_max, throttle_floor), throttle_ceiling)
+            vmax_fields = {"v_max_mps": cap.v_max_mps, "pipeline_time_s": cap.pipeline_time_s}
+        sample = tick.request(Tick(label=label, t_tick=t_tick), rt.tick_deadline_s)
+        if not isinstance(sample, TickReply):
             continue  # no fresh sample: send nothing, so GPIO's watchdog goes neutral if this persists
         missed: list[str] = []
-        request = {"label": label, "t_request": time.monotonic(), "speed_pwm": speed_pwm}
-        asks = [(cv, "steer_request", request)] + ([(lec, "steer_request", request)] if lec is not None else [])
+        request = SteerRequest(label=label, t_request=time.monotonic(), speed_pwm=speed_pwm)
+        asks = [(cv, request)] + ([(lec, request)] if lec is not None else [])
         replies = bus.request_all(asks, rt.controller_deadline_s)
-        cv_reply = replies[0]
-        lec_reply = replies[1] if lec is not None else None
+        cv_reply = replies[0] if isinstance(replies[0], CvReply) else None
+        lec_reply = replies[1] if lec is not None and isinstance(replies[1], LecReply) else None
         if cv_reply is None:
             missed.append("cv")
         if lec is not None and lec_reply is None:
             missed.append("lec")
-        theta_lec = float(lec_reply.fields["theta_lec"]) if lec_reply is not None else None
+        theta_lec = lec_reply.theta_lec if lec_reply is not None else None
         cv_out = cv_output(cv_reply)
         rl_reply = None
         if rl is not None and cv_out is not None and theta_lec is not None:
             rl_reply = rl.request(
-                {
-                    "label": label,
-                    "theta_lec": theta_lec,
-                    "theta_cv": cv_out.theta_cv,
-                    "lane_count": cv_out.lane_count,
-                    "speed_mps": sample.fields["speed_mps"],
-                    "t_request": time.monotonic(),
-                }
+                RlRequest(
+                    label=label,
+                    theta_lec=theta_lec,
+                    theta_cv=cv_out.theta_cv,
+                    lane_count=cv_out.lane_count,
+                    speed_mps=sample.speed_mps,
+                    t_request=time.monotonic(),
+                )
             )
             if rl_reply is None:
                 missed.append("rl")
         outputs = ControllerOutputs(
             label=label,
-            speed_mps=float(sample.fields["speed_mps"]),
+            speed_mps=sample.speed_mps,
             cv=cv_out,
             theta_lec=theta_lec,
             rl=rl_output(rl_reply),
@@ -117,57 +126,57 @@ def main(ctx: ActorContext) -> None:
             speed_pwm = cmd.throttle_duty
         t_sent = time.monotonic()
         commands.send(
-            "command",
-            {
-                "label": label,
-                "steering_duty": cmd.steering_duty,
-                "throttle_duty": cmd.throttle_duty,
-                "stop": cmd.stop,
-                "w_lec": cmd.w_lec,
-                "w_cv": cmd.w_cv,
-                "source": cmd.source,
-                "t_tick": t_tick,
-                "t_sent": t_sent,
-            },
+            CommandMsg(
+                label=label,
+                steering_duty=cmd.steering_duty,
+                throttle_duty=cmd.throttle_duty,
+                stop=cmd.stop,
+                w_lec=cmd.w_lec,
+                w_cv=cmd.w_cv,
+                source=cmd.source,
+                t_tick=t_tick,
+                t_sent=t_sent,
+            )
         )
-        trace = trace_fields(label, t_tick, t_sent, sample, cv_reply, lec_reply, rl_reply, cmd, missed)
-        trace.update(vmax_fields, **(rl.trace_fields(rl_reply) if rl is not None else {}))
-        traces.send("trace", trace)
+        extra = {**vmax_fields, **(rl.trace_fields(rl_reply) if rl is not None else {})}
+        traces.send(trace_message(label, t_tick, t_sent, sample, cv_reply, lec_reply, rl_reply, cmd, missed, extra))
         if rl is not None:
             rl.between_cycles()  # a task move happens here, after this cycle's command went out
 
 
-def trace_fields(
+def trace_message(
     label: int,
     t_tick: float,
     t_sent: float,
-    sample: Message,
-    cv_reply: Message | None,
-    lec_reply: Message | None,
-    rl_reply: Message | None,
+    sample: TickReply,
+    cv_reply: CvReply | None,
+    lec_reply: LecReply | None,
+    rl_reply: RlReply | None,
     cmd: Command,
     missed: list[str],
-) -> dict[str, Any]:
-    fields: dict[str, Any] = {
-        "label": label,
-        "t_tick": t_tick,
-        "t_sample": sample.fields["t_published"],
-        "t_capture": sample.fields["t_capture"],
-        "frame_id": sample.fields["frame_id"],
-        "t_sent": t_sent,
-        "w_lec": cmd.w_lec,
-        "w_cv": cmd.w_cv,
-        "steering_duty": cmd.steering_duty,
-        "throttle_duty": cmd.throttle_duty,
-        "speed_mps": sample.fields["speed_mps"],
-        "source": cmd.source,
-        "missed": missed,
-    }
-    if cv_reply is not None:
-        f = cv_reply.fields
-        fields.update(t_cv=f["t_done"], theta_cv=f["theta_cv"], lane_count=f["lane_count"], segment=f["segment"])
-    if lec_reply is not None:
-        fields.update(t_lec=lec_reply.fields["t_done"], theta_lec=lec_reply.fields["theta_lec"])
-    if rl_reply is not None:
-        fields.update(t_rl=rl_reply.fields["t_done"])
-    return fields
+    extra: dict[str, Any],
+) -> Trace:
+    """The cycle's trace; `extra` holds the resource manager's fields (nu_MAX, who served RL)."""
+    return Trace(
+        label=label,
+        t_tick=t_tick,
+        t_sample=sample.t_published,
+        t_capture=sample.t_capture,
+        frame_id=sample.frame_id,
+        t_sent=t_sent,
+        w_lec=cmd.w_lec,
+        w_cv=cmd.w_cv,
+        steering_duty=cmd.steering_duty,
+        throttle_duty=cmd.throttle_duty,
+        speed_mps=sample.speed_mps,
+        source=cmd.source,
+        missed=missed,
+        t_cv=cv_reply.t_done if cv_reply is not None else None,
+        theta_cv=cv_reply.theta_cv if cv_reply is not None else None,
+        lane_count=cv_reply.lane_count if cv_reply is not None else None,
+        segment=cv_reply.segment if cv_reply is not None else None,
+        t_lec=lec_reply.t_done if lec_reply is not None else None,
+        theta_lec=lec_reply.theta_lec if lec_reply is not None else None,
+        t_rl=rl_reply.t_done if rl_reply is not None else None,
+        **extra,
+    )

@@ -5,8 +5,9 @@ from __future__ import annotations
 import contextlib
 import time
 
-from deepnncar.actuation import Actuation, ActuationParams, CommandWatchdog, limit_command, neutral
+from deepnncar.actuation import Actuation, CommandWatchdog, limit_command, neutral
 from deepnncar.hal.factory import open_pwm
+from deepnncar.messages import Actuation as ActuationMsg
 from deepnncar.sim.latency import CommandHold, sampler_from
 
 from .base import ActorContext
@@ -15,10 +16,15 @@ POLL_S = 0.05
 SHUTDOWN_FLUSH_S = 0.05  # lets the last actuation leave before the bus closes with LINGER 0
 
 
-def neutral_fields(params: ActuationParams, label: int) -> dict[str, object]:
-    act = neutral(params)
-    return {"label": label, "steering_duty": act.steering_duty, "throttle_duty": act.throttle_duty,
-            "neutral": True, "reason": "shutdown"}  # fmt: skip
+def applied_message(act: Actuation, label: int, reason: str, now: float) -> ActuationMsg:
+    return ActuationMsg(
+        label=label,
+        steering_duty=act.steering_duty,
+        throttle_duty=act.throttle_duty,
+        neutral=reason != "command",
+        reason=reason,
+        t_applied=now,
+    )
 
 
 def main(ctx: ActorContext) -> None:
@@ -35,17 +41,7 @@ def main(ctx: ActorContext) -> None:
 
     def apply(act: Actuation, label: int, reason: str, now: float) -> None:
         pwm.set_duty(act.steering_duty, act.throttle_duty)
-        applied.send(
-            "actuation",
-            {
-                "label": label,
-                "steering_duty": act.steering_duty,
-                "throttle_duty": act.throttle_duty,
-                "neutral": reason != "command",
-                "reason": reason,
-                "t_applied": now,
-            },
-        )
+        applied.send(applied_message(act, label, reason, now))
 
     try:
         while not ctx.stopping:
@@ -55,30 +51,29 @@ def main(ctx: ActorContext) -> None:
             msg = commands.recv_latest(int(wait * 1000) + 1)
             now = time.monotonic()
             if msg is not None:
-                f = msg.fields
                 watchdog.feed(now)
-                if hold is not None and not wait_for_release(ctx, hold, f["t_tick"]):
+                if hold is not None and not wait_for_release(ctx, hold, msg.t_tick):
                     continue  # ticked while the Pi would still be busy with the held cycle
                 now = time.monotonic()
                 watchdog.feed(now)
-                last_label = f["label"]
-                if f["stop"]:
-                    apply(neutral(params), f["label"], "stop", now)
+                last_label = msg.label
+                if msg.stop:
+                    apply(neutral(params), msg.label, "stop", now)
                     is_neutral = True
                 else:
-                    act = limit_command(params, f["steering_duty"], f["throttle_duty"])
+                    act = limit_command(params, msg.steering_duty, msg.throttle_duty)
                     if act.clamped:
                         clamp_count += 1
                         if clamp_count <= 5 or clamp_count % 100 == 0:
                             ctx.log.warning(
                                 "clamped command %.3f/%.3f to %.3f/%.3f (%d so far)",
-                                f["steering_duty"],
-                                f["throttle_duty"],
+                                msg.steering_duty,
+                                msg.throttle_duty,
                                 act.steering_duty,
                                 act.throttle_duty,
                                 clamp_count,
                             )
-                    apply(act, f["label"], "command", now)
+                    apply(act, msg.label, "command", now)
                     is_neutral = False
             elif not is_neutral and watchdog.expired(now):
                 apply(neutral(params), last_label, "watchdog", now)
@@ -88,7 +83,7 @@ def main(ctx: ActorContext) -> None:
     finally:
         pwm.neutral()
         with contextlib.suppress(Exception):  # tell the run it went neutral (best effort: the bus may be gone)
-            applied.send("actuation", {**neutral_fields(params, last_label), "t_applied": time.monotonic()})
+            applied.send(applied_message(neutral(params), last_label, "shutdown", time.monotonic()))
             time.sleep(SHUTDOWN_FLUSH_S)
         pwm.close()
 

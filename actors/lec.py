@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
-from typing import Any
+import time
 
 from deepnncar.build import load_lec
-from deepnncar.messaging.codec import Message
+from deepnncar.messages import LecReply, Sample, SteerRequest
 
 from .base import ActorContext
 from .controller import serve
@@ -14,7 +14,10 @@ from .controller import serve
 def main(ctx: ActorContext) -> None:
     model = load_lec(ctx.config)
 
-    def compute(sample: Message, request: Message) -> dict[str, Any]:
-        return {"theta_lec": model.predict(sample.arrays["image"], float(request.fields["speed_pwm"]))}
+    def compute(sample: Sample, request: SteerRequest) -> LecReply | str:
+        if request.speed_pwm is None:
+            return "the LEC needs speed_pwm"  # the speed-aware DAVE-II steers for a given speed
+        theta_lec = model.predict(sample.image, request.speed_pwm)
+        return LecReply(label=request.label, theta_lec=theta_lec, t_done=time.monotonic())
 
-    serve(ctx, "lec.steer", "lec_reply", compute)
+    serve(ctx, "lec.steer", compute)

@@ -15,14 +15,18 @@ from pathlib import Path
 from typing import Any
 
 import cv2
+import msgspec
 import numpy as np
 
 from deepnncar.decision import Strategy
 from deepnncar.hal.factory import open_thermometer
 from deepnncar.lec.dataset import DatasetRecorder
 from deepnncar.link import LinkLogic, desk_link_on, dma_action, key_paths, link_addresses
+from deepnncar.messages import Actuation as ActuationMsg
+from deepnncar.messages import CommandMsg, ImageMsg, Jpeg, LinkControl, Msg, Trace
+from deepnncar.messages import Speed as SpeedMsg
+from deepnncar.messages import Telemetry as TelemetryMsg
 from deepnncar.messaging.bus import Bus, Publisher, TcpLink
-from deepnncar.messaging.codec import Message
 from deepnncar.messaging.curve import CurveServer
 
 from .base import ActorContext
@@ -90,16 +94,15 @@ class Telemetry:
         self.steering_duty = 0.0
         self.throttle_duty = 0.0
 
-    def on(self, msg: Message) -> None:
-        f = msg.fields
-        if msg.type == "speed":
-            self.speed_mps = float(f["speed_mps"])
-        elif msg.type == "trace":
-            self.trace = {k: f.get(k) for k in ("theta_lec", "theta_cv", "w_lec", "w_cv")}
-            self.trace["pipeline_time_ms"] = max(0.0, (f["t_sent"] - f["t_sample"]) * 1000.0)
-        elif msg.type == "actuation":
-            self.steering_duty = float(f["steering_duty"])
-            self.throttle_duty = float(f["throttle_duty"])
+    def on(self, msg: Msg) -> None:
+        if isinstance(msg, SpeedMsg):
+            self.speed_mps = msg.speed_mps
+        elif isinstance(msg, Trace):
+            self.trace = {k: getattr(msg, k) for k in ("theta_lec", "theta_cv", "w_lec", "w_cv")}
+            self.trace["pipeline_time_ms"] = max(0.0, (msg.t_sent - msg.t_sample) * 1000.0)
+        elif isinstance(msg, ActuationMsg):
+            self.steering_duty = msg.steering_duty
+            self.throttle_duty = msg.throttle_duty
 
 
 def main(ctx: ActorContext) -> None:
@@ -137,7 +140,7 @@ def run(ctx: ActorContext, logic: LinkLogic, remote: Bus | None) -> None:
     thermometer = open_thermometer(cfg, bus, ctx.log)
     seen = Telemetry()
     recorder: RecorderThread | None = None
-    latest: Message | None = None
+    latest: ImageMsg | None = None
     streamed_id = -1
     next_control = next_telemetry = next_stream = time.monotonic()
     last_control: tuple[Any, ...] = ()
@@ -148,7 +151,7 @@ def run(ctx: ActorContext, logic: LinkLogic, remote: Bus | None) -> None:
             heard = False
             for source in sources:
                 while (msg := source.recv(0)) is not None:
-                    logic.on_command(msg.fields, now)
+                    logic.on_command(msg, now)  # type: ignore[arg-type]  # the endpoint carries client_command
                     heard = True
             for sock in ready:
                 if sock is images:
@@ -157,20 +160,20 @@ def run(ctx: ActorContext, logic: LinkLogic, remote: Bus | None) -> None:
                     while (m := sock.recv(0)) is not None:
                         seen.on(m)
             logic.tick(now)
-            fields = logic.control_fields(now)
-            key = (fields["mode"], fields["estop"], fields["recording"], fields["client_alive"])
+            state = logic.control(now)
+            key = (state.mode, state.estop, state.recording, state.client_alive)
             if key != last_control:
                 ctx.log.info(
-                    "mode %s, e-stop %s (%s), recording %s, client %s", *key[:2], fields["reason"] or "-", *key[2:]
+                    "mode %s, e-stop %s (%s), recording %s, client %s", *key[:2], state.reason or "-", *key[2:]
                 )
             if heard or key != last_control or now >= next_control:  # changes reach the DMA at once
-                control.send("link_control", fields)
+                control.send(state)
                 last_control = key
                 next_control = now + p.control_period_s
-            if latest is not None and latest.fields["frame_id"] != streamed_id:
-                streamed_id = latest.fields["frame_id"]
-                image = latest.arrays["image"]
-                if fields["recording"] and logic.driving(now):
+            if latest is not None and latest.frame_id != streamed_id:
+                streamed_id = latest.frame_id
+                image = latest.image
+                if state.recording and logic.driving(now):
                     if recorder is None:
                         recorder = RecorderThread(Path(p.dataset_dir).expanduser(), ctx.log)
                     recorder.put(image, seen.steering_duty, seen.throttle_duty, seen.speed_mps, now)
@@ -180,11 +183,11 @@ def run(ctx: ActorContext, logic: LinkLogic, remote: Bus | None) -> None:
             if telemetry_out is not None and now >= next_telemetry:
                 temperature = thermometer.read_celsius() if thermometer is not None else None
                 records = recorder.records if recorder is not None else 0
-                telemetry_out.send("telemetry", telemetry_fields(logic, seen, a, now, records, temperature))
+                telemetry_out.send(telemetry_message(logic, seen, a, now, records, temperature))
                 next_telemetry = now + 1.0 / p.telemetry_hz
             ctx.heartbeat(now)
     finally:
-        control.send("link_control", {**logic.control_fields(time.monotonic()), "estop": True, "reason": "link down"})
+        control.send(msgspec.structs.replace(logic.control(time.monotonic()), estop=True, reason="link down"))
         if recorder is not None:
             recorder.close()
 
@@ -197,42 +200,38 @@ def poll_commands(bus: Bus, remote: Bus | None, sources: list[Any]) -> list[Any]
     return bus.poll(local, 0) + remote.poll([s for s in sources if s.bus is remote], POLL_MS)
 
 
-def send_frame(frames_out: Publisher, msg: Message, quality: int) -> None:
-    ok, jpeg = cv2.imencode(".jpg", msg.arrays["image"], [cv2.IMWRITE_JPEG_QUALITY, quality])
+def send_frame(frames_out: Publisher, msg: ImageMsg, quality: int) -> None:
+    ok, jpeg = cv2.imencode(".jpg", msg.image, [cv2.IMWRITE_JPEG_QUALITY, quality])
     if ok:
-        frames_out.send(
-            "jpeg",
-            {"frame_id": msg.fields["frame_id"], "t_capture": msg.fields["t_capture"]},
-            {"jpeg": jpeg.reshape(-1)},
-        )
+        frames_out.send(Jpeg(frame_id=msg.frame_id, t_capture=msg.t_capture, jpeg=jpeg.reshape(-1)))
 
 
-def telemetry_fields(
+def telemetry_message(
     logic: LinkLogic, seen: Telemetry, a: Any, now: float, records: int, temperature: float | None
-) -> dict[str, Any]:
+) -> TelemetryMsg:
     s = logic.state
-    return {
-        "mode": s.mode,
-        "estop": s.estop,
-        "reason": s.reason,
-        "recording": s.recording,
-        "records": records,
-        "client_alive": logic.alive(now),
-        "last_seq": s.last_seq,
-        "speed_mps": min(10.0, seen.speed_mps),
-        "set_speed_mps": s.set_speed_mps,
+    return TelemetryMsg(
+        mode=s.mode,  # type: ignore[arg-type]  # LinkState.mode is one of MODES
+        estop=s.estop,
+        reason=s.reason,
+        recording=s.recording,
+        records=records,
+        client_alive=logic.alive(now),
+        last_seq=s.last_seq,
+        speed_mps=min(10.0, seen.speed_mps),
+        set_speed_mps=s.set_speed_mps,
         **seen.trace,
-        "temperature_c": temperature,
-        "steering_duty": seen.steering_duty,
-        "throttle_duty": seen.throttle_duty,
-        "steering_duty_range": list(a.steering_duty_range),
-        "neutral_steering_duty": a.neutral_steering_duty,
-        "neutral_throttle_duty": a.neutral_throttle_duty,
-        "throttle_curve_duty": [d for d, _ in a.throttle_curve],
-        "throttle_curve_mps": [v for _, v in a.throttle_curve],
-        "driver": logic.driver(now),
-        "t": now,
-    }
+        temperature_c=temperature,
+        steering_duty=seen.steering_duty,
+        throttle_duty=seen.throttle_duty,
+        steering_duty_range=list(a.steering_duty_range),
+        neutral_steering_duty=a.neutral_steering_duty,
+        neutral_throttle_duty=a.neutral_throttle_duty,
+        throttle_curve_duty=[d for d, _ in a.throttle_curve],
+        throttle_curve_mps=[v for _, v in a.throttle_curve],
+        driver=logic.driver(now),
+        t=now,
+    )
 
 
 class DmaLinkGate:
@@ -245,15 +244,15 @@ class DmaLinkGate:
     def __init__(self, ctx: ActorContext) -> None:
         self.ctx = ctx
         self.sub = ctx.bus.subscriber("link.control")
-        self.control: dict[str, Any] | None = None
+        self.control: LinkControl | None = None
         self.received_at = 0.0
         self.set_speed_mps = ctx.config.run.speed_mps
         self.stale_s = 3 * ctx.config.link.control_period_s
 
     def _take(self, timeout_ms: int) -> None:
         msg = self.sub.recv_latest(timeout_ms)
-        if msg is not None:
-            self.control = msg.fields
+        if isinstance(msg, LinkControl):
+            self.control = msg
             self.received_at = time.monotonic()
 
     def action(self) -> str:
@@ -263,9 +262,9 @@ class DmaLinkGate:
 
     def update_speed(self, strategy: Strategy) -> float | None:
         """The client's set speed (D-pad) as nu for the strategy; the new speed_pwm when it changed."""
-        if self.control is None or self.control["set_speed_mps"] == self.set_speed_mps:
+        if self.control is None or self.control.set_speed_mps == self.set_speed_mps:
             return None
-        self.set_speed_mps = float(self.control["set_speed_mps"])
+        self.set_speed_mps = self.control.set_speed_mps
         speed_pwm = self.ctx.config.actuation.speed_to_duty(self.set_speed_mps)
         if hasattr(strategy, "speed_pwm"):
             strategy.speed_pwm = speed_pwm
@@ -275,21 +274,20 @@ class DmaLinkGate:
         """Send what a non-autonomous cycle sends, then wait for the next control (so the loop never spins)."""
         a = self.ctx.config.actuation
         now = time.monotonic()
-        c = self.control or {}
-        forward = action == "forward"
+        c = self.control
+        forward = action == "forward" and c is not None
         if action in ("forward", "stop"):
             commands.send(
-                "command",
-                {
-                    "label": label,
-                    "steering_duty": c["steering_duty"] if forward else a.neutral_steering_duty,
-                    "throttle_duty": c["throttle_duty"] if forward else a.neutral_throttle_duty,
-                    "stop": not forward,
-                    "w_lec": 0.0,
-                    "w_cv": 0.0,
-                    "source": "client" if forward else "link-stop",
-                    "t_tick": now,
-                    "t_sent": now,
-                },
+                CommandMsg(
+                    label=label,
+                    steering_duty=c.steering_duty if forward and c is not None else a.neutral_steering_duty,
+                    throttle_duty=c.throttle_duty if forward and c is not None else a.neutral_throttle_duty,
+                    stop=not forward,
+                    w_lec=0.0,
+                    w_cv=0.0,
+                    source="client" if forward else "link-stop",
+                    t_tick=now,
+                    t_sent=now,
+                )
             )
         self._take(int(self.ctx.config.link.control_period_s * 1000))

@@ -5,7 +5,9 @@ from __future__ import annotations
 
 import time
 
-from deepnncar.messaging.codec import Message
+import msgspec
+
+from deepnncar.messages import ImageMsg, Sample, Tick, TickReply
 
 from .base import ActorContext
 
@@ -18,10 +20,10 @@ def main(ctx: ActorContext) -> None:
     speeds = bus.subscriber("opto.speed")
     ticks = bus.replier("mba.tick")
     samples = bus.publisher("mba.sample")
-    frame: Message | None = None
+    frame: ImageMsg | None = None
     speed_mps = 0.0
     last_sent_capture = -1.0
-    pending: Message | None = None
+    pending: Tick | None = None
     pending_since = 0.0
     give_up_s = ctx.config.runtime.tick_deadline_s
     while not ctx.stopping:
@@ -32,24 +34,22 @@ def main(ctx: ActorContext) -> None:
         if speeds in ready:
             msg = speeds.recv_latest(0)
             if msg is not None:
-                speed_mps = float(msg.fields["speed_mps"])
+                speed_mps = msg.speed_mps
         if ticks in ready and pending is None:
             pending = ticks.recv(0)
             pending_since = now
-        fresh = frame is not None and frame.fields["t_capture"] > last_sent_capture
+        fresh = frame is not None and frame.t_capture > last_sent_capture
         if pending is not None and fresh and frame is not None:
-            label = int(pending.fields["label"])
-            t_published = time.monotonic()
-            fields = {
-                "label": label,
-                "frame_id": frame.fields["frame_id"],
-                "speed_mps": speed_mps,
-                "t_capture": frame.fields["t_capture"],
-                "t_published": t_published,
-            }
-            samples.send("sample", fields, {"image": frame.arrays["image"]})
-            ticks.reply("tick_reply", fields)
-            last_sent_capture = frame.fields["t_capture"]
+            reply = TickReply(
+                label=pending.label,
+                frame_id=frame.frame_id,
+                speed_mps=speed_mps,
+                t_capture=frame.t_capture,
+                t_published=time.monotonic(),
+            )
+            samples.send(Sample(**msgspec.structs.asdict(reply), image=frame.image))
+            ticks.reply(reply)
+            last_sent_capture = frame.t_capture
             pending = None
         elif pending is not None and now - pending_since > give_up_s:
             ticks.reply_error("no fresh frame")  # keeps the REP socket usable; the DMA has given up already

@@ -28,12 +28,12 @@ def main(ctx: ActorContext) -> None:
             if msg is None:
                 continue
             if sock is requests:
-                reply = service.decide(msg.fields)
+                reply = service.decide(msg)  # type: ignore[arg-type]  # the endpoint carries rl_request
                 assert reply is not None  # the local actor always serves
-                requests.reply("rl_reply", reply)
+                requests.reply(reply)
             elif control is not None:
-                fields, arrays = service.control(msg)
-                control.reply("rl_control_reply", fields, arrays)
-                if msg.fields["op"] != "ping":
-                    ctx.log.info("%s: ok=%s active=%s", msg.fields["op"], fields["ok"], fields["active"])
+                answer = service.control(msg)  # type: ignore[arg-type]  # the endpoint carries rl_control
+                control.reply(answer)
+                if answer.op != "ping":
+                    ctx.log.info("%s: ok=%s active=%s", answer.op, answer.ok, answer.active)
         ctx.heartbeat()

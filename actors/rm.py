@@ -12,18 +12,18 @@ import math
 import os
 import time
 from pathlib import Path
-from typing import Any
 
+import msgspec
 import psutil
 
 from deepnncar import paths
 from deepnncar.config import Config
 from deepnncar.hal.factory import open_thermometer
+from deepnncar.messages import CpuLoad, Offload, RlControl, Vmax
 from deepnncar.messaging.bus import Bus, Requester
 from deepnncar.resources.fog import FogSelector, format_table
 from deepnncar.resources.fog_link import device_bus
 from deepnncar.resources.forecaster import Forecaster
-from deepnncar.resources.handover import empty_arrays
 from deepnncar.resources.monitor import ResourceSample, SampleLog, read_cpu_percent
 from deepnncar.resources.offload import OffloadPolicy
 from deepnncar.resources.speed_cap import PipelineTimeWindow
@@ -93,9 +93,7 @@ class FogPinger:
     def ping(self, name: str) -> float | None:
         self._label += 1
         t0 = time.monotonic()
-        reply = self.links[name][1].request(
-            "rl_control", {"op": "ping", "label": self._label, "t_request": t0}, self.timeout_s, empty_arrays()
-        )
+        reply = self.links[name][1].request(RlControl(op="ping", label=self._label, t_request=t0), self.timeout_s)
         return None if reply is None else (time.monotonic() - t0) * 1000.0
 
     def close(self) -> None:
@@ -117,19 +115,20 @@ def link_failed(event: str | None) -> bool:
     return any(p.startswith("failover:") or p.split(":")[0].endswith(" failed") for p in parts)
 
 
-def transition_decision(
-    policy: OffloadPolicy, epoch: int, forecast: float, temp: float | None, now: float
-) -> dict[str, Any]:
-    """The rm.offload message fields for the policy's last transition."""
+def transition_decision(policy: OffloadPolicy, epoch: int, forecast: float, temp: float | None, now: float) -> Offload:
+    """The rm.offload message for the policy's last transition."""
     tr = policy.last_transition
     assert tr is not None
     reason = tr.reason if temp is None else f"{tr.reason} (T {temp:.2f} °C)"
-    out: dict[str, Any] = {"state": tr.state, "device": policy.device, "epoch": epoch, "reason": reason[:200], "t": now}
-    if math.isfinite(forecast):
-        out["forecast_c"] = forecast
-    if temp is not None:
-        out["temperature_c"] = temp
-    return out
+    return Offload(
+        state=tr.state,  # type: ignore[arg-type]  # the policy's states are the declared ones
+        device=policy.device,
+        epoch=epoch,
+        reason=reason[:200],
+        t=now,
+        forecast_c=forecast if math.isfinite(forecast) else None,
+        temperature_c=temp,
+    )
 
 
 def main(ctx: ActorContext) -> None:
@@ -157,7 +156,7 @@ def main(ctx: ActorContext) -> None:
     last_ok: dict[str, float] = {}  # device -> time of its last answered ping
     failed_at: dict[str, float] = {}  # device -> time the DMA reported a failover away from it
     epoch = 0
-    decision: dict[str, Any] = {"state": "onboard", "device": None, "epoch": 0, "reason": "start", "t": t0}
+    decision = Offload(state="onboard", epoch=0, reason="start", t=t0)
     pi_load = 0.0
     last_forecast = float("nan")
     next_sample, next_ping, next_cpu, next_vmax, next_pub = t0 + period, t0, t0, t0, t0
@@ -171,9 +170,8 @@ def main(ctx: ActorContext) -> None:
     try:
         while not ctx.stopping:
             for msg in iter(lambda: traces.recv(0), None):
-                f = msg.fields
-                window.add(f["t_sent"] - f["t_sample"])
-                if link_failed(f.get("rl_event")):
+                window.add(msg.t_sent - msg.t_sample)
+                if link_failed(msg.rl_event):
                     device = policy.device or selector.select(time.monotonic() - t0)
                     if device is not None:
                         failed_at[device] = time.monotonic()  # unhealthy until a ping answers after this
@@ -187,7 +185,7 @@ def main(ctx: ActorContext) -> None:
             if now >= next_cpu:
                 pi_load = stack.pi_load()
                 if load_push is not None:
-                    load_push.send("cpu_load", {"load": pi_load, "t": now})
+                    load_push.send(CpuLoad(load=pi_load, t=now))
                 next_cpu = now + rm.cpu_period_s
             if now >= next_ping:
                 for name in pinger.links:
@@ -229,18 +227,17 @@ def main(ctx: ActorContext) -> None:
                         next_pub = now
                 next_sample = now + period
             if now >= next_pub:
-                offload_pub.send("offload", {**decision, "t": now})
+                offload_pub.send(msgspec.structs.replace(decision, t=now))
                 next_pub = now + rm.offload_republish_s
             if now >= next_vmax:
                 t_r = window.estimate_s()
                 if t_r is not None:
                     vmax_pub.send(
-                        "vmax",
-                        {
-                            "speed_pwm_max": window.duty_cap(rm.safe_distance_m, cfg.actuation.throttle_curve),
-                            "v_max_mps": window.v_max_mps(rm.safe_distance_m),
-                            "pipeline_time_s": t_r,
-                        },
+                        Vmax(
+                            speed_pwm_max=window.duty_cap(rm.safe_distance_m, cfg.actuation.throttle_curve),
+                            v_max_mps=window.v_max_mps(rm.safe_distance_m),
+                            pipeline_time_s=t_r,
+                        )
                     )
                 next_vmax = now + rm.vmax_period_s
             ctx.heartbeat(now)

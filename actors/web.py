@@ -14,6 +14,7 @@ from typing import Any
 
 from deepnncar.client.controls import KEY_HELP, PAD_HELP
 from deepnncar.hal.factory import open_thermometer
+from deepnncar.messages import ClientCommand, WebInput, fields_of
 from deepnncar.web.control import WebControl
 from deepnncar.web.dashboard import Dashboard, FrameRenderer, track_geometry
 from deepnncar.web.server import make_app, start_site
@@ -62,10 +63,10 @@ class LiveSource:
     def poll(self, now: float) -> None:
         for sock in self.ctx.bus.poll(self.feeds, 0):
             while (msg := sock.recv(0)) is not None:
-                self.dashboard.on(msg.type, msg.fields)
+                self.dashboard.on(msg.type, fields_of(msg))
         latest = self.images.recv_latest(0)
         if latest is not None and self.viewers and now >= self._next_frame:
-            self.jpeg = self.renderer.render(latest.arrays["image"])
+            self.jpeg = self.renderer.render(latest.image)
             self.frame_seq += 1
             self._next_frame = max(self._next_frame + 1.0 / self.web.stream_hz, now - 0.5 / self.web.stream_hz)
         if self.thermometer is not None and now >= self._next_temperature:
@@ -104,12 +105,12 @@ class LiveSource:
         self.viewers -= 1
         self._forward(self.control.disconnect(session, time.monotonic()))
 
-    def on_input(self, session: int, fields: dict[str, Any]) -> None:
-        self._forward(self.control.on_input(session, fields, time.monotonic()))
+    def on_input(self, session: int, msg: WebInput) -> None:
+        self._forward(self.control.on_input(session, msg, time.monotonic()))
 
-    def _forward(self, commands: list[dict[str, Any]]) -> None:
-        for fields in commands:
-            self.commands.send("client_command", fields)
+    def _forward(self, commands: list[ClientCommand]) -> None:
+        for cmd in commands:
+            self.commands.send(cmd)
 
 
 async def serve(ctx: ActorContext) -> None:

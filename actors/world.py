@@ -8,6 +8,7 @@ import psutil
 
 from deepnncar.config import resolve_track
 from deepnncar.hal.sim.standins import TICK_WRAP, monotonic_tick_us
+from deepnncar.messages import ImageMsg, Pulses, Truth
 from deepnncar.sim.track import load_track
 from deepnncar.sim.world import World
 
@@ -17,23 +18,23 @@ TRUTH_EVERY_N_FRAMES = 3
 CPU_LOAD_PERIOD_S = 1.0
 
 
-def truth_fields(world: World) -> dict[str, object]:
+def truth_message(world: World) -> Truth:
     t = world.truth()
-    return {
-        "time_s": t.time_s,
-        "x": t.x,
-        "y": t.y,
-        "heading": t.heading,
-        "speed_mps": t.speed_mps,
-        "s": t.s,
-        "lateral_offset_m": t.lateral_offset_m,
-        "segment": t.segment,
-        "laps": t.laps,
-        "out_of_track": t.out_of_track,
-        "interventions": t.interventions,
-        "distance_m": t.distance_m,
-        "temperature_c": world.temperature_c,
-    }
+    return Truth(
+        time_s=t.time_s,
+        x=t.x,
+        y=t.y,
+        heading=t.heading,
+        speed_mps=t.speed_mps,
+        s=t.s,
+        lateral_offset_m=t.lateral_offset_m,
+        segment=t.segment,
+        laps=t.laps,
+        out_of_track=t.out_of_track,
+        interventions=t.interventions,
+        distance_m=t.distance_m,
+        temperature_c=world.temperature_c,
+    )
 
 
 def main(ctx: ActorContext) -> None:
@@ -58,19 +59,19 @@ def main(ctx: ActorContext) -> None:
         ticks = world.step(now - last)  # physics up to the moment the command arrived
         last = now
         if msg is not None:
-            world.apply_pwm(msg.fields["steering_duty"], msg.fields["throttle_duty"])
+            world.apply_pwm(msg.steering_duty, msg.throttle_duty)
         if ticks:
-            pulses.send("pulses", {"ticks": [int(t) % TICK_WRAP for t in ticks]})
+            pulses.send(Pulses(ticks=[int(t) % TICK_WRAP for t in ticks]))
         if now >= next_frame:
-            frames.send("image", {"frame_id": frame_id, "t_capture": now}, {"image": world.render()})
+            frames.send(ImageMsg(frame_id=frame_id, t_capture=now, image=world.render()))
             if frame_id % TRUTH_EVERY_N_FRAMES == 0:
-                truth.send("truth", truth_fields(world))
+                truth.send(truth_message(world))
             frame_id += 1
             next_frame = max(next_frame + frame_period, now)
         if now >= next_load:
             load_msg = rm_load.recv_latest(0) if rm_load is not None else None
             if load_msg is not None:
-                world.set_cpu_load(load_msg.fields["load"])
+                world.set_cpu_load(load_msg.load)
             elif rm_load is None:
                 world.set_cpu_load(psutil.cpu_percent(interval=None) / 100.0)
             next_load = now + CPU_LOAD_PERIOD_S

@@ -161,6 +161,12 @@ class Config(BaseModel):
     link: LinkParams = LinkParams()  # desk client link (docs/client.md)
     web: WebParams = WebParams()  # web dashboard (docs/web.md)
 
+    def image_dims(self) -> dict[str, int]:
+        """The camera's frame size, which the image messages' shape follows (deepnncar.messages)."""
+        if self.hal == "car":
+            return {"camera_height": self.car.camera_height, "camera_width": self.car.camera_width}
+        return {"camera_height": self.sim.render.height, "camera_width": self.sim.render.width}
+
 
 def _format_error(source: str, err: ValidationError) -> str:
     first = err.errors()[0]

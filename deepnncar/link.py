@@ -11,13 +11,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
 from deepnncar.actuation import ActuationParams, limit_command
 from deepnncar.errors import UserError
 from deepnncar.lease import Lease
+from deepnncar.messages import ClientCommand, LinkControl
 
 Mode = Literal["autonomous", "data-collection", "livestream"]
 MODES: tuple[str, ...] = ("autonomous", "data-collection", "livestream")
@@ -143,11 +144,11 @@ class LinkLogic:
         holder = self.lease.holder(now)
         return None if holder is None else int(holder)
 
-    def on_command(self, fields: dict[str, Any], now: float) -> bool:
+    def on_command(self, cmd: ClientCommand, now: float) -> bool:
         """A client_command arrived (already schema-checked). False: not from the driver, so only an e-stop in it
         counted."""
         s = self.state
-        session, request_id, request = int(fields["session"]), int(fields["request_id"]), str(fields["request"])
+        session, request_id, request = cmd.session, cmd.request_id, cmd.request
         if request == "release" and s.applied.get(session) != request_id:
             s.applied[session] = request_id
             if self.lease.release(session, now):
@@ -161,16 +162,16 @@ class LinkLogic:
             return False
         s.ever_connected = True
         s.last_heard = now
-        s.last_seq = int(fields["seq"])
+        s.last_seq = cmd.seq
         if s.lost:
             s.lost = False
             if s.estop and s.reason in LOST_REASONS:
                 s.reason = f"{s.reason} (client back: press A, X, Y or Start)"
             elif s.reason in LOST_REASONS:
                 s.reason = ""
-        act = limit_command(self.actuation, float(fields["steering_duty"]), float(fields["throttle_duty"]))
+        act = limit_command(self.actuation, cmd.steering_duty, cmd.throttle_duty)
         s.steering_duty, s.throttle_duty = act.steering_duty, act.throttle_duty
-        s.set_speed_mps = float(fields["set_speed_mps"])
+        s.set_speed_mps = cmd.set_speed_mps
         if request and s.applied.get(session) != request_id:
             s.applied[session] = request_id
             self._apply(request)
@@ -216,25 +217,26 @@ class LinkLogic:
         """The client's command is what the car does now (manual mode, client alive, no e-stop)."""
         return self.state.mode in MANUAL_MODES and not self.state.estop and self.alive(now)
 
-    def control_fields(self, now: float) -> dict[str, Any]:
+    def control(self, now: float) -> LinkControl:
+        """The link_control message for now: what the DMA (and the web) should do."""
         s = self.state
         a = self.actuation
         drive = self.driving(now)
-        return {
-            "mode": s.mode,
-            "estop": s.estop,
-            "reason": s.reason,
-            "client_alive": self.alive(now),
-            "steering_duty": s.steering_duty if drive else a.neutral_steering_duty,
-            "throttle_duty": s.throttle_duty if drive else a.neutral_throttle_duty,
-            "set_speed_mps": s.set_speed_mps,
-            "recording": s.recording,
-            "driver": self.driver(now),
-            "t_sent": now,
-        }
+        return LinkControl(
+            mode=s.mode,  # type: ignore[arg-type]  # LinkState.mode is one of MODES
+            estop=s.estop,
+            reason=s.reason,
+            client_alive=self.alive(now),
+            steering_duty=s.steering_duty if drive else a.neutral_steering_duty,
+            throttle_duty=s.throttle_duty if drive else a.neutral_throttle_duty,
+            set_speed_mps=s.set_speed_mps,
+            recording=s.recording,
+            driver=self.driver(now),
+            t_sent=now,
+        )
 
 
-def dma_action(control: dict[str, Any] | None, age_s: float, stale_s: float, run_mode: str) -> DmaAction:
+def dma_action(control: LinkControl | None, age_s: float, stale_s: float, run_mode: str) -> DmaAction:
     """What the DMA does this cycle, given the newest link.control (None: never heard) and its age.
 
     A stale control (the link actor died or hangs) drives nothing in the manual modes (GPIO's watchdog goes
@@ -242,10 +244,10 @@ def dma_action(control: dict[str, Any] | None, age_s: float, stale_s: float, run
     """
     if control is None:
         return "autonomous" if run_mode == "autonomous" else "idle"
-    if control["estop"]:
+    if control.estop:
         return "stop"
-    if control["mode"] == "autonomous":
+    if control.mode == "autonomous":
         return "autonomous"
     if age_s > stale_s:
         return "idle"
-    return "forward" if control["client_alive"] else "stop"
+    return "forward" if control.client_alive else "stop"

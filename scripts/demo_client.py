@@ -94,7 +94,7 @@ def kill_to_neutral(out: Path, address: str, runtime: Path) -> float:
         msg = sub.recv(5000)
         if msg is None:
             raise SystemExit("the client did not drive")
-        driving += msg.fields["reason"] == "command" and msg.fields["throttle_duty"] > NEUTRAL
+        driving += msg.reason == "command" and msg.throttle_duty > NEUTRAL
     proc.send_signal(signal.SIGKILL)
     t_kill = time.monotonic()
     proc.wait()
@@ -102,9 +102,9 @@ def kill_to_neutral(out: Path, address: str, runtime: Path) -> float:
         msg = sub.recv(5000)
         if msg is None:
             raise SystemExit("no neutral after the kill")
-        if msg.fields["throttle_duty"] == NEUTRAL:
+        if msg.throttle_duty == NEUTRAL:
             bus.close()
-            return msg.fields["t_applied"] - t_kill
+            return msg.t_applied - t_kill
 
 
 def main() -> int:

@@ -39,6 +39,7 @@ from deepnncar.lab.faults import (
     table,
     write_track_video,
 )
+from deepnncar.messages import fields_of
 
 TESTS = Path(__file__).resolve().parents[1] / "tests"  # the pigpiod stand-in lives with the tests
 
@@ -87,7 +88,7 @@ def chaos_run(work: Path, seed: int) -> dict[str, Any]:
         report = stack.finish()
         summary = run_summary(stack, [], report)
         summary["injected"] = stack.chaos_counts()
-        traces = [m.fields for m in stack.messages if m.type == "trace"]
+        traces = [fields_of(m.msg) for m in stack.messages if m.type == "trace"]
         summary["cycles_missing"] = {c: sum(c in f["missed"] for f in traces) for c in ("cv", "lec", "rl")}
         summary["crashes"] = sum(e["event"] in ("exit", "hung") for e in report.get("events", []))
         return summary

@@ -30,6 +30,7 @@ import psutil
 from deepnncar.config import RuntimeParams, load_config
 from deepnncar.lab.faults import StackUnderTest
 from deepnncar.lab.misses import NEIGHBOURS, Miss, attribute, summary
+from deepnncar.messages import fields_of
 
 PSI_CPU = Path("/proc/pressure/cpu")
 
@@ -119,7 +120,7 @@ def drain(stack: StackUnderTest) -> list[dict[str, Any]]:
     n = len(msgs)
     batch = msgs[:n]
     del msgs[:n]  # the observer thread only appends
-    return [m.fields for m in batch if m.type == "trace"]
+    return [fields_of(m.msg) for m in batch if m.type == "trace"]
 
 
 def host_at(samples: list[dict[str, Any]], t: float | None) -> dict[str, Any] | None:

@@ -11,6 +11,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from deepnncar.messages import fields_of
 from deepnncar.messaging.bus import Bus
 
 
@@ -56,6 +57,6 @@ def record_actuations(
             msg = sub.recv(50)
             if msg is not None:
                 with lock:
-                    into.append((clock(), msg.fields))
+                    into.append((clock(), fields_of(msg)))
     finally:
         bus.close()

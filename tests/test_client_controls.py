@@ -14,7 +14,7 @@ from deepnncar.client.controls import (
     Calibration,
     ClientParams,
     DriverState,
-    command_fields,
+    command_message,
     drive_duties,
     on_axis,
     on_button,
@@ -24,6 +24,7 @@ from deepnncar.client.controls import (
 from deepnncar.config import load_config
 from deepnncar.errors import UserError
 from deepnncar.link import LinkLogic, LinkParams, dma_action, link_addresses
+from deepnncar.messages import ClientCommand
 from deepnncar.messaging.codec import decode, encode
 
 P = ClientParams()
@@ -65,8 +66,8 @@ def test_buttons_make_requests_and_adjust_caps() -> None:
     on_hat(s, P, 1)
     on_hat(s, P, 1)
     assert s.throttle_cap_mps == pytest.approx(0.6) and s.set_speed_mps == pytest.approx(0.4)
-    f = command_fields(s, CAR, session=7, seq=3, t=1.0)
-    assert decode(encode("client_command", f), "client_command").fields["request"] == "resume"
+    f = command_message(s, CAR, session=7, seq=3, t=1.0)
+    assert decode(encode(f), "client_command").request == "resume"
 
 
 def test_keyboard_fallback() -> None:
@@ -81,17 +82,17 @@ def test_keyboard_fallback() -> None:
     assert s.quit
 
 
-def _cmd(seq: int, request: str = "", request_id: int = 0, throttle: float = 15.65, session: int = 1) -> dict:
-    return {
-        "session": session,
-        "seq": seq,
-        "t_sent": 0.0,
-        "steering_duty": 12.0,
-        "throttle_duty": throttle,
-        "set_speed_mps": 0.3,
-        "request": request,
-        "request_id": request_id,
-    }
+def _cmd(seq: int, request: str = "", request_id: int = 0, throttle: float = 15.65, session: int = 1) -> ClientCommand:
+    return ClientCommand(
+        session=session,
+        seq=seq,
+        t_sent=0.0,
+        steering_duty=12.0,
+        throttle_duty=throttle,
+        set_speed_mps=0.3,
+        request=request,  # type: ignore[arg-type]
+        request_id=request_id,
+    )
 
 
 def logic(mode: str = "data-collection") -> LinkLogic:
@@ -100,30 +101,30 @@ def logic(mode: str = "data-collection") -> LinkLogic:
 
 def test_manual_mode_forwards_only_while_the_client_is_alive() -> None:
     lg = logic()
-    assert lg.control_fields(0.0)["throttle_duty"] == 15.0  # no client yet
+    assert lg.control(0.0).throttle_duty == 15.0  # no client yet
     lg.on_command(_cmd(1), 1.0)
-    f = lg.control_fields(1.01)
-    assert f["client_alive"] and f["throttle_duty"] == 15.65 and f["steering_duty"] == 12.0
+    f = lg.control(1.01)
+    assert f.client_alive and f.throttle_duty == 15.65 and f.steering_duty == 12.0
     assert dma_action(f, 0.0, 0.15, "data-collection") == "forward"
     lg.tick(1.0 + LinkParams().client_timeout_s + 0.01)
-    f = lg.control_fields(1.2)
-    assert f["reason"] == "link lost" and not f["client_alive"] and f["throttle_duty"] == 15.0
+    f = lg.control(1.2)
+    assert f.reason == "link lost" and not f.client_alive and f.throttle_duty == 15.0
     assert dma_action(f, 0.0, 0.15, "data-collection") == "stop"
     lg.on_command(_cmd(2), 1.3)  # RC failsafe: the driver's next command drives again
-    f = lg.control_fields(1.31)
-    assert f["reason"] == "" and dma_action(f, 0.0, 0.15, "data-collection") == "forward"
+    f = lg.control(1.31)
+    assert f.reason == "" and dma_action(f, 0.0, 0.15, "data-collection") == "forward"
 
 
 def test_lost_link_latches_an_estop_in_autonomous_mode_too() -> None:
     lg = logic("autonomous")
-    assert dma_action(lg.control_fields(0.0), 0.0, 0.15, "autonomous") == "autonomous"  # no client: as before
+    assert dma_action(lg.control(0.0), 0.0, 0.15, "autonomous") == "autonomous"  # no client: as before
     lg.on_command(_cmd(1), 1.0)
     lg.tick(2.0)
-    assert dma_action(lg.control_fields(2.0), 0.0, 0.15, "autonomous") == "stop"
+    assert dma_action(lg.control(2.0), 0.0, 0.15, "autonomous") == "stop"
     lg.on_command(_cmd(2), 3.0)  # back, but the stop holds until the driver asks
     assert lg.state.estop
     lg.on_command(_cmd(3, "autonomous", 1), 3.03)
-    assert not lg.state.estop and dma_action(lg.control_fields(3.04), 0.0, 0.15, "autonomous") == "autonomous"
+    assert not lg.state.estop and dma_action(lg.control(3.04), 0.0, 0.15, "autonomous") == "autonomous"
 
 
 def test_requests_apply_once_per_session_and_id() -> None:
@@ -139,7 +140,7 @@ def test_requests_apply_once_per_session_and_id() -> None:
     lg.on_command(_cmd(4, "record_toggle", 2, session=2), 2.11)  # pressed again, as the driver
     assert not lg.state.recording
     lg.on_command(_cmd(4, "estop", 3, session=2), 2.13)
-    assert lg.state.estop and lg.control_fields(2.14)["throttle_duty"] == 15.0
+    assert lg.state.estop and lg.control(2.14).throttle_duty == 15.0
     lg.on_command(_cmd(5, "resume", 4, session=2), 2.16)
     assert not lg.state.estop and lg.state.mode == "data-collection"
 
@@ -149,7 +150,7 @@ def test_dma_action_without_link_and_when_stale() -> None:
     assert dma_action(None, 0.0, 0.15, "livestream") == "idle"
     live = logic()
     live.on_command(_cmd(1), 1.0)
-    assert dma_action(live.control_fields(1.0), 0.5, 0.15, "data-collection") == "idle"  # link actor silent
+    assert dma_action(live.control(1.0), 0.5, 0.15, "data-collection") == "idle"  # link actor silent
 
 
 def test_link_addresses() -> None:

@@ -23,6 +23,7 @@ from typing import Any
 import cv2
 import pytest
 from stack_helpers import record_actuations
+from wire import make
 
 from deepnncar.lec.dataset import read_dataset
 from deepnncar.messaging.bus import Bus, TcpLink
@@ -176,17 +177,19 @@ def test_unknown_client_cannot_drive_or_watch(car: Car) -> None:
             got_telemetry = False
             for seq in range(1, 46):  # 1.5 s at 30 Hz: ask for data-collection with throttle, every message
                 push.send(
-                    "client_command",
-                    {
-                        "session": 9,
-                        "seq": seq,
-                        "t_sent": time.monotonic(),
-                        "steering_duty": 12.0,
-                        "throttle_duty": 15.68,
-                        "set_speed_mps": 0.3,
-                        "request": "data-collection",
-                        "request_id": 1,
-                    },
+                    make(
+                        "client_command",
+                        {
+                            "session": 9,
+                            "seq": seq,
+                            "t_sent": time.monotonic(),
+                            "steering_duty": 12.0,
+                            "throttle_duty": 15.68,
+                            "set_speed_mps": 0.3,
+                            "request": "data-collection",
+                            "request_id": 1,
+                        },
+                    )
                 )
                 got_telemetry = got_telemetry or tel.recv(33) is not None
     finally:

@@ -38,7 +38,7 @@ def test_cv_stack_and_lockstep_pipeline_agree(short_tmp: Path) -> None:
     steering_seen = set()
     for label in common:
         sample, trace = samples[label], traces[label]
-        outputs, cmd = pipeline.cycle(label, sample.image, sample.fields["speed_mps"], trace["throttle_duty"])
+        outputs, cmd = pipeline.cycle(label, sample.image, sample.speed_mps, trace["throttle_duty"])
         assert outputs.cv is not None
         assert (outputs.cv.theta_cv, outputs.cv.lane_count, outputs.cv.segment) == (
             trace["theta_cv"],
@@ -54,7 +54,7 @@ def test_cv_stack_and_lockstep_pipeline_agree(short_tmp: Path) -> None:
 def replay_cycle(pipeline: Pipeline, label: int, sample: RecordedSample, missed: list[str], speed_pwm: float):
     """The pipeline's cycle on the recorded frame, with the replies the stack missed missing here too (a reply that
     came late was still computed: the RL agent's state moved on even though the DMA did not use its answer)."""
-    image, speed_mps = sample.image, sample.fields["speed_mps"]
+    image, speed_mps = sample.image, sample.speed_mps
     if not missed:
         return pipeline.cycle(label, image, speed_mps, speed_pwm)
     cv = None if "cv" in missed else pipeline.detector.steer(image)

@@ -138,19 +138,19 @@ def test_dropped_and_delayed_messages_on_every_link(tmp_path: Path, stack_factor
     assert links <= set(counts), f"no fault injected on {sorted(links - set(counts))}"
     assert sum(c["drop"] for c in counts.values()) > 50 and sum(c["delay"] for c in counts.values()) > 20
     assert [e for e in report["events"] if e["event"] in ("exit", "hung")] == [], "an actor crashed or hung"
-    traces = [m.fields for m in stack.messages if m.type == "trace"]
+    traces = [m.msg for m in stack.messages if m.type == "trace"]
     assert len(traces) > 50
     weights = None
     for f in traces:  # the simplex rules, cycle by cycle
-        if "cv" in f["missed"]:
-            assert f["source"] == "stop", f
-        elif "lec" in f["missed"]:
-            assert f["source"] == source_without_lec(f), f
-        elif "rl" in f["missed"] and weights is not None and f["source"] == "blend":
-            assert (f["w_lec"], f["w_cv"]) == weights, f
-        if f["source"] == "blend":
-            weights = (f["w_lec"], f["w_cv"])
-    assert any(f["missed"] == [] and f["source"] == "blend" for f in traces[-20:]), "the stack did not recover"
+        if "cv" in f.missed:
+            assert f.source == "stop", f
+        elif "lec" in f.missed:
+            assert f.source == source_without_lec(f), f
+        elif "rl" in f.missed and weights is not None and f.source == "blend":
+            assert (f.w_lec, f.w_cv) == weights, f
+        if f.source == "blend":
+            weights = (f.w_lec, f.w_cv)
+    assert any(f.missed == [] and f.source == "blend" for f in traces[-20:]), "the stack did not recover"
 
 
 # ---- the fail-safe inside pigpiod (car HAL) ------------------------------------------------------------------------

@@ -14,18 +14,19 @@ import signal
 import subprocess
 import sys
 import time
+import typing
 from collections.abc import Iterator
 from pathlib import Path
 
 import psutil
 import pytest
+from wire import make
 
 from deepnncar.commands.keys import make_keys
+from deepnncar.messages import RlOp, fields_of
 from deepnncar.messaging.runtime_dir import create_runtime_dir, remove_runtime_dir
-from deepnncar.messaging.schemas import SCHEMAS
 from deepnncar.resources.fog import FogDevice
 from deepnncar.resources.fog_link import device_bus
-from deepnncar.resources.handover import empty_arrays
 
 pytestmark = [pytest.mark.stack, pytest.mark.timeout(180)]
 WAIT_S = 60.0
@@ -65,15 +66,15 @@ def serving_pid(proc: subprocess.Popen[str]) -> int:
 
 
 def ping(keys: Path, address: str) -> dict:
-    assert "ping" in SCHEMAS["rl_control"].fields["op"].enum
+    assert "ping" in typing.get_args(RlOp)
     runtime_dir = create_runtime_dir()
     bus = device_bus(runtime_dir, "test", logging.getLogger("test"), FogDevice(name="Fog1", address=address), keys)
     try:
         reply = bus.requester("fog.control").request(
-            "rl_control", {"op": "ping", "label": 1, "t_request": time.monotonic()}, 10.0, empty_arrays()
+            make("rl_control", {"op": "ping", "label": 1, "t_request": time.monotonic()}), 10.0
         )
         assert reply is not None, "no answer to the ping"
-        return dict(reply.fields)
+        return fields_of(reply)
     finally:
         bus.close()
         remove_runtime_dir(runtime_dir)

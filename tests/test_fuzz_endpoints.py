@@ -17,12 +17,12 @@ import numpy as np
 import pytest
 
 from deepnncar.lab.fuzz import BAD_KINDS, GOOD_KINDS, fuzz_actor, fuzz_message, is_rejected_by_codec
-from deepnncar.messaging.schemas import SCHEMAS
+from deepnncar.messages import SPECS
 
 
 def test_generator_bad_kinds_are_rejected_and_good_ones_accepted() -> None:
     rng = np.random.default_rng(8)
-    for msg_type in SCHEMAS:
+    for msg_type in SPECS:
         for kind in BAD_KINDS:
             for _ in range(5):
                 assert is_rejected_by_codec(fuzz_message(msg_type, kind, rng, 3), msg_type), (msg_type, kind)

@@ -9,6 +9,7 @@ import pytest
 from deepnncar.actuation import ActuationParams
 from deepnncar.lease import Lease
 from deepnncar.link import LinkLogic, LinkParams
+from deepnncar.messages import ClientCommand, WebInput
 from deepnncar.web.control import WebControl
 
 TIMEOUT = 0.12  # silent this long: neutral
@@ -47,17 +48,17 @@ def test_lease_refuses_a_zero_timeout() -> None:
 # --- the desk link (LinkLogic) -------------------------------------------------------------------------------------
 def command(
     session: int, t: float, throttle: float = 15.65, request: str = "", request_id: int = 0, steering: float = 12.0
-) -> dict[str, Any]:
-    return {
-        "session": session,
-        "seq": 1,
-        "t_sent": t,
-        "steering_duty": steering,
-        "throttle_duty": throttle,
-        "set_speed_mps": 0.3,
-        "request": request,
-        "request_id": request_id,
-    }
+) -> ClientCommand:
+    return ClientCommand(
+        session=session,
+        seq=1,
+        t_sent=t,
+        steering_duty=steering,
+        throttle_duty=throttle,
+        set_speed_mps=0.3,
+        request=request,  # type: ignore[arg-type]
+        request_id=request_id,
+    )
 
 
 def link(mode: str = "data-collection") -> LinkLogic:
@@ -68,16 +69,16 @@ def test_a_second_desk_client_cannot_drive_until_the_first_lets_go() -> None:
     logic = link()
     assert logic.on_command(command(1, 0.0), 0.0)
     assert not logic.on_command(command(2, 0.01, throttle=15.7, steering=18.0), 0.01)
-    f = logic.control_fields(0.02)
-    assert f["driver"] == 1 and f["steering_duty"] == 12.0, "the second client's command was applied"
+    f = logic.control(0.02)
+    assert f.driver == 1 and f.steering_duty == 12.0, "the second client's command was applied"
     assert not logic.on_command(command(2, 0.03, request="autonomous", request_id=1), 0.03)
     assert logic.state.mode == "data-collection", "a watcher switched the mode"
     logic.on_command(command(1, 0.05, request="release", request_id=1), 0.05)
-    f = logic.control_fields(0.06)
-    assert f["driver"] is None and f["throttle_duty"] == NEUTRAL and f["reason"] == "driver let go"
+    f = logic.control(0.06)
+    assert f.driver is None and f.throttle_duty == NEUTRAL and f.reason == "driver let go"
     assert logic.on_command(command(2, 0.07, steering=18.0), 0.07)
-    f = logic.control_fields(0.08)
-    assert f["driver"] == 2 and f["steering_duty"] == 18.0 and f["reason"] == ""
+    f = logic.control(0.08)
+    assert f.driver == 2 and f.steering_duty == 18.0 and f.reason == ""
 
 
 def test_a_silent_desk_driver_is_neutral_at_once_and_hands_over_after_the_lease() -> None:
@@ -85,20 +86,20 @@ def test_a_silent_desk_driver_is_neutral_at_once_and_hands_over_after_the_lease(
     logic.on_command(command(1, 0.0), 0.0)
     assert not logic.on_command(command(2, 0.1), 0.1)
     logic.tick(TIMEOUT)
-    f = logic.control_fields(TIMEOUT)
-    assert f["throttle_duty"] == NEUTRAL and f["driver"] == 1  # RC failsafe first; the lease is still held
+    f = logic.control(TIMEOUT)
+    assert f.throttle_duty == NEUTRAL and f.driver == 1  # RC failsafe first; the lease is still held
     assert not logic.on_command(command(2, 0.5), 0.5), "another client took the lease before lease_timeout_s"
     assert logic.on_command(command(1, 0.6), 0.6)  # the driver is back: it drives again
-    assert logic.control_fields(0.61)["throttle_duty"] == 15.65
+    assert logic.control(0.61).throttle_duty == 15.65
     assert logic.on_command(command(2, 0.6 + LEASE), 0.6 + LEASE)
-    assert logic.control_fields(0.61 + LEASE)["driver"] == 2
+    assert logic.control(0.61 + LEASE).driver == 2
 
 
 def test_a_watchers_estop_applies_once_and_it_still_cannot_resume() -> None:
     logic = link("autonomous")
     logic.on_command(command(1, 0.0), 0.0)
     logic.on_command(command(2, 0.01, request="estop", request_id=1), 0.01)
-    assert logic.state.estop and logic.control_fields(0.02)["throttle_duty"] == NEUTRAL
+    assert logic.state.estop and logic.control(0.02).throttle_duty == NEUTRAL
     logic.on_command(command(2, 0.03, request="resume", request_id=2), 0.03)
     assert logic.state.estop, "a watcher lifted the e-stop"
     logic.on_command(command(1, 0.04, request="resume", request_id=1), 0.04)
@@ -121,7 +122,7 @@ def test_a_stale_release_does_not_drop_a_new_lease() -> None:
     logic = link()
     logic.on_command(command(1, 0.0, request="release", request_id=1), 0.0)
     assert logic.on_command(command(1, 0.01, request="release", request_id=1), 0.01)
-    assert logic.control_fields(0.02)["driver"] == 1
+    assert logic.control(0.02).driver == 1
 
 
 def test_releasing_in_autonomous_mode_latches_the_stop() -> None:
@@ -132,18 +133,8 @@ def test_releasing_in_autonomous_mode_latches_the_stop() -> None:
 
 
 # --- the web actor's browsers (WebControl) ------------------------------------------------------------------------
-def web_input(seq: int, **fields: Any) -> dict[str, Any]:
-    base = {
-        "seq": seq,
-        "key": None,
-        "down": None,
-        "pad_axes": None,
-        "pad_buttons": None,
-        "request": None,
-        "set_speed_mps": None,
-        "seek_s": None,
-    }
-    return {**base, **fields}
+def web_input(seq: int, **fields: Any) -> WebInput:
+    return WebInput(seq=seq, **fields)
 
 
 def test_the_first_browser_to_drive_holds_the_lease_and_heartbeats_keep_it() -> None:
@@ -152,9 +143,9 @@ def test_the_first_browser_to_drive_holds_the_lease_and_heartbeats_keep_it() -> 
     web.connect(2)
     assert web.on_input(1, web_input(1), 0.0) == [], "a bare heartbeat took the lease"
     out = web.on_input(1, web_input(2, key="ArrowUp", down=True), 0.01)
-    assert len(out) == 1 and out[0]["session"] == 1 and out[0]["throttle_duty"] > NEUTRAL
+    assert len(out) == 1 and out[0].session == 1 and out[0].throttle_duty > NEUTRAL
     assert web.on_input(2, web_input(1, key="ArrowLeft", down=True), 0.02) == []
-    assert web.on_input(1, web_input(3), 0.1)[0]["throttle_duty"] > NEUTRAL  # the heartbeat keeps it, and drives
+    assert web.on_input(1, web_input(3), 0.1)[0].throttle_duty > NEUTRAL  # the heartbeat keeps it, and drives
     assert web.on_input(2, web_input(2, request="autonomous"), 0.15) == []
     assert web.driver(0.15) == 1
 
@@ -165,7 +156,7 @@ def test_a_watching_browser_may_stop_the_car_once_per_press() -> None:
     web.connect(2)
     web.on_input(1, web_input(1, key="ArrowUp", down=True), 0.0)
     out = web.on_input(2, web_input(1, key=" ", down=True), 0.01)
-    assert [c["request"] for c in out] == ["estop"] and out[0]["session"] == 2
+    assert [c.request for c in out] == ["estop"] and out[0].session == 2
     assert web.on_input(2, web_input(2), 0.02) == [], "the same e-stop press went out twice"
     assert web.driver(0.02) == 1
 
@@ -178,8 +169,8 @@ def test_a_browsers_request_refused_while_watching_is_not_sent_when_it_drives() 
     assert web.on_input(2, web_input(1, request="autonomous"), 0.01) == []
     web.disconnect(1, 0.02)
     out = web.on_input(2, web_input(2, key="ArrowLeft", down=True), 0.03)
-    assert out[0]["session"] == 2 and out[0]["request"] == "", "the refused 'autonomous' went out later"
-    assert web.on_input(2, web_input(3, request="autonomous"), 0.04)[0]["request"] == "autonomous"
+    assert out[0].session == 2 and out[0].request == "", "the refused 'autonomous' went out later"
+    assert web.on_input(2, web_input(3, request="autonomous"), 0.04)[0].request == "autonomous"
 
 
 def test_a_closed_page_releases_at_once_and_a_silent_one_after_the_timeout() -> None:
@@ -188,10 +179,10 @@ def test_a_closed_page_releases_at_once_and_a_silent_one_after_the_timeout() -> 
         web.connect(s)
     web.on_input(1, web_input(1, request="livestream"), 0.0)
     out = web.disconnect(1, 0.05)
-    assert [c["request"] for c in out] == ["release"]
-    assert web.on_input(2, web_input(1, key="ArrowRight", down=True), 0.06)[0]["steering_duty"] > NEUTRAL
+    assert [c.request for c in out] == ["release"]
+    assert web.on_input(2, web_input(1, key="ArrowRight", down=True), 0.06)[0].steering_duty > NEUTRAL
     assert web.on_input(3, web_input(1, key="ArrowUp", down=True), 0.06 + LEASE - 0.01) == []
-    assert web.on_input(3, web_input(2, key="ArrowUp", down=True), 0.06 + LEASE)[0]["session"] == 3
+    assert web.on_input(3, web_input(2, key="ArrowUp", down=True), 0.06 + LEASE)[0].session == 3
 
 
 def test_the_pad_maps_like_the_desk_clients_xbox_pad() -> None:
@@ -202,13 +193,13 @@ def test_the_pad_maps_like_the_desk_clients_xbox_pad() -> None:
     buttons = [0.0] * 17
     buttons[7] = 1.0  # RT
     out = web.on_input(1, web_input(1, pad_axes=[-1.0, 0.0, 0.0, 0.0], pad_buttons=buttons), 0.0)[0]
-    assert out["steering_duty"] == 10.0 and out["throttle_duty"] > NEUTRAL
+    assert out.steering_duty == 10.0 and out.throttle_duty > NEUTRAL
     buttons[6] = 1.0  # LT: brake
     buttons[12] = 1.0  # D-pad up
     out = web.on_input(1, web_input(2, pad_axes=[0.0] * 4, pad_buttons=buttons), 0.01)[0]
-    assert out["throttle_duty"] == NEUTRAL and out["set_speed_mps"] == pytest.approx(0.35)
+    assert out.throttle_duty == NEUTRAL and out.set_speed_mps == pytest.approx(0.35)
     out = web.on_input(1, web_input(3, pad_axes=[0.0] * 4, pad_buttons=buttons), 0.02)[0]
-    assert out["set_speed_mps"] == pytest.approx(0.35), "a held D-pad counted twice"
+    assert out.set_speed_mps == pytest.approx(0.35), "a held D-pad counted twice"
     buttons[1] = 1.0  # B
     out = web.on_input(1, web_input(4, pad_axes=[0.0] * 4, pad_buttons=buttons), 0.03)[0]
-    assert out["request"] == "estop"
+    assert out.request == "estop"

@@ -16,6 +16,7 @@ import msgpack
 import numpy as np
 import pytest
 import zmq
+from wire import make
 
 from deepnncar.errors import BadMessage, UserError
 from deepnncar.messaging import codec, registry
@@ -63,10 +64,10 @@ def _image_publisher(runtime_dir: Path, ready: Any, burst_done: Any, stop: Any) 
         blank = np.zeros((240, 320, 3), np.uint8)
         give_up = time.monotonic() + CHILD_TIMEOUT_S
         while not ready.is_set() and time.monotonic() < give_up:  # slow joiner: until the subscriber hears us
-            pub.send("image", {"frame_id": 0, "t_capture": time.monotonic()}, {"image": blank})
+            pub.send(make("image", {"frame_id": 0, "t_capture": time.monotonic()}, {"image": blank}))
             time.sleep(0.01)
         for i in range(1, 21):
-            pub.send("image", {"frame_id": i, "t_capture": time.monotonic()}, {"image": np.full_like(blank, i)})
+            pub.send(make("image", {"frame_id": i, "t_capture": time.monotonic()}, {"image": np.full_like(blank, i)}))
         burst_done.set()
         stop.wait(CHILD_TIMEOUT_S)
 
@@ -80,11 +81,11 @@ def _cv_server(runtime_dir: Path, results: Any) -> None:
             msg = rep.recv(200)
             if msg is None:
                 continue
-            label = msg.fields["label"]
+            label = msg.label
             if label == 1:
                 time.sleep(0.8)  # longer than the requester's deadline; next recv() answers it with `error`
                 continue
-            rep.reply("cv_reply", _cv_fields(label + 1000 if label == 3 else label))
+            rep.reply(make("cv_reply", _cv_fields(label + 1000 if label == 3 else label)))
             if label == 99:
                 break
         results.put(
@@ -103,11 +104,11 @@ def _two_servers(runtime_dir: Path) -> None:
                 msg = rep.recv(0)
                 if msg is None:
                     continue
-                label = msg.fields["label"]
+                label = msg.label
                 if rep is cv:
-                    rep.reply("cv_reply", _cv_fields(label))
+                    rep.reply(make("cv_reply", _cv_fields(label)))
                 elif label % 2 == 0 or label == 99:
-                    rep.reply("lec_reply", {"label": label, "theta_lec": 12.0, "t_done": time.monotonic()})
+                    rep.reply(make("lec_reply", {"label": label, "theta_lec": 12.0, "t_done": time.monotonic()}))
                 if label == 99:
                     done.add("cv" if rep is cv else "lec")
 
@@ -121,14 +122,14 @@ def _garbage_sender(runtime_dir: Path) -> None:
     header = msgpack.packb({"t": "heartbeat", "v": 1, "f": good, "a": []})
     raw.send(b"\xc1 not msgpack")
     raw.send_multipart([header, b"an extra frame"])
-    raw.send_multipart(codec.encode("speed", {"speed_mps": 1.0, "t_measured": 1.0}))  # wrong type for endpoint
+    raw.send_multipart(codec.encode(make("speed", {"speed_mps": 1.0, "t_measured": 1.0})))  # wrong type for endpoint
     raw.send(msgpack.packb({"t": "heartbeat", "v": 1, "f": dict(good, rejected=-1), "a": []}))
     raw.send(np.random.default_rng(7).bytes(1000))
-    raw.send_multipart(codec.encode("heartbeat", good))  # after all the garbage, on the same pipe: in order
+    raw.send_multipart(codec.encode(make("heartbeat", good)))  # after all the garbage, on the same pipe: in order
     raw.close()
     ctx.term()
     with Bus(runtime_dir, "test-pusher") as bus:
-        assert bus.pusher("supervisor.heartbeat").send("heartbeat", dict(good, name="test-bus"))
+        assert bus.pusher("supervisor.heartbeat").send(make("heartbeat", dict(good, name="test-bus")))
         time.sleep(0.2)  # LINGER is 0 on the bus: give the io thread a moment to flush before closing
 
 
@@ -142,7 +143,7 @@ def test_pub_sub_and_latest_only_between_processes(runtime_dir: Path) -> None:
         try:
             first = sub.recv(CHILD_TIMEOUT_S * 1000)
             assert first is not None and first.type == "image"
-            assert first.arrays["image"].shape == (240, 320, 3)
+            assert first.image.shape == (240, 320, 3)
             ready.set()
             assert burst_done.wait(CHILD_TIMEOUT_S)
             time.sleep(0.3)  # let the burst land in our queue, so draining has something to skip
@@ -150,11 +151,11 @@ def test_pub_sub_and_latest_only_between_processes(runtime_dir: Path) -> None:
             while not seen or seen[-1] != 20:
                 msg = sub.recv_latest(CHILD_TIMEOUT_S * 1000)
                 assert msg is not None
-                seen.append(msg.fields["frame_id"])
+                seen.append(msg.frame_id)
             assert seen == sorted(set(seen))
             assert len(seen) < 20  # latest-only: the drain skipped older frames
             assert bus.superseded["camera.image"] >= 1
-            assert int(msg.arrays["image"].min()) == 20 and int(msg.arrays["image"].max()) == 20
+            assert int(msg.image.min()) == 20 and int(msg.image.max()) == 20
             assert sub.recv(0) is None  # drained: nothing left behind
             assert bus.rejected.total() == 0
         finally:
@@ -169,38 +170,38 @@ def test_lazy_pirate_request_reply_between_processes(runtime_dir: Path) -> None:
     try:
         with Bus(runtime_dir, "test-dma") as bus:
             req = bus.requester("cv.steer")
-            reply = req.request("steer_request", _steer(0), CHILD_TIMEOUT_S)  # covers the child's start-up
-            assert reply is not None and reply.type == "cv_reply" and reply.fields["label"] == 0
+            reply = req.request(make("steer_request", _steer(0)), CHILD_TIMEOUT_S)  # covers the child's start-up
+            assert reply is not None and reply.type == "cv_reply" and reply.label == 0
 
             before = req.socket
             t0 = time.monotonic()
-            assert req.request("steer_request", _steer(1), 0.3) is None  # server stays silent
+            assert req.request(make("steer_request", _steer(1)), 0.3) is None  # server stays silent
             elapsed = time.monotonic() - t0
             assert 0.3 <= elapsed < 0.3 + 2.0  # returns at the deadline (upper bound only guards against a hang)
             assert bus.misses["cv.steer"] == 1
             assert req.socket is not before and before.closed  # Lazy Pirate: the socket was recreated
 
-            reply = req.request("steer_request", _steer(2), CHILD_TIMEOUT_S)  # the reset socket works again
-            assert reply is not None and reply.fields["label"] == 2
+            reply = req.request(make("steer_request", _steer(2)), CHILD_TIMEOUT_S)  # the reset socket works again
+            assert reply is not None and reply.label == 2
 
-            assert req.request("steer_request", _steer(3), 0.5) is None  # mislabelled reply discarded
+            assert req.request(make("steer_request", _steer(3)), 0.5) is None  # mislabelled reply discarded
             assert bus.stale["cv.steer"] == 1 and bus.misses["cv.steer"] == 2
 
             # Garbage from a raw REQ: the server answers `error` and stays usable.
             raw = bus.context.socket(zmq.REQ)
             raw.linger = 0
             raw.connect(registry.ipc_address("cv.steer", runtime_dir))
-            for junk in ([b"garbage"], codec.encode("speed", {"speed_mps": 1.0, "t_measured": 1.0})):
+            for junk in ([b"garbage"], codec.encode(make("speed", {"speed_mps": 1.0, "t_measured": 1.0}))):
                 raw.send_multipart(junk)
                 assert raw.poll(CHILD_TIMEOUT_S * 1000)
                 err = codec.decode(raw.recv_multipart(), "error")
-                assert err.fields["reason"].startswith("bad request")
+                assert err.reason.startswith("bad request")
             raw.close()
 
-            reply = req.request("steer_request", _steer(4), CHILD_TIMEOUT_S)
-            assert reply is not None and reply.fields["label"] == 4
-            reply = req.request("steer_request", _steer(99), CHILD_TIMEOUT_S)
-            assert reply is not None and reply.fields["label"] == 99
+            reply = req.request(make("steer_request", _steer(4)), CHILD_TIMEOUT_S)
+            assert reply is not None and reply.label == 4
+            reply = req.request(make("steer_request", _steer(99)), CHILD_TIMEOUT_S)
+            assert reply is not None and reply.label == 99
             assert bus.rejected.total() == 0
         stats = results.get(timeout=CHILD_TIMEOUT_S)
         assert stats["rejected"] == 2
@@ -219,22 +220,27 @@ def test_request_all_waits_for_both_under_one_deadline(runtime_dir: Path) -> Non
 
             def ask(label: int, deadline_s: float) -> list[Any]:
                 request = dict(_steer(label), speed_pwm=15.6)
-                return bus.request_all([(cv, "steer_request", request), (lec, "steer_request", request)], deadline_s)
+                return bus.request_all(
+                    [(cv, make("steer_request", request)), (lec, make("steer_request", request))], deadline_s
+                )
 
             both = ask(0, CHILD_TIMEOUT_S)
             assert [m.type for m in both] == ["cv_reply", "lec_reply"]
-            assert [m.fields["label"] for m in both] == [0, 0]
+            assert [m.label for m in both] == [0, 0]
             cv_only = ask(1, 0.3)
-            assert cv_only[0] is not None and cv_only[0].fields["label"] == 1
+            assert cv_only[0] is not None and cv_only[0].label == 1
             assert cv_only[1] is None
             assert bus.misses == {"lec.steer": 1}
             both = ask(2, CHILD_TIMEOUT_S)
-            assert [m.fields["label"] for m in both if m is not None] == [2, 2]
-            assert [m.fields["label"] for m in ask(99, CHILD_TIMEOUT_S) if m is not None] == [99, 99]
+            assert [m.label for m in both if m is not None] == [2, 2]
+            assert [m.label for m in ask(99, CHILD_TIMEOUT_S) if m is not None] == [99, 99]
             with pytest.raises(ValueError, match="once"):
-                bus.request_all([(cv, "steer_request", _steer(5)), (cv, "steer_request", _steer(5))], 1.0)
+                bus.request_all([(cv, make("steer_request", _steer(5))), (cv, make("steer_request", _steer(5)))], 1.0)
             with pytest.raises(BadMessage):
-                bus.request_all([(cv, "steer_request", _steer(5)), (lec, "steer_request", {"label": -1})], 1.0)
+                bus.request_all(
+                    [(cv, make("steer_request", _steer(5))), (lec, make("steer_request", dict(_steer(5), label=-1)))],
+                    1.0,
+                )
     finally:
         _join(proc)
 
@@ -248,19 +254,19 @@ def test_garbage_on_live_socket_is_counted_and_dropped(runtime_dir: Path, caplog
         try:
             assert bus.poll([pull], CHILD_TIMEOUT_S * 1000) == [pull]
             first = pull.recv(CHILD_TIMEOUT_S * 1000)
-            assert first is not None and first.fields["name"] == "test-raw"
+            assert first is not None and first.name == "test-raw"
             assert bus.rejected["supervisor.heartbeat"] == 5
             logged = [r for r in caplog.records if "dropped bad message on supervisor.heartbeat" in r.getMessage()]
             assert len(logged) == 1  # rate-limited: one line for the burst
             second = pull.recv(CHILD_TIMEOUT_S * 1000)
-            assert second is not None and second.fields["name"] == "test-bus"
+            assert second is not None and second.name == "test-bus"
             assert bus.handled["supervisor.heartbeat"] == 2
         finally:
             _join(proc)
 
 
 def test_malformed_reply_resets_requester(runtime_dir: Path) -> None:
-    replies = [[b"", b"\xc1junk"], [b"", *codec.encode("cv_reply", _cv_fields(1))]]
+    replies = [[b"", b"\xc1junk"], [b"", *codec.encode(make("cv_reply", _cv_fields(1)))]]
 
     def raw_server(ctx: zmq.Context, bound: threading.Event) -> None:
         rep = ctx.socket(zmq.REP)
@@ -282,10 +288,10 @@ def test_malformed_reply_resets_requester(runtime_dir: Path) -> None:
         assert bound.wait(CHILD_TIMEOUT_S)
         with Bus(runtime_dir, "test-dma") as bus:
             req = bus.requester("cv.steer")
-            assert req.request("steer_request", _steer(0), CHILD_TIMEOUT_S) is None
+            assert req.request(make("steer_request", _steer(0)), CHILD_TIMEOUT_S) is None
             assert bus.rejected["cv.steer"] == 1 and bus.misses["cv.steer"] == 1
-            reply = req.request("steer_request", _steer(1), CHILD_TIMEOUT_S)
-            assert reply is not None and reply.fields["label"] == 1
+            reply = req.request(make("steer_request", _steer(1)), CHILD_TIMEOUT_S)
+            assert reply is not None and reply.label == 1
     finally:
         server.join(CHILD_TIMEOUT_S)
         ctx.term()
@@ -302,7 +308,7 @@ def test_invalid_reply_raises_but_keeps_peer_usable(runtime_dir: Path) -> None:
             msg = rep.recv(CHILD_TIMEOUT_S * 1000)
             assert msg is not None
             try:
-                rep.reply("lec_reply", {"label": msg.fields["label"], "theta_lec": float("nan"), "t_done": 1.0})
+                rep.reply(make("lec_reply", {"label": msg.label, "theta_lec": float("nan"), "t_done": 1.0}))
             except BadMessage as exc:
                 outcome["raised"] = str(exc)
             msg = rep.recv(CHILD_TIMEOUT_S * 1000)
@@ -310,21 +316,21 @@ def test_invalid_reply_raises_but_keeps_peer_usable(runtime_dir: Path) -> None:
             rep.reply_error("no sample for this label")
             msg = rep.recv(CHILD_TIMEOUT_S * 1000)
             assert msg is not None
-            rep.reply("lec_reply", {"label": msg.fields["label"], "theta_lec": 15.0, "t_done": 1.0})
+            rep.reply(make("lec_reply", {"label": msg.label, "theta_lec": 15.0, "t_done": 1.0}))
 
         thread = threading.Thread(target=serve)
         thread.start()
-        assert req.request("steer_request", _steer(5), CHILD_TIMEOUT_S) is None  # got `error`, not a NaN
+        assert req.request(make("steer_request", _steer(5)), CHILD_TIMEOUT_S) is None  # got `error`, not a NaN
         t0 = time.monotonic()
-        assert req.request("steer_request", _steer(55), CHILD_TIMEOUT_S) is None  # reply_error: a miss at once
+        assert req.request(make("steer_request", _steer(55)), CHILD_TIMEOUT_S) is None  # reply_error: a miss at once
         assert time.monotonic() - t0 < CHILD_TIMEOUT_S / 2
         assert client_bus.misses["lec.steer"] == 2
-        reply = req.request("steer_request", _steer(6), CHILD_TIMEOUT_S)
+        reply = req.request(make("steer_request", _steer(6)), CHILD_TIMEOUT_S)
         thread.join(CHILD_TIMEOUT_S)
-        assert reply is not None and reply.fields["theta_lec"] == 15.0
+        assert reply is not None and reply.theta_lec == 15.0
         assert "not finite" in outcome["raised"]
         with pytest.raises(RuntimeError, match="without a pending request"):
-            rep.reply("lec_reply", {"label": 6, "theta_lec": 15.0, "t_done": 1.0})
+            rep.reply(make("lec_reply", {"label": 6, "theta_lec": 15.0, "t_done": 1.0}))
 
 
 def test_send_validates_and_patterns_are_checked(runtime_dir: Path) -> None:
@@ -342,14 +348,14 @@ def test_send_validates_and_patterns_are_checked(runtime_dir: Path) -> None:
             "t_sent": 1.0,
         }
         with pytest.raises(BadMessage, match="not finite"):
-            pub.send("command", bad)
+            pub.send(make("command", bad))
         with pytest.raises(BadMessage, match="carries"):
-            pub.send("trace", {})
+            pub.send(make("speed", {"speed_mps": 1.0, "t_measured": 1.0}))
         with pytest.raises(ValueError, match="not 'rep'"):
             bus.requester("gpio.command")
         with pytest.raises(KeyError, match="no endpoint"):
             bus.subscriber("nope")
-        assert pub.send("command", dict(bad, steering_duty=15.0))  # no subscriber: PUB drops, never blocks
+        assert pub.send(make("command", dict(bad, steering_duty=15.0)))  # no subscriber: PUB drops, never blocks
     bus.close()  # idempotent
 
 
@@ -357,7 +363,7 @@ def test_close_does_not_hang_with_queued_messages(runtime_dir: Path) -> None:
     bus = Bus(runtime_dir, "test-hb")
     push = bus.pusher("supervisor.heartbeat")  # nobody binds the puller: messages stay queued
     for i in range(10):
-        push.send("heartbeat", {"name": "x", "pid": 1, "t": float(i), "rejected": 0, "handled": 0})
+        push.send(make("heartbeat", {"name": "x", "pid": 1, "t": float(i), "rejected": 0, "handled": 0}))
     bus.close()
     with pytest.raises(RuntimeError, match="closed"):
         bus.publisher("rm.vmax")

@@ -11,49 +11,22 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from wire import make
 
+from deepnncar.config import Config
 from deepnncar.errors import BadMessage
+from deepnncar.lab.fuzz import valid_arrays, valid_fields
+from deepnncar.messages import SPECS, Array, Error, ImageMsg, Msg, Speed, Trace, fields_of
 from deepnncar.messaging import codec
 from deepnncar.messaging.registry import ENDPOINTS
-from deepnncar.messaging.schemas import SCHEMAS, ArraySpec, Bool, Float, Int, List, Schema, Str
 
 RNG_SEED = 1234
-
-
-def _valid_value(spec: Any) -> Any:
-    """A value inside the spec's constraints (the middle of its range where it has one)."""
-    if isinstance(spec, Bool):
-        return True
-    if isinstance(spec, Int):
-        lo = spec.min if spec.min is not None else 0
-        hi = min(spec.max if spec.max is not None else lo + 10, lo + 10)
-        return (lo + hi) // 2
-    if isinstance(spec, Float):
-        lo = spec.min if spec.min is not None else (spec.gt + 1.0 if spec.gt is not None else 0.0)
-        hi = spec.max if spec.max is not None else lo + 10.0
-        return (lo + hi) / 2.0
-    if isinstance(spec, Str):
-        return sorted(spec.enum)[0] if spec.enum else "ok"
-    if isinstance(spec, List):
-        return [_valid_value(spec.item), _valid_value(spec.item)]
-    raise AssertionError(spec)
-
-
-def _valid_fields(sch: Schema) -> dict[str, Any]:
-    return {k: _valid_value(v) for k, v in sch.fields.items()}
-
-
-def _valid_arrays(sch: Schema, rng: np.random.Generator) -> dict[str, np.ndarray]:
-    out = {}
-    for spec in sch.arrays:
-        shape = tuple(d if d is not None else 3 for d in spec.shape)
-        out[spec.name] = rng.integers(0, 255, size=shape).astype(np.dtype(spec.dtype))
-    return out
+CAMERA = {"camera_height": 240, "camera_width": 320}  # the default config's camera (Config.image_dims)
 
 
 def _image_frames() -> list[Any]:
     img = np.arange(240 * 320 * 3, dtype=np.uint32).astype(np.uint8).reshape(240, 320, 3)
-    return codec.encode("image", {"frame_id": 7, "t_capture": 12.5}, {"image": img})
+    return codec.encode(ImageMsg(frame_id=7, t_capture=12.5, image=img))
 
 
 def _header(frames: list[Any]) -> dict[str, Any]:
@@ -64,54 +37,75 @@ def _with_header(frames: list[Any], header: dict[str, Any]) -> list[Any]:
     return [msgpack.packb(header, use_bin_type=True), *frames[1:]]
 
 
-@pytest.mark.parametrize("name", sorted(SCHEMAS))
+@pytest.mark.parametrize("name", sorted(SPECS))
 def test_round_trip_every_schema(name: str) -> None:
-    sch = SCHEMAS[name]
+    sch = SPECS[name]
     rng = np.random.default_rng(RNG_SEED)
-    fields = _valid_fields(sch)
-    arrays = _valid_arrays(sch, rng)
-    frames = codec.encode(name, fields, arrays)
+    fields = valid_fields(sch, rng)
+    arrays = valid_arrays(sch, rng)
+    frames = codec.encode(make(name, fields, arrays))
     assert len(frames) == 1 + len(sch.arrays)
-    msg = codec.decode([bytes(f) for f in frames], name)
-    assert msg.type == name and msg.version == sch.version
-    assert msg.fields == fields
-    assert set(msg.arrays) == set(arrays)
+    msg = codec.decode([bytes(f) for f in frames], name, CAMERA)
+    assert msg.type == name and msg.version == sch.cls.version
+    assert fields_of(msg) == fields
+    assert set(sch.arrays) == set(arrays)
     for key, arr in arrays.items():
-        np.testing.assert_array_equal(msg.arrays[key], arr)
-        assert msg.arrays[key].dtype == arr.dtype
-        assert not msg.arrays[key].flags.writeable
+        got = getattr(msg, key)
+        np.testing.assert_array_equal(got, arr)
+        assert got.dtype == arr.dtype
+        assert not got.flags.writeable
 
 
 def test_every_registry_message_has_a_schema() -> None:
     for ep in ENDPOINTS:
-        assert ep.message in SCHEMAS, ep.name
-        assert ep.reply is None or ep.reply in SCHEMAS, ep.name
+        assert ep.message in SPECS, ep.name
+        assert ep.reply is None or ep.reply in SPECS, ep.name
 
 
 def test_optional_fields_absent_decode_as_none() -> None:
-    fields = _valid_fields(SCHEMAS["trace"])
+    fields = valid_fields(SPECS["trace"], np.random.default_rng(RNG_SEED))
     for key in ("t_cv", "t_lec", "t_rl", "theta_cv", "theta_lec", "lane_count", "segment"):
         fields.pop(key)
-    msg = codec.decode(codec.encode("trace", fields), "trace")
-    assert msg.fields["theta_lec"] is None and msg.fields["segment"] is None
-    assert msg.fields["w_lec"] == fields["w_lec"]
+    msg = codec.decode(codec.encode(make("trace", fields)), "trace")
+    assert isinstance(msg, Trace)
+    assert msg.theta_lec is None and msg.segment is None
+    assert msg.w_lec == fields["w_lec"]
 
 
 def test_numpy_scalars_and_int_for_float_are_accepted() -> None:
-    msg = codec.decode(codec.encode("speed", {"speed_mps": np.float32(1.5), "t_measured": 3}), "speed")
-    assert msg.fields == {"speed_mps": 1.5, "t_measured": 3.0}
-    assert isinstance(msg.fields["t_measured"], float)
+    msg = codec.decode(codec.encode(Speed(speed_mps=np.float32(1.5), t_measured=3)), "speed")  # type: ignore[arg-type]
+    assert isinstance(msg, Speed)
+    assert fields_of(msg) == {"speed_mps": 1.5, "t_measured": 3.0}
+    assert isinstance(msg.t_measured, float)
+
+
+def test_image_shape_follows_the_camera_config() -> None:
+    """The image messages' shape is the camera's (Config.image_dims): another size is accepted where configured,
+    and refused where the bus runs the default camera."""
+    cfg = Config.model_validate({"sim": {"render": {"width": 640, "height": 480}}})
+    dims = cfg.image_dims()
+    assert dims == {"camera_height": 480, "camera_width": 640}
+    big = ImageMsg(frame_id=1, t_capture=1.0, image=np.zeros((480, 640, 3), np.uint8))
+    frames = codec.encode(big, dims)
+    decoded = codec.decode(frames, "image", dims)
+    assert isinstance(decoded, ImageMsg) and decoded.image.shape == (480, 640, 3)
+    with pytest.raises(BadMessage, match=r"shape \(480, 640, 3\), expected \(240, 320, 3\)"):
+        codec.decode(frames, "image", CAMERA)
+    with pytest.raises(BadMessage, match="shape"):
+        codec.encode(ImageMsg(frame_id=1, t_capture=1.0, image=np.zeros((240, 320, 3), np.uint8)), dims)
+    car = Config.model_validate({"hal": "car", "car": {"camera_width": 160, "camera_height": 120}})
+    assert car.image_dims() == {"camera_height": 120, "camera_width": 160}
 
 
 def test_decode_keeps_zero_copy_view_of_frame() -> None:
     frames = _image_frames()
     payload = bytes(frames[1])
     msg = codec.decode([frames[0], payload], "image")
-    assert np.shares_memory(msg.arrays["image"], np.frombuffer(payload, np.uint8))
+    assert np.shares_memory(msg.image, np.frombuffer(payload, np.uint8))
 
 
 def test_expected_set_and_mismatch() -> None:
-    frames = codec.encode("error", {"reason": "x"})
+    frames = codec.encode(Error(reason="x"))
     assert codec.decode(frames, {"cv_reply", "error"}).type == "error"
     with pytest.raises(BadMessage, match="expected"):
         codec.decode(frames, "cv_reply")
@@ -155,10 +149,20 @@ def test_expected_set_and_mismatch() -> None:
 )
 def test_bad_fields_rejected_on_decode_and_encode(msg_type: str, fields: dict[str, Any], match: str) -> None:
     with pytest.raises(BadMessage, match=match):
-        codec.encode(msg_type, fields)
-    header = {"t": msg_type, "v": SCHEMAS[msg_type].version, "f": fields, "a": []}
+        _send_side(msg_type, fields)
+    header = {"t": msg_type, "v": SPECS[msg_type].cls.version, "f": fields, "a": []}
     with pytest.raises(BadMessage, match=match):
         codec.decode([msgpack.packb(header)], msg_type)
+
+
+def _send_side(msg_type: str, fields: dict[str, Any]) -> list[Any]:
+    """Encode the message a sender would build; a missing or unknown field cannot even be built as the Struct
+    (TypeError), so it goes through `build`, which checks plain fields against the same declaration."""
+    try:
+        msg = make(msg_type, fields)
+    except TypeError:
+        return codec.encode(codec.build(SPECS[msg_type], fields))
+    return codec.encode(msg)
 
 
 def test_not_msgpack() -> None:
@@ -188,7 +192,7 @@ def test_header_shape_problems() -> None:
 
 
 def test_wrong_schema_version() -> None:
-    frames = codec.encode("speed", {"speed_mps": 1.0, "t_measured": 1.0})
+    frames = codec.encode(Speed(speed_mps=1.0, t_measured=1.0))
     header = _header(frames)
     header["v"] = 2
     with pytest.raises(BadMessage, match="schema version"):
@@ -226,7 +230,7 @@ def test_frame_count_mismatch() -> None:
         codec.decode([*frames, b"extra"], "image")
     with pytest.raises(BadMessage, match="frames"):
         codec.decode([frames[0]] + [b""] * 20, "image")
-    speed = codec.encode("speed", {"speed_mps": 1.0, "t_measured": 1.0})
+    speed = codec.encode(Speed(speed_mps=1.0, t_measured=1.0))
     with pytest.raises(BadMessage, match="frames"):
         codec.decode([*speed, b"smuggled"], "speed")
 
@@ -245,7 +249,7 @@ def test_array_descriptor_problems() -> None:
     with pytest.raises(BadMessage, match="dtype"):
         codec.decode(variant(d="O"), "image")
     with pytest.raises(BadMessage, match="shape"):
-        codec.decode(variant(s=[320, 240, 3]), "image")
+        codec.decode(variant(s=[320, 240, 3]), "image", CAMERA)
     with pytest.raises(BadMessage, match="2-d, expected 3-d"):
         codec.decode(variant(s=[240, 320]), "image")
     with pytest.raises(BadMessage, match="malformed shape"):
@@ -274,34 +278,38 @@ def test_buffer_size_mismatch() -> None:
 def test_encode_rejects_bad_arrays() -> None:
     good = {"frame_id": 1, "t_capture": 1.0}
     with pytest.raises(BadMessage, match="missing array"):
-        codec.encode("image", good)
+        codec.build(SPECS["image"], good)  # (an ImageMsg without its image cannot be built at all)
     with pytest.raises(BadMessage, match="dtype"):
-        codec.encode("image", good, {"image": np.zeros((240, 320, 3), np.float32)})
+        codec.encode(make("image", good, {"image": np.zeros((240, 320, 3), np.float32)}))
     with pytest.raises(BadMessage, match="shape"):
-        codec.encode("image", good, {"image": np.zeros((480, 640, 3), np.uint8)})
+        codec.encode(make("image", good, {"image": np.zeros((480, 640, 3), np.uint8)}), CAMERA)
     with pytest.raises(BadMessage, match="unknown array"):
-        codec.encode("speed", {"speed_mps": 1.0, "t_measured": 1.0}, {"image": np.zeros(3, np.uint8)})
+        codec.build(SPECS["speed"], {"speed_mps": 1.0, "t_measured": 1.0}, {"image": np.zeros(3, np.uint8)})
+
+    class Nope(Msg):
+        type = "nope"
+
     with pytest.raises(BadMessage, match="unknown message type"):
-        codec.encode("nope", {})
+        codec.encode(Nope())
 
 
 def test_non_contiguous_array_is_sent_correctly() -> None:
     big = np.random.default_rng(RNG_SEED).integers(0, 255, size=(240, 640, 3)).astype(np.uint8)
     view = big[:, ::2, :]
     assert not view.flags.c_contiguous
-    msg = codec.decode([bytes(f) for f in codec.encode("image", {"frame_id": 0, "t_capture": 0.0}, {"image": view})])
-    np.testing.assert_array_equal(msg.arrays["image"], view)
+    msg = codec.decode([bytes(f) for f in codec.encode(ImageMsg(frame_id=0, t_capture=0.0, image=view))])
+    np.testing.assert_array_equal(msg.image, view)
 
 
 def test_schema_rejects_non_canonical_dtype_at_definition() -> None:
     with pytest.raises(ValueError, match="canonical"):
-        ArraySpec("x", "float32", (3,))
+        Array("float32", (3,))
 
 
 def test_float_spec_allows_huge_int_only_as_bad_message() -> None:
     with pytest.raises(BadMessage):
-        Float().check(10**400, "x")
-    assert math.isclose(Float(min=0.0).check(3, "x"), 3.0)
+        codec.encode(Speed(speed_mps=10**400, t_measured=1.0))
+    assert math.isclose(codec.decode(codec.encode(Speed(speed_mps=3, t_measured=1.0))).speed_mps, 3.0)  # type: ignore[attr-defined]
 
 
 # -- Hypothesis: nothing a peer sends may raise anything but BadMessage ----------------------------------------
@@ -329,7 +337,7 @@ def test_random_frames_only_raise_bad_message(frames: list[bytes], expected: Any
 
 _header_parts = st.fixed_dictionaries(
     {
-        "t": st.sampled_from(sorted(SCHEMAS)) | st.text(max_size=6) | st.integers(-5, 5),
+        "t": st.sampled_from(sorted(SPECS)) | st.text(max_size=6) | st.integers(-5, 5),
         "v": st.sampled_from([1, 0, 2, True, "1", None]),
         "f": st.dictionaries(
             st.sampled_from(["label", "frame_id", "t_capture", "speed_mps", "reason", "ticks", "x", "segment"]),
@@ -362,5 +370,5 @@ def test_structured_garbage_only_raises_bad_message(header: dict[str, Any], payl
         msg = codec.decode([msgpack.packb(header), *payloads])
     except BadMessage:
         return
-    # Whatever got through must satisfy its schema when re-encoded.
-    codec.encode(msg.type, msg.fields, msg.arrays)
+    # Whatever got through must satisfy its declaration when re-encoded.
+    codec.encode(msg)

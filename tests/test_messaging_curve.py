@@ -12,9 +12,11 @@ from pathlib import Path
 
 import pytest
 import zmq
+from wire import make
 from zmq.utils.monitor import recv_monitor_message
 
 from deepnncar.errors import UserError
+from deepnncar.messages import fields_of
 from deepnncar.messaging import curve, registry
 from deepnncar.messaging.bus import Bus, TcpLink
 from deepnncar.messaging.runtime_dir import create_runtime_dir, remove_runtime_dir
@@ -155,14 +157,14 @@ def test_bus_tcp_endpoint_with_curve(keys: Keys, runtime_dir: Path, monkeypatch:
         def serve() -> None:
             msg = rep.recv(GUARD_S * 1000)
             if msg is not None:
-                rep.reply("lec_reply", {"label": msg.fields["label"], "theta_lec": 14.0, "t_done": 1.0})
+                rep.reply(make("lec_reply", {"label": msg.label, "theta_lec": 14.0, "t_done": 1.0}))
 
         thread = threading.Thread(target=serve)
         thread.start()
         client_link = TcpLink(rep.address, curve.CurveClient(keys.allowed_secret, keys.server_public))
         with Bus(runtime_dir, "test-desk", tcp={ep.name: client_link}) as desk:
-            reply = desk.requester(ep.name).request("steer_request", {"label": 3, "t_request": 1.0}, GUARD_S)
+            reply = desk.requester(ep.name).request(make("steer_request", {"label": 3, "t_request": 1.0}), GUARD_S)
         thread.join(GUARD_S)
-        assert reply is not None and reply.fields == {"label": 3, "theta_lec": 14.0, "t_done": 1.0}
+        assert reply is not None and fields_of(reply) == {"label": 3, "theta_lec": 14.0, "t_done": 1.0}
         with Bus(runtime_dir, "test-nolink") as bare, pytest.raises(UserError, match="TcpLink"):
             bare.requester(ep.name)

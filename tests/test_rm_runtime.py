@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from wire import make
 
 from deepnncar.actors.decision_manager import capped
 from deepnncar.actors.rm import FogPinger
@@ -27,12 +28,13 @@ from deepnncar.config import Config
 from deepnncar.decision import Command
 from deepnncar.errors import UserError
 from deepnncar.lab.delay_proxy import DelayProxy
+from deepnncar.messages import RlRequest
 from deepnncar.messaging.bus import Bus
 from deepnncar.messaging.curve import generate_keypair
 from deepnncar.messaging.runtime_dir import create_runtime_dir, remove_runtime_dir
 from deepnncar.resources.fog import FogDevice, FogSelector
 from deepnncar.resources.fog_link import device_bus, fog_addresses
-from deepnncar.resources.handover import empty_arrays, export_agent, import_agent
+from deepnncar.resources.handover import export_agent, import_agent
 from deepnncar.resources.offload_stats import OffloadStats
 from deepnncar.resources.rl_router import RlRouter
 from deepnncar.resources.rl_service import RlService
@@ -132,31 +134,26 @@ class LocalRl:
                     if msg is None:
                         continue
                     if sock is decide:
-                        decide.reply("rl_reply", service.decide(msg.fields))
+                        decide.reply(service.decide(msg))
                     else:
-                        control.reply("rl_control_reply", *service.control(msg))
+                        control.reply(service.control(msg))
 
     def close(self) -> None:
         self.stop.set()
         self.thread.join(WAIT_S)
 
 
-def rl_fields(label: int) -> dict[str, object]:
-    return {
-        "label": label,
-        "theta_lec": 15.0,
-        "theta_cv": 15.0,
-        "lane_count": 2,
-        "speed_mps": 0.3,
-        "t_request": time.monotonic(),
-    }
+def rl_fields(label: int) -> RlRequest:
+    return RlRequest(
+        label=label, theta_lec=15.0, theta_cv=15.0, lane_count=2, speed_mps=0.3, t_request=time.monotonic()
+    )
 
 
 def publish_until(router: RlRouter, pub: object, fields: dict[str, object], done: object) -> None:
     """Publish an offload decision until the router acted on it (PUB/SUB joins late)."""
     deadline = time.monotonic() + WAIT_S
     while not done() and time.monotonic() < deadline:
-        pub.send("offload", {**fields, "t": time.monotonic()})
+        pub.send(make("offload", {**fields, "t": time.monotonic()}))
         time.sleep(0.05)
         router.between_cycles()
     assert done(), f"router did not follow {fields}"
@@ -189,8 +186,8 @@ def test_unauthenticated_peer_is_refused(keys: Path, fog: FogProcess, runtime_di
         device_bus(runtime_dir, "good", LOG, device, keys) as good,
         device_bus(runtime_dir, "bad", LOG, device, stranger) as bad,
     ):
-        assert good.requester("fog.control").request("rl_control", ping, WAIT_S, empty_arrays()) is not None
-        assert bad.requester("fog.control").request("rl_control", ping, 1.5, empty_arrays()) is None
+        assert good.requester("fog.control").request(make("rl_control", ping), WAIT_S) is not None
+        assert bad.requester("fog.control").request(make("rl_control", ping), 1.5) is None
     import zmq  # a plain (no CURVE) client gets nothing either
 
     ctx = zmq.Context()
@@ -239,7 +236,7 @@ def test_offload_and_return_move_the_agent_state(keys: Path, fog: FogProcess, ru
         pub = rm_bus.publisher("rm.offload")
         router = RlRouter(bus, cfg, runtime_dir, LOG)
         try:
-            pids = [router.request(rl_fields(label)).fields["server_pid"] for label in range(1, 6)]
+            pids = [router.request(rl_fields(label)).server_pid for label in range(1, 6)]
             assert pids == [local.pid] * 5
             publish_until(
                 router,
@@ -248,23 +245,23 @@ def test_offload_and_return_move_the_agent_state(keys: Path, fog: FogProcess, ru
                 lambda: router.where == "Fog1",
             )
             reply = router.request(rl_fields(6))
-            assert reply.fields["server_pid"] == fog.pid
+            assert reply.server_pid == fog.pid
             trace = router.trace_fields(reply)
             assert trace["rl_host"] == "Fog1" and "offload to Fog1" in trace["rl_event"]
             assert "5 decisions" in trace["rl_event"]  # the fog took over the agent after 5 local decisions
             for label in (7, 8):
-                assert router.request(rl_fields(label)).fields["server_pid"] == fog.pid
+                assert router.request(rl_fields(label)).server_pid == fog.pid
             publish_until(
                 router, pub, {"state": "onboard", "epoch": 2, "reason": "cool"}, lambda: router.where == "local"
             )
             reply = router.request(rl_fields(9))
-            assert reply.fields["server_pid"] == local.pid
+            assert reply.server_pid == local.pid
             assert "return from Fog1" in router.trace_fields(reply)["rl_event"]
             ctl = bus.requester("rl.control")
             state = ctl.request(
-                "rl_control", {"op": "export", "label": 99, "t_request": time.monotonic()}, WAIT_S, empty_arrays()
+                make("rl_control", {"op": "export", "label": 99, "t_request": time.monotonic()}), WAIT_S
             )
-            assert state.fields["decisions"] == 9  # 5 local + 3 on the fog + 1 local: the count moved both ways
+            assert state.decisions == 9  # 5 local + 3 on the fog + 1 local: the count moved both ways
         finally:
             router.close()
             local.close()
@@ -284,15 +281,15 @@ def test_failover_serves_the_same_cycle_locally(keys: Path, fog: FogProcess, run
                 {"state": "offloaded", "device": "Fog1", "epoch": 1, "reason": "hot"},
                 lambda: router.where == "Fog1",
             )
-            assert router.request(rl_fields(1)).fields["server_pid"] == fog.pid
+            assert router.request(rl_fields(1)).server_pid == fog.pid
             router.trace_fields(None)
             fog.kill()
             reply = router.request(rl_fields(2))  # fog misses its deadline: the local actor answers this cycle
-            assert reply is not None and reply.fields["server_pid"] == local.pid
+            assert reply is not None and reply.server_pid == local.pid
             trace = router.trace_fields(reply)
             assert trace["rl_host"] == "local" and "failover" in trace["rl_event"]
             reply = router.request(rl_fields(3))
-            assert reply.fields["server_pid"] == local.pid and "rl_event" not in router.trace_fields(reply)
+            assert reply.server_pid == local.pid and "rl_event" not in router.trace_fields(reply)
             router.between_cycles()  # the RM's old decision (same epoch) does not send it back out
             assert router.where == "local"
         finally:
@@ -306,15 +303,15 @@ def test_handover_moves_state_and_checks_the_table() -> None:
     a, b = load_agent(cfg), load_agent(cfg)
     for _ in range(7):
         a.decide(14.0, 20.0, 1)
-    fields, arrays = export_agent(a)
-    assert arrays["q"].size == 0  # exploiting: both sides hold the same table, only its digest travels
-    import_agent(b, fields, arrays)
+    state = export_agent(a)
+    assert state.q.size == 0  # exploiting: both sides hold the same table, only its digest travels
+    import_agent(b, state)
     assert b.state() == a.state()
     b.table.q[0, 0, 0, 0, 0] += 1.0
     with pytest.raises(ValueError, match="digest"):
-        import_agent(b, fields, arrays)
-    fields, arrays = export_agent(a, with_table=True)
-    import_agent(b, fields, arrays)
+        import_agent(b, state)
+    state = export_agent(a, with_table=True)
+    import_agent(b, state)
     assert np.array_equal(b.table.q, a.table.q)
 
 

@@ -13,12 +13,12 @@ import pytest
 import zmq
 
 from deepnncar.errors import UserError
-from deepnncar.lab.fuzz import valid_arrays, valid_fields
+from deepnncar.lab.fuzz import valid_message
+from deepnncar.messages import spec
 from deepnncar.messaging import codec, registry
 from deepnncar.messaging.bus import Bus, TcpLink
 from deepnncar.messaging.curve import CurveServer, configure_client, generate_keypair
 from deepnncar.messaging.runtime_dir import create_runtime_dir, remove_runtime_dir
-from deepnncar.messaging.schemas import schema
 
 REPO = Path(__file__).resolve().parents[1]
 TCP_ENDPOINTS = [e for e in registry.ENDPOINTS if e.transport == "tcp"]
@@ -46,8 +46,7 @@ def runtime_dir() -> Path:
 
 def frames_for(msg_type: str) -> list[codec.Frame]:
     rng = np.random.default_rng(8)
-    sch = schema(msg_type)
-    return codec.encode(msg_type, valid_fields(sch, rng), valid_arrays(sch, rng))
+    return codec.encode(valid_message(spec(msg_type), rng))
 
 
 def client_socket(ctx: zmq.Context, ep: registry.Endpoint, address: str, secret: Path | None, keys: dict) -> zmq.Socket:

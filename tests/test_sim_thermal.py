@@ -67,7 +67,7 @@ def test_simulated_thermometer_reads_in_sensor_steps() -> None:
     """The world publishes the exact model temperature; the simulated thermometer quantises it like the Pi."""
     import time
 
-    from deepnncar.actors.world import truth_fields
+    from deepnncar.actors.world import truth_message
     from deepnncar.config import load_config
     from deepnncar.hal.sim.standins import SimThermometer
     from deepnncar.messaging.bus import Bus
@@ -87,7 +87,7 @@ def test_simulated_thermometer_reads_in_sensor_steps() -> None:
             reading = None
             give_up = time.monotonic() + 10.0
             while reading is None and time.monotonic() < give_up:  # slow joiner: publish until it is heard
-                pub.send("truth", truth_fields(world))
+                pub.send(truth_message(world))
                 time.sleep(0.02)
                 reading = thermometer.read_celsius()
     finally:

@@ -46,13 +46,13 @@ def test_cv_stack_laps_track1(tmp_path: Path) -> None:
     result, report = up(tmp_path, "--strategy", "cv", "--track", "track1", "--speed", "0.45", "--laps", "1")
     assert result.returncode == 0, result.stderr + (tmp_path / "actors.log").read_text()[-3000:]
     assert report["laps"] >= 1
-    pids = {name: a["pid"] for name, a in report["actors"].items()}
+    pids = {name: a.pid for name, a in report["actors"].items()}
     assert set(pids) == {"world", "gpio", "camera", "opto", "mba", "cv", "dma"}
     assert len(set(pids.values())) == len(pids), "every actor is its own process"
     assert os.getpid() not in pids.values()
     assert report["cycles"] > 100
     assert report["cycle_ms"]["p50"] is not None and report["cycle_ms"]["p50"] < 50
-    assert all(a["restarts"] == 0 for a in report["actors"].values())
+    assert all(a.restarts == 0 for a in report["actors"].values())
     assert "summary" not in result.stderr
     assert "laps" in result.stdout
     # nothing left behind: no actor processes, no ipc files
@@ -83,14 +83,14 @@ def test_sigterm_shutdown_in_order_with_neutral_throttle(tmp_path: Path) -> None
     assert all(e["code"] == 0 for e in stopped), stopped  # each stopped on SIGTERM, none had to be killed
     times = [e["t"] for e in stopped]
     assert times == sorted(times) and times[0] >= t_term
-    acts = [m.fields for m in stack.messages if m.type == "actuation"]
-    assert any(a["reason"] == "command" and not a["neutral"] for a in acts), "it never drove"
+    acts = [m.msg for m in stack.messages if m.type == "actuation"]
+    assert any(a.reason == "command" and not a.neutral for a in acts), "it never drove"
     last = acts[-1]
-    assert last["reason"] == "shutdown" and last["neutral"], acts[-3:]
-    assert (last["steering_duty"], last["throttle_duty"]) == (15.0, 15.0)
+    assert last.reason == "shutdown" and last.neutral, acts[-3:]
+    assert (last.steering_duty, last.throttle_duty) == (15.0, 15.0)
     dma_stop, gpio_stop = times[0], times[1]
-    assert dma_stop <= last["t_applied"] <= gpio_stop  # neutral after the decisions ended, before GPIO was gone
-    after_dma = [a for a in acts if a["t_applied"] > dma_stop and not a["neutral"]]
+    assert dma_stop <= last.t_applied <= gpio_stop  # neutral after the decisions ended, before GPIO was gone
+    after_dma = [a for a in acts if a.t_applied > dma_stop and not a.neutral]
     assert after_dma == [], "a driving duty was applied after the DMA stopped"
     time.sleep(0.5)
     assert stack.leftovers() == []

@@ -26,7 +26,7 @@ from deepnncar.client.controls import (
     Calibration,
     ClientParams,
     DriverState,
-    command_fields,
+    command_message,
     on_axis,
     on_button,
     on_hat,
@@ -35,6 +35,7 @@ from deepnncar.client.controls import (
 from deepnncar.errors import UserError
 from deepnncar.lane_detection import LaneDetection, LaneDetectionParams, LaneDetector
 from deepnncar.link import link_addresses
+from deepnncar.messages import ClientCommand, Telemetry, fields_of
 from deepnncar.messaging.bus import Bus, TcpLink
 from deepnncar.messaging.curve import CurveClient
 from deepnncar.messaging.runtime_dir import create_runtime_dir, remove_runtime_dir
@@ -59,7 +60,7 @@ class Sender:
         self._thread = threading.Thread(target=self._run, name="client-sender", daemon=True)
         self._thread.start()
 
-    def update(self, make: Callable[[int, float], dict[str, Any]]) -> None:
+    def update(self, make: Callable[[int, float], ClientCommand]) -> None:
         """`make(seq, t)` builds the next command from the current input state."""
         with self._lock:
             self._make = make
@@ -73,7 +74,7 @@ class Sender:
                     make = self._make
                 if make is not None:
                     self.sent += 1
-                    push.send("client_command", make(self.sent, time.monotonic()))
+                    push.send(make(self.sent, time.monotonic()))
                 next_send = max(next_send + self._period, time.monotonic() - self._period)
                 self._stop.wait(max(0.0, next_send - time.monotonic()))
 
@@ -108,7 +109,7 @@ class ClientLink:
 class View:
     """The newest of what the car sent, and the lane detection on the newest frame."""
 
-    telemetry: dict[str, Any] | None = None
+    telemetry: Telemetry | None = None
     frame: np.ndarray | None = None
     frame_id: int = -1
     frames: int = 0
@@ -121,14 +122,14 @@ def receive(link: ClientLink, view: View, detector: LaneDetector, now: float) ->
     """Take what arrived; True when there is a new frame."""
     tel = link.telemetry.recv_latest(0)
     if tel is not None:
-        view.telemetry, view.t_telemetry = tel.fields, now
+        view.telemetry, view.t_telemetry = tel, now  # type: ignore[assignment]  # link.telemetry carries telemetry
     msg = link.frames.recv_latest(0)
     if msg is None:
         return False
-    image = cv2.imdecode(msg.arrays["jpeg"], cv2.IMREAD_COLOR)
+    image = cv2.imdecode(msg.jpeg, cv2.IMREAD_COLOR)
     if image is None:
         return False
-    view.frame, view.frame_id = image, int(msg.fields["frame_id"])
+    view.frame, view.frame_id = image, msg.frame_id
     view.frames += 1
     view.detection = detector.detect(image)
     view.fps = [*view.fps[-29:], now]
@@ -160,21 +161,21 @@ def panel_lines(view: View, state: DriverState, now: float, pad: bool) -> list[t
         head = [("NO LINK to the car", red)]
     else:
         head = [
-            (f"mode  {t['mode']}", white),
-            ("E-STOP: " + t["reason"] if t["estop"] else "running", red if t["estop"] else green),
+            (f"mode  {t.mode}", white),
+            ("E-STOP: " + t.reason if t.estop else "running", red if t.estop else green),
             (
-                f"recording  {'ON' if t['recording'] else 'off'}  ({t['records']} records)",
-                red if t["recording"] else white,
+                f"recording  {'ON' if t.recording else 'off'}  ({t.records} records)",
+                red if t.recording else white,
             ),
         ]
     lines = list(head)
     if t is not None:
         lines += [
-            (f"speed  {t['speed_mps']:.2f} m/s   set nu {t['set_speed_mps']:.2f} m/s", white),
-            (f"theta_L {_fmt(t['theta_lec'])}   theta_C {_fmt(t['theta_cv'])} %", white),
-            (f"W_L {_fmt(t['w_lec'])}   W_C {_fmt(t['w_cv'])}", white),
-            (f"T_R {_fmt(t['pipeline_time_ms'], '.0f', ' ms')}   temp {_fmt(t['temperature_c'], '.1f', ' C')}", white),
-            (f"PWM steer {t['steering_duty']:.2f} %  throttle {t['throttle_duty']:.3f} %", white),
+            (f"speed  {t.speed_mps:.2f} m/s   set nu {t.set_speed_mps:.2f} m/s", white),
+            (f"theta_L {_fmt(t.theta_lec)}   theta_C {_fmt(t.theta_cv)} %", white),
+            (f"W_L {_fmt(t.w_lec)}   W_C {_fmt(t.w_cv)}", white),
+            (f"T_R {_fmt(t.pipeline_time_ms, '.0f', ' ms')}   temp {_fmt(t.temperature_c, '.1f', ' C')}", white),
+            (f"PWM steer {t.steering_duty:.2f} %  throttle {t.throttle_duty:.3f} %", white),
         ]
     det = view.detection
     lanes = "-" if det is None else f"{'L' if det.left_lane else '.'}{'R' if det.right_lane else '.'}"
@@ -346,7 +347,7 @@ def run_client(opts: ClientOptions) -> dict[str, Any]:
             if view.telemetry is not None and not cal.from_car:
                 cal = Calibration.from_telemetry(view.telemetry)
             snapshot = replace(state, keys_held=set())
-            link.sender.update(lambda seq, t, s=snapshot, c=cal: command_fields(s, c, session, seq, t))
+            link.sender.update(lambda seq, t, s=snapshot, c=cal: command_message(s, c, session, seq, t))
             if new_frame or now - view.t_telemetry < period:
                 screen.draw(view, state, now, pad_seen)
             if (
@@ -366,7 +367,7 @@ def run_client(opts: ClientOptions) -> dict[str, Any]:
     return {
         "frames": view.frames,
         "commands": commands,
-        "telemetry": view.telemetry,
+        "telemetry": None if view.telemetry is None else fields_of(view.telemetry),
         "screenshot": saved,
         "session": session,
         "requests": state.request_id,

@@ -8,11 +8,11 @@ B emergency stop; Start resume after a stop; D-pad up/down set speed +-0.05 m/s;
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field
 
 from deepnncar import units
+from deepnncar.messages import ClientCommand, Telemetry
 
 
 class ClientParams(BaseModel):
@@ -60,10 +60,10 @@ class Calibration:
     from_car: bool = False  # False until the car's first telemetry: throttle stays neutral
 
     @classmethod
-    def from_telemetry(cls, f: dict[str, Any]) -> Calibration:
-        lo, hi = f["steering_duty_range"]
-        curve = list(zip(f["throttle_curve_duty"], f["throttle_curve_mps"], strict=True))
-        return cls((lo, hi), f["neutral_steering_duty"], f["neutral_throttle_duty"], curve, True)
+    def from_telemetry(cls, t: Telemetry) -> Calibration:
+        lo, hi = t.steering_duty_range
+        curve = list(zip(t.throttle_curve_duty, t.throttle_curve_mps, strict=True))
+        return cls((lo, hi), t.neutral_steering_duty, t.neutral_throttle_duty, curve, True)
 
 
 @dataclass
@@ -163,15 +163,15 @@ def drive_duties(s: DriverState, cal: Calibration) -> tuple[float, float]:
     return min(hi, max(lo, steering)), throttle
 
 
-def command_fields(s: DriverState, cal: Calibration, session: int, seq: int, t: float) -> dict[str, Any]:
+def command_message(s: DriverState, cal: Calibration, session: int, seq: int, t: float) -> ClientCommand:
     steering, throttle = drive_duties(s, cal)
-    return {
-        "session": session,
-        "seq": seq,
-        "t_sent": t,
-        "steering_duty": steering,
-        "throttle_duty": throttle,
-        "set_speed_mps": s.set_speed_mps,
-        "request": s.request,
-        "request_id": s.request_id,
-    }
+    return ClientCommand(
+        session=session,
+        seq=seq,
+        t_sent=t,
+        steering_duty=steering,
+        throttle_duty=throttle,
+        set_speed_mps=s.set_speed_mps,
+        request=s.request,  # type: ignore[arg-type]  # DriverState.ask takes CLIENT_REQUESTS only
+        request_id=s.request_id,
+    )

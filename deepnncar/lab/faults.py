@@ -29,6 +29,7 @@ from typing import Any, Protocol
 import numpy as np
 import psutil
 
+from deepnncar.messages import Trace, fields_of
 from deepnncar.messaging.bus import Bus
 
 CHAOS_SITE = Path(__file__).with_name("chaos_site")
@@ -47,10 +48,10 @@ STEERING_RANGE = (10.0, 20.0)
 THROTTLE_RANGE = (15.0, 15.70)  # neutral .. throttle_max_duty (ActuationParams defaults)
 
 
-def source_without_lec(trace: dict) -> str:
+def source_without_lec(trace: Trace) -> str:
     """Who must drive a cycle the LEC missed (simplex, Sec. III): the safe controller alone, which itself stops when
     it sees no lane (its STOP)."""
-    return "stop" if trace.get("lane_count") == 0 else "cv"
+    return "stop" if trace.lane_count == 0 else "cv"
 
 
 @dataclass
@@ -87,8 +88,11 @@ class FaultResult:
 @dataclass
 class Observed:
     t: float  # when the observer received it
-    type: str
-    fields: dict[str, Any]
+    msg: Any  # an Actuation or a Trace (deepnncar.messages), read by attribute
+
+    @property
+    def type(self) -> str:
+        return str(self.msg.type)
 
 
 @dataclass
@@ -113,7 +117,7 @@ class Observer:
             while not self._stop.is_set():
                 for sock in bus.poll(socks, 20):
                     while (msg := sock.recv(0)) is not None:
-                        self.messages.append(Observed(time.monotonic(), msg.type, dict(msg.fields)))
+                        self.messages.append(Observed(time.monotonic(), msg))
 
     def close(self) -> None:
         self._stop.set()
@@ -275,7 +279,7 @@ class StackUnderTest:
         t0 = time.monotonic()
         while time.monotonic() < deadline:
             traces = self.observer.since(t0, "trace")[-need:]
-            if len(traces) == need and all(not m.fields["missed"] and m.fields["source"] != "stop" for m in traces):
+            if len(traces) == need and all(not m.msg.missed and m.msg.source != "stop" for m in traces):
                 self.pids()
                 return True
             time.sleep(0.05)
@@ -328,11 +332,11 @@ class StackUnderTest:
         while time.monotonic() < deadline:
             if actor in CONTROLLERS:
                 for m in self.observer.since(t_from, "trace"):
-                    if actor not in m.fields["missed"] and m.fields["source"] != "stop":
+                    if actor not in m.msg.missed and m.msg.source != "stop":
                         return m.t
             else:
                 for m in self.observer.since(t_from, "actuation"):
-                    if m.fields["reason"] == "command" and m.fields["t_applied"] >= t_from:
+                    if m.msg.reason == "command" and m.msg.t_applied >= t_from:
                         return m.t
             time.sleep(0.02)
         return None
@@ -340,53 +344,51 @@ class StackUnderTest:
     def _judge(self, result: FaultResult, t_fault: float, t_back: float) -> None:
         """Time to neutral, and the simplex rule while the actor was gone (traces in (t_fault + grace, t_back))."""
         acts = self.observer.since(0.0, "actuation") if self.observer else []
-        before = [m for m in acts if m.fields["t_applied"] < t_fault]
-        neutral = [m for m in acts if m.fields["neutral"] and m.fields["t_applied"] >= t_fault]
-        if before and before[-1].fields["neutral"]:
+        before = [m for m in acts if m.msg.t_applied < t_fault]
+        neutral = [m for m in acts if m.msg.neutral and m.msg.t_applied >= t_fault]
+        if before and before[-1].msg.neutral:
             result.neutral_s = 0.0  # already neutral at the fault (e.g. the lane detector's STOP): GPIO stays there
         elif neutral:
-            result.neutral_s = neutral[0].fields["t_applied"] - t_fault
+            result.neutral_s = neutral[0].msg.t_applied - t_fault
         during = [
             m for m in self.messages
-            if m.type == "trace" and t_fault + 0.25 < m.fields["t_tick"] and m.fields["t_sent"] < t_back - 0.05
+            if m.type == "trace" and t_fault + 0.25 < m.msg.t_tick and m.msg.t_sent < t_back - 0.05
         ]  # fmt: skip
         if result.actor in CYCLE_RUNS_WITHOUT:  # the cycle goes on without it: prove that it did
             ran = [
                 m for m in self.messages
-                if m.type == "trace" and t_fault < m.fields["t_tick"] and m.fields["t_sent"] < t_back
+                if m.type == "trace" and t_fault < m.msg.t_tick and m.msg.t_sent < t_back
             ]  # fmt: skip
             result.cycles_without = len(ran)
             result.rule_ok = bool(ran)
             result.notes += f"; {len(ran)} cycles ran without {result.actor}"
         if result.actor not in CONTROLLERS:
             return
-        gone = [m for m in during if result.actor in m.fields["missed"]]
+        gone = [m for m in during if result.actor in m.msg.missed]
         result.cycles_without = len(gone)
         if not gone:  # a check that saw no cycle without the actor has checked nothing
             result.rule_ok = False
             result.notes += "; no cycle saw it missing"
             return
         if result.actor == "lec":
-            result.rule_ok = all(m.fields["source"] == source_without_lec(m.fields) for m in gone)
+            result.rule_ok = all(m.msg.source == source_without_lec(m.msg) for m in gone)
         elif result.actor == "cv":
-            result.rule_ok = all(m.fields["source"] == "stop" for m in gone)  # no safe controller: stop
+            result.rule_ok = all(m.msg.source == "stop" for m in gone)  # no safe controller: stop
         elif result.actor == "rl":
             # hold the weights of the last RL reply the DMA used: an answer in flight at the kill counts, so the
             # reference is the last cycle with a reply before the first cycle without one, not the last before the kill
-            first_gone = gone[0].fields["t_tick"]
+            first_gone = gone[0].msg.t_tick
             replied = [
                 m for m in self.messages
-                if m.type == "trace" and m.fields["t_tick"] < first_gone and m.fields.get("t_rl") is not None
+                if m.type == "trace" and m.msg.t_tick < first_gone and m.msg.t_rl is not None
             ]  # fmt: skip
             if not replied:
                 result.rule_ok = False
                 result.notes += "; no RL reply before it went: nothing to hold"
             else:
-                last = replied[-1].fields
+                last = replied[-1].msg
                 result.rule_ok = all(
-                    (m.fields["w_lec"], m.fields["w_cv"]) == (last["w_lec"], last["w_cv"])
-                    or m.fields["source"] != "blend"
-                    for m in gone
+                    (m.msg.w_lec, m.msg.w_cv) == (last.w_lec, last.w_cv) or m.msg.source != "blend" for m in gone
                 )
         result.notes += f"; {len(gone)} cycles without {result.actor}"
 
@@ -396,9 +398,9 @@ class StackUnderTest:
         for m in self.messages:
             if m.type != "actuation":
                 continue
-            s, t = m.fields["steering_duty"], m.fields["throttle_duty"]
+            s, t = m.msg.steering_duty, m.msg.throttle_duty
             if not (STEERING_RANGE[0] <= s <= STEERING_RANGE[1] and THROTTLE_RANGE[0] <= t <= THROTTLE_RANGE[1]):
-                bad.append(m.fields)
+                bad.append(fields_of(m.msg))
         return bad
 
     def restart_times(self, results: list[FaultResult]) -> None:

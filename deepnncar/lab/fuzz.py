@@ -19,6 +19,7 @@ request: ..." it answers, and it is alive when it answers a valid ping on `fog.c
 from __future__ import annotations
 
 import contextlib
+import functools
 import math
 import signal
 import subprocess
@@ -31,15 +32,17 @@ from pathlib import Path
 from typing import Any
 
 import msgpack
+import msgspec.inspect as mi
 import numpy as np
 import zmq
 
 from deepnncar.actors.base import resolved_config_path
 from deepnncar.config import Config
 from deepnncar.errors import BadMessage
+from deepnncar.messages import SPECS, CommandMsg, Dims, Error, Heartbeat, Msg, Pwm, RlControl, Spec
 from deepnncar.messaging import codec, registry
+from deepnncar.messaging.codec import build
 from deepnncar.messaging.runtime_dir import create_runtime_dir, remove_runtime_dir
-from deepnncar.messaging.schemas import SCHEMAS, Bool, Float, Int, List, Schema, Str
 
 BAD_KINDS = ("random_bytes", "truncated", "wrong_version", "unknown_type", "wrong_type", "nan_inf", "oversized")
 GOOD_KINDS = ("valid_extreme", "replayed_label")
@@ -65,63 +68,92 @@ ROLES: dict[str, dict[str, tuple[str, ...]]] = {
     "rm": {"sub": ("dma.trace", "world.truth")},
     "fog": {"rep": ("fog.rl.decide", "fog.control")},
 }  # fmt: skip
+DEFAULT_DIMS: Dims = Config().image_dims()  # the fuzzed actors run the default config's camera
 FOG = "fog"  # not an actor: `deepnncar fog`, the process on a fog device
 
 
 # --- the generator ---------------------------------------------------------------------------------------------
-def _valid_value(spec: Any, rng: np.random.Generator, extreme: bool) -> Any:
-    if isinstance(spec, Bool):
+def _plain_type(t: mi.Type) -> mi.Type:
+    """An optional field's type without its None."""
+    if isinstance(t, mi.UnionType):
+        return next(m for m in t.types if not isinstance(m, mi.NoneType))
+    return t
+
+
+def _valid_value(t: mi.Type, rng: np.random.Generator, extreme: bool) -> Any:
+    t = _plain_type(t)
+    if isinstance(t, mi.BoolType):
         return bool(rng.integers(2))
-    if isinstance(spec, Int):
-        lo = spec.min if spec.min is not None else -(2**31)
-        hi = min(spec.max if spec.max is not None else 2**31, 2**62)
+    if isinstance(t, mi.IntType):
+        lo = t.ge if t.ge is not None else -(2**31)
+        hi = min(t.le if t.le is not None else 2**31, 2**62)
         if extreme:
             return int(rng.choice([lo, hi]))
         return int(rng.integers(lo, min(hi, lo + 10**6) + 1))
-    if isinstance(spec, Float):
-        lo = spec.min if spec.min is not None else (spec.gt + 1e-6 if spec.gt is not None else -1e6)
-        hi = spec.max if spec.max is not None else 1e6
+    if isinstance(t, mi.FloatType):
+        lo = max(t.ge if t.ge is not None else (t.gt + 1e-6 if t.gt is not None else -1e6), -1e6)
+        hi = min(t.le if t.le is not None else 1e6, 1e6)
         if extreme:
             return float(rng.choice([lo, hi]))
         return float(rng.uniform(lo, hi))
-    if isinstance(spec, Str):
-        if spec.enum:
-            return str(rng.choice(sorted(spec.enum)))
-        return "x" * int(rng.integers(0, spec.max_len + 1 if extreme else 8))
-    if isinstance(spec, List):
-        n = int(rng.integers(0, min(spec.max_len, 16) + 1))
-        return [_valid_value(spec.item, rng, extreme) for _ in range(n)]
-    raise TypeError(f"no generator for {spec!r}")
+    if isinstance(t, mi.LiteralType):
+        return str(rng.choice(sorted(map(str, t.values))))
+    if isinstance(t, mi.StrType):
+        max_len = t.max_length if t.max_length is not None else 256
+        return "x" * int(rng.integers(0, max_len + 1 if extreme else 8))
+    if isinstance(t, mi.ListType):
+        n = int(rng.integers(0, min(t.max_length or 4096, 16) + 1))
+        return [_valid_value(t.item_type, rng, extreme) for _ in range(n)]
+    raise TypeError(f"no generator for {t!r}")
 
 
-def valid_fields(sch: Schema, rng: np.random.Generator, extreme: bool = False) -> dict[str, Any]:
-    return {k: _valid_value(spec, rng, extreme) for k, spec in sch.fields.items()}
+def field_types(sch: Spec) -> dict[str, mi.Type]:
+    """The scalar fields' types as msgspec reads the declaration (constraints included)."""
+    return dict(_field_types(sch.name))
 
 
-def valid_arrays(sch: Schema, rng: np.random.Generator) -> dict[str, np.ndarray]:
+@functools.cache
+def _field_types(name: str) -> tuple[tuple[str, mi.Type], ...]:
+    sch = SPECS[name]
+    info = mi.type_info(sch.cls)
+    assert isinstance(info, mi.StructType)
+    return tuple((f.name, f.type) for f in info.fields if f.name in sch.fields)
+
+
+def valid_fields(sch: Spec, rng: np.random.Generator, extreme: bool = False) -> dict[str, Any]:
+    return {k: _valid_value(t, rng, extreme) for k, t in field_types(sch).items()}
+
+
+def valid_arrays(sch: Spec, rng: np.random.Generator, dims: Dims | None = None) -> dict[str, np.ndarray]:
+    dims = DEFAULT_DIMS if dims is None else dims
     out = {}
-    for spec in sch.arrays:
-        shape = tuple(d if d is not None else 4 for d in spec.shape)
-        out[spec.name] = rng.integers(0, 256, size=shape, dtype=np.uint8).astype(spec.dtype)
+    for name, spec in sch.arrays.items():
+        shape = tuple(d if d is not None else 4 for d in spec.want(dims))
+        out[name] = rng.integers(0, 256, size=shape, dtype=np.uint8).astype(spec.dtype)
     return out
+
+
+def valid_message(sch: Spec, rng: np.random.Generator, extreme: bool = False, dims: Dims | None = None) -> Msg:
+    return build(sch, valid_fields(sch, rng, extreme), valid_arrays(sch, rng, dims))
 
 
 def _raw(msg_type: Any, version: Any, fields: Any, arrays: list[dict[str, Any]]) -> bytes:
     return msgpack.packb({"t": msg_type, "v": version, "f": fields, "a": arrays}, use_bin_type=True)
 
 
-def _meta(sch: Schema, arrays: dict[str, np.ndarray]) -> list[dict[str, Any]]:
-    return [{"n": s.name, "d": s.dtype, "s": list(arrays[s.name].shape)} for s in sch.arrays]
+def _meta(sch: Spec, arrays: dict[str, np.ndarray]) -> list[dict[str, Any]]:
+    return [{"n": n, "d": s.dtype, "s": list(arrays[n].shape)} for n, s in sch.arrays.items()]
 
 
-def _wrong_type(spec: Any, rng: np.random.Generator) -> Any:
-    if isinstance(spec, Float):
+def _wrong_type(t: mi.Type, rng: np.random.Generator) -> Any:
+    t = _plain_type(t)
+    if isinstance(t, mi.FloatType):
         choices: list[Any] = ["1.0", [1.0], True, {"x": 1}]
-    elif isinstance(spec, Int):
+    elif isinstance(t, mi.IntType):
         choices = [1.5, "1", True, [1], 2**64 - 1]
-    elif isinstance(spec, Bool):
+    elif isinstance(t, mi.BoolType):
         choices = [1, "true", 0.0, [True]]
-    elif isinstance(spec, Str):
+    elif isinstance(t, mi.StrType | mi.LiteralType):
         choices = [1, 2.5, ["a"], False]
     else:
         choices = ["list", 3, {"a": [1]}, [None]]
@@ -130,15 +162,17 @@ def _wrong_type(spec: Any, rng: np.random.Generator) -> Any:
 
 def fuzz_message(msg_type: str, kind: str, rng: np.random.Generator, label: int | None = None) -> list[bytes]:
     """One message of `kind` for an endpoint carrying `msg_type` (frames as bytes)."""
-    sch = SCHEMAS[msg_type]
+    sch = SPECS[msg_type]
+    types = field_types(sch)
     fields = valid_fields(sch, rng, extreme=kind == "valid_extreme")
     if label is not None and "label" in sch.fields:
         fields["label"] = label
     arrays = valid_arrays(sch, rng)
-    good = [bytes(f) for f in codec.encode(msg_type, fields, arrays)]
+    good = [bytes(f) for f in codec.encode(build(sch, fields, arrays))]
     if kind in GOOD_KINDS:
         return good
     meta = _meta(sch, arrays)
+    version = sch.cls.version
     if kind == "random_bytes":
         return [rng.bytes(int(rng.integers(0, 300))) for _ in range(int(rng.integers(1, 4)))]
     if kind == "truncated":
@@ -149,33 +183,33 @@ def fuzz_message(msg_type: str, kind: str, rng: np.random.Generator, label: int 
             return good[:-1]  # an array frame missing
         return [good[0], good[1][: int(rng.integers(0, len(good[1])))], *good[2:]]
     if kind == "wrong_version":
-        version = [sch.version + 1, 0, -1, "1", 1.0, None][int(rng.integers(6))]
-        return [_raw(msg_type, version, fields, meta), *good[1:]]
+        wrong = [version + 1, 0, -1, "1", 1.0, None][int(rng.integers(6))]
+        return [_raw(msg_type, wrong, fields, meta), *good[1:]]
     if kind == "unknown_type":
-        other = ["no-such-type", "", 7, None, next(t for t in SCHEMAS if t != msg_type)][int(rng.integers(5))]
-        return [_raw(other, sch.version, fields, meta), *good[1:]]
+        other = ["no-such-type", "", 7, None, next(t for t in SPECS if t != msg_type)][int(rng.integers(5))]
+        return [_raw(other, version, fields, meta), *good[1:]]
     if kind == "wrong_type":
-        key = sorted(sch.fields)[int(rng.integers(len(sch.fields)))]
-        fields[key] = _wrong_type(sch.fields[key], rng)
-        return [_raw(msg_type, sch.version, fields, meta), *good[1:]]
+        key = sorted(types)[int(rng.integers(len(types)))]
+        fields[key] = _wrong_type(types[key], rng)
+        return [_raw(msg_type, version, fields, meta), *good[1:]]
     if kind == "nan_inf":
-        floats = [k for k, s in sch.fields.items() if isinstance(s, Float)]
+        floats = [k for k, t in types.items() if isinstance(_plain_type(t), mi.FloatType)]
         bad = [math.nan, math.inf, -math.inf][int(rng.integers(3))]
         if floats:
             fields[floats[int(rng.integers(len(floats)))]] = bad
         else:
             fields["__nan__"] = bad  # no float field: an unknown key carrying NaN
-        return [_raw(msg_type, sch.version, fields, meta), *good[1:]]
+        return [_raw(msg_type, version, fields, meta), *good[1:]]
     if kind == "oversized":
         which = int(rng.integers(3))
         if which == 0:
             return [rng.bytes(codec.MAX_HEADER_BYTES + 1024)]
         if which == 1 and sch.arrays:
             return [good[0], rng.bytes(len(good[1]) * 2 + 1), *good[2:]]
-        strs = [k for k, s in sch.fields.items() if isinstance(s, Str)]
-        key = strs[0] if strs else sorted(sch.fields)[0]
+        strs = [k for k, t in types.items() if isinstance(_plain_type(t), mi.StrType | mi.LiteralType)]
+        key = strs[0] if strs else sorted(types)[0]
         fields[key] = "y" * 60_000
-        return [_raw(msg_type, sch.version, fields, meta), *good[1:]]
+        return [_raw(msg_type, version, fields, meta), *good[1:]]
     raise ValueError(f"unknown fuzz kind {kind!r}")
 
 
@@ -300,7 +334,7 @@ class ActorUnderFuzz:
         self.ctx = zmq.Context()
         self.socks: list[zmq.Socket] = []
         self.proc: subprocess.Popen[bytes] | None = None
-        self.last_beat: dict[str, Any] | None = None
+        self.last_beat: Heartbeat | None = None
         self.beats = 0
         self.tcp: dict[str, TcpPeer] = {}
         self.bad_request_replies = 0  # the fog server's answers "bad request: ...": its own tally
@@ -384,23 +418,27 @@ class ActorUnderFuzz:
 
     def _on(self, s: zmq.Socket, frames: list[bytes], result: ActorResult | None) -> None:
         if s is self.heartbeats:
-            self.last_beat = codec.decode(frames, "heartbeat").fields
+            beat = codec.decode(frames, "heartbeat")
+            assert isinstance(beat, Heartbeat)
+            self.last_beat = beat
             self.beats += 1
         elif s is self.pwm:
-            f = codec.decode(frames, "pwm").fields
+            pwm = codec.decode(frames, "pwm")
+            assert isinstance(pwm, Pwm)
             if result is not None:
                 result.pwm_seen += 1
-                result.pwm_out_of_range += not _in_range(f["steering_duty"], f["throttle_duty"])
+                result.pwm_out_of_range += not _in_range(pwm.steering_duty, pwm.throttle_duty)
         elif s is getattr(self, "commands", None) and self.actor == "link":
             codec.decode(frames, "link_control")
             if result is not None:
                 result.commands_seen += 1
         elif s is getattr(self, "commands", None):
-            f = codec.decode(frames, "command").fields
+            cmd = codec.decode(frames, "command")
+            assert isinstance(cmd, CommandMsg)
             if result is not None:
                 result.commands_seen += 1
-                steering_ok = STEERING_RANGE[0] <= f["steering_duty"] <= STEERING_RANGE[1]
-                result.commands_out_of_range += not f["stop"] and not steering_ok
+                steering_ok = STEERING_RANGE[0] <= cmd.steering_duty <= STEERING_RANGE[1]
+                result.commands_out_of_range += not cmd.stop and not steering_ok
         else:
             self._answer(s, frames, result)
 
@@ -411,8 +449,8 @@ class ActorUnderFuzz:
         assert ep.reply is not None
         ident, empty, *body = frames
         try:
-            label = int(codec.decode(body, ep.message).fields["label"])
-        except (BadMessage, ValueError):
+            label = int(getattr(codec.decode(body, ep.message), "label"))  # noqa: B009  # the asked endpoints carry one
+        except (BadMessage, ValueError, AttributeError):
             return
         kinds = (*BAD_KINDS, *GOOD_KINDS)
         fuzzing = result is not None  # while starting up, answer properly
@@ -473,17 +511,15 @@ class ActorUnderFuzz:
             msg = codec.decode(frames, "error")
         except BadMessage:
             return
-        self.bad_request_replies += str(msg.fields.get("reason", "")).startswith("bad request")
+        self.bad_request_replies += isinstance(msg, Error) and msg.reason.startswith("bad request")
 
     def ping(self, timeout_s: float = 2.0) -> bool:
         """The fog server answers a valid ping on fog.control (its liveness: it sends no heartbeats)."""
-        from deepnncar.resources.handover import empty_arrays
-
         sock = self.dealers["fog.control"]
         self._drain_dealers()
         self._ping_label += 1
-        fields = {"op": "ping", "label": self._ping_label, "t_request": time.monotonic()}
-        sock.send_multipart([b"", *codec.encode("rl_control", fields, empty_arrays())])
+        ping = RlControl(op="ping", label=self._ping_label, t_request=time.monotonic())
+        sock.send_multipart([b"", *codec.encode(ping)])
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
             if not sock.poll(int(max(1, (deadline - time.monotonic()) * 1000))):
@@ -494,7 +530,7 @@ class ActorUnderFuzz:
             except BadMessage:
                 self._count_bad_request(frames)
                 continue
-            if reply.fields.get("label") == self._ping_label:
+            if getattr(reply, "label", None) == self._ping_label:
                 return True
         return False
 
@@ -509,8 +545,8 @@ class ActorUnderFuzz:
             result.notes.append("fog: rejected = its 'bad request' error replies; alive = a ping answered after")
         result.alive = self.proc.poll() is None
         if self.last_beat is not None:
-            result.rejected = int(self.last_beat["rejected"])
-            result.handled = int(self.last_beat["handled"])
+            result.rejected = self.last_beat.rejected
+            result.handled = self.last_beat.handled
         if result.alive:
             self.proc.send_signal(signal.SIGTERM)
         try:

@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 import zmq
 
+from deepnncar.messages import ImageMsg, Speed
 from deepnncar.messaging.bus import Bus
 from deepnncar.messaging.runtime_dir import create_runtime_dir, remove_runtime_dir
 
@@ -40,18 +41,18 @@ def _sender(runtime_dir: Path, n: int, ready: Any, stop: Any) -> None:
         raw.bind(_raw_address(runtime_dir))
         frame = np.random.default_rng(0).integers(0, 255, size=(240, 320, 3)).astype(np.uint8)
         while not ready.is_set():  # slow joiner: warm up until the receiver has heard all streams
-            small.send("speed", {"speed_mps": 0.0, "t_measured": time.monotonic()})
-            image.send("image", {"frame_id": 0, "t_capture": time.monotonic()}, {"image": frame})
+            small.send(Speed(speed_mps=0.0, t_measured=time.monotonic()))
+            image.send(ImageMsg(frame_id=0, t_capture=time.monotonic(), image=frame))
             raw.send(struct.pack("<d", -1.0))
             time.sleep(0.01)
         for _ in range(n):
             raw.send(struct.pack("<d", time.monotonic()))
             time.sleep(PACE_S)
         for _ in range(n):
-            small.send("speed", {"speed_mps": 1.0, "t_measured": time.monotonic()})
+            small.send(Speed(speed_mps=1.0, t_measured=time.monotonic()))
             time.sleep(PACE_S)
         for i in range(n):
-            image.send("image", {"frame_id": i + 1, "t_capture": time.monotonic()}, {"image": frame})
+            image.send(ImageMsg(frame_id=i + 1, t_capture=time.monotonic(), image=frame))
             time.sleep(PACE_S)
         stop.wait(60)
         raw.close()
@@ -78,7 +79,7 @@ def _collect(sub: Any, n: int, is_measured: Any, stamp: str) -> list[float]:
         if msg is None:
             break
         if is_measured(msg):
-            hops.append(now - msg.fields[stamp])
+            hops.append(now - getattr(msg, stamp))
     return hops
 
 
@@ -115,8 +116,8 @@ def measure_hops(n: int = 3000) -> dict[str, dict[str, float]]:
                     raise RuntimeError("sender never came up")
                 ready.set()
                 raw_hops = _collect_raw(raw, n)
-                small_hops = _collect(small, n, lambda m: m.fields["speed_mps"] > 0, "t_measured")
-                image_hops = _collect(image, n, lambda m: m.fields["frame_id"] > 0, "t_capture")
+                small_hops = _collect(small, n, lambda m: m.speed_mps > 0, "t_measured")
+                image_hops = _collect(image, n, lambda m: m.frame_id > 0, "t_capture")
             finally:
                 raw.close()
                 stop.set()

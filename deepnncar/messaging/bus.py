@@ -18,24 +18,20 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
 
-import numpy as np
 import zmq
 from zmq.auth.thread import ThreadAuthenticator
 
 from deepnncar.errors import BadMessage, UserError
+from deepnncar.messages import Dims, Error, Msg, spec
 from deepnncar.messaging import codec, registry
-from deepnncar.messaging.codec import Message
 from deepnncar.messaging.curve import CurveServer, start_authenticator
 from deepnncar.messaging.runtime_dir import check_runtime_dir
-from deepnncar.messaging.schemas import schema
 
 MAX_WIRE_FRAME_BYTES = 32 * 1024 * 1024  # a peer sending a bigger frame is disconnected by libzmq (MAXMSGSIZE)
 MAX_DRAIN = 1000  # recv_latest gives up draining after this many, so a flooding peer cannot starve the actor
 LOG_EVERY_S = 5.0  # at most one "rejected" log line per endpoint per this interval
 ARRAY_HWM = 4  # queue depth for image-carrying streams: latest-only, and bounds memory (230 KB a frame)
 SCALAR_HWM = 100
-
-Arrays = Mapping[str, np.ndarray] | None
 
 
 class SocketSecurity(Protocol):
@@ -88,9 +84,9 @@ class BusSocket:
             return False
         return True
 
-    def _decode(self, frames: Sequence[Any], expected: str | set[str]) -> Message | None:
+    def _decode(self, frames: Sequence[Any], expected: str | set[str]) -> Msg | None:
         try:
-            msg = codec.decode(frames, expected)
+            msg = codec.decode(frames, expected, self.bus.dims)
         except BadMessage as exc:
             self.bus._reject(self.name, str(exc))
             return None
@@ -99,15 +95,15 @@ class BusSocket:
 
 
 class _Sender(BusSocket):
-    def send(self, msg_type: str, fields: Mapping[str, Any], arrays: Arrays = None) -> bool:
+    def send(self, msg: Msg) -> bool:
         """Validate and send; False if dropped because the queue is full. Raises BadMessage on bad content."""
-        if msg_type != self.endpoint.message:
-            raise BadMessage(f"{self.name} carries {self.endpoint.message!r}, not {msg_type!r}")
-        return self._send(codec.encode(msg_type, fields, arrays))
+        if msg.type != self.endpoint.message:
+            raise BadMessage(f"{self.name} carries {self.endpoint.message!r}, not {msg.type!r}")
+        return self._send(codec.encode(msg, self.bus.dims))
 
 
 class _Waiting(BusSocket):
-    def _take(self) -> tuple[bool, Message | None]:
+    def _take(self) -> tuple[bool, Msg | None]:
         """(was anything queued, the decoded message or None if it was bad: counted and dropped)."""
         try:
             frames = self._socket.recv_multipart(flags=zmq.NOBLOCK, copy=False)
@@ -115,7 +111,7 @@ class _Waiting(BusSocket):
             return False, None
         return True, self._decode(frames, self.endpoint.message)
 
-    def recv(self, timeout_ms: float | None) -> Message | None:
+    def recv(self, timeout_ms: float | None) -> Msg | None:
         """The next good message, waiting up to `timeout_ms` (0: don't wait, None: forever); None on timeout."""
         deadline = _deadline(timeout_ms)
         while True:
@@ -131,7 +127,7 @@ class _Waiting(BusSocket):
 
 
 class _Receiver(_Waiting):
-    def recv_latest(self, timeout_ms: float | None) -> Message | None:
+    def recv_latest(self, timeout_ms: float | None) -> Msg | None:
         """Latest-only delivery: wait up to `timeout_ms` for one good message, then drain what is queued
         (without blocking) and return the newest. ZMQ_CONFLATE would do this in libzmq but it breaks multipart
         messages (our arrays travel in extra frames), which is why we drain instead."""
@@ -175,14 +171,11 @@ class Replier(_Waiting):
         self._pending_label: int | None = None
 
     def _send_error(self, reason: str, label: int | None = None) -> None:
-        fields: dict[str, Any] = {"reason": reason[:200]}
-        if label is not None:
-            fields["label"] = label
-        self._send(codec.encode("error", fields))
+        self._send(codec.encode(Error(reason=reason[:200], label=label)))
         self._pending = False
         self._pending_label = None
 
-    def recv(self, timeout_ms: float | None) -> Message | None:
+    def recv(self, timeout_ms: float | None) -> Msg | None:
         """The next good request, waiting up to `timeout_ms` (0: don't wait, None: forever); None on timeout."""
         self._abandon_pending()
         return super().recv(timeout_ms)
@@ -194,20 +187,20 @@ class Replier(_Waiting):
             self.bus.unanswered[self.name] += 1
             self._send_error("request not answered", self._pending_label)
 
-    def _take(self) -> tuple[bool, Message | None]:
+    def _take(self) -> tuple[bool, Msg | None]:
         try:
             frames = self._socket.recv_multipart(flags=zmq.NOBLOCK, copy=False)
         except zmq.Again:
             return False, None
         try:
-            msg = codec.decode(frames, self.endpoint.message)
+            msg = codec.decode(frames, self.endpoint.message, self.bus.dims)
         except BadMessage as exc:
             self.bus._reject(self.name, str(exc))
             self._send_error(f"bad request: {exc}")  # REP must answer before it can receive again
             return True, None
         self.bus.handled[self.name] += 1
         self._pending = True
-        label = msg.fields.get("label")
+        label = getattr(msg, "label", None)
         self._pending_label = label if isinstance(label, int) else None
         return True, msg
 
@@ -217,14 +210,14 @@ class Replier(_Waiting):
             raise RuntimeError(f"{self.name}: reply_error() without a pending request")
         self._send_error(reason, self._pending_label)
 
-    def reply(self, msg_type: str, fields: Mapping[str, Any], arrays: Arrays = None) -> bool:
+    def reply(self, msg: Msg) -> bool:
         """Answer the pending request. If the reply is invalid, the peer gets an `error` and BadMessage is raised."""
         if not self._pending:
             raise RuntimeError(f"{self.name}: reply() without a pending request")
         try:
-            if msg_type != self.endpoint.reply:
-                raise BadMessage(f"{self.name} replies {self.endpoint.reply!r}, not {msg_type!r}")
-            frames = codec.encode(msg_type, fields, arrays)
+            if msg.type != self.endpoint.reply:
+                raise BadMessage(f"{self.name} replies {self.endpoint.reply!r}, not {msg.type!r}")
+            frames = codec.encode(msg, self.bus.dims)
         except BadMessage as exc:
             self._send_error(f"server produced an invalid reply: {exc}", self._pending_label)
             raise
@@ -259,13 +252,13 @@ class Requester(BusSocket):
         self.bus._log_limited(f"{self.name}/miss", f"{self.bus.owner}: no reply on {self.name} ({why}); socket reset")
         self._reset()
 
-    def _start(self, msg_type: str, fields: Mapping[str, Any], arrays: Arrays) -> list[codec.Frame]:
+    def _start(self, msg: Msg) -> list[codec.Frame]:
         """The request's frames (with REQ's empty delimiter); raises BadMessage if the request is invalid."""
-        if msg_type != self.endpoint.message:
-            raise BadMessage(f"{self.name} takes {self.endpoint.message!r}, not {msg_type!r}")
-        return [b"", *codec.encode(msg_type, fields, arrays)]
+        if msg.type != self.endpoint.message:
+            raise BadMessage(f"{self.name} takes {self.endpoint.message!r}, not {msg.type!r}")
+        return [b"", *codec.encode(msg, self.bus.dims)]
 
-    def _handle_reply(self, label: Any) -> tuple[bool, Message | None]:
+    def _handle_reply(self, label: Any) -> tuple[bool, Msg | None]:
         """Read one queued reply: (finished, reply). Finished with None is a miss (already counted and reset)."""
         try:
             raw = self._socket.recv_multipart(flags=zmq.NOBLOCK, copy=False)
@@ -279,24 +272,22 @@ class Requester(BusSocket):
         if msg is None:
             self._miss("malformed reply")
             return True, None
-        got = msg.fields.get("label")
+        got = getattr(msg, "label", None)
         if label is not None and got is not None and got != label:
             self.bus.stale[self.name] += 1  # an old or mislabelled answer: keep waiting for ours
             return False, None
-        if msg.type == "error":
-            self._miss(f"server error: {msg.fields['reason']}")
+        if isinstance(msg, Error):
+            self._miss(f"server error: {msg.reason}")
             return True, None
         return True, msg
 
-    def request(
-        self, msg_type: str, fields: Mapping[str, Any], deadline_s: float, arrays: Arrays = None
-    ) -> Message | None:
+    def request(self, msg: Msg, deadline_s: float) -> Msg | None:
         """Send one request and wait at most `deadline_s` seconds (relative) for the reply with the same label.
 
         Returns None on a miss. Raises BadMessage if the request itself is invalid (nothing is sent then).
         """
-        frames = self._start(msg_type, fields, arrays)
-        label = fields.get("label")
+        frames = self._start(msg)
+        label = getattr(msg, "label", None)
         deadline = time.monotonic() + max(0.0, deadline_s)
         if not self._send(frames):
             self._miss("send queue full")
@@ -323,6 +314,7 @@ class Bus:
         log: logging.Logger | None = None,
         *,
         tcp: Mapping[str, TcpLink] | None = None,
+        dims: Dims | None = None,
     ) -> None:
         check_runtime_dir(Path(runtime_dir))
         self.runtime_dir = Path(runtime_dir)
@@ -330,6 +322,7 @@ class Bus:
         self.log = log or logging.getLogger(f"deepnncar.bus.{owner}")
         self.context = zmq.Context()
         self._tcp = dict(tcp or {})
+        self.dims: Dims = dict(dims or {})  # sizes of named array dimensions, e.g. the camera's (Config.image_dims)
         self._sockets: list[zmq.Socket] = []
         self._authenticator: ThreadAuthenticator | None = None
         self._last_log: dict[str, float] = {}
@@ -395,7 +388,7 @@ class Bus:
 
     @staticmethod
     def _default_hwm(ep: registry.Endpoint) -> int:
-        return ARRAY_HWM if schema(ep.message).arrays else SCALAR_HWM
+        return ARRAY_HWM if spec(ep.message).arrays else SCALAR_HWM
 
     def publisher(self, name: str, hwm: int | None = None) -> Publisher:
         ep = registry.endpoint(name)
@@ -433,23 +426,21 @@ class Bus:
         sock, address = self._socket(ep, zmq.PULL, bind=True, hwm=hwm or self._default_hwm(ep))
         return Puller(self, ep, sock, address)
 
-    def request_all(
-        self, asks: Sequence[tuple[Requester, str, Mapping[str, Any]]], deadline_s: float
-    ) -> list[Message | None]:
+    def request_all(self, asks: Sequence[tuple[Requester, Msg]], deadline_s: float) -> list[Msg | None]:
         """Send several requests at once (e.g. to the LEC and the OpenCV controller) and wait for all under one
-        deadline of `deadline_s` seconds. Each (requester, msg_type, fields) gets its reply or None, in order,
+        deadline of `deadline_s` seconds. Each (requester, request) gets its reply or None, in order,
         with `Requester.request`'s rules (label matching, miss -> reset). Raises BadMessage before sending
         anything if any request is invalid."""
-        requesters = [req for req, _, _ in asks]
+        requesters = [req for req, _ in asks]
         if len({id(r) for r in requesters}) != len(requesters):
             raise ValueError("request_all: each requester may appear once")
-        frames = [req._start(msg_type, fields, None) for req, msg_type, fields in asks]
+        frames = [req._start(msg) for req, msg in asks]
         deadline = time.monotonic() + max(0.0, deadline_s)
-        results: list[Message | None] = [None] * len(asks)
+        results: list[Msg | None] = [None] * len(asks)
         waiting: dict[int, Any] = {}
-        for i, ((req, _, fields), request_frames) in enumerate(zip(asks, frames, strict=True)):
+        for i, ((req, msg), request_frames) in enumerate(zip(asks, frames, strict=True)):
             if req._send(request_frames):
-                waiting[i] = fields.get("label")
+                waiting[i] = getattr(msg, "label", None)
             else:
                 req._miss("send queue full")
         while waiting:

@@ -1,44 +1,74 @@
 """Wire format: frame 0 is a small msgpack header, then one raw frame per array (sent without copying).
 
 Header: ``{"t": type, "v": schema version, "f": {fields}, "a": [{"n": name, "d": dtype, "s": shape}, ...]}``.
-Nothing is ever unpickled. `decode` trusts nothing: every problem becomes `BadMessage` with a short reason.
+The messages are the Structs of deepnncar.messages; msgspec validates their fields against the
+declaration on encode and decode. Nothing is ever unpickled. `decode` trusts nothing: every problem becomes
+`BadMessage` with a short reason. Absent optional fields are left out of the header.
 """
 
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
 from typing import Any
 
 import msgpack
+import msgspec
 import numpy as np
 
 from deepnncar.errors import BadMessage
-from deepnncar.messaging.schemas import MAX_LIST_LEN, SCHEMAS, Schema
+from deepnncar.messages import SPECS, Array, Dims, Msg, Spec
 
 MAX_HEADER_BYTES = 64 * 1024  # a header is a few hundred bytes; the cap bounds what a peer can make us parse
 MAX_ARRAYS = 8
 MAX_MAP_LEN = 64
 MAX_NDIM = 8
+MAX_LIST_LEN = 4096
 _HEADER_KEYS = frozenset({"t", "v", "f", "a"})
 _ARRAY_KEYS = frozenset({"n", "d", "s"})
+_NO_DIMS: Dims = {}
 
 Frame = bytes | memoryview
 
+# msgspec's wording, reworded to name the field first (the reason a peer's log line shows)
+_REWORD = (
+    (re.compile(r"Expected `\w+` <= (.+)"), r"above max \1"),
+    (re.compile(r"Expected `\w+` >= (.+)"), r"below min \1"),
+    (re.compile(r"Expected `\w+` > (.+)"), r"must be > \1"),
+    (re.compile(r"Expected `(str|array)` of length <= (\d+)"), r"\1 longer than \2"),
+    (re.compile(r"Expected `array`, got `(\w+)`"), r"expected list, got \1"),
+    (re.compile(r"Expected `object`, got `(\w+)`"), r"not a map (\1)"),
+    (re.compile(r"Expected `([^`]+)`, got `([^`]+)`"), r"expected \1, got \2"),
+    (re.compile(r"Invalid enum value (.+)"), r"\1 not one of the allowed values"),
+    (re.compile(r"Object missing required field `(\w+)`"), r"missing field '\1'"),
+    (re.compile(r"Object contains unknown field `(.+)`"), r"unknown field '\1'"),
+)
 
-@dataclass(frozen=True)
-class Message:
-    """A validated message. Arrays are read-only views of the received frames (copy before mutating)."""
 
-    type: str
-    version: int
-    fields: dict[str, Any]
-    arrays: dict[str, np.ndarray] = field(default_factory=dict)
+def _reason(name: str, exc: msgspec.ValidationError, raw: Mapping[str, Any]) -> BadMessage:
+    """One line naming the message, the field and the problem."""
+    bad = _non_finite(raw)
+    if bad is not None:
+        return BadMessage(f"{name}.{bad[0]}: not finite ({bad[1]})")
+    text, _, at = str(exc).partition(" - at `$")
+    where = f"{name}{at.rstrip('`')}" if at else name
+    for pattern, repl in _REWORD:
+        if pattern.match(text):
+            return BadMessage(f"{where}: {pattern.sub(repl, text, count=1)[:120]}")
+    return BadMessage(f"{where}: {text[:120]}")
+
+
+def _non_finite(raw: Mapping[str, Any]) -> tuple[str, float] | None:
+    for key, value in raw.items():
+        for v in value if isinstance(value, list | tuple) else (value,):
+            if isinstance(v, float) and not math.isfinite(v):
+                return str(key)[:40], v
+    return None
 
 
 def _plain(value: Any) -> Any:
-    """numpy scalars (np.float32, np.int64, ...) as Python values, so msgpack and the schema accept them."""
+    """numpy scalars (np.float32, np.int64, ...) as Python values, so msgspec accepts them."""
     if isinstance(value, np.generic):
         return value.item()
     if isinstance(value, list | tuple):
@@ -46,42 +76,54 @@ def _plain(value: Any) -> Any:
     return value
 
 
-def _schema_for(msg_type: Any) -> Schema:
+def _spec_for(msg_type: Any) -> Spec:
     if not isinstance(msg_type, str):
         raise BadMessage(f"message type is {type(msg_type).__name__}, not str")
-    sch = SCHEMAS.get(msg_type)
-    if sch is None:
+    found = SPECS.get(msg_type)
+    if found is None:
         raise BadMessage(f"unknown message type {msg_type[:40]!r}")
-    return sch
+    return found
 
 
-def encode(msg_type: str, fields: Mapping[str, Any], arrays: Mapping[str, np.ndarray] | None = None) -> list[Frame]:
-    """The frames of one message. Raises BadMessage if the content does not match its schema (a sender bug)."""
-    sch = _schema_for(msg_type)
-    if not isinstance(fields, Mapping):
-        raise BadMessage(f"{msg_type}: fields are {type(fields).__name__}, not a map")
-    checked = sch.check_fields({k: _plain(v) for k, v in fields.items()})
-    wire_fields = {k: v for k, v in checked.items() if v is not None}
-    arrays = arrays or {}
-    extra = set(arrays) - {a.name for a in sch.arrays}
-    if extra:
-        raise BadMessage(f"{msg_type}: unknown array {sorted(extra)[0]!r}")
+def _checked(msg: Msg, sch: Spec) -> Msg:
+    """`msg` validated against its declaration (a Struct does not check its constraints when built)."""
+    raw = msgspec.structs.asdict(msg)
+    try:
+        return msgspec.convert(raw, type(msg), strict=True)
+    except msgspec.ValidationError:
+        pass  # numpy scalars are refused in strict mode: retry with plain values, or report
+    except OverflowError:
+        raise BadMessage(f"{sch.name}: number too large") from None
+    plain = {k: v if k in sch.arrays else _plain(v) for k, v in raw.items()}
+    try:
+        return msgspec.convert(plain, type(msg), strict=True)
+    except msgspec.ValidationError as exc:
+        raise _reason(sch.name, exc, plain) from None
+    except OverflowError:  # a huge int for a float
+        raise BadMessage(f"{sch.name}: number too large") from None
+
+
+def encode(msg: Msg, dims: Dims = _NO_DIMS) -> list[Frame]:
+    """The frames of one message. Raises BadMessage if it does not match its declaration (a sender bug)."""
+    if not isinstance(msg, Msg):
+        raise BadMessage(f"{type(msg).__name__} is not a message")
+    sch = _spec_for(msg.type)
+    msg = _checked(msg, sch)
+    wire_fields = {k: v for k in sch.fields if (v := getattr(msg, k)) is not None}
     meta: list[dict[str, Any]] = []
     buffers: list[Frame] = []
-    for spec in sch.arrays:
-        if spec.name not in arrays:
-            raise BadMessage(f"{msg_type}: missing array {spec.name!r}")
-        arr = np.asarray(arrays[spec.name])
-        where = f"{msg_type}.{spec.name}"
+    for name, spec in sch.arrays.items():
+        arr = np.asarray(getattr(msg, name))
+        where = f"{sch.name}.{name}"
         if arr.dtype.str != spec.dtype:
             raise BadMessage(f"{where}: dtype {arr.dtype.str}, expected {spec.dtype}")
-        spec.check_shape(arr.shape, where)
+        spec.check_shape(arr.shape, where, dims)
         arr = np.ascontiguousarray(arr)
-        meta.append({"n": spec.name, "d": spec.dtype, "s": list(arr.shape)})
+        meta.append({"n": name, "d": spec.dtype, "s": list(arr.shape)})
         buffers.append(memoryview(arr.reshape(-1).view(np.uint8)))  # no copy; keeps `arr` alive until sent
-    header = msgpack.packb({"t": msg_type, "v": sch.version, "f": wire_fields, "a": meta}, use_bin_type=True)
+    header = msgspec.msgpack.encode({"t": sch.name, "v": msg.version, "f": wire_fields, "a": meta})
     if len(header) > MAX_HEADER_BYTES:
-        raise BadMessage(f"{msg_type}: header {len(header)} bytes > cap {MAX_HEADER_BYTES}")
+        raise BadMessage(f"{sch.name}: header {len(header)} bytes > cap {MAX_HEADER_BYTES}")
     return [header, *buffers]
 
 
@@ -121,11 +163,11 @@ def _check_expected(msg_type: str, expected: str | set[str] | frozenset[str] | N
         raise BadMessage(f"got {msg_type!r}, expected {sorted(allowed)}")
 
 
-def _decode_array(sch: Schema, meta: Any, frame: Any, seen: set[str]) -> tuple[str, np.ndarray]:
+def _decode_array(sch: Spec, meta: Any, frame: Any, seen: set[str], dims: Dims) -> tuple[str, np.ndarray]:
     if not isinstance(meta, dict) or set(meta) != _ARRAY_KEYS:
         raise BadMessage(f"{sch.name}: malformed array descriptor")
     name, dtype, shape = meta["n"], meta["d"], meta["s"]
-    spec = sch.array(name) if isinstance(name, str) else None
+    spec: Array | None = sch.arrays.get(name) if isinstance(name, str) else None
     if spec is None:
         raise BadMessage(f"{sch.name}: unknown array {str(name)[:40]!r}")
     if name in seen:
@@ -140,7 +182,7 @@ def _decode_array(sch: Schema, meta: Any, frame: Any, seen: set[str]) -> tuple[s
         or not all(isinstance(d, int) and not isinstance(d, bool) and 0 <= d < 2**31 for d in shape)
     ):
         raise BadMessage(f"{where}: malformed shape")
-    spec.check_shape(tuple(shape), where)
+    spec.check_shape(tuple(shape), where, dims)
     try:
         buf = memoryview(frame)
     except TypeError:
@@ -155,11 +197,34 @@ def _decode_array(sch: Schema, meta: Any, frame: Any, seen: set[str]) -> tuple[s
     return name, arr
 
 
-def decode(frames: Sequence[Any], expected: str | set[str] | frozenset[str] | None = None) -> Message:
+def build(sch: Spec, fields: Any, arrays: Mapping[str, np.ndarray] | None = None) -> Msg:
+    """A message of type `sch` from plain fields (a decoded header, a recording), validated; raises BadMessage."""
+    if not isinstance(fields, Mapping):
+        raise BadMessage(f"{sch.name}: fields are {type(fields).__name__}, not a map")
+    clash = next((k for k in fields if k in sch.arrays), None)
+    if clash is not None:
+        raise BadMessage(f"{sch.name}: unknown field {clash!r}")
+    arrays = arrays or {}
+    extra = next((k for k in arrays if k not in sch.arrays), None)
+    if extra is not None:
+        raise BadMessage(f"{sch.name}: unknown array {extra!r}")
+    missing = next((k for k in sorted(sch.required_arrays) if k not in arrays), None)
+    if missing is not None:
+        raise BadMessage(f"{sch.name}: missing array {missing!r}")
+    try:
+        return msgspec.convert({**fields, **arrays}, sch.cls, strict=True)
+    except msgspec.ValidationError as exc:
+        raise _reason(sch.name, exc, fields) from None
+
+
+def decode(
+    frames: Sequence[Any], expected: str | set[str] | frozenset[str] | None = None, dims: Dims = _NO_DIMS
+) -> Msg:
     """Validate and decode one received multipart message; raises BadMessage for anything wrong.
 
-    `expected` restricts the accepted message types (one name, a set, or None for any known type).
-    Frames may be bytes, memoryviews or zmq.Frame objects (anything exposing the buffer protocol).
+    `expected` restricts the accepted message types (one name, a set, or None for any known type); `dims` gives
+    the sizes of named array dimensions (see deepnncar.messages). Frames may be bytes, memoryviews or
+    zmq.Frame objects (anything exposing the buffer protocol).
     """
     if not isinstance(frames, Sequence) or isinstance(frames, bytes | bytearray | memoryview | str):
         raise BadMessage("frames are not a list")
@@ -168,12 +233,13 @@ def decode(frames: Sequence[Any], expected: str | set[str] | frozenset[str] | No
     if len(frames) > 1 + MAX_ARRAYS:
         raise BadMessage(f"{len(frames)} frames > cap {1 + MAX_ARRAYS}")
     header = _unpack_header(frames[0])
-    sch = _schema_for(header["t"])
+    sch = _spec_for(header["t"])
     _check_expected(sch.name, expected)
     version = header["v"]
-    if isinstance(version, bool) or not isinstance(version, int) or version != sch.version:
-        raise BadMessage(f"{sch.name}: schema version {str(version)[:20]}, expected {sch.version}")
-    fields = sch.check_fields(header["f"])
+    if isinstance(version, bool) or not isinstance(version, int) or version != sch.cls.version:
+        raise BadMessage(f"{sch.name}: schema version {str(version)[:20]}, expected {sch.cls.version}")
+    if not isinstance(header["f"], dict):
+        raise BadMessage(f"{sch.name}: fields are {type(header['f']).__name__}, not a map")
     metas = header["a"]
     if not isinstance(metas, list):
         raise BadMessage(f"{sch.name}: array list is {type(metas).__name__}")
@@ -182,5 +248,5 @@ def decode(frames: Sequence[Any], expected: str | set[str] | frozenset[str] | No
     if len(frames) != 1 + len(metas):
         raise BadMessage(f"{sch.name}: {len(frames)} frames for {len(metas)} arrays")
     seen: set[str] = set()
-    arrays = dict(_decode_array(sch, m, f, seen) for m, f in zip(metas, frames[1:], strict=True))
-    return Message(type=sch.name, version=sch.version, fields=fields, arrays=arrays)
+    arrays = dict(_decode_array(sch, m, f, seen, dims) for m, f in zip(metas, frames[1:], strict=True))
+    return build(sch, header["f"], arrays)

@@ -57,23 +57,17 @@ class FogServer:
             if msg is None:
                 continue
             if sock is self.decide:
-                reply = self.service.decide(msg.fields)
+                reply = self.service.decide(msg)  # type: ignore[arg-type]  # the endpoint carries rl_request
                 if reply is None:
                     self.decide.reply_error("fog device not active: the task is not offloaded here")
                 else:
-                    self.decide.reply("rl_reply", reply)
+                    self.decide.reply(reply)
                     self.served += 1
             else:
-                fields, arrays = self.service.control(msg)
-                self.control.reply("rl_control_reply", fields, arrays)
-                if msg.fields["op"] != "ping":
-                    self.log.info(
-                        "%s: ok=%s active=%s %s",
-                        msg.fields["op"],
-                        fields["ok"],
-                        fields["active"],
-                        fields.get("reason") or "",
-                    )
+                answer = self.service.control(msg)  # type: ignore[arg-type]  # the endpoint carries rl_control
+                self.control.reply(answer)
+                if answer.op != "ping":
+                    self.log.info("%s: ok=%s active=%s %s", answer.op, answer.ok, answer.active, answer.reason or "")
 
     def run(self, stopping: Callable[[], bool]) -> None:
         while not stopping():

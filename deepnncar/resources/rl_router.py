@@ -17,10 +17,10 @@ from pathlib import Path
 from typing import Any
 
 from deepnncar.config import Config
+from deepnncar.messages import Msg, Offload, RlControl, RlControlReply, RlReply, RlRequest
 from deepnncar.messaging.bus import Bus, Requester
-from deepnncar.messaging.codec import Message
 from deepnncar.resources.fog_link import device_bus
-from deepnncar.resources.handover import STATE_KEYS, empty_arrays
+from deepnncar.resources.handover import STATE_KEYS
 
 LOCAL = "local"
 
@@ -45,30 +45,30 @@ class RlRouter:
         self.host = LOCAL
 
     # ---- per cycle --------------------------------------------------------------------------------------------
-    def request(self, fields: dict[str, Any]) -> Message | None:
+    def request(self, req: RlRequest) -> RlReply | None:
         """This cycle's RL reply (fog first when offloaded, local on a fog miss), or None if both missed."""
         rt = self.cfg.runtime
         if self.where != LOCAL:
             _, decide, _ = self._link(self.where)
             t0 = time.monotonic()
-            reply = decide.request("rl_request", fields, self.cfg.rm.fog_rl_deadline_s)
-            if reply is not None:
+            reply = decide.request(req, self.cfg.rm.fog_rl_deadline_s)
+            if isinstance(reply, RlReply):
                 self.host = self.where
                 return reply
             waited = (time.monotonic() - t0) * 1000.0
             self._event(
-                f"failover: no RL reply from {self.where} in {waited:.0f} ms; served locally from label "
-                f"{fields['label']}"
+                f"failover: no RL reply from {self.where} in {waited:.0f} ms; served locally from label {req.label}"
             )
             self.where = LOCAL
         self.host = LOCAL
-        return self.local.request("rl_request", fields, rt.rl_deadline_s)
+        reply = self.local.request(req, rt.rl_deadline_s)
+        return reply if isinstance(reply, RlReply) else None
 
-    def trace_fields(self, reply: Message | None) -> dict[str, Any]:
+    def trace_fields(self, reply: RlReply | None) -> dict[str, Any]:
         """rl_host / rl_server_pid / rl_event for this cycle's trace (the event is reported once)."""
         out: dict[str, Any] = {}
         if reply is not None:
-            out.update(rl_host=self.host, rl_server_pid=reply.fields["server_pid"])
+            out.update(rl_host=self.host, rl_server_pid=reply.server_pid)
         if self._events:
             out["rl_event"] = "; ".join(self._events)[:200]
             self._events.clear()
@@ -79,15 +79,14 @@ class RlRouter:
         if self.offload_sub is None:
             return
         msg = self.offload_sub.recv_latest(0)
-        if msg is None or msg.fields["epoch"] == self._epoch:
+        if not isinstance(msg, Offload) or msg.epoch == self._epoch:
             return
-        self._epoch = msg.fields["epoch"]
-        f = msg.fields
-        if f["state"] == "offloaded" and f["device"] is not None:
-            if self.where != f["device"]:
-                self._move_out(f["device"], f["reason"])
+        self._epoch = msg.epoch
+        if msg.state == "offloaded" and msg.device is not None:
+            if self.where != msg.device:
+                self._move_out(msg.device, msg.reason)
         elif self.where != LOCAL:
-            self._move_in(f["reason"])
+            self._move_in(msg.reason)
 
     # ---- moves ------------------------------------------------------------------------------------------------
     def _move_out(self, device: str, reason: str) -> None:
@@ -97,22 +96,21 @@ class RlRouter:
         if self.where != LOCAL:
             self._move_in(f"moving to {device}")
         assert self.local_ctl is not None
-        state = self._control(self.local_ctl, "export", {}, empty_arrays())
-        if state is None or not state.fields["ok"]:
+        state = self._control(self.local_ctl, "export")
+        if state is None or not state.ok:
             self._event(f"offload to {device} failed: local export did not answer")
             return
         _, _, ctl = self._link(device)
-        fields = {k: state.fields[k] for k in (*STATE_KEYS, "table_digest")}
-        imported = self._control(ctl, "import", fields, state.arrays)
-        if imported is None or not imported.fields["ok"]:
-            why = "no answer" if imported is None else imported.fields["reason"]
-            self._control(self.local_ctl, "import", fields, state.arrays)  # local owns the task again
+        imported = self._control(ctl, "import", state)
+        if imported is None or not imported.ok:
+            why = "no answer" if imported is None else imported.reason
+            self._control(self.local_ctl, "import", state)  # local owns the task again
             self._event(f"offload to {device} failed: {why}")
             return
         self.where = device
         self._event(
-            f"offload to {device} (pid {state.fields['server_pid']} -> {imported.fields['server_pid']}, "
-            f"{state.fields['decisions']} decisions): {reason}"
+            f"offload to {device} (pid {state.server_pid} -> {imported.server_pid}, "
+            f"{state.decisions} decisions): {reason}"
         )
 
     def _move_in(self, reason: str) -> None:
@@ -120,23 +118,25 @@ class RlRouter:
         self.where = LOCAL  # from now on the local actor answers, whatever the fog says
         assert self.local_ctl is not None
         _, _, ctl = self._link(device)
-        state = self._control(ctl, "export", {}, empty_arrays())
-        if state is None or not state.fields["ok"]:
+        state = self._control(ctl, "export")
+        if state is None or not state.ok:
             self._event(f"return from {device}: fog export did not answer, local agent state kept: {reason}")
             return
-        fields = {k: state.fields[k] for k in (*STATE_KEYS, "table_digest")}
-        imported = self._control(self.local_ctl, "import", fields, state.arrays)
-        ok = imported is not None and imported.fields["ok"]
+        imported = self._control(self.local_ctl, "import", state)
+        ok = imported is not None and imported.ok
         self._event(
-            f"return from {device} (pid {state.fields['server_pid']} -> "
-            f"{imported.fields['server_pid'] if imported is not None else '?'}"
+            f"return from {device} (pid {state.server_pid} -> "
+            f"{imported.server_pid if imported is not None else '?'}"
             f"{'' if ok else ', state import failed'}): {reason}"
         )
 
-    def _control(self, req: Requester, op: str, fields: dict[str, Any], arrays: dict[str, Any]) -> Message | None:
+    def _control(self, req: Requester, op: str, state: RlControlReply | None = None) -> RlControlReply | None:
+        """One rl_control round trip; an import carries `state` (an export's reply) across."""
         self._label += 1
-        body = {"op": op, "label": self._label, "t_request": time.monotonic(), **fields}
-        return req.request("rl_control", body, self.cfg.rm.handover_deadline_s, arrays)
+        moved = {} if state is None else {k: getattr(state, k) for k in (*STATE_KEYS, "table_digest", "q", "visits")}
+        body = RlControl(op=op, label=self._label, t_request=time.monotonic(), **moved)  # type: ignore[arg-type]
+        reply: Msg | None = req.request(body, self.cfg.rm.handover_deadline_s)
+        return reply if isinstance(reply, RlControlReply) else None
 
     def _link(self, device: str) -> tuple[Bus, Requester, Requester]:
         if device not in self._links:

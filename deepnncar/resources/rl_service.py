@@ -8,10 +8,10 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-import numpy as np
+import msgspec
 
-from deepnncar.messaging.codec import Message
-from deepnncar.resources.handover import empty_arrays, export_agent, import_agent
+from deepnncar.messages import RlControl, RlControlReply, RlReply, RlRequest
+from deepnncar.resources.handover import export_agent, import_agent
 from deepnncar.rl.agent import QLearningAgent
 
 
@@ -28,45 +28,43 @@ class RlService:
     clock: Callable[[], float] = time.monotonic
     moves: list[dict[str, Any]] = field(default_factory=list)
 
-    def decide(self, fields: dict[str, Any]) -> dict[str, Any] | None:
-        """The rl_reply fields, or None when this server must refuse (inactive fog device)."""
+    def decide(self, req: RlRequest) -> RlReply | None:
+        """The rl_reply, or None when this server must refuse (inactive fog device)."""
         if not self.active and not self.serve_inactive:
             return None
-        out = self.agent.decide(float(fields["theta_lec"]), float(fields["theta_cv"]), int(fields["lane_count"]))
-        return {
-            "label": fields["label"],
-            "w_lec": out.w_lec,
-            "w_cv": out.w_cv,
-            "speed_pwm": out.speed_pwm,
-            "t_done": self.clock(),
-            "server_pid": self.pid,
-        }
+        out = self.agent.decide(req.theta_lec, req.theta_cv, req.lane_count)
+        return RlReply(
+            label=req.label,
+            w_lec=out.w_lec,
+            w_cv=out.w_cv,
+            speed_pwm=out.speed_pwm,
+            t_done=self.clock(),
+            server_pid=self.pid,
+        )
 
-    def control(self, msg: Message) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
-        """The rl_control_reply (fields, arrays) for one rl_control request."""
-        f = msg.fields
-        op = f["op"]
-        reply: dict[str, Any] = {
-            "op": op,
-            "label": f["label"],
-            "ok": True,
-            "active": self.active,
-            "server_pid": self.pid,
-        }
-        arrays = empty_arrays()
-        if op == "import":
+    def control(self, msg: RlControl) -> RlControlReply:
+        """The rl_control_reply for one rl_control request."""
+        state: dict[str, Any] = {}
+        reason = None
+        if msg.op == "import":
             try:
-                import_agent(self.agent, f, msg.arrays)
+                import_agent(self.agent, msg)
             except ValueError as exc:
-                reply.update(ok=False, reason=f"import refused: {exc}"[:200])
+                reason = f"import refused: {exc}"[:200]
             else:
                 self.active = True
                 self.moves.append({"op": "import", "t": self.clock(), "decisions": self.agent.decisions})
-        elif op == "export":
-            state, arrays = export_agent(self.agent)
-            reply.update(state)
+        elif msg.op == "export":
+            state = msgspec.structs.asdict(export_agent(self.agent))
             self.active = False
             self.moves.append({"op": "export", "t": self.clock(), "decisions": self.agent.decisions})
-        reply["active"] = self.active
-        reply["t_done"] = self.clock()
-        return reply, arrays
+        return RlControlReply(
+            **state,
+            op=msg.op,
+            label=msg.label,
+            ok=reason is None,
+            reason=reason,
+            active=self.active,
+            server_pid=self.pid,
+            t_done=self.clock(),
+        )

@@ -17,7 +17,7 @@ import msgpack
 import numpy as np
 
 from deepnncar.errors import UserError
-from deepnncar.messaging.codec import Message
+from deepnncar.messages import Msg, fields_of
 
 FORMAT = "deepnncar-run-log/1"
 MAX_RECORD_BYTES = 64 * 1024 * 1024
@@ -33,9 +33,10 @@ class RunRecorder:
             raise UserError(str(path), f"cannot create: {exc.strerror}") from None
         self._fh.write(msgpack.packb({"kind": "header", "format": FORMAT}))
 
-    def add(self, msg: Message) -> None:
-        entry: dict[str, Any] = {"kind": msg.type, "fields": msg.fields}
-        image = msg.arrays.get("image")
+    def add(self, msg: Msg) -> None:
+        # the format on disk is the one recorded before typed messages: kind, the fields as a map, the image
+        entry: dict[str, Any] = {"kind": msg.type, "fields": fields_of(msg)}
+        image = getattr(msg, "image", None)
         if image is not None:
             entry["image"] = {"dtype": str(image.dtype), "shape": list(image.shape), "data": image.tobytes()}
         self._fh.write(msgpack.packb(entry))

@@ -9,7 +9,7 @@ from __future__ import annotations
 from collections import OrderedDict
 from typing import Any
 
-from deepnncar.messaging.codec import Message
+from deepnncar.messages import Actuation, Heartbeat, Msg, Speed, Trace, Truth, fields_of
 from deepnncar.resources.offload_stats import OffloadStats
 from deepnncar.runtime.stats import percentiles
 
@@ -47,75 +47,75 @@ class RunStats:
         self.sources: dict[str, int] = {}
         self._captures: OrderedDict[int, float] = OrderedDict()
         self._last_tick: float | None = None
-        self._first_truth: dict[str, Any] | None = None
-        self._truth: dict[str, Any] | None = None
+        self._first_truth: Truth | None = None
+        self._truth: Truth | None = None
 
-    def on_heartbeat(self, msg: Message) -> None:
-        self.rejected[msg.fields["name"]] = int(msg.fields["rejected"])
+    def on_heartbeat(self, msg: Heartbeat) -> None:
+        self.rejected[msg.name] = msg.rejected
 
-    def on_message(self, msg: Message, now: float) -> None:
-        if msg.type == "trace":
-            self._on_trace(msg.fields)
-        elif msg.type == "actuation":
-            self._on_actuation(msg.fields)
-        elif msg.type == "truth":
-            self._on_truth(msg.fields)
-        elif msg.type == "speed":
-            self.measured_speeds.append(float(msg.fields["speed_mps"]))
+    def on_message(self, msg: Msg, now: float) -> None:
+        if isinstance(msg, Trace):
+            self._on_trace(msg)
+        elif isinstance(msg, Actuation):
+            self._on_actuation(msg)
+        elif isinstance(msg, Truth):
+            self._on_truth(msg)
+        elif isinstance(msg, Speed):
+            self.measured_speeds.append(msg.speed_mps)
 
     def on_temperature(self, celsius: float | None) -> None:
         """A reading of the car's thermometer (None: no reading this time)."""
         if celsius is not None:
             self.measured_temperature_c = celsius
 
-    def _on_trace(self, f: dict[str, Any]) -> None:
-        label = int(f["label"])
+    def _on_trace(self, f: Trace) -> None:
+        label = f.label
         self.cycles += 1
         if self.last_label and label > self.last_label + 1:
             self.missed_deadlines += label - self.last_label - 1  # ticks that got no sample in time
         self.last_label = label
-        if f["missed"]:
+        if f.missed:
             self.missed_deadlines += 1
-        self.pipeline_s.append(f["t_sent"] - f["t_sample"])
+        self.pipeline_s.append(f.t_sent - f.t_sample)
         if self._last_tick is not None:
-            self.period_s.append(f["t_tick"] - self._last_tick)
-        self._last_tick = f["t_tick"]
-        self.sources[f["source"]] = self.sources.get(f["source"], 0) + 1
-        self.offload.on_trace(f)
-        frame_id = int(f["frame_id"])
+            self.period_s.append(f.t_tick - self._last_tick)
+        self._last_tick = f.t_tick
+        self.sources[f.source] = self.sources.get(f.source, 0) + 1
+        self.offload.on_trace(fields_of(f))
+        frame_id = f.frame_id
         if self.last_frame_id is not None and frame_id > self.last_frame_id:  # (a restarted camera counts from 0)
             self.frames_skipped += frame_id - self.last_frame_id - 1
         self.last_frame_id = frame_id
-        self._captures[label] = f["t_capture"]
+        self._captures[label] = f.t_capture
         while len(self._captures) > KEEP_CAPTURES:
             self._captures.popitem(last=False)
 
-    def _on_actuation(self, f: dict[str, Any]) -> None:
+    def _on_actuation(self, f: Actuation) -> None:
         self.actuations += 1
-        if self.first_actuation_t is None and f["reason"] == "command":
-            self.first_actuation_t = float(f["t_applied"])
-        if f["neutral"]:
-            self.neutral_events[f["reason"]] = self.neutral_events.get(f["reason"], 0) + 1
-        captured = self._captures.get(int(f["label"]))
+        if self.first_actuation_t is None and f.reason == "command":
+            self.first_actuation_t = f.t_applied
+        if f.neutral:
+            self.neutral_events[f.reason] = self.neutral_events.get(f.reason, 0) + 1
+        captured = self._captures.get(f.label)
         if captured is not None:
-            self.frame_to_actuation_s.append(f["t_applied"] - captured)
+            self.frame_to_actuation_s.append(f.t_applied - captured)
 
-    def _on_truth(self, f: dict[str, Any]) -> None:
+    def _on_truth(self, f: Truth) -> None:
         if self._first_truth is None:
-            self._first_truth = dict(f)
-        self._truth = dict(f)
+            self._first_truth = f
+        self._truth = f
         first = self._first_truth
-        self.laps = int(f["laps"]) - int(first["laps"])
-        self.out_of_track = int(f["out_of_track"]) - int(first["out_of_track"])
-        self.interventions = int(f["interventions"]) - int(first["interventions"])
-        self.temperature_c = float(f["temperature_c"])
-        self.speed_samples.append(float(f["speed_mps"]))
+        self.laps = f.laps - first.laps
+        self.out_of_track = f.out_of_track - first.out_of_track
+        self.interventions = f.interventions - first.interventions
+        self.temperature_c = f.temperature_c
+        self.speed_samples.append(f.speed_mps)
 
     def ground_truth_mean_speed_mps(self) -> float | None:
         first, last = self._first_truth, self._truth
-        if first is None or last is None or last["time_s"] <= first["time_s"]:
+        if first is None or last is None or last.time_s <= first.time_s:
             return None
-        return (last["distance_m"] - first["distance_m"]) / (last["time_s"] - first["time_s"])
+        return (last.distance_m - first.distance_m) / (last.time_s - first.time_s)
 
     def measured_mean_speed_mps(self) -> float | None:
         # the opto actor publishes at a fixed rate, so the mean of its readings is the time average

@@ -20,6 +20,7 @@ from typing import IO, TYPE_CHECKING, Any
 from deepnncar.actors.base import resolved_config_path
 from deepnncar.config import Config
 from deepnncar.errors import EXIT_USER_ERROR
+from deepnncar.messages import Heartbeat, SupervisorStatus
 from deepnncar.messaging.bus import Bus
 from deepnncar.messaging.runtime_dir import create_runtime_dir, remove_runtime_dir
 from deepnncar.runtime.actor_output import LogSink, OutputTap
@@ -258,8 +259,9 @@ class Supervisor:
             for sock in bus.poll([heartbeats, *feeds], 20):
                 while (msg := sock.recv(0)) is not None:
                     if sock is heartbeats:
-                        proc = self.actors.get(msg.fields["name"])
-                        if proc is not None and proc.popen is not None and msg.fields["pid"] == proc.popen.pid:
+                        assert isinstance(msg, Heartbeat)  # the endpoint's declared message
+                        proc = self.actors.get(msg.name)
+                        if proc is not None and proc.popen is not None and msg.pid == proc.popen.pid:
                             proc.last_beat = now
                             self.stats.on_heartbeat(msg)
                     else:
@@ -273,10 +275,8 @@ class Supervisor:
             if run.duration_s is not None and elapsed >= run.duration_s:
                 break
             if now >= next_status:
-                status.send(
-                    "supervisor_status",
-                    {"actors": list(self.actors), "restarts": [p.restarts for p in self.actors.values()], "t": now},
-                )
+                restarts = [p.restarts for p in self.actors.values()]
+                status.send(SupervisorStatus(actors=list(self.actors), restarts=restarts, t=now))
                 if thermometer is not None:
                     self.stats.on_temperature(thermometer.read_celsius())
                 if self.status_out is not None:

@@ -10,20 +10,20 @@ the e-stop. Commands are forwarded to the link actor, which holds the car-wide l
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
 
 from deepnncar.actuation import ActuationParams
 from deepnncar.client.controls import (
     Calibration,
     ClientParams,
     DriverState,
-    command_fields,
+    command_message,
     on_axis,
     on_button,
     on_hat,
     on_key,
 )
 from deepnncar.lease import Lease
+from deepnncar.messages import ClientCommand, WebInput
 
 # KeyboardEvent.key -> pygame.key.name(), for the keys the desk client knows
 BROWSER_KEYS = {
@@ -97,7 +97,7 @@ class WebControl:
         state = DriverState(throttle_cap_mps=self.params.throttle_cap_mps, set_speed_mps=self.set_speed_mps)
         self.browsers[session] = Browser(state)
 
-    def disconnect(self, session: int, now: float) -> list[dict[str, Any]]:
+    def disconnect(self, session: int, now: float) -> list[ClientCommand]:
         """A closed page lets go at once."""
         browser = self.browsers.pop(session, None)
         if browser is None or not self.lease.release(session, now):
@@ -109,15 +109,15 @@ class WebControl:
         holder = self.lease.holder(now)
         return None if holder is None else int(holder)
 
-    def on_input(self, session: int, fields: dict[str, Any], now: float) -> list[dict[str, Any]]:
-        """One web_input message (schema-checked) from a browser -> the client_command fields to forward."""
+    def on_input(self, session: int, msg: WebInput, now: float) -> list[ClientCommand]:
+        """One web_input message (validated) from a browser -> the client_commands to forward."""
         browser = self.browsers.get(session)
         if browser is None:
             return []
         s = browser.state
-        browser.seq = int(fields["seq"])
-        wants = self._apply(browser, fields)
-        if fields.get("request") == "release":
+        browser.seq = msg.seq
+        wants = self._apply(browser, msg)
+        if msg.request == "release":
             if not self.lease.release(session, now):
                 return []
             s.ask("release")
@@ -128,39 +128,39 @@ class WebControl:
             return out
         return [self._command(session, browser, now)]
 
-    def _watcher_estop(self, session: int, browser: Browser, now: float) -> list[dict[str, Any]]:
+    def _watcher_estop(self, session: int, browser: Browser, now: float) -> list[ClientCommand]:
         """A watcher may stop the car (once per press); nothing else it sends goes on."""
         s = browser.state
         if s.request != "estop" or s.request_id == browser.forwarded_request_id:
             return []
         return [self._command(session, browser, now)]
 
-    def _command(self, session: int, browser: Browser, now: float) -> dict[str, Any]:
+    def _command(self, session: int, browser: Browser, now: float) -> ClientCommand:
         browser.forwarded_request_id = browser.state.request_id
-        fields = command_fields(browser.state, self.cal, session, browser.seq, now)
-        if browser.state.request_id == browser.refused_request_id and fields["request"] != "estop":
-            fields["request"] = ""  # a request refused while watching is dropped, not queued
-        return fields
+        cmd = command_message(browser.state, self.cal, session, browser.seq, now)
+        if browser.state.request_id == browser.refused_request_id and cmd.request != "estop":
+            cmd.request = ""  # a request refused while watching is dropped, not queued
+        return cmd
 
-    def _apply(self, browser: Browser, fields: dict[str, Any]) -> bool:
+    def _apply(self, browser: Browser, msg: WebInput) -> bool:
         """Apply the message's events to the driver state; True when it holds driving input (which takes a free
         lease; a bare heartbeat only keeps one)."""
         s, p = browser.state, self.params
         wants = False
-        request = fields.get("request") or ""
+        request = msg.request or ""
         if request in UI_REQUESTS:
             s.ask(request)
             wants = request != "estop"
-        if fields.get("set_speed_mps") is not None:
-            s.set_speed_mps = round(float(fields["set_speed_mps"]), 3)
+        if msg.set_speed_mps is not None:
+            s.set_speed_mps = round(msg.set_speed_mps, 3)
             wants = True
-        key = BROWSER_KEYS.get(fields.get("key") or "")
+        key = BROWSER_KEYS.get(msg.key or "")
         if key is not None:
             before = s.request_id
-            on_key(s, p, key, bool(fields.get("down")))
+            on_key(s, p, key, bool(msg.down))
             wants = wants or key in ("left", "right", "up", "down") or (s.request_id != before and s.request != "estop")
-        if fields.get("pad_axes") is not None and fields.get("pad_buttons") is not None:
-            wants = self._pad(browser, list(fields["pad_axes"]), list(fields["pad_buttons"])) or wants
+        if msg.pad_axes is not None and msg.pad_buttons is not None:
+            wants = self._pad(browser, list(msg.pad_axes), list(msg.pad_buttons)) or wants
         return wants
 
     def _pad(self, browser: Browser, axes: list[float], buttons: list[float]) -> bool:

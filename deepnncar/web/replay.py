@@ -20,6 +20,7 @@ import numpy as np
 from deepnncar.actuation import ActuationParams
 from deepnncar.errors import UserError
 from deepnncar.lane_detection import LaneDetectionParams
+from deepnncar.messages import WebInput
 from deepnncar.runtime.recording import MAX_RECORD_BYTES, entries_at
 from deepnncar.web.dashboard import Dashboard, FrameRenderer
 
@@ -154,8 +155,8 @@ class ReplaySource:
     def disconnect(self, session: int) -> None:
         pass
 
-    def on_input(self, session: int, fields: dict[str, Any]) -> None:
-        if fields.get("request") in ("pause", "play"):
-            self.paused = fields["request"] == "pause"
-        if fields.get("seek_s") is not None:
-            self.seek(float(fields["seek_s"]))
+    def on_input(self, session: int, msg: WebInput) -> None:
+        if msg.request in ("pause", "play"):
+            self.paused = msg.request == "pause"
+        if msg.seek_s is not None:
+            self.seek(msg.seek_s)

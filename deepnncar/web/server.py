@@ -21,7 +21,8 @@ from urllib.parse import urlsplit
 from aiohttp import WSMsgType, web
 
 from deepnncar.errors import BadMessage
-from deepnncar.messaging.schemas import schema
+from deepnncar.messages import WebInput, spec
+from deepnncar.messaging.codec import build
 from deepnncar.web.params import WebParams
 
 STATIC_FILES = {"index.html": "text/html", "app.js": "text/javascript", "style.css": "text/css"}
@@ -40,7 +41,7 @@ class Source(Protocol):
     def frame(self) -> tuple[int, bytes | None]: ...
     def connect(self, session: int) -> None: ...
     def disconnect(self, session: int) -> None: ...
-    def on_input(self, session: int, fields: dict[str, Any]) -> None: ...
+    def on_input(self, session: int, msg: WebInput) -> None: ...
 
 
 class Complaints:
@@ -143,11 +144,11 @@ def _same_origin(request: web.Request) -> bool:
 
 def _on_text(source: Source, session: int, text: str, peer: str, complain: Complaints) -> None:
     try:
-        fields = schema("web_input").check_fields(json.loads(text))
+        msg = build(spec("web_input"), json.loads(text))
     except (ValueError, BadMessage) as exc:  # json.JSONDecodeError is a ValueError
         complain(peer, str(exc))
         return
-    source.on_input(session, fields)
+    source.on_input(session, msg)  # type: ignore[arg-type]  # build() returns the declared class
 
 
 async def _send_loop(ws: web.WebSocketResponse, source: Source, session: int, telemetry_hz: float) -> None:

@@ -12,6 +12,7 @@ import time
 import numpy as np
 
 from deepnncar.hal.interfaces import PulseCallback
+from deepnncar.messages import Pwm
 from deepnncar.messaging.bus import Bus
 from deepnncar.sim.thermal import quantise_reading
 
@@ -33,8 +34,8 @@ class SimCamera:
         msg = self._frames.recv_latest(self._timeout_ms)
         if msg is None:
             return False, None
-        self.last_capture_s = float(msg.fields["t_capture"])
-        return True, msg.arrays["image"]
+        self.last_capture_s = msg.t_capture
+        return True, msg.image
 
     def release(self) -> None:
         """The Bus owns the socket; nothing else to free."""
@@ -61,7 +62,7 @@ class SimTachometer:
                 msg = pulses.recv(100)
                 if msg is None:
                     continue
-                for tick in msg.fields["ticks"]:
+                for tick in msg.ticks:
                     on_pulse(int(tick))
         finally:
             bus.close()
@@ -81,7 +82,7 @@ class SimPwm:
         self._neutral = (neutral_steering, neutral_throttle)
 
     def set_duty(self, steering_duty: float, throttle_duty: float) -> None:
-        self._out.send("pwm", {"steering_duty": steering_duty, "throttle_duty": throttle_duty, "t": time.monotonic()})
+        self._out.send(Pwm(steering_duty=steering_duty, throttle_duty=throttle_duty, t=time.monotonic()))
 
     def neutral(self) -> None:
         self.set_duty(*self._neutral)
@@ -102,5 +103,5 @@ class SimThermometer:
     def read_celsius(self) -> float | None:
         msg = self._truth.recv_latest(0)
         if msg is not None:
-            self._last = quantise_reading(float(msg.fields["temperature_c"]), self._step_c)
+            self._last = quantise_reading(msg.temperature_c, self._step_c)
         return self._last
