@@ -19,6 +19,7 @@ from aiohttp.test_utils import TestClient, TestServer
 from stack_helpers import run_up
 
 from deepnncar.errors import UserError
+from deepnncar.messages import WebInput
 from deepnncar.web.params import WebParams, is_loopback, new_token, page_url, parse_address
 from deepnncar.web.server import make_app
 
@@ -27,7 +28,7 @@ TOKEN = "t" * 32
 
 class FakeSource:
     def __init__(self) -> None:
-        self.inputs: list[dict[str, Any]] = []
+        self.inputs: list[WebInput] = []
         self.connected = 0
 
     def hello(self) -> dict[str, Any]:
@@ -48,8 +49,8 @@ class FakeSource:
     def disconnect(self, session: int) -> None:
         self.connected -= 1
 
-    def on_input(self, session: int, fields: dict[str, Any]) -> None:
-        self.inputs.append(fields)
+    def on_input(self, session: int, msg: WebInput) -> None:
+        self.inputs.append(msg)
 
 
 async def _client(source: FakeSource, token: str | None, caplog: pytest.LogCaptureFixture) -> TestClient:
@@ -111,7 +112,7 @@ def test_bad_requests_get_a_4xx_and_a_log_line_and_the_socket_lives_on(caplog: p
             while not source.inputs and time.monotonic() < deadline:
                 msg = await ws.receive(timeout=5)
                 kinds.add(msg.type)
-            assert [f["seq"] for f in source.inputs] == [7], "a bad message got through, or the good one did not"
+            assert [f.seq for f in source.inputs] == [7], "a bad message got through, or the good one did not"
             assert aiohttp.WSMsgType.BINARY in kinds or aiohttp.WSMsgType.TEXT in kinds
             await ws.close()
         finally:

@@ -31,11 +31,11 @@ _NO_DIMS: Dims = {}
 
 Frame = bytes | memoryview
 
-# msgspec's wording, reworded to name the field first (the reason a peer's log line shows)
+# msgspec's wording, reworded to name the field first and to read as the earlier codec's did ("\1": the value)
 _REWORD = (
-    (re.compile(r"Expected `\w+` <= (.+)"), r"above max \1"),
-    (re.compile(r"Expected `\w+` >= (.+)"), r"below min \1"),
-    (re.compile(r"Expected `\w+` > (.+)"), r"must be > \1"),
+    (re.compile(r"Expected `\w+` <= (.+)"), r"{value} > max \1"),
+    (re.compile(r"Expected `\w+` >= (.+)"), r"{value} < min \1"),
+    (re.compile(r"Expected `\w+` > (.+)"), r"{value} must be > \1"),
     (re.compile(r"Expected `(str|array)` of length <= (\d+)"), r"\1 longer than \2"),
     (re.compile(r"Expected `array`, got `(\w+)`"), r"expected list, got \1"),
     (re.compile(r"Expected `object`, got `(\w+)`"), r"not a map (\1)"),
@@ -44,6 +44,7 @@ _REWORD = (
     (re.compile(r"Object missing required field `(\w+)`"), r"missing field '\1'"),
     (re.compile(r"Object contains unknown field `(.+)`"), r"unknown field '\1'"),
 )
+_PATH_STEP = re.compile(r"\.(\w+)|\[(\d+)\]")
 
 
 def _reason(name: str, exc: msgspec.ValidationError, raw: Mapping[str, Any]) -> BadMessage:
@@ -52,11 +53,22 @@ def _reason(name: str, exc: msgspec.ValidationError, raw: Mapping[str, Any]) -> 
     if bad is not None:
         return BadMessage(f"{name}.{bad[0]}: not finite ({bad[1]})")
     text, _, at = str(exc).partition(" - at `$")
-    where = f"{name}{at.rstrip('`')}" if at else name
+    path = at.rstrip("`")
     for pattern, repl in _REWORD:
         if pattern.match(text):
-            return BadMessage(f"{where}: {pattern.sub(repl, text, count=1)[:120]}")
-    return BadMessage(f"{where}: {text[:120]}")
+            reason = pattern.sub(repl, text, count=1).replace("{value}", _value_at(raw, path))
+            return BadMessage(f"{name}{path}: {reason[:120]}")
+    return BadMessage(f"{name}{path}: {text[:120]}")
+
+
+def _value_at(raw: Any, path: str) -> str:
+    """The offending value, for the message (the validation error names only the place)."""
+    try:
+        for key, index in _PATH_STEP.findall(path):
+            raw = raw[key] if key else raw[int(index)]
+    except (KeyError, IndexError, TypeError):
+        return "value"
+    return repr(raw)[:40]
 
 
 def _non_finite(raw: Mapping[str, Any]) -> tuple[str, float] | None:
@@ -197,22 +209,27 @@ def _decode_array(sch: Spec, meta: Any, frame: Any, seen: set[str], dims: Dims) 
     return name, arr
 
 
-def build(sch: Spec, fields: Any, arrays: Mapping[str, np.ndarray] | None = None) -> Msg:
-    """A message of type `sch` from plain fields (a decoded header, a recording), validated; raises BadMessage."""
-    if not isinstance(fields, Mapping):
-        raise BadMessage(f"{sch.name}: fields are {type(fields).__name__}, not a map")
+def _check_arrays(sch: Spec, fields: Mapping[str, Any], arrays: Mapping[str, np.ndarray]) -> None:
     clash = next((k for k in fields if k in sch.arrays), None)
     if clash is not None:
         raise BadMessage(f"{sch.name}: unknown field {clash!r}")
-    arrays = arrays or {}
     extra = next((k for k in arrays if k not in sch.arrays), None)
     if extra is not None:
         raise BadMessage(f"{sch.name}: unknown array {extra!r}")
     missing = next((k for k in sorted(sch.required_arrays) if k not in arrays), None)
     if missing is not None:
         raise BadMessage(f"{sch.name}: missing array {missing!r}")
+
+
+def build(sch: Spec, fields: Any, arrays: Mapping[str, np.ndarray] | None = None) -> Msg:
+    """A message of type `sch` from plain fields (a decoded header, a recording), validated; raises BadMessage."""
+    if not isinstance(fields, Mapping):
+        raise BadMessage(f"{sch.name}: fields are {type(fields).__name__}, not a map")
+    arrays = arrays or {}
+    if sch.arrays or arrays:  # the arrays are fields of the Struct, but never header fields
+        _check_arrays(sch, fields, arrays)
     try:
-        return msgspec.convert({**fields, **arrays}, sch.cls, strict=True)
+        return msgspec.convert({**fields, **arrays} if arrays else fields, sch.cls, strict=True)
     except msgspec.ValidationError as exc:
         raise _reason(sch.name, exc, fields) from None
 
@@ -248,5 +265,5 @@ def decode(
     if len(frames) != 1 + len(metas):
         raise BadMessage(f"{sch.name}: {len(frames)} frames for {len(metas)} arrays")
     seen: set[str] = set()
-    arrays = dict(_decode_array(sch, m, f, seen, dims) for m, f in zip(metas, frames[1:], strict=True))
+    arrays = dict(_decode_array(sch, m, f, seen, dims) for m, f in zip(metas, frames[1:], strict=True)) if metas else {}
     return build(sch, header["f"], arrays)
