@@ -61,6 +61,18 @@ def test_cv_stack_laps_track1(tmp_path: Path) -> None:
     assert not list(tmp_path.glob("deepnncar-*"))
 
 
+def test_another_camera_size_goes_through_every_actor(tmp_path: Path) -> None:
+    """The image messages' shape follows the camera config (deepnncar/messages.py, Config.image_dims): with a
+    160x120 camera the frames reach the buffer, the lane detector and the LEC, and nothing is rejected."""
+    size = ("--set", "sim.render.width=160", "--set", "sim.render.height=120")
+    result, report = up(tmp_path, "--strategy", "dw", "--speed", "0.45", "--duration", "15", *size)
+    assert result.returncode == 0, result.stderr + (tmp_path / "actors.log").read_text()[-3000:]
+    assert report["cycles"] > 50
+    sources = report["decision_sources"]
+    assert sources.get("stop", 0) < report["cycles"], sources  # it steered, not only stopped
+    assert not any(report["rejected_messages"].values()), report["rejected_messages"]
+
+
 def test_sigterm_shutdown_in_order_with_neutral_throttle(tmp_path: Path) -> None:
     """SIGTERM: the DMA stops first (no more decisions), then GPIO, which goes neutral, then the rest in reverse start
     order, one after the other; the last PWM applied is neutral and nothing drives after it."""

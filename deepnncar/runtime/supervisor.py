@@ -224,7 +224,7 @@ class Supervisor:
         bus: Bus | None = None
         try:
             resolved_config_path(self.runtime_dir).write_text(self.cfg.model_dump_json())
-            bus = Bus(self.runtime_dir, "supervisor")
+            bus = Bus(self.runtime_dir, "supervisor", dims=self.cfg.image_dims())
             return self._loop(bus)
         finally:
             self._shutdown()
