@@ -11,24 +11,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Protocol
 
+# What the controllers say and the command, declared once with the messages that carry them (CvReply, RlReply and
+# the `command` message add the label and the times).
+from deepnncar.messages import Command, CvOutput, RlOutput
 
-@dataclass(frozen=True)
-class CvOutput:
-    """The OpenCV controller's answer for one frame."""
-
-    theta_cv: float  # steering duty %, one of {10, 15, 20}
-    lane_count: int  # 0, 1 or 2
-    segment: str  # M̂: "straight" | "left" | "right" | "out"
-    stop: bool  # no lane seen
-
-
-@dataclass(frozen=True)
-class RlOutput:
-    """The RL agent's answer: ensemble weights and the set speed."""
-
-    w_lec: float
-    w_cv: float
-    speed_pwm: float  # nu_SET, throttle duty %
+__all__ = ["Command", "ControllerOutputs", "CvOutput", "RlOutput", "Strategy"]
 
 
 @dataclass(frozen=True)
@@ -40,18 +27,6 @@ class ControllerOutputs:
     cv: CvOutput | None
     theta_lec: float | None = None
     rl: RlOutput | None = None
-
-
-@dataclass(frozen=True)
-class Command:
-    """What goes to the GPIO actor."""
-
-    steering_duty: float  # theta_D, %
-    throttle_duty: float  # nu, %
-    w_lec: float
-    w_cv: float
-    stop: bool
-    source: str  # who drove: "cv", "lec", "blend", "stop"
 
 
 class Strategy(Protocol):

@@ -99,6 +99,34 @@ EMPTY_TABLE = np.zeros((0,) * 5, "<f8")
 EMPTY_VISITS = np.zeros((0,) * 5, "<i8")
 
 
+class CvOutput(msgspec.Struct, frozen=True):
+    """The OpenCV controller's answer for one frame (deepnncar.decision; CvReply carries it with label and time)."""
+
+    theta_cv: ThetaCv  # steering duty %, one of {10, 15, 20}
+    lane_count: LaneCount
+    segment: Segment  # M-hat
+    stop: bool  # no lane seen
+
+
+class RlOutput(msgspec.Struct, frozen=True):
+    """The RL agent's answer: ensemble weights and the set speed (RlReply carries it)."""
+
+    w_lec: Weight
+    w_cv: Weight
+    speed_pwm: RlSpeed  # nu_SET, throttle duty %
+
+
+class Command(msgspec.Struct, frozen=True):
+    """What goes to the GPIO actor (the `command` message carries it with the label and the times)."""
+
+    steering_duty: SteerDuty  # theta_D, %
+    throttle_duty: ThrottleDuty  # nu, %
+    w_lec: Weight
+    w_cv: Weight
+    stop: bool
+    source: Str  # who drove: "cv", "lec", "blend", "stop", "client", "link-stop"
+
+
 class Msg(msgspec.Struct, forbid_unknown_fields=True):
     """Base of every message: `type` is its name on the wire and in the registry, `version` its schema version."""
 
@@ -161,13 +189,9 @@ class SteerRequest(Msg, kw_only=True):
     speed_pwm: ThrottleDuty | None = None
 
 
-class CvReply(Msg, kw_only=True):
+class CvReply(CvOutput, Msg, kw_only=True):
     type: ClassVar[str] = "cv_reply"
     label: Label
-    theta_cv: ThetaCv
-    lane_count: LaneCount
-    segment: Segment
-    stop: bool
     t_done: Time
 
 
@@ -188,27 +212,18 @@ class RlRequest(Msg, kw_only=True):
     t_request: Time
 
 
-class RlReply(Msg, kw_only=True):
+class RlReply(RlOutput, Msg, kw_only=True):
     type: ClassVar[str] = "rl_reply"
     label: Label
-    w_lec: Weight
-    w_cv: Weight
-    speed_pwm: RlSpeed
     t_done: Time
     server_pid: Count
 
 
-class CommandMsg(Msg, kw_only=True):
+class CommandMsg(Command, Msg, kw_only=True):
     """GPIO clamps to the real ranges itself; the declaration only rejects nonsense."""
 
     type: ClassVar[str] = "command"
     label: Label
-    steering_duty: SteerDuty
-    throttle_duty: ThrottleDuty
-    stop: bool
-    w_lec: Weight
-    w_cv: Weight
-    source: Str
     t_tick: Time
     t_sent: Time
 

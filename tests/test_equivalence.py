@@ -15,11 +15,11 @@ import logging
 import threading
 import time
 from collections.abc import Iterator
-from dataclasses import astuple
 from pathlib import Path
 from typing import Any
 
 import pytest
+from msgspec.structs import astuple
 from stack_helpers import run_up
 
 from deepnncar.actors.base import ActorContext

@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-import dataclasses
 import subprocess
 import sys
 from pathlib import Path
 
+import msgspec
 import numpy as np
 import pytest
 
@@ -78,7 +78,7 @@ def test_a_cap_on_the_throttle_is_caught(cfg: Config, monkeypatch: pytest.Monkey
 
     def capped(self: DynamicWeightedStrategy, outputs: ControllerOutputs) -> Command:
         cmd = original(self, outputs)
-        return dataclasses.replace(cmd, throttle_duty=min(cmd.throttle_duty, cap))
+        return msgspec.structs.replace(cmd, throttle_duty=min(cmd.throttle_duty, cap))
 
     monkeypatch.setattr(DynamicWeightedStrategy, "decide", capped)
     with pytest.raises(ThrottleMismatch, match="the reward would credit a speed never driven"):

@@ -9,6 +9,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+import msgspec
+
 from deepnncar.config import Config
 from deepnncar.cycle import CycleTrace, Sample, Steer
 from deepnncar.decision import Command, CvOutput, RlOutput, Strategy
@@ -47,9 +49,7 @@ class BusControllers:
         cv_reply = replies[0] if isinstance(replies[0], CvReply) else None
         lec_reply = replies[1] if len(replies) > 1 and isinstance(replies[1], LecReply) else None
         self.replies = {name: r for name, r in (("cv", cv_reply), ("lec", lec_reply)) if r is not None}
-        cv = None
-        if cv_reply is not None:
-            cv = CvOutput(cv_reply.theta_cv, cv_reply.lane_count, cv_reply.segment, cv_reply.stop)
+        cv = None if cv_reply is None else CvOutput(**as_output(cv_reply, CvOutput))  # the brain's view: no label
         return Steer(cv, None if lec_reply is None else lec_reply.theta_lec)
 
     def weights(self, label: int, sample: Sample, theta_lec: float, cv: CvOutput) -> RlOutput | None:
@@ -68,7 +68,7 @@ class BusControllers:
         if reply is None:
             return None
         self.replies["rl"] = reply
-        return RlOutput(w_lec=reply.w_lec, w_cv=reply.w_cv, speed_pwm=reply.speed_pwm)
+        return RlOutput(**as_output(reply, RlOutput))
 
     def between_cycles(self) -> None:
         if self.rl is not None:
@@ -105,10 +105,16 @@ class BusControllers:
         )
 
 
+def as_output(reply: Msg, output: type) -> dict[str, Any]:
+    """The fields a reply shares with the brain's output type it extends (CvReply: CvOutput, RlReply: RlOutput)."""
+    return {name: getattr(reply, name) for name in output.__struct_fields__}
+
+
 def send_command(commands: Publisher, label: int, cmd: Command, t_tick: float | None = None) -> float:
     """The command to GPIO, for the cycle ticked at `t_tick` (none: a link command); returns when it was sent."""
     t_sent = time.monotonic()
-    commands.send(CommandMsg(label=label, **vars(cmd), t_tick=t_sent if t_tick is None else t_tick, t_sent=t_sent))
+    t_tick = t_sent if t_tick is None else t_tick
+    commands.send(CommandMsg(label=label, **msgspec.structs.asdict(cmd), t_tick=t_tick, t_sent=t_sent))
     return t_sent
 
 
