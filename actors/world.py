@@ -8,7 +8,7 @@ import psutil
 
 from deepnncar.config import resolve_track
 from deepnncar.hal.sim.standins import TICK_WRAP, monotonic_tick_us
-from deepnncar.messages import ImageMsg, Pulses, Truth
+from deepnncar.messages import ImageMsg, Pulses, Truth, fields_from
 from deepnncar.sim.track import load_track
 from deepnncar.sim.world import World
 
@@ -19,22 +19,7 @@ CPU_LOAD_PERIOD_S = 1.0
 
 
 def truth_message(world: World) -> Truth:
-    t = world.truth()
-    return Truth(
-        time_s=t.time_s,
-        x=t.x,
-        y=t.y,
-        heading=t.heading,
-        speed_mps=t.speed_mps,
-        s=t.s,
-        lateral_offset_m=t.lateral_offset_m,
-        segment=t.segment,
-        laps=t.laps,
-        out_of_track=t.out_of_track,
-        interventions=t.interventions,
-        distance_m=t.distance_m,
-        temperature_c=world.temperature_c,
-    )
+    return Truth(**fields_from(Truth, world.truth()))
 
 
 def main(ctx: ActorContext) -> None:

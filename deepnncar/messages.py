@@ -519,6 +519,11 @@ def spec(name: str) -> Spec:
         raise KeyError(f"no message type named {name!r}") from None
 
 
+def fields_from(cls: type[msgspec.Struct], source: object) -> dict[str, Any]:
+    """The attributes of `source` that `cls` declares (an object with more fields, or a reply extending `cls`)."""
+    return {name: getattr(source, name) for name in cls.__struct_fields__}
+
+
 def fields_of(msg: Msg) -> dict[str, Any]:
     """The scalar fields as a plain dict (optional ones present as None): what a recording stores."""
     return {k: getattr(msg, k) for k in SPECS[msg.type].fields}

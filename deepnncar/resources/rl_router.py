@@ -17,10 +17,9 @@ from pathlib import Path
 from typing import Any
 
 from deepnncar.config import Config
-from deepnncar.messages import Msg, Offload, RlControl, RlControlReply, RlReply, RlRequest
+from deepnncar.messages import AgentState, Msg, Offload, RlControl, RlControlReply, RlReply, RlRequest, fields_from
 from deepnncar.messaging.bus import Bus, Requester
 from deepnncar.resources.fog_link import device_bus
-from deepnncar.resources.handover import STATE_KEYS
 
 LOCAL = "local"
 
@@ -133,7 +132,7 @@ class RlRouter:
     def _control(self, req: Requester, op: str, state: RlControlReply | None = None) -> RlControlReply | None:
         """One rl_control round trip; an import carries `state` (an export's reply) across."""
         self._label += 1
-        moved = {} if state is None else {k: getattr(state, k) for k in (*STATE_KEYS, "table_digest", "q", "visits")}
+        moved = {} if state is None else fields_from(AgentState, state)
         body = RlControl(op=op, label=self._label, t_request=time.monotonic(), **moved)  # type: ignore[arg-type]
         reply: Msg | None = req.request(body, self.cfg.rm.handover_deadline_s)
         return reply if isinstance(reply, RlControlReply) else None

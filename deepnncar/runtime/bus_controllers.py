@@ -26,6 +26,7 @@ from deepnncar.messages import (
     SteerRequest,
     TickReply,
     Trace,
+    fields_from,
 )
 from deepnncar.messaging.bus import Bus, Publisher
 from deepnncar.resources.rl_router import RlRouter
@@ -49,7 +50,7 @@ class BusControllers:
         cv_reply = replies[0] if isinstance(replies[0], CvReply) else None
         lec_reply = replies[1] if len(replies) > 1 and isinstance(replies[1], LecReply) else None
         self.replies = {name: r for name, r in (("cv", cv_reply), ("lec", lec_reply)) if r is not None}
-        cv = None if cv_reply is None else CvOutput(**as_output(cv_reply, CvOutput))  # the brain's view: no label
+        cv = None if cv_reply is None else CvOutput(**fields_from(CvOutput, cv_reply))  # the brain's view: no label
         return Steer(cv, None if lec_reply is None else lec_reply.theta_lec)
 
     def weights(self, label: int, sample: Sample, theta_lec: float, cv: CvOutput) -> RlOutput | None:
@@ -68,7 +69,7 @@ class BusControllers:
         if reply is None:
             return None
         self.replies["rl"] = reply
-        return RlOutput(**as_output(reply, RlOutput))
+        return RlOutput(**fields_from(RlOutput, reply))
 
     def between_cycles(self) -> None:
         if self.rl is not None:
@@ -103,11 +104,6 @@ class BusControllers:
             **rl,
             **extra,
         )
-
-
-def as_output(reply: Msg, output: type) -> dict[str, Any]:
-    """The fields a reply shares with the brain's output type it extends (CvReply: CvOutput, RlReply: RlOutput)."""
-    return {name: getattr(reply, name) for name in output.__struct_fields__}
 
 
 def send_command(commands: Publisher, label: int, cmd: Command, t_tick: float | None = None) -> float:
