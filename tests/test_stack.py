@@ -46,13 +46,13 @@ def test_cv_stack_laps_track1(tmp_path: Path) -> None:
     result, report = up(tmp_path, "--strategy", "cv", "--track", "track1", "--speed", "0.45", "--laps", "1")
     assert result.returncode == 0, result.stderr + (tmp_path / "actors.log").read_text()[-3000:]
     assert report["laps"] >= 1
-    pids = {name: a.pid for name, a in report["actors"].items()}
+    pids = {name: a["pid"] for name, a in report["actors"].items()}
     assert set(pids) == {"world", "gpio", "camera", "opto", "mba", "cv", "dma"}
     assert len(set(pids.values())) == len(pids), "every actor is its own process"
     assert os.getpid() not in pids.values()
     assert report["cycles"] > 100
     assert report["cycle_ms"]["p50"] is not None and report["cycle_ms"]["p50"] < 50
-    assert all(a.restarts == 0 for a in report["actors"].values())
+    assert all(a["restarts"] == 0 for a in report["actors"].values())
     assert "summary" not in result.stderr
     assert "laps" in result.stdout
     # nothing left behind: no actor processes, no ipc files
