@@ -31,10 +31,10 @@ from deepnncar.decision import CvOutput, RlOutput
 from deepnncar.messages import Sample as MsgSample
 from deepnncar.messaging.bus import Bus
 from deepnncar.messaging.runtime_dir import create_runtime_dir, remove_runtime_dir
+from deepnncar.run_log import read_run_log
 from deepnncar.runtime.bus_controllers import BusControllers
-from deepnncar.runtime.process_config import ACTORS_BY_NAME, STRATEGY_CONTROLLERS
-from deepnncar.runtime.recording import read_run_log
-from deepnncar.strategies import make_strategy
+from deepnncar.runtime.process_config import ACTORS_BY_NAME
+from deepnncar.strategies import STRATEGY_CONTROLLERS, make_strategy
 
 STRATEGIES = ["cv", "lec", "simplex", "fw", "dw"]
 

@@ -36,13 +36,12 @@ import msgspec.inspect as mi
 import numpy as np
 import zmq
 
-from deepnncar.actors.base import resolved_config_path
 from deepnncar.config import Config
 from deepnncar.errors import BadMessage
 from deepnncar.messages import SPECS, CommandMsg, Dims, Error, Heartbeat, Msg, Pwm, RlControl, Spec
 from deepnncar.messaging import codec, registry
 from deepnncar.messaging.codec import build
-from deepnncar.messaging.runtime_dir import create_runtime_dir, remove_runtime_dir
+from deepnncar.messaging.runtime_dir import create_runtime_dir, remove_runtime_dir, resolved_config_path
 
 BAD_KINDS = ("random_bytes", "truncated", "wrong_version", "unknown_type", "wrong_type", "nan_inf", "oversized")
 GOOD_KINDS = ("valid_extreme", "replayed_label")
@@ -468,13 +467,13 @@ class ActorUnderFuzz:
 
     def fuzz(self, per_endpoint: int, result: ActorResult) -> None:
         kinds = (*BAD_KINDS, *GOOD_KINDS)
-        streams: list[tuple[str, str, Callable[[list[bytes]], None]]] = []
+        streams: list[tuple[str, str, Callable[[list[bytes]], object]]] = []
         for n, s in self.pubs.items():
             streams.append((n, "sub", s.send_multipart))
         for n, s in self.pushers.items():
             streams.append((n, "pull", s.send_multipart))
         for n, s in self.dealers.items():
-            streams.append((n, "rep", lambda frames, s=s: s.send_multipart([b"", *frames])))
+            streams.append((n, "rep", _as_request(s)))
         results = {n: EndpointResult(n, role) for n, role, _ in streams}
         result.endpoints.extend(results.values())
         result.endpoints.extend(EndpointResult(n, "req") for n in self.routers)
@@ -568,6 +567,11 @@ class ActorUnderFuzz:
 
         for keys in self.runtime_dir.parent.glob(f"keys-{self.actor}"):
             shutil.rmtree(keys, ignore_errors=True)
+
+
+def _as_request(sock: zmq.Socket) -> Callable[[list[bytes]], object]:
+    """Send frames to a REP socket from a DEALER: REQ's empty delimiter first."""
+    return lambda frames: sock.send_multipart([b"", *frames])
 
 
 def _in_range(steering: float, throttle: float) -> bool:

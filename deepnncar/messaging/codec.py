@@ -132,7 +132,7 @@ def encode(msg: Msg, dims: Dims = _NO_DIMS) -> list[Frame]:
         spec.check_shape(arr.shape, where, dims)
         arr = np.ascontiguousarray(arr)
         meta.append({"n": name, "d": spec.dtype, "s": list(arr.shape)})
-        buffers.append(memoryview(arr.reshape(-1).view(np.uint8)))  # no copy; keeps `arr` alive until sent
+        buffers.append(arr.reshape(-1).view(np.uint8).data)  # a memoryview, no copy; keeps `arr` alive until sent
     header = msgspec.msgpack.encode({"t": sch.name, "v": msg.version, "f": wire_fields, "a": meta})
     if len(header) > MAX_HEADER_BYTES:
         raise BadMessage(f"{sch.name}: header {len(header)} bytes > cap {MAX_HEADER_BYTES}")

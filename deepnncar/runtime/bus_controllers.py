@@ -41,7 +41,7 @@ class BusControllers:
         self.rl = RlRouter(bus, cfg, runtime_dir, log) if "rl" in needs else None
         self.replies: dict[str, CvReply | LecReply | RlReply] = {}  # this cycle's, for the trace
 
-    def steer(self, label: int, sample: Sample, speed_pwm: float, lec: bool) -> Steer:
+    def steer(self, label: int, _sample: Sample, speed_pwm: float, lec: bool) -> Steer:
         request = SteerRequest(label=label, t_request=time.monotonic(), speed_pwm=speed_pwm)
         asks = [(self.cv, request)]
         if lec and self.lec is not None:

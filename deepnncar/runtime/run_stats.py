@@ -11,7 +11,7 @@ from typing import Any
 
 from deepnncar.messages import Actuation, Heartbeat, Msg, Speed, Trace, Truth, fields_of
 from deepnncar.resources.offload_stats import OffloadStats
-from deepnncar.runtime.stats import percentiles
+from deepnncar.stats import percentiles
 
 KEEP_CAPTURES = 64
 
@@ -53,7 +53,7 @@ class RunStats:
     def on_heartbeat(self, msg: Heartbeat) -> None:
         self.rejected[msg.name] = msg.rejected
 
-    def on_message(self, msg: Msg, now: float) -> None:
+    def on_message(self, msg: Msg, _now: float) -> None:
         if isinstance(msg, Trace):
             self._on_trace(msg)
         elif isinstance(msg, Actuation):

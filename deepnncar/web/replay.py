@@ -1,4 +1,4 @@
-"""A recorded run (`deepnncar up --record`, deepnncar/runtime/recording.py) as the dashboard's source: the same page,
+"""A recorded run (`deepnncar up --record`, deepnncar/run_log.py) as the dashboard's source: the same page,
 with pause and seek instead of the car's controls.
 
 The log is indexed once (file offsets of the samples, the traces and world truths kept); frames are read back one at
@@ -21,7 +21,7 @@ from deepnncar.actuation import ActuationParams
 from deepnncar.errors import UserError
 from deepnncar.lane_detection import LaneDetectionParams
 from deepnncar.messages import WebInput
-from deepnncar.runtime.recording import MAX_RECORD_BYTES, entries_at
+from deepnncar.run_log import MAX_RECORD_BYTES, entries_at
 from deepnncar.web.dashboard import Dashboard, FrameRenderer
 
 
@@ -132,7 +132,7 @@ class ReplaySource:
     def hello(self) -> dict[str, Any]:
         return {"replay": True, "track": self.track, "key_help": "", "pad_help": ""}
 
-    def snapshot(self, session: int) -> dict[str, Any]:
+    def snapshot(self, _session: int) -> dict[str, Any]:
         snap = self.dashboard.snapshot()
         snap.update(
             driver="replay",
@@ -155,7 +155,7 @@ class ReplaySource:
     def disconnect(self, session: int) -> None:
         pass
 
-    def on_input(self, session: int, msg: WebInput) -> None:
+    def on_input(self, _session: int, msg: WebInput) -> None:
         if msg.request in ("pause", "play"):
             self.paused = msg.request == "pause"
         if msg.seek_s is not None:

@@ -18,7 +18,6 @@ import msgpack
 import numpy as np
 
 from deepnncar.errors import UserError
-from deepnncar.messages import Msg, fields_of
 
 FORMAT = "deepnncar-run-log/1"
 MAX_RECORD_BYTES = 64 * 1024 * 1024
@@ -34,10 +33,9 @@ class RunRecorder:
             raise UserError(str(path), f"cannot create: {exc.strerror}") from None
         self._fh.write(msgpack.packb({"kind": "header", "format": FORMAT}))
 
-    def add(self, msg: Msg) -> None:
-        # the format on disk is the one recorded before typed messages: kind, the fields as a map, the image
-        entry: dict[str, Any] = {"kind": msg.type, "fields": fields_of(msg)}
-        image = getattr(msg, "image", None)
+    def add(self, kind: str, fields: dict[str, Any], image: np.ndarray | None = None) -> None:
+        """One bus message: its type, its fields and, for samples, the image."""
+        entry: dict[str, Any] = {"kind": kind, "fields": fields}
         if image is not None:
             entry["image"] = {"dtype": str(image.dtype), "shape": list(image.shape), "data": image.tobytes()}
         self._fh.write(msgpack.packb(entry))
