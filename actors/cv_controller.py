@@ -20,7 +20,7 @@ def main(ctx: ActorContext) -> None:
             label=request.label,
             theta_cv=out.theta_cv,
             lane_count=out.lane_count,
-            segment=out.segment,  # type: ignore[arg-type]  # the detector's segments are the declared ones
+            segment=out.segment,
             stop=out.stop,
             t_done=time.monotonic(),
         )

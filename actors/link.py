@@ -150,7 +150,7 @@ def run(ctx: ActorContext, logic: LinkLogic, remote: Bus | None) -> None:
             heard = False
             for source in sources:
                 while (msg := source.recv(0)) is not None:
-                    logic.on_command(msg, now)  # type: ignore[arg-type]  # the endpoint carries client_command
+                    logic.on_command(msg, now)
                     heard = True
             for sock in ready:
                 if sock is images:

@@ -28,11 +28,11 @@ def main(ctx: ActorContext) -> None:
             if msg is None:
                 continue
             if sock is requests:
-                reply = service.decide(msg)  # type: ignore[arg-type]  # the endpoint carries rl_request
+                reply = service.decide(msg)
                 assert reply is not None  # the local actor always serves
                 requests.reply(reply)
             elif control is not None:
-                answer = service.control(msg)  # type: ignore[arg-type]  # the endpoint carries rl_control
+                answer = service.control(msg)
                 control.reply(answer)
                 if answer.op != "ping":
                     ctx.log.info("%s: ok=%s active=%s", answer.op, answer.ok, answer.active)

@@ -121,7 +121,7 @@ def transition_decision(policy: OffloadPolicy, epoch: int, forecast: float, temp
     assert tr is not None
     reason = tr.reason if temp is None else f"{tr.reason} (T {temp:.2f} °C)"
     return Offload(
-        state=tr.state,  # type: ignore[arg-type]  # the policy's states are the declared ones
+        state=tr.state,
         device=policy.device,
         epoch=epoch,
         reason=reason[:200],
@@ -231,14 +231,10 @@ def main(ctx: ActorContext) -> None:
                 next_pub = now + rm.offload_republish_s
             if now >= next_vmax:
                 t_r = window.estimate_s()
-                if t_r is not None:
-                    vmax_pub.send(
-                        Vmax(
-                            speed_pwm_max=window.duty_cap(rm.safe_distance_m, cfg.actuation.throttle_curve),
-                            v_max_mps=window.v_max_mps(rm.safe_distance_m),
-                            pipeline_time_s=t_r,
-                        )
-                    )
+                cap = window.duty_cap(rm.safe_distance_m, cfg.actuation.throttle_curve)
+                v_max = window.v_max_mps(rm.safe_distance_m)
+                if t_r is not None and cap is not None and v_max is not None:  # all three, from one estimate
+                    vmax_pub.send(Vmax(speed_pwm_max=cap, v_max_mps=v_max, pipeline_time_s=t_r))
                 next_vmax = now + rm.vmax_period_s
             ctx.heartbeat(now)
             traces.socket.poll(POLL_MS)

@@ -127,14 +127,14 @@ class Command(msgspec.Struct, frozen=True):
     source: Str  # who drove: "cv", "lec", "blend", "stop", "client", "link-stop"
 
 
-class Msg(msgspec.Struct, forbid_unknown_fields=True):
+class Msg(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
     """Base of every message: `type` is its name on the wire and in the registry, `version` its schema version."""
 
     type: ClassVar[str]
     version: ClassVar[int] = 1
 
 
-class Error(Msg, kw_only=True):
+class Error(Msg, kw_only=True, frozen=True):
     """A REP server could not answer (malformed or unanswered request)."""
 
     type: ClassVar[str] = "error"
@@ -142,26 +142,26 @@ class Error(Msg, kw_only=True):
     label: Label | None = None
 
 
-class ImageMsg(Msg, kw_only=True):
+class ImageMsg(Msg, kw_only=True, frozen=True):
     type: ClassVar[str] = "image"
     frame_id: Count
     t_capture: Time
     image: Image
 
 
-class Speed(Msg, kw_only=True):
+class Speed(Msg, kw_only=True, frozen=True):
     type: ClassVar[str] = "speed"
     speed_mps: SpeedMps
     t_measured: Time
 
 
-class Tick(Msg, kw_only=True):
+class Tick(Msg, kw_only=True, frozen=True):
     type: ClassVar[str] = "tick"
     label: Label
     t_tick: Time
 
 
-class TickReply(Msg, kw_only=True):
+class TickReply(Msg, kw_only=True, frozen=True):
     type: ClassVar[str] = "tick_reply"
     label: Label
     frame_id: Count
@@ -170,7 +170,7 @@ class TickReply(Msg, kw_only=True):
     t_published: Time
 
 
-class Sample(Msg, kw_only=True):
+class Sample(Msg, kw_only=True, frozen=True):
     type: ClassVar[str] = "sample"
     label: Label
     frame_id: Count
@@ -180,7 +180,7 @@ class Sample(Msg, kw_only=True):
     image: Image
 
 
-class SteerRequest(Msg, kw_only=True):
+class SteerRequest(Msg, kw_only=True, frozen=True):
     """speed_pwm: the DMA's current throttle duty (nu), for controllers that use it."""
 
     type: ClassVar[str] = "steer_request"
@@ -189,20 +189,20 @@ class SteerRequest(Msg, kw_only=True):
     speed_pwm: ThrottleDuty | None = None
 
 
-class CvReply(CvOutput, Msg, kw_only=True):
+class CvReply(CvOutput, Msg, kw_only=True, frozen=True):
     type: ClassVar[str] = "cv_reply"
     label: Label
     t_done: Time
 
 
-class LecReply(Msg, kw_only=True):
+class LecReply(Msg, kw_only=True, frozen=True):
     type: ClassVar[str] = "lec_reply"
     label: Label
     theta_lec: SteerDuty
     t_done: Time
 
 
-class RlRequest(Msg, kw_only=True):
+class RlRequest(Msg, kw_only=True, frozen=True):
     type: ClassVar[str] = "rl_request"
     label: Label
     theta_lec: SteerDuty
@@ -212,14 +212,14 @@ class RlRequest(Msg, kw_only=True):
     t_request: Time
 
 
-class RlReply(RlOutput, Msg, kw_only=True):
+class RlReply(RlOutput, Msg, kw_only=True, frozen=True):
     type: ClassVar[str] = "rl_reply"
     label: Label
     t_done: Time
     server_pid: Count
 
 
-class CommandMsg(Command, Msg, kw_only=True):
+class CommandMsg(Command, Msg, kw_only=True, frozen=True):
     """GPIO clamps to the real ranges itself; the declaration only rejects nonsense."""
 
     type: ClassVar[str] = "command"
@@ -228,7 +228,7 @@ class CommandMsg(Command, Msg, kw_only=True):
     t_sent: Time
 
 
-class Actuation(Msg, kw_only=True):
+class Actuation(Msg, kw_only=True, frozen=True):
     type: ClassVar[str] = "actuation"
     label: Label
     steering_duty: Duty
@@ -238,7 +238,7 @@ class Actuation(Msg, kw_only=True):
     t_applied: Time
 
 
-class Trace(Msg, kw_only=True):
+class Trace(Msg, kw_only=True, frozen=True):
     """One decision cycle; the resource manager's fields (rl_host ... pipeline_time_s) are optional."""
 
     type: ClassVar[str] = "trace"
@@ -269,14 +269,14 @@ class Trace(Msg, kw_only=True):
     pipeline_time_s: Positive | None = None
 
 
-class Vmax(Msg, kw_only=True):
+class Vmax(Msg, kw_only=True, frozen=True):
     type: ClassVar[str] = "vmax"
     speed_pwm_max: Finite
     v_max_mps: NonNeg
     pipeline_time_s: Positive
 
 
-class Heartbeat(Msg, kw_only=True):
+class Heartbeat(Msg, kw_only=True, frozen=True):
     type: ClassVar[str] = "heartbeat"
     name: Name
     pid: Count
@@ -285,21 +285,21 @@ class Heartbeat(Msg, kw_only=True):
     handled: Count
 
 
-class Pulses(Msg, kw_only=True):
+class Pulses(Msg, kw_only=True, frozen=True):
     """Tachometer edges, µs (pigpio tick)."""
 
     type: ClassVar[str] = "pulses"
     ticks: Annotated[list[Uint32], Meta(max_length=4096)]
 
 
-class Pwm(Msg, kw_only=True):
+class Pwm(Msg, kw_only=True, frozen=True):
     type: ClassVar[str] = "pwm"
     steering_duty: Duty
     throttle_duty: Duty
     t: Time
 
 
-class Truth(Msg, kw_only=True):
+class Truth(Msg, kw_only=True, frozen=True):
     type: ClassVar[str] = "truth"
     time_s: Time
     x: Finite
@@ -316,7 +316,7 @@ class Truth(Msg, kw_only=True):
     temperature_c: Finite
 
 
-class AgentState(Msg, kw_only=True):
+class AgentState(Msg, kw_only=True, frozen=True):
     """QLearningAgent.state() and its Q-table, on import requests and export replies (docs/resource-manager.md);
     the arrays are 0-size unless the table travels."""
 
@@ -336,7 +336,7 @@ class AgentState(Msg, kw_only=True):
     visits: Visits = msgspec.field(default_factory=lambda: EMPTY_VISITS)
 
 
-class RlControl(AgentState, kw_only=True):
+class RlControl(AgentState, kw_only=True, frozen=True):
     """Move the RL task: ping, import (agent state + Q-table in, serve from now on), export (out, stop)."""
 
     type: ClassVar[str] = "rl_control"
@@ -345,7 +345,7 @@ class RlControl(AgentState, kw_only=True):
     t_request: Time
 
 
-class RlControlReply(AgentState, kw_only=True):
+class RlControlReply(AgentState, kw_only=True, frozen=True):
     type: ClassVar[str] = "rl_control_reply"
     op: RlOp
     label: Label
@@ -356,7 +356,7 @@ class RlControlReply(AgentState, kw_only=True):
     reason: Reason | None = None
 
 
-class Offload(Msg, kw_only=True):
+class Offload(Msg, kw_only=True, frozen=True):
     """RM -> DMA: where the RL task should run; a new epoch is a new decision."""
 
     type: ClassVar[str] = "offload"
@@ -369,7 +369,7 @@ class Offload(Msg, kw_only=True):
     temperature_c: Finite | None = None
 
 
-class CpuLoad(Msg, kw_only=True):
+class CpuLoad(Msg, kw_only=True, frozen=True):
     """RM -> simulated world: the stack's CPU load scaled to a Pi 3, in [0, 1]."""
 
     type: ClassVar[str] = "cpu_load"
@@ -377,7 +377,7 @@ class CpuLoad(Msg, kw_only=True):
     t: Time
 
 
-class ClientCommand(Msg, kw_only=True):
+class ClientCommand(Msg, kw_only=True, frozen=True):
     """Desk client -> car, >= 30 Hz; each is also the client's heartbeat; a request applies once per
     (session, request_id) (deepnncar/link.py, docs/client.md)."""
 
@@ -392,7 +392,7 @@ class ClientCommand(Msg, kw_only=True):
     request_id: Count
 
 
-class LinkControl(Msg, kw_only=True):
+class LinkControl(Msg, kw_only=True, frozen=True):
     """Link actor -> DMA (and web): the mode, the e-stop, the client's drive command, who drives."""
 
     type: ClassVar[str] = "link_control"
@@ -408,7 +408,7 @@ class LinkControl(Msg, kw_only=True):
     driver: Uint32 | None = None
 
 
-class Telemetry(Msg, kw_only=True):
+class Telemetry(Msg, kw_only=True, frozen=True):
     """Car -> desk client, ~10 Hz: state, telemetry and the car's actuation calibration."""
 
     type: ClassVar[str] = "telemetry"
@@ -438,7 +438,7 @@ class Telemetry(Msg, kw_only=True):
     driver: Uint32 | None = None
 
 
-class SupervisorStatus(Msg, kw_only=True):
+class SupervisorStatus(Msg, kw_only=True, frozen=True):
     """Supervisor -> web: restarts per actor (actors[i] restarted restarts[i] times)."""
 
     type: ClassVar[str] = "supervisor_status"
@@ -447,7 +447,7 @@ class SupervisorStatus(Msg, kw_only=True):
     t: Time
 
 
-class WebInput(Msg, kw_only=True):
+class WebInput(Msg, kw_only=True, frozen=True):
     """Browser -> web actor over its WebSocket (JSON), >= 30 Hz while the page is open: a key event, the pad's
     state, a control button, or only the heartbeat (docs/web.md)."""
 
@@ -462,7 +462,7 @@ class WebInput(Msg, kw_only=True):
     seek_s: NonNeg | None = None
 
 
-class Jpeg(Msg, kw_only=True):
+class Jpeg(Msg, kw_only=True, frozen=True):
     """Car -> desk client: one JPEG-encoded camera frame (cv2.imencode)."""
 
     type: ClassVar[str] = "jpeg"

@@ -55,7 +55,7 @@ class Sender:
         self._runtime_dir = runtime_dir
         self._period = 1.0 / rate_hz
         self._lock = threading.Lock()
-        self._make: Callable[[int, float], dict[str, Any]] | None = None
+        self._make: Callable[[int, float], ClientCommand] | None = None
         self._stop = threading.Event()
         self.sent = 0
         self._thread = threading.Thread(target=self._run, name="client-sender", daemon=True)
@@ -123,7 +123,7 @@ def receive(link: ClientLink, view: View, detector: LaneDetector, now: float) ->
     """Take what arrived; True when there is a new frame."""
     tel = link.telemetry.recv_latest(0)
     if tel is not None:
-        view.telemetry, view.t_telemetry = tel, now  # type: ignore[assignment]  # link.telemetry carries telemetry
+        view.telemetry, view.t_telemetry = tel, now
     msg = link.frames.recv_latest(0)
     if msg is None:
         return False

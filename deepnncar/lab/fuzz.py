@@ -90,11 +90,11 @@ def _valid_value(t: mi.Type, rng: np.random.Generator, extreme: bool) -> Any:
             return int(rng.choice([lo, hi]))
         return int(rng.integers(lo, min(hi, lo + 10**6) + 1))
     if isinstance(t, mi.FloatType):
-        lo = max(t.ge if t.ge is not None else (t.gt + 1e-6 if t.gt is not None else -1e6), -1e6)
-        hi = min(t.le if t.le is not None else 1e6, 1e6)
+        flo = max(t.ge if t.ge is not None else (t.gt + 1e-6 if t.gt is not None else -1e6), -1e6)
+        fhi = min(t.le if t.le is not None else 1e6, 1e6)
         if extreme:
-            return float(rng.choice([lo, hi]))
-        return float(rng.uniform(lo, hi))
+            return float(rng.choice([flo, fhi]))
+        return float(rng.uniform(flo, fhi))
     if isinstance(t, mi.LiteralType):
         return str(rng.choice(sorted(map(str, t.values))))
     if isinstance(t, mi.StrType):

@@ -35,6 +35,10 @@ LOG_EVERY_S = 5.0  # at most one "rejected" log line per endpoint per this inter
 ARRAY_HWM = 4  # queue depth for image-carrying streams: latest-only, and bounds memory (230 KB a frame)
 SCALAR_HWM = 100
 
+# A received message: an instance of the endpoint's declared class (deepnncar.messages; the codec checked it), or None.
+# Typed Any so that a reader names the attributes of that class without a cast at every endpoint.
+Received = Any
+
 
 class SocketSecurity(Protocol):
     """What a TcpLink needs from curve.CurveServer / curve.CurveClient."""
@@ -113,7 +117,7 @@ class _Waiting(BusSocket):
             return False, None
         return True, self._decode(frames, self.endpoint.message)
 
-    def recv(self, timeout_ms: float | None) -> Msg | None:
+    def recv(self, timeout_ms: float | None) -> Received:
         """The next good message, waiting up to `timeout_ms` (0: don't wait, None: forever); None on timeout."""
         deadline = _deadline(timeout_ms)
         while True:
@@ -129,7 +133,7 @@ class _Waiting(BusSocket):
 
 
 class _Receiver(_Waiting):
-    def recv_latest(self, timeout_ms: float | None) -> Msg | None:
+    def recv_latest(self, timeout_ms: float | None) -> Received:
         """Latest-only delivery: wait up to `timeout_ms` for one good message, then drain what is queued
         (without blocking) and return the newest. ZMQ_CONFLATE would do this in libzmq but it breaks multipart
         messages (our arrays travel in extra frames), which is why we drain instead."""
@@ -177,7 +181,7 @@ class Replier(_Waiting):
         self._pending = False
         self._pending_label = None
 
-    def recv(self, timeout_ms: float | None) -> Msg | None:
+    def recv(self, timeout_ms: float | None) -> Received:
         """The next good request, waiting up to `timeout_ms` (0: don't wait, None: forever); None on timeout."""
         self._abandon_pending()
         return super().recv(timeout_ms)
@@ -283,7 +287,7 @@ class Requester(BusSocket):
             return True, None
         return True, msg
 
-    def request(self, msg: Msg, deadline_s: float) -> Msg | None:
+    def request(self, msg: Msg, deadline_s: float) -> Received:
         """Send one request and wait at most `deadline_s` seconds (relative) for the reply with the same label.
 
         Returns None on a miss. Raises BadMessage if the request itself is invalid (nothing is sent then).
@@ -298,9 +302,9 @@ class Requester(BusSocket):
             if not self._socket.poll(_remaining_ms(deadline), zmq.POLLIN):
                 self._miss("deadline")
                 return None
-            finished, msg = self._handle_reply(label)
+            finished, reply = self._handle_reply(label)
             if finished:
-                return msg
+                return reply
 
 
 class Bus:
@@ -428,7 +432,7 @@ class Bus:
         sock, address = self._socket(ep, zmq.PULL, bind=True, hwm=hwm or self._default_hwm(ep))
         return Puller(self, ep, sock, address)
 
-    def request_all(self, asks: Sequence[tuple[Requester, Msg]], deadline_s: float) -> list[Msg | None]:
+    def request_all(self, asks: Sequence[tuple[Requester, Msg]], deadline_s: float) -> list[Received]:
         """Send several requests at once (e.g. to the LEC and the OpenCV controller) and wait for all under one
         deadline of `deadline_s` seconds. Each (requester, request) gets its reply or None, in order,
         with `Requester.request`'s rules (label matching, miss -> reset). Raises BadMessage before sending
@@ -454,9 +458,9 @@ class Bus:
                 break
             for i in list(waiting):
                 if ready.get(requesters[i].socket, 0) & zmq.POLLIN:
-                    finished, msg = requesters[i]._handle_reply(waiting[i])
+                    finished, reply = requesters[i]._handle_reply(waiting[i])
                     if finished:
-                        results[i] = msg
+                        results[i] = reply
                         del waiting[i]
         for i in waiting:
             requesters[i]._miss("deadline")

@@ -57,14 +57,14 @@ class FogServer:
             if msg is None:
                 continue
             if sock is self.decide:
-                reply = self.service.decide(msg)  # type: ignore[arg-type]  # the endpoint carries rl_request
+                reply = self.service.decide(msg)
                 if reply is None:
                     self.decide.reply_error("fog device not active: the task is not offloaded here")
                 else:
                     self.decide.reply(reply)
                     self.served += 1
             else:
-                answer = self.service.control(msg)  # type: ignore[arg-type]  # the endpoint carries rl_control
+                answer = self.service.control(msg)
                 self.control.reply(answer)
                 if answer.op != "ping":
                     self.log.info("%s: ok=%s active=%s %s", answer.op, answer.ok, answer.active, answer.reason or "")

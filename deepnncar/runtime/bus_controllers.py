@@ -81,6 +81,7 @@ class BusControllers:
         """The cycle's `dma.trace`: when the sample and each reply came, what they said, the command, who missed;
         `extra`: nu_MAX and the T_R behind it."""
         out = trace.outputs
+        times: dict[str, Any] = {f"t_{name}": reply.t_done for name, reply in self.replies.items()}
         rl = self.rl.trace_fields(self.replies.get("rl")) if self.rl is not None else {}  # type: ignore[arg-type]
         return Trace(
             label=out.label,
@@ -96,10 +97,10 @@ class BusControllers:
             steering_duty=cmd.steering_duty,
             throttle_duty=cmd.throttle_duty,
             source=cmd.source,
-            **{f"t_{name}": reply.t_done for name, reply in self.replies.items()},
+            **times,
             theta_cv=None if out.cv is None else out.cv.theta_cv,
             lane_count=None if out.cv is None else out.cv.lane_count,
-            segment=None if out.cv is None else out.cv.segment,  # type: ignore[arg-type]  # the declared segments
+            segment=None if out.cv is None else out.cv.segment,
             theta_lec=out.theta_lec,
             **rl,
             **extra,

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import msgspec
+
 from deepnncar.actuation import ActuationParams
 from deepnncar.client.controls import (
     Calibration,
@@ -139,7 +141,7 @@ class WebControl:
         browser.forwarded_request_id = browser.state.request_id
         cmd = command_message(browser.state, self.cal, session, browser.seq, now)
         if browser.state.request_id == browser.refused_request_id and cmd.request != "estop":
-            cmd.request = ""  # a request refused while watching is dropped, not queued
+            cmd = msgspec.structs.replace(cmd, request="")  # a request refused while watching is dropped, not queued
         return cmd
 
     def _apply(self, browser: Browser, msg: WebInput) -> bool:
