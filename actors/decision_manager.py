@@ -12,6 +12,7 @@ from typing import Any
 
 from deepnncar.cycle import Cycle, Sample
 from deepnncar.link import link_runs
+from deepnncar.messages import Tick, TickReply, Vmax
 from deepnncar.runtime.bus_controllers import BusControllers, DmaLinkGate, send_command
 from deepnncar.strategies import make_strategy, needed_controllers
 
@@ -43,13 +44,13 @@ def main(ctx: ActorContext) -> None:
         t_tick = time.monotonic()
         ctx.heartbeat(t_tick)
         cap = vmax.recv_latest(0)
-        if cap is not None:  # a cap outside [neutral, throttle max] would make an invalid (or reversing) command
-            cycle.speed_pwm_max = min(max(float(cap.fields["speed_pwm_max"]), throttle_floor), throttle_ceiling)
-            vmax_fields = {"v_max_mps": cap.fields["v_max_mps"], "pipeline_time_s": cap.fields["pipeline_time_s"]}
-        sample = tick.request("tick", {"label": label, "t_tick": t_tick}, cfg.runtime.tick_deadline_s)
-        if sample is None:
+        if isinstance(cap, Vmax):  # a cap outside [neutral, throttle max] would make an invalid (or reversing) command
+            cycle.speed_pwm_max = min(max(cap.speed_pwm_max, throttle_floor), throttle_ceiling)
+            vmax_fields = {"v_max_mps": cap.v_max_mps, "pipeline_time_s": cap.pipeline_time_s}
+        sample = tick.request(Tick(label=label, t_tick=t_tick), cfg.runtime.tick_deadline_s)
+        if not isinstance(sample, TickReply):
             continue  # no fresh sample: send nothing, so GPIO's watchdog goes neutral if this persists
-        cmd, trace = cycle.step(label, Sample(float(sample.fields["speed_mps"])))
+        cmd, trace = cycle.step(label, Sample(sample.speed_mps))
         t_sent = send_command(commands, label, cmd, t_tick)
-        traces.send("trace", {**controllers.trace_fields(t_tick, t_sent, sample, cmd, trace), **vmax_fields})
+        traces.send(controllers.trace(t_tick, t_sent, sample, cmd, trace, vmax_fields))
         controllers.between_cycles()  # a task move happens here, after this cycle's command went out

@@ -15,13 +15,17 @@ from pathlib import Path
 from typing import Any
 
 import cv2
+import msgspec
 import numpy as np
 
 from deepnncar.hal.factory import open_thermometer
 from deepnncar.lec.dataset import DatasetRecorder
 from deepnncar.link import LinkLogic, desk_link_on, key_paths, link_addresses
+from deepnncar.messages import Actuation as ActuationMsg
+from deepnncar.messages import ImageMsg, Jpeg, Msg, Trace
+from deepnncar.messages import Speed as SpeedMsg
+from deepnncar.messages import Telemetry as TelemetryMsg
 from deepnncar.messaging.bus import Bus, Publisher, TcpLink
-from deepnncar.messaging.codec import Message
 from deepnncar.messaging.curve import CurveServer
 
 from .base import ActorContext
@@ -89,16 +93,15 @@ class Telemetry:
         self.steering_duty = 0.0
         self.throttle_duty = 0.0
 
-    def on(self, msg: Message) -> None:
-        f = msg.fields
-        if msg.type == "speed":
-            self.speed_mps = float(f["speed_mps"])
-        elif msg.type == "trace":
-            self.trace = {k: f.get(k) for k in ("theta_lec", "theta_cv", "w_lec", "w_cv")}
-            self.trace["pipeline_time_ms"] = max(0.0, (f["t_sent"] - f["t_sample"]) * 1000.0)
-        elif msg.type == "actuation":
-            self.steering_duty = float(f["steering_duty"])
-            self.throttle_duty = float(f["throttle_duty"])
+    def on(self, msg: Msg) -> None:
+        if isinstance(msg, SpeedMsg):
+            self.speed_mps = msg.speed_mps
+        elif isinstance(msg, Trace):
+            self.trace = {k: getattr(msg, k) for k in ("theta_lec", "theta_cv", "w_lec", "w_cv")}
+            self.trace["pipeline_time_ms"] = max(0.0, (msg.t_sent - msg.t_sample) * 1000.0)
+        elif isinstance(msg, ActuationMsg):
+            self.steering_duty = msg.steering_duty
+            self.throttle_duty = msg.throttle_duty
 
 
 def main(ctx: ActorContext) -> None:
@@ -136,7 +139,7 @@ def run(ctx: ActorContext, logic: LinkLogic, remote: Bus | None) -> None:
     thermometer = open_thermometer(cfg, bus, ctx.log)
     seen = Telemetry()
     recorder: RecorderThread | None = None
-    latest: Message | None = None
+    latest: ImageMsg | None = None
     streamed_id = -1
     next_control = next_telemetry = next_stream = time.monotonic()
     last_control: tuple[Any, ...] = ()
@@ -147,7 +150,7 @@ def run(ctx: ActorContext, logic: LinkLogic, remote: Bus | None) -> None:
             heard = False
             for source in sources:
                 while (msg := source.recv(0)) is not None:
-                    logic.on_command(msg.fields, now)
+                    logic.on_command(msg, now)
                     heard = True
             for sock in ready:
                 if sock is images:
@@ -156,20 +159,20 @@ def run(ctx: ActorContext, logic: LinkLogic, remote: Bus | None) -> None:
                     while (m := sock.recv(0)) is not None:
                         seen.on(m)
             logic.tick(now)
-            fields = logic.control_fields(now)
-            key = (fields["mode"], fields["estop"], fields["recording"], fields["client_alive"])
+            state = logic.control(now)
+            key = (state.mode, state.estop, state.recording, state.client_alive)
             if key != last_control:
                 ctx.log.info(
-                    "mode %s, e-stop %s (%s), recording %s, client %s", *key[:2], fields["reason"] or "-", *key[2:]
+                    "mode %s, e-stop %s (%s), recording %s, client %s", *key[:2], state.reason or "-", *key[2:]
                 )
             if heard or key != last_control or now >= next_control:  # changes reach the DMA at once
-                control.send("link_control", fields)
+                control.send(state)
                 last_control = key
                 next_control = now + p.control_period_s
-            if latest is not None and latest.fields["frame_id"] != streamed_id:
-                streamed_id = latest.fields["frame_id"]
-                image = latest.arrays["image"]
-                if fields["recording"] and logic.driving(now):
+            if latest is not None and latest.frame_id != streamed_id:
+                streamed_id = latest.frame_id
+                image = latest.image
+                if state.recording and logic.driving(now):
                     if recorder is None:
                         recorder = RecorderThread(Path(p.dataset_dir).expanduser(), ctx.log)
                     recorder.put(image, seen.steering_duty, seen.throttle_duty, seen.speed_mps, now)
@@ -179,11 +182,11 @@ def run(ctx: ActorContext, logic: LinkLogic, remote: Bus | None) -> None:
             if telemetry_out is not None and now >= next_telemetry:
                 temperature = thermometer.read_celsius() if thermometer is not None else None
                 records = recorder.records if recorder is not None else 0
-                telemetry_out.send("telemetry", telemetry_fields(logic, seen, a, now, records, temperature))
+                telemetry_out.send(telemetry_message(logic, seen, a, now, records, temperature))
                 next_telemetry = now + 1.0 / p.telemetry_hz
             ctx.heartbeat(now)
     finally:
-        control.send("link_control", {**logic.control_fields(time.monotonic()), "estop": True, "reason": "link down"})
+        control.send(msgspec.structs.replace(logic.control(time.monotonic()), estop=True, reason="link down"))
         if recorder is not None:
             recorder.close()
 
@@ -196,39 +199,35 @@ def poll_commands(bus: Bus, remote: Bus | None, sources: list[Any]) -> list[Any]
     return bus.poll(local, 0) + remote.poll([s for s in sources if s.bus is remote], POLL_MS)
 
 
-def send_frame(frames_out: Publisher, msg: Message, quality: int) -> None:
-    ok, jpeg = cv2.imencode(".jpg", msg.arrays["image"], [cv2.IMWRITE_JPEG_QUALITY, quality])
+def send_frame(frames_out: Publisher, msg: ImageMsg, quality: int) -> None:
+    ok, jpeg = cv2.imencode(".jpg", msg.image, [cv2.IMWRITE_JPEG_QUALITY, quality])
     if ok:
-        frames_out.send(
-            "jpeg",
-            {"frame_id": msg.fields["frame_id"], "t_capture": msg.fields["t_capture"]},
-            {"jpeg": jpeg.reshape(-1)},
-        )
+        frames_out.send(Jpeg(frame_id=msg.frame_id, t_capture=msg.t_capture, jpeg=jpeg.reshape(-1)))
 
 
-def telemetry_fields(
+def telemetry_message(
     logic: LinkLogic, seen: Telemetry, a: Any, now: float, records: int, temperature: float | None
-) -> dict[str, Any]:
+) -> TelemetryMsg:
     s = logic.state
-    return {
-        "mode": s.mode,
-        "estop": s.estop,
-        "reason": s.reason,
-        "recording": s.recording,
-        "records": records,
-        "client_alive": logic.alive(now),
-        "last_seq": s.last_seq,
-        "speed_mps": min(10.0, seen.speed_mps),
-        "set_speed_mps": s.set_speed_mps,
+    return TelemetryMsg(
+        mode=s.mode,  # type: ignore[arg-type]  # LinkState.mode is one of MODES
+        estop=s.estop,
+        reason=s.reason,
+        recording=s.recording,
+        records=records,
+        client_alive=logic.alive(now),
+        last_seq=s.last_seq,
+        speed_mps=min(10.0, seen.speed_mps),
+        set_speed_mps=s.set_speed_mps,
         **seen.trace,
-        "temperature_c": temperature,
-        "steering_duty": seen.steering_duty,
-        "throttle_duty": seen.throttle_duty,
-        "steering_duty_range": list(a.steering_duty_range),
-        "neutral_steering_duty": a.neutral_steering_duty,
-        "neutral_throttle_duty": a.neutral_throttle_duty,
-        "throttle_curve_duty": [d for d, _ in a.throttle_curve],
-        "throttle_curve_mps": [v for _, v in a.throttle_curve],
-        "driver": logic.driver(now),
-        "t": now,
-    }
+        temperature_c=temperature,
+        steering_duty=seen.steering_duty,
+        throttle_duty=seen.throttle_duty,
+        steering_duty_range=list(a.steering_duty_range),
+        neutral_steering_duty=a.neutral_steering_duty,
+        neutral_throttle_duty=a.neutral_throttle_duty,
+        throttle_curve_duty=[d for d, _ in a.throttle_curve],
+        throttle_curve_mps=[v for _, v in a.throttle_curve],
+        driver=logic.driver(now),
+        t=now,
+    )

@@ -15,11 +15,11 @@ import logging
 import threading
 import time
 from collections.abc import Iterator
-from dataclasses import astuple
 from pathlib import Path
 from typing import Any
 
 import pytest
+from msgspec.structs import astuple
 from stack_helpers import run_up
 
 from deepnncar.actors.base import ActorContext
@@ -28,6 +28,7 @@ from deepnncar.build import build_cycle, build_world, load_agent
 from deepnncar.config import Config, load_config
 from deepnncar.cycle import Controllers, Cycle, Sample, Steer
 from deepnncar.decision import CvOutput, RlOutput
+from deepnncar.messages import Sample as MsgSample
 from deepnncar.messaging.bus import Bus
 from deepnncar.messaging.runtime_dir import create_runtime_dir, remove_runtime_dir
 from deepnncar.run_log import read_run_log
@@ -71,8 +72,9 @@ def controller_actors(request: pytest.FixtureRequest) -> Iterator[tuple[Config, 
 def publish_sample(samples: Any, label: int, image: Any, speed_mps: float) -> None:
     """What the message buffer publishes for label L."""
     now = time.monotonic()
-    fields = {"label": label, "frame_id": label, "speed_mps": speed_mps, "t_capture": now, "t_published": now}
-    samples.send("sample", fields, {"image": image})
+    samples.send(
+        MsgSample(label=label, frame_id=label, speed_mps=speed_mps, t_capture=now, t_published=now, image=image)
+    )
 
 
 @pytest.mark.parametrize("controller_actors", STRATEGIES, indirect=True)

@@ -63,6 +63,18 @@ def test_cv_stack_laps_track1(tmp_path: Path) -> None:
     assert not list(tmp_path.glob("deepnncar-*"))
 
 
+def test_another_camera_size_goes_through_every_actor(tmp_path: Path) -> None:
+    """The image messages' shape follows the camera config (deepnncar/messages.py, Config.image_dims): with a
+    160x120 camera the frames reach the buffer, the lane detector and the LEC, and nothing is rejected."""
+    size = ("--set", "sim.render.width=160", "--set", "sim.render.height=120")
+    result, report = up(tmp_path, "--strategy", "dw", "--speed", "0.45", "--duration", "15", *size)
+    assert result.returncode == 0, result.stderr + (tmp_path / "actors.log").read_text()[-3000:]
+    assert report["cycles"] > 50
+    sources = report["decision_sources"]
+    assert sources.get("stop", 0) < report["cycles"], sources  # it steered, not only stopped
+    assert not any(report["rejected_messages"].values()), report["rejected_messages"]
+
+
 def test_sigterm_shutdown_in_order_with_neutral_throttle(tmp_path: Path) -> None:
     """SIGTERM: the DMA stops first (no more decisions), then GPIO, which goes neutral, then the rest in reverse start
     order, one after the other; the last PWM applied is neutral and nothing drives after it."""
@@ -85,14 +97,14 @@ def test_sigterm_shutdown_in_order_with_neutral_throttle(tmp_path: Path) -> None
     assert all(e["code"] == 0 for e in stopped), stopped  # each stopped on SIGTERM, none had to be killed
     times = [e["t"] for e in stopped]
     assert times == sorted(times) and times[0] >= t_term
-    acts = [m.fields for m in stack.messages if m.type == "actuation"]
-    assert any(a["reason"] == "command" and not a["neutral"] for a in acts), "it never drove"
+    acts = [m.msg for m in stack.messages if m.type == "actuation"]
+    assert any(a.reason == "command" and not a.neutral for a in acts), "it never drove"
     last = acts[-1]
-    assert last["reason"] == "shutdown" and last["neutral"], acts[-3:]
-    assert (last["steering_duty"], last["throttle_duty"]) == (15.0, 15.0)
+    assert last.reason == "shutdown" and last.neutral, acts[-3:]
+    assert (last.steering_duty, last.throttle_duty) == (15.0, 15.0)
     dma_stop, gpio_stop = times[0], times[1]
-    assert dma_stop <= last["t_applied"] <= gpio_stop  # neutral after the decisions ended, before GPIO was gone
-    after_dma = [a for a in acts if a["t_applied"] > dma_stop and not a["neutral"]]
+    assert dma_stop <= last.t_applied <= gpio_stop  # neutral after the decisions ended, before GPIO was gone
+    after_dma = [a for a in acts if a.t_applied > dma_stop and not a.neutral]
     assert after_dma == [], "a driving duty was applied after the DMA stopped"
     time.sleep(0.5)
     assert stack.leftovers() == []

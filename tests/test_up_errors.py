@@ -467,9 +467,9 @@ def test_what_the_terminal_is_told_about_an_ended_actor() -> None:
 
 
 def _msg(kind: str, **fields: object):
-    from deepnncar.messaging.codec import Message
+    from wire import make
 
-    return Message(kind, 1, dict(fields))
+    return make(kind, fields)
 
 
 def _truth(t: float, distance: float, speed: float, temp: float):
@@ -482,6 +482,12 @@ def _truth(t: float, distance: float, speed: float, temp: float):
         out_of_track=0,
         interventions=0,
         temperature_c=temp,
+        x=0.0,
+        y=0.0,
+        heading=0.0,
+        s=0.0,
+        lateral_offset_m=0.0,
+        segment="straight",
     )
 
 

@@ -20,6 +20,7 @@ from typing import IO, TYPE_CHECKING, Any
 from deepnncar.atomic import atomic_write
 from deepnncar.config import Config
 from deepnncar.errors import EXIT_USER_ERROR
+from deepnncar.messages import Heartbeat, SupervisorStatus, fields_of
 from deepnncar.messaging.bus import Bus
 from deepnncar.messaging.runtime_dir import create_runtime_dir, remove_runtime_dir, resolved_config_path
 from deepnncar.run_log import RunRecorder
@@ -226,7 +227,7 @@ class Supervisor:
         bus: Bus | None = None
         try:
             atomic_write(resolved_config_path(self.runtime_dir), self.cfg.model_dump_json(), durable=False)
-            bus = Bus(self.runtime_dir, "supervisor")
+            bus = Bus(self.runtime_dir, "supervisor", dims=self.cfg.image_dims())
             self._starter = self._open_starter(self._starter)
             return self._loop(bus)
         finally:
@@ -280,10 +281,8 @@ class Supervisor:
             if run.duration_s is not None and elapsed >= run.duration_s:
                 break
             if now >= next_status:
-                status.send(
-                    "supervisor_status",
-                    {"actors": list(self.actors), "restarts": [p.restarts for p in self.actors.values()], "t": now},
-                )
+                restarts = [p.restarts for p in self.actors.values()]
+                status.send(SupervisorStatus(actors=list(self.actors), restarts=restarts, t=now))
                 if thermometer is not None:
                     self.stats.on_temperature(thermometer.read_celsius())
                 if self.status_out is not None:
@@ -302,14 +301,15 @@ class Supervisor:
         for sock in bus.poll([heartbeats, *feeds], timeout_ms):
             while (msg := sock.recv(0)) is not None:
                 if sock is heartbeats:
-                    proc = self.actors.get(msg.fields["name"])
-                    if proc is not None and proc.popen is not None and msg.fields["pid"] == proc.popen.pid:
+                    assert isinstance(msg, Heartbeat)  # the endpoint's declared message
+                    proc = self.actors.get(msg.name)
+                    if proc is not None and proc.popen is not None and msg.pid == proc.popen.pid:
                         proc.last_beat = now
                         self.stats.on_heartbeat(msg)
                 else:
                     self.stats.on_message(msg, now)
                     if self.recorder is not None and msg.type in ("sample", "trace", "truth"):
-                        self.recorder.add(msg.type, msg.fields, msg.arrays.get("image"))
+                        self.recorder.add(msg.type, fields_of(msg), getattr(msg, "image", None))
 
     def _car_thermometer(self) -> Thermometer | None:
         """The car's thermometer, read by the supervisor for the status line and the report (None on the simulated
