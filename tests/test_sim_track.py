@@ -120,3 +120,26 @@ def test_overlapping_lanes_rejected(tmp_path: Path) -> None:
 def test_missing_file() -> None:
     with pytest.raises(UserError, match="no such track file"):
         load_track("/nonexistent/track.yaml")
+
+
+def test_octagon_track1_is_the_photo_measurement_and_drivable(tmp_path: Path) -> None:
+    """configs/tracks/track1-octagon.yaml is what scripts/measure_track1_photo.py writes from the photo, and it is a
+    clockwise octagon the car can turn (the kinks rounded above its minimum radius) with straighter laps than the
+    kidney track1."""
+    import subprocess
+    import sys
+
+    root = Path(__file__).resolve().parents[1]
+    out, js = tmp_path / "o.yaml", tmp_path / "o.json"
+    cmd = [sys.executable, str(root / "scripts/measure_track1_photo.py"), "--out", str(out), "--json", str(js)]
+    subprocess.run(cmd, check=True, capture_output=True, cwd=tmp_path)
+    assert out.read_text() == (tracks_dir() / "track1-octagon.yaml").read_text()
+    t = load_track(tracks_dir() / "track1-octagon.yaml")
+    kidney = load_track(tracks_dir() / "track1.yaml")
+    s = np.arange(0, t.length_m, 0.02)
+    kappa = np.array([t.curvature_at(x) for x in s])
+    assert kappa.max() < 0.2  # no left turn to speak of: every corner turns right
+    assert 1.0 / -kappa.min() > 0.58  # the car's tightest turn
+    share = float(np.mean([t.segment_at(x) == "straight" for x in s]))
+    kidney_share = float(np.mean([kidney.segment_at(x) == "straight" for x in np.arange(0, kidney.length_m, 0.02)]))
+    assert share > kidney_share
