@@ -10,7 +10,7 @@ For each (strategy, set speed) on one seed it prints and writes as JSON:
 - each out-of-track event: where (arc length, curvature, segment) and the last second before it, every 5th cycle:
   lateral offset, commanded and pure-pursuit steering.
 
-Usage: python scripts/diagnose_world.py --strategy cv,lec --speed 0.45,0.65 [--laps 3] [--seed 0]
+Usage: python scripts/diagnose_world.py --strategy cv,lec --speed 0.45,0.65 [--laps 3] [--seed 0] [--track T]
        [--set KEY=VALUE ...] [--out J]
 """
 
@@ -24,8 +24,7 @@ from typing import Any
 import numpy as np
 
 from deepnncar.commands.common import parse_set
-from deepnncar.config import load_config
-from deepnncar.paths import tracks_dir
+from deepnncar.config import load_config, resolve_track
 from deepnncar.runtime.build import load_lec
 from deepnncar.runtime.evaluation import RunSpec, evaluate
 from deepnncar.sim.expert import ExpertParams, PurePursuitExpert
@@ -40,9 +39,9 @@ def lag_match(command: np.ndarray, ideal: np.ndarray, dt: float, max_lag_s: floa
     return best * dt, mse[best]
 
 
-def diagnose(cfg: Any, strategy: str, speed: float, laps: int, lec: Any) -> dict[str, Any]:
-    row, result = evaluate(cfg, RunSpec(strategy, speed, "track1", laps), lec=lec if strategy == "lec" else None)
-    track = load_track(tracks_dir() / "track1.yaml")
+def diagnose(cfg: Any, strategy: str, speed: float, laps: int, lec: Any, track_name: str = "track1") -> dict[str, Any]:
+    row, result = evaluate(cfg, RunSpec(strategy, speed, track_name, laps), lec=lec if strategy == "lec" else None)
+    track = load_track(resolve_track(track_name))
     expert = PurePursuitExpert(track, ExpertParams(vehicle=cfg.sim.vehicle))
     recs = [r for r in result.records if not r.command.stop]
     command = np.array([r.command.steering_duty for r in recs])
@@ -113,6 +112,7 @@ def main() -> None:
     ap.add_argument("--speed", default="0.45")
     ap.add_argument("--laps", type=int, default=3)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--track", default="track1", help="track name in configs/tracks/ or a path")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     ap.add_argument("--out")
     args = ap.parse_args()
@@ -123,7 +123,7 @@ def main() -> None:
     rows = []
     for strategy in strategies:
         for speed in (float(v) for v in args.speed.split(",")):
-            d = diagnose(cfg, strategy, speed, args.laps, lec)
+            d = diagnose(cfg, strategy, speed, args.laps, lec, args.track)
             rows.append(d)
             segs = ", ".join(
                 f"{k} lock {v['full_lock_share']:.0%} v {v['mean_speed']:.2f}"
