@@ -53,6 +53,15 @@ FREE_PARAMETERS: tuple[FreeParameter, ...] = (
 _LEC: Any = None
 
 
+def _repo_relative(path: Path, root: Path) -> str:
+    """The path as written in a committed file: relative to the repo when inside it, so any checkout compares equal."""
+    return (
+        path.resolve().relative_to(root.resolve()).as_posix()
+        if path.resolve().is_relative_to(root.resolve())
+        else str(path)
+    )
+
+
 def _init_worker() -> None:
     global _LEC
     from deepnncar.config import load_config
@@ -135,7 +144,7 @@ def world_record(overrides: dict[str, Any]) -> dict[str, Any]:
     lec = project_root() / cfg.lec.model
     return {
         "sim": json.loads(cfg.sim.model_dump_json()),
-        "lec_model": cfg.lec.model,
+        "lec_model": _repo_relative(Path(cfg.lec.model), project_root()),  # not the worktree's absolute path
         "lec_onnx_sha256": hashlib.sha256(lec.read_bytes()).hexdigest() if lec.exists() else None,
     }
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import importlib.util
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -87,7 +88,7 @@ def test_the_config_freezes_the_world_the_committed_fit_ran_on() -> None:
     world = fit_json["world"]
     cfg = load_config()
     assert json.loads(cfg.sim.model_dump_json()) == world["sim"]
-    assert cfg.lec.model == world["lec_model"]
+    assert Path(cfg.lec.model).resolve() == (project_root() / world["lec_model"]).resolve()
     assert hashlib.sha256((project_root() / cfg.lec.model).read_bytes()).hexdigest() == world["lec_onnx_sha256"]
     for key, value in fit_json["fitted"].items():  # the fitted values are written in the config, not only defaults
         section, name = key.split(".")[1:]
