@@ -28,6 +28,7 @@ import numpy as np
 
 TARP_M = (3.05, 3.66)  # 10' x 12'
 TAPE_M = 0.05
+PANEL_PX = 285  # the left panel (track 1) of the three-photo strip
 # inner edge of the outer tape: two points on each long side (px)
 OUTER_SIDES = {
     "top": [(117, 4), (200, 13)],
@@ -120,6 +121,22 @@ def resample(pts: np.ndarray, step: float) -> np.ndarray:
     return np.column_stack([np.interp(targets, s, closed[:, 0]), np.interp(targets, s, closed[:, 1])])
 
 
+def write_rectified(path: Path, margin: float, centerline: np.ndarray, lane: float, px_per_m: float = 150.0) -> None:
+    """The photo's panel seen from above (1 m = px_per_m px, y up), the written centreline and lane edges in red."""
+    h, _ = homography(margin)
+    flip = np.array([[px_per_m, 0, 0], [0, -px_per_m, TARP_M[1] * px_per_m], [0, 0, 1]])
+    size = (round(TARP_M[0] * px_per_m), round(TARP_M[1] * px_per_m))
+    panel = cv2.imread(str(Path(__file__).resolve().parents[1] / "data/real-car/tracks.png"))[:, :PANEL_PX]
+    top = cv2.warpPerspective(panel, flip @ h, size)
+    normal = np.roll(centerline, -1, axis=0) - np.roll(centerline, 1, axis=0)
+    normal = np.column_stack([-normal[:, 1], normal[:, 0]]) / np.hypot(normal[:, 0], normal[:, 1])[:, None]
+    for off in (0.0, lane / 2.0, -lane / 2.0):
+        line = (centerline + off * normal) @ flip[:2, :2].T + flip[:2, 2]
+        cv2.polylines(top, [np.round(line).astype(np.int32).reshape(-1, 1, 2)], True, (0, 0, 255), 1)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    cv2.imwrite(str(path), top)
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--margin", type=float, default=0.0, help="tarp edge to the outer tape's outer edge, m")
@@ -127,6 +144,7 @@ def main() -> None:
     p.add_argument("--lane", type=float, help="lane width to write instead of the measured mean (a what-if), m")
     p.add_argument("--name", default="track1-octagon")
     p.add_argument("--out", type=Path, default=Path("configs/tracks/track1-octagon.yaml"))
+    p.add_argument("--rectified", type=Path, help="also write the panel warped to the tarp, centreline drawn (PNG)")
     p.add_argument("--json", type=Path, default=Path("docs/fit/diagnosis/track1-octagon-measure.json"))
     a = p.parse_args()
     m = measure(a.margin)
@@ -153,6 +171,8 @@ def main() -> None:
         "kink_cut_m": round(a.radius * (1 / math.cos(math.radians(22.5)) - 1), 3),
         "length_m": round(float(len(pts) * 0.25), 2),
     }
+    if a.rectified:
+        write_rectified(a.rectified, a.margin, pts, lane)
     a.json.parent.mkdir(parents=True, exist_ok=True)
     a.json.write_text(json.dumps(m, indent=2) + "\n")
     c = m["centerline"]
