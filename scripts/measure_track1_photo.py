@@ -156,7 +156,7 @@ def main() -> None:
     inset = a.margin + TAPE_M + lane / 2.0 + 0.02  # 2 cm to spare: the tarp is not perfectly flat either
     width, height = TARP_M[0] - 2 * inset, TARP_M[1] - 2 * inset
     if 2 * a.radius * math.tan(math.radians(22.5)) > chamfer:
-        raise SystemExit(f"--radius {a.radius}: the two arcs do not fit on a {chamfer:.2f} m chamfer")
+        p.error(f"--radius {a.radius}: the two arcs do not fit on a {chamfer:.2f} m chamfer")  # exit code 2
     pts = resample(octagon(width, height, leg, a.radius, (inset, inset)), 0.25)
     m["centerline"] = {
         "lane_width_m": lane,
