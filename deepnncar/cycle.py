@@ -2,7 +2,7 @@
 
 The controllers the strategy needs are asked through a `Controllers` port: the OpenCV controller and the LEC on the
 sample (in parallel on the car), then the RL agent on this cycle's theta_L and theta_C. A reply that missed its
-deadline is None and the strategy applies the simplex rules (deepnncar.decision). The throttle is capped at nu_MAX
+deadline is None and the strategy applies the simplex rules (deepnncar.simplex). The throttle is capped at nu_MAX
 (paper, "Resource Manager"); the next cycle tells the LEC the throttle this one sent. `LocalControllers` calls the
 components in-process (lockstep, eval, explore, bench); deepnncar.runtime.bus_controllers asks the actors over the bus.
 """
