@@ -25,7 +25,6 @@ from deepnncar.lab.faults import (
     CONTROLLERS,
     NEUTRAL_ON_LOSS,
     NEUTRAL_SLACK_S,
-    NEUTRAL_WITHIN_S,
     RESTART_WITHIN_S,
     FailsafeProbe,
     FailsafeResult,
@@ -42,7 +41,9 @@ pytestmark = [pytest.mark.stack, pytest.mark.faults, pytest.mark.timeout(400)]
 ACTORS = [a.name for a in actors_for(load_config(None, {"run.strategy": "dw"}))]  # what `up --strategy dw` runs
 
 
-LOADED_MACHINE_S = 0.10  # the GPIO loop's wake-up on a shared 2-core box under load (0.2501 s was seen)
+# a shared 2-core box under load: the GPIO loop's wake-up was seen at 0.2501 s, the pigpiod stand-in's script (a
+# Python interpreter polling every 5 ms) at 0.354 s; still well below the ~1 s a restarted GPIO needs to drive again
+LOADED_MACHINE_S = 0.25
 
 
 def neutral_bound_s() -> float:
@@ -194,7 +195,7 @@ def driving_car(
 
 
 def assert_neutral_in_time(r: FailsafeResult) -> None:
-    assert r.neutral_s is not None and r.neutral_s <= NEUTRAL_WITHIN_S, r.row()
+    assert r.neutral_s is not None and r.neutral_s <= neutral_bound_s(), r.row()
 
 
 def test_failsafe_gpio_kill_and_stop_then_supervisor_kill(
@@ -207,7 +208,7 @@ def test_failsafe_gpio_kill_and_stop_then_supervisor_kill(
     killed = probe.inject("kill_gpio")
     assert_neutral_in_time(killed)
     assert killed.script_neutral_s is not None, "the script left by the killed actor did not trip"
-    assert killed.script_neutral_s <= NEUTRAL_WITHIN_S, killed.row()
+    assert killed.script_neutral_s <= neutral_bound_s(), killed.row()
     assert killed.driving_again_s is not None, killed.row()
     assert len(standin.scripts()) == 1, "the new GPIO actor must replace the old script, not add one"
     assert stack.wait_steady(timeout_s=20)

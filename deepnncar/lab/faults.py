@@ -346,7 +346,8 @@ class StackUnderTest:
         return None
 
     def _judge(self, result: FaultResult, t_fault: float, t_back: float) -> None:
-        """Time to neutral, and the simplex rule while the actor was gone (traces in (t_fault + grace, t_back))."""
+        """Time to neutral, and the simplex rule while the actor was gone: traces ticked after the kill, so asked of
+        a dead actor (only those that list it missed are judged; a zygote restart can be back within 0.2 s)."""
         acts = self.observer.since(0.0, "actuation") if self.observer else []
         before = [m for m in acts if m.msg.t_applied < t_fault]
         neutral = [m for m in acts if m.msg.neutral and m.msg.t_applied >= t_fault]
@@ -356,7 +357,7 @@ class StackUnderTest:
             result.neutral_s = neutral[0].msg.t_applied - t_fault
         during = [
             m for m in self.messages
-            if m.type == "trace" and t_fault + 0.25 < m.msg.t_tick and m.msg.t_sent < t_back - 0.05
+            if m.type == "trace" and t_fault < m.msg.t_tick and m.msg.t_sent < t_back - 0.05
         ]  # fmt: skip
         if result.actor in CYCLE_RUNS_WITHOUT:  # the cycle goes on without it: prove that it did
             ran = [
