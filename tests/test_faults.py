@@ -46,6 +46,18 @@ ACTORS = [a.name for a in actors_for(load_config(None, {"run.strategy": "dw"}))]
 LOADED_MACHINE_S = 0.25
 
 
+def back_within_watchdog(r: FaultResult) -> bool:
+    """The restarted actor (forked by the zygote in ~0.1 s) had the car driving again before GPIO's watchdog could
+    lapse: commands never stopped for longer than the watchdog, so no neutral was due."""
+    watchdog_s = load_config(None).actuation.watchdog_s
+    return (
+        r.neutral_s is None
+        and r.restart_s is not None
+        and r.rejoin_s is not None
+        and (r.restart_s < r.rejoin_s <= watchdog_s)
+    )
+
+
 def neutral_bound_s() -> float:
     """GPIO's watchdog counts from the last command, which may leave just before the fault; plus its wake-up
     latency on a loaded box. What it proves: the watchdog, not a restart, went neutral (a broken watchdog never
@@ -99,7 +111,7 @@ def test_kill9_each_actor_three_times(tmp_path: Path, stack_factory: list[StackU
         assert r.rejoin_s is not None, f"{r.actor} never rejoined: {describe([r])}"
         if not (r.actor in CONTROLLERS and r.cycles_without == 0):  # back before any cycle missed it: see below
             assert r.rule_ok, describe([r])
-        if r.actor in NEUTRAL_ON_LOSS:
+        if r.actor in NEUTRAL_ON_LOSS and not back_within_watchdog(r):
             assert r.neutral_s is not None and r.neutral_s <= bound, describe([r])
     for controller in CONTROLLERS & {r.actor for r in results}:  # of its three kills, one at least must show cycles
         # decided without it
@@ -123,7 +135,7 @@ def test_sigstop_each_actor_deadlines_and_simplex_rules(tmp_path: Path, stack_fa
     for r in results:
         assert r.rejoin_s is not None and not r.restarted, describe([r])
         assert r.rule_ok, describe([r])
-        if r.actor in NEUTRAL_ON_LOSS:
+        if r.actor in NEUTRAL_ON_LOSS and not back_within_watchdog(r):
             assert r.neutral_s is not None and r.neutral_s <= bound, describe([r])
         if r.actor in ("cv", "lec", "rl"):
             assert "cycles without" in r.notes, f"no cycle saw {r.actor} missing: {describe([r])}"
