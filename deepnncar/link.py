@@ -119,7 +119,8 @@ class LinkLogic:
     command; another client's commands are ignored until the driver sends `release` or is silent for
     `lease_timeout_s`. A driver silent for `client_timeout_s` already means neutral (the lost-link rule); it drives
     again with its next command while it still holds the lease. A watcher's e-stop applies: anyone connected may
-    stop the car, only the driver drives.
+    stop the car, only the driver drives. A watcher's other request is refused for good while the driver is alive;
+    sent while the driver is silent, it is not lost but applies when the watcher takes the lapsed lease.
     """
 
     def __init__(self, params: LinkParams, actuation: ActuationParams, mode: str, set_speed_mps: float) -> None:
@@ -156,9 +157,13 @@ class LinkLogic:
             return False
         if not self.lease.acquire(session, now):
             if request and s.applied.get(session) != request_id:
-                s.applied[session] = request_id  # refused, not queued: it must not apply when the lease frees
                 if request == "estop":
+                    s.applied[session] = request_id
                     self._apply(request)
+                elif self.alive(now):
+                    s.applied[session] = request_id  # refused, not queued: it must not apply when the lease frees
+                # else the driver has gone quiet and its lease is lapsing (a desk client that quit or restarted):
+                # the press waits, and applies when this client takes the lease, unless the driver comes back first
             return False
         s.ever_connected = True
         s.last_heard = now

@@ -264,7 +264,8 @@ def test_livestream_shows_frames_with_the_lane_overlay(car: Car) -> None:
     pytest.importorskip("pygame")
     shot = car.tmp / "livestream.png"
     summary = car.tmp / "livestream.json"
-    # Y after the lease the previous test's client left has lapsed (link.lease_timeout_s, 1 s): until then it is refused
+    # Y at once: the killed client's lease may still be lapsing (link.lease_timeout_s, 1 s); the press must wait, not
+    # be lost (tests/test_lease.py)
     finish(
         client(
             car,
@@ -276,7 +277,7 @@ def test_livestream_shows_frames_with_the_lane_overlay(car: Car) -> None:
             "4",
             "--summary",
             str(summary),
-            script=[{"t": 1.5, "button": 3}],
+            script=[{"t": 0.3, "button": 3}],
         )
     )
     seen = json.loads(summary.read_text())

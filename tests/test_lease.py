@@ -117,6 +117,29 @@ def test_a_watchers_request_is_refused_not_queued_for_when_the_lease_frees() -> 
     assert logic.state.mode == "autonomous"
 
 
+def test_a_press_while_the_old_driver_is_gone_applies_when_its_lease_lapses() -> None:
+    """A desk client that quit leaves its lease for lease_timeout_s; a new client's A press in that second (the
+    client restarted fast, seen on a fresh-clone CI run) must not be lost."""
+    logic = link()
+    logic.on_command(command(1, 0.0), 0.0)  # the old client's last command
+    for t in (0.3, 0.6, 0.9):  # the new client, A pressed at 0.3 s and repeated in every command
+        assert not logic.on_command(command(2, t, request="autonomous", request_id=1), t)
+    assert logic.state.mode == "data-collection" and logic.control(0.95).driver == 1
+    assert logic.on_command(command(2, LEASE + 0.01, request="autonomous", request_id=1), LEASE + 0.01)
+    assert logic.state.mode == "autonomous" and logic.control(LEASE + 0.02).driver == 2
+
+
+def test_a_press_while_the_driver_is_silent_is_refused_once_it_is_back() -> None:
+    logic = link()
+    logic.on_command(command(1, 0.0), 0.0)
+    logic.on_command(command(2, 0.3, request="autonomous", request_id=1), 0.3)  # driver silent: waits
+    logic.on_command(command(1, 0.5), 0.5)  # the driver is back (a Wi-Fi hiccup)
+    logic.on_command(command(2, 0.51, request="autonomous", request_id=1), 0.51)  # repeated: now refused
+    logic.on_command(command(1, 0.6, request="release", request_id=1), 0.6)
+    assert logic.on_command(command(2, 0.7, request="autonomous", request_id=1), 0.7)
+    assert logic.state.mode == "data-collection", "a request refused while the driver drove applied later"
+
+
 def test_a_stale_release_does_not_drop_a_new_lease() -> None:
     """The client repeats its last request in every message; a release applies once per request_id."""
     logic = link()
