@@ -53,6 +53,9 @@ def client_socket(ctx: zmq.Context, ep: registry.Endpoint, address: str, secret:
     kind = {"rep": zmq.DEALER, "pull": zmq.PUSH, "pub": zmq.SUB}[ep.pattern]
     sock = ctx.socket(kind)
     sock.linger = 0
+    # A PUSH or DEALER whose handshake was refused has no peer left (libzmq drops a session on a protocol or ZAP
+    # error, no reconnect), so a blocking send made after the refusal would wait forever: bound it
+    sock.sndtimeo = WAIT_MS
     if secret is not None:
         configure_client(sock, secret, keys["server_public"])
     if kind == zmq.SUB:
@@ -82,11 +85,12 @@ def test_tcp_endpoint_requires_curve_and_the_allow_list(
 
 
 def _through(ep: registry.Endpoint, server: object, client: zmq.Socket) -> bool:
-    if ep.pattern == "rep":
-        client.send_multipart([b"", *frames_for(ep.message)], copy=True)
-        return server.recv(WAIT_MS) is not None  # type: ignore[attr-defined]
-    if ep.pattern == "pull":
-        client.send_multipart(frames_for(ep.message), copy=True)
+    if ep.pattern in ("rep", "pull"):
+        envelope = [b""] if ep.pattern == "rep" else []
+        try:
+            client.send_multipart([*envelope, *frames_for(ep.message)], copy=True)
+        except zmq.Again:  # refused before the send: no peer to queue it for
+            return False
         return server.recv(WAIT_MS) is not None  # type: ignore[attr-defined]
     frames = frames_for(ep.message)
     for _ in range(WAIT_MS // 20):  # PUB drops until the (slow-joining) subscriber's handshake is done
