@@ -28,7 +28,6 @@ from wire import make
 from deepnncar.lec.dataset import read_dataset
 from deepnncar.messaging.bus import Bus, TcpLink
 from deepnncar.messaging.curve import CurveClient, generate_keypair
-from deepnncar.messaging.runtime_dir import create_runtime_dir, remove_runtime_dir
 
 pytestmark = pytest.mark.stack
 GUARD_S = 60.0  # bounds a broken test only
@@ -127,19 +126,18 @@ def car(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Car]:
 
 def _wait_for_link(car: Car) -> None:
     """Until the car's telemetry reaches an allowed client."""
-    rd = create_runtime_dir()
     curve = CurveClient(car.keys / "desk.key_secret", car.keys / "car.key")
     tel = car.address.rsplit(":", 1)
     link = TcpLink(f"{tel[0]}:{int(tel[1]) + 1}", curve)
-    try:
-        with Bus(rd, "test-desk", tcp={"link.telemetry": link}) as bus:
-            assert bus.subscriber("link.telemetry").recv(GUARD_S * 1000) is not None
-    finally:
-        remove_runtime_dir(rd)
+    with Bus(None, "test-desk", tcp={"link.telemetry": link}) as bus:  # tcp only: no runtime directory
+        assert bus.subscriber("link.telemetry").recv(GUARD_S * 1000) is not None
 
 
 def client(car: Car, *args: str, script: list[dict[str, Any]] | None = None) -> subprocess.Popen[bytes]:
-    env = dict(os.environ, SDL_VIDEODRIVER="dummy", SDL_AUDIODRIVER="dummy")
+    desk_tmp = car.tmp / "desk-tmp"  # the client's temp dir: a test can see it leaves nothing there
+    desk_tmp.mkdir(exist_ok=True)
+    env = dict(os.environ, SDL_VIDEODRIVER="dummy", SDL_AUDIODRIVER="dummy", TMPDIR=str(desk_tmp))
+    env.pop("XDG_RUNTIME_DIR", None)
     extra: list[str] = []
     if script is not None:
         path = car.tmp / f"script-{time.monotonic_ns()}.jsonl"
@@ -160,35 +158,31 @@ def finish(proc: subprocess.Popen[bytes]) -> None:
 
 def test_unknown_client_cannot_drive_or_watch(car: Car) -> None:
     pytest.importorskip("pygame")
-    rd = create_runtime_dir()
     curve = CurveClient(car.tmp / "strangers" / "intruder.key_secret", car.keys / "car.key")
     host, port = car.address.rsplit(":", 1)
     links = {"link.command": TcpLink(car.address, curve), "link.telemetry": TcpLink(f"{host}:{int(port) + 1}", curve)}
     t0 = time.monotonic()
-    try:
-        with Bus(rd, "intruder", tcp=links) as bus:
-            push = bus.pusher("link.command")
-            tel = bus.subscriber("link.telemetry")
-            got_telemetry = False
-            for seq in range(1, 46):  # 1.5 s at 30 Hz: ask for data-collection with throttle, every message
-                push.send(
-                    make(
-                        "client_command",
-                        {
-                            "session": 9,
-                            "seq": seq,
-                            "t_sent": time.monotonic(),
-                            "steering_duty": 12.0,
-                            "throttle_duty": 15.68,
-                            "set_speed_mps": 0.3,
-                            "request": "data-collection",
-                            "request_id": 1,
-                        },
-                    )
+    with Bus(None, "intruder", tcp=links) as bus:
+        push = bus.pusher("link.command")
+        tel = bus.subscriber("link.telemetry")
+        got_telemetry = False
+        for seq in range(1, 46):  # 1.5 s at 30 Hz: ask for data-collection with throttle, every message
+            push.send(
+                make(
+                    "client_command",
+                    {
+                        "session": 9,
+                        "seq": seq,
+                        "t_sent": time.monotonic(),
+                        "steering_duty": 12.0,
+                        "throttle_duty": 15.68,
+                        "set_speed_mps": 0.3,
+                        "request": "data-collection",
+                        "request_id": 1,
+                    },
                 )
-                got_telemetry = got_telemetry or tel.recv(33) is not None
-    finally:
-        remove_runtime_dir(rd)
+            )
+            got_telemetry = got_telemetry or tel.recv(33) is not None
     assert not got_telemetry
     assert not [f for f in car.since(t0) if f["reason"] == "command"]  # nothing drove the car
 
@@ -258,6 +252,7 @@ def test_killed_client_leaves_the_throttle_neutral_within_250ms(car: Car) -> Non
         f"{1000 * (neutral_at - last_command):.0f} ms"
     )
     assert neutral_at - t_kill <= 0.25
+    assert not list((car.tmp / "desk-tmp").glob("deepnncar-*")), "the killed client left a runtime directory"
 
 
 def test_livestream_shows_frames_with_the_lane_overlay(car: Car) -> None:

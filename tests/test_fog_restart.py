@@ -24,7 +24,6 @@ from wire import make
 
 from deepnncar.commands.keys import make_keys
 from deepnncar.messages import RlOp, fields_of
-from deepnncar.messaging.runtime_dir import create_runtime_dir, remove_runtime_dir
 from deepnncar.resources.fog import FogDevice
 from deepnncar.resources.fog_link import device_bus
 
@@ -67,8 +66,7 @@ def serving_pid(proc: subprocess.Popen[str]) -> int:
 
 def ping(keys: Path, address: str) -> dict:
     assert "ping" in typing.get_args(RlOp)
-    runtime_dir = create_runtime_dir()
-    bus = device_bus(runtime_dir, "test", logging.getLogger("test"), FogDevice(name="Fog1", address=address), keys)
+    bus = device_bus(None, "test", logging.getLogger("test"), FogDevice(name="Fog1", address=address), keys)
     try:
         reply = bus.requester("fog.control").request(
             make("rl_control", {"op": "ping", "label": 1, "t_request": time.monotonic()}), 10.0
@@ -77,7 +75,6 @@ def ping(keys: Path, address: str) -> dict:
         return fields_of(reply)
     finally:
         bus.close()
-        remove_runtime_dir(runtime_dir)
 
 
 @pytest.fixture
@@ -90,7 +87,9 @@ def keys(tmp_path: Path) -> Path:
 def fog(keys: Path) -> Iterator[tuple[subprocess.Popen[str], str]]:
     address = f"tcp://127.0.0.1:{free_port_pair()}"
     cmd = [sys.executable, "-m", "deepnncar.cli", "fog", "--listen", address, "--keys", str(keys)]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    env = {k: v for k, v in os.environ.items() if k != "XDG_RUNTIME_DIR"}
+    env["TMPDIR"] = str(keys.parent)  # a killed server must leave no runtime directory here
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     yield proc, address
     if proc.poll() is None:
         proc.kill()
@@ -106,6 +105,7 @@ def test_a_crashed_fog_server_is_restarted(fog: tuple[subprocess.Popen[str], str
     second = serving_pid(proc)
     assert second != first and proc.poll() is None
     assert ping(keys, address)["ok"], "the restarted server does not answer"
+    assert not list(keys.parent.glob("deepnncar-*")), "the killed server left a runtime directory"
     proc.send_signal(signal.SIGTERM)
     _out, err = proc.communicate(timeout=30)
     assert proc.returncode == 0, err

@@ -163,8 +163,10 @@ def test_bus_tcp_endpoint_with_curve(keys: Keys, runtime_dir: Path, monkeypatch:
         thread = threading.Thread(target=serve)
         thread.start()
         client_link = TcpLink(rep.address, curve.CurveClient(keys.allowed_secret, keys.server_public))
-        with Bus(runtime_dir, "test-desk", tcp={ep.name: client_link}) as desk:
+        with Bus(None, "test-desk", tcp={ep.name: client_link}) as desk:  # tcp only: no runtime directory
             reply = desk.requester(ep.name).request(make("steer_request", {"label": 3, "t_request": 1.0}), GUARD_S)
+            with pytest.raises(ValueError, match="no runtime directory"):
+                desk.publisher("gpio.command")  # an ipc endpoint
         thread.join(GUARD_S)
         assert reply is not None and fields_of(reply) == {"label": 3, "theta_lec": 14.0, "t_done": 1.0}
         with Bus(runtime_dir, "test-nolink") as bare, pytest.raises(UserError, match="TcpLink"):

@@ -39,7 +39,6 @@ from deepnncar.link import link_addresses
 from deepnncar.messages import ClientCommand, Telemetry, fields_of
 from deepnncar.messaging.bus import Bus, TcpLink
 from deepnncar.messaging.curve import CurveClient
-from deepnncar.messaging.runtime_dir import create_runtime_dir, remove_runtime_dir
 
 VIEW_W, VIEW_H = 640, 480  # the 320x240 frame, doubled
 PANEL_W = 330
@@ -50,9 +49,8 @@ class Sender:
     """Sends the newest command at a fixed rate from its own thread (and its own Bus: zmq sockets are per
     thread), so decoding, lane detection, drawing or saving a screenshot never delays the heartbeat."""
 
-    def __init__(self, runtime_dir: Path, link: TcpLink, rate_hz: float) -> None:
+    def __init__(self, link: TcpLink, rate_hz: float) -> None:
         self._link = link
-        self._runtime_dir = runtime_dir
         self._period = 1.0 / rate_hz
         self._lock = threading.Lock()
         self._make: Callable[[int, float], ClientCommand] | None = None
@@ -67,7 +65,7 @@ class Sender:
             self._make = make
 
     def _run(self) -> None:
-        with Bus(self._runtime_dir, "client.sender", tcp={"link.command": self._link}) as bus:
+        with Bus(None, "client.sender", tcp={"link.command": self._link}) as bus:
             push = bus.pusher("link.command", hwm=4)  # a stale command queued for later is no use
             next_send = time.monotonic()
             while not self._stop.is_set():
@@ -85,25 +83,24 @@ class Sender:
 
 
 class ClientLink:
-    """The desk end: PUSH commands (Sender thread), SUB telemetry and frames, all CURVE clients of the car."""
+    """The desk end: PUSH commands (Sender thread), SUB telemetry and frames, all CURVE clients of the car. Tcp
+    only, so no runtime directory: a killed client leaves nothing behind."""
 
     def __init__(self, car: str, secret: Path, car_public: Path, rate_hz: float) -> None:
         curve = CurveClient(secret, car_public)
         cmd, tel, frames = link_addresses(car)
-        self.runtime_dir = create_runtime_dir()
         self.bus = Bus(
-            self.runtime_dir,
+            None,
             "client",
             tcp={"link.telemetry": TcpLink(tel, curve), "link.frames": TcpLink(frames, curve)},
         )
         self.telemetry = self.bus.subscriber("link.telemetry")
         self.frames = self.bus.subscriber("link.frames")
-        self.sender = Sender(self.runtime_dir, TcpLink(cmd, curve), rate_hz)
+        self.sender = Sender(TcpLink(cmd, curve), rate_hz)
 
     def close(self) -> None:
         self.sender.close()
         self.bus.close()
-        remove_runtime_dir(self.runtime_dir)
 
 
 @dataclass

@@ -32,7 +32,6 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from deepnncar.actors.base import make_logger
-    from deepnncar.messaging.runtime_dir import create_runtime_dir, remove_runtime_dir
     from deepnncar.resources.fog_link import fog_addresses
     from deepnncar.resources.fog_server import FogServer
 
@@ -50,10 +49,9 @@ def run(args: argparse.Namespace) -> int:
 
     signal.signal(signal.SIGTERM, request_stop)
     signal.signal(signal.SIGINT, request_stop)
-    runtime_dir = create_runtime_dir()
     server = None
-    try:
-        server = FogServer(cfg, runtime_dir, args.listen, args.keys, log, args.key_name)
+    try:  # tcp links only, so no runtime directory (a killed server would leave it behind)
+        server = FogServer(cfg, None, args.listen, args.keys, log, args.key_name)
         decide, control = server.addresses
         print(f"deepnncar fog: pid {os.getpid()} serving RL on {decide}, control on {control}", flush=True)
         server.run(lambda: stop["now"])
@@ -61,7 +59,6 @@ def run(args: argparse.Namespace) -> int:
     finally:
         if server is not None:
             server.close()
-        remove_runtime_dir(runtime_dir)
     return 0
 
 

@@ -315,15 +315,16 @@ class Bus:
 
     def __init__(
         self,
-        runtime_dir: Path,
+        runtime_dir: Path | None,
         owner: str,
         log: logging.Logger | None = None,
         *,
         tcp: Mapping[str, TcpLink] | None = None,
         dims: Dims | None = None,
     ) -> None:
-        check_runtime_dir(Path(runtime_dir))
-        self.runtime_dir = Path(runtime_dir)
+        if runtime_dir is not None:  # None: tcp links only (a desk client, a fog server), nothing on disk to leave
+            check_runtime_dir(Path(runtime_dir))
+        self.runtime_dir = None if runtime_dir is None else Path(runtime_dir)
         self.owner = owner
         self.log = log or logging.getLogger(f"deepnncar.bus.{owner}")
         self.context = zmq.Context()
@@ -345,6 +346,8 @@ class Bus:
     # -- sockets ---------------------------------------------------------------------------------------------
     def _address(self, ep: registry.Endpoint) -> str:
         if ep.transport == "ipc":
+            if self.runtime_dir is None:
+                raise ValueError(f"endpoint {ep.name} is ipc: this bus has no runtime directory (tcp links only)")
             return registry.ipc_address(ep.name, self.runtime_dir)
         link = self._tcp.get(ep.name)
         if link is None:

@@ -40,7 +40,7 @@ def server_public_key(keys_dir: Path, device_name: str) -> Path:
     return own if own.exists() else Path(keys_dir) / f"{DEFAULT_FOG_KEY}.key"
 
 
-def device_bus(runtime_dir: Path, owner: str, log: logging.Logger, device: FogDevice, keys_dir: Path) -> Bus:
+def device_bus(runtime_dir: Path | None, owner: str, log: logging.Logger, device: FogDevice, keys_dir: Path) -> Bus:
     """A Bus whose fog.rl.decide / fog.control requesters reach `device`, as the CurveZMQ client `car`."""
     decide, control = fog_addresses(device.address)
     curve = CurveClient(Path(keys_dir) / f"{CAR_KEY}.key_secret", server_public_key(keys_dir, device.name))
@@ -53,7 +53,12 @@ def device_bus(runtime_dir: Path, owner: str, log: logging.Logger, device: FogDe
 
 
 def server_bus(
-    runtime_dir: Path, owner: str, log: logging.Logger, listen: str, keys_dir: Path, key_name: str = DEFAULT_FOG_KEY
+    runtime_dir: Path | None,
+    owner: str,
+    log: logging.Logger,
+    listen: str,
+    keys_dir: Path,
+    key_name: str = DEFAULT_FOG_KEY,
 ) -> Bus:
     """The fog side: binds both links as a CurveZMQ server accepting only keys in DIR/clients/."""
     decide, control = fog_addresses(listen)

@@ -32,7 +32,7 @@ class FogServer:
     def __init__(
         self,
         cfg: Config,
-        runtime_dir: Path,
+        runtime_dir: Path | None,
         listen: str,
         keys_dir: Path,
         log: logging.Logger,
