@@ -71,6 +71,8 @@ class RecorderThread:
     def close(self) -> None:
         self._queue.put(None)
         self._thread.join(timeout=5.0)
+        if self.dropped:
+            self.log.warning("recorder: %d frames dropped, the disk was slower than the camera", self.dropped)
 
 
 def tcp_links(bind: str, keys_dir: str) -> dict[str, TcpLink]:

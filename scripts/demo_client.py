@@ -197,7 +197,7 @@ def main() -> int:
         seen = json.loads((out / "live.json").read_text())
         print(
             f"livestream: mode {seen['telemetry']['mode']}, {seen['frames']} frames in 9 s, "
-            f"{seen['commands']} commands, screenshot {shot}"
+            f"{seen['commands']} commands ({seen['commands'] / 9:.1f} Hz), screenshot {shot}"
         )
         times = [kill_to_neutral(out, address, runtime) for _ in range(args.kills)]
         print(

@@ -334,6 +334,7 @@ def test_an_actors_user_error_after_the_checks_makes_up_exit_2(tmp_path: Path, s
     assert f"log {tmp_path / 'actors.log'}" in done.stdout
     report = json.loads((tmp_path / "r.json").read_text())
     assert report["failure"]["actor"] == "gpio" and report["log"] == str(tmp_path / "actors.log")
+    assert not list(tmp_path.glob("deepnncar-*")), "the failed run left its runtime directory"
 
 
 # --- a crash that is not a user error ------------------------------------------------------------------------------
@@ -382,6 +383,7 @@ def test_a_crash_restarts_with_backoff_and_prints_its_last_line_once(tmp_path: P
     ]
     crashes = log.read_text().count("RuntimeError: injected crash (test)")
     assert len(exits) <= crashes <= len(exits) + 1  # the last one may have come after the stop
+    assert not list(tmp_path.glob("deepnncar-*")), "a run stopped amid restarts left its runtime directory"
 
 
 # --- the car's figures ---------------------------------------------------------------------------------------------

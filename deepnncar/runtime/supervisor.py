@@ -222,10 +222,11 @@ class Supervisor:
 
     # --- run -------------------------------------------------------------------------------------------------
     def run(self) -> dict[str, Any]:
-        self.runtime_dir = create_runtime_dir()
+        # our handlers before the directory exists: a Ctrl-C or SIGTERM in between would leave it behind
         previous = {s: signal.signal(s, self._on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
         bus: Bus | None = None
         try:
+            self.runtime_dir = create_runtime_dir()
             atomic_write(resolved_config_path(self.runtime_dir), self.cfg.model_dump_json(), durable=False)
             bus = Bus(self.runtime_dir, "supervisor", dims=self.cfg.image_dims())
             self._starter = self._open_starter(self._starter)
@@ -236,7 +237,8 @@ class Supervisor:
                 self._starter.close()
             if bus is not None:
                 bus.close()
-            remove_runtime_dir(self.runtime_dir)
+            if self.runtime_dir is not None:
+                remove_runtime_dir(self.runtime_dir)
             for s, handler in previous.items():
                 signal.signal(s, handler)
 
