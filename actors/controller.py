@@ -1,5 +1,7 @@
 """The shell shared by the controller actors (OpenCV, LEC): keep the last few labelled samples, and answer the
-DMA's request for label L with the component's output on sample L."""
+DMA's request for label L with the component's output on sample L's frame, read in place from the camera's
+shared-memory ring. A frame the camera overwrote before or while it was read is a skipped frame: an error reply,
+never an answer from a torn image (deepnncar/messaging/frames.py)."""
 
 from __future__ import annotations
 
@@ -7,19 +9,33 @@ import time
 from collections import OrderedDict
 from collections.abc import Callable
 
+import numpy as np
+
 from deepnncar.messages import Msg, Sample, SteerRequest
+from deepnncar.messaging.frames import FrameReader
 
 from .base import ActorContext
 
 KEEP_SAMPLES = 4
 POLL_MS = 20
 
-Compute = Callable[[Sample, SteerRequest], Msg | str]
-"""(sample, request) -> the reply, labelled as the request and stamped t_done; or why there is none."""
+Compute = Callable[[np.ndarray, SteerRequest], Msg | str]
+"""(sample's image, request) -> the reply, labelled as the request and stamped t_done; or why there is none."""
+
+
+def answer(frames: FrameReader, sample: Sample, request: SteerRequest, compute: Compute) -> Msg | str:
+    image = frames.view(sample)
+    if image is None:
+        return f"frame {sample.frame_id} of label {sample.label} is gone from the ring"
+    reply = compute(image, request)
+    if not frames.intact(sample):
+        return f"frame {sample.frame_id} of label {sample.label} was overwritten while read"
+    return reply
 
 
 def serve(ctx: ActorContext, endpoint: str, compute: Compute) -> None:
     bus = ctx.bus
+    frames = FrameReader(ctx.runtime_dir, bus.dims)
     samples_in = bus.subscriber("mba.sample")
     requests = bus.replier(endpoint)
     samples: OrderedDict[int, Sample] = OrderedDict()
@@ -40,8 +56,9 @@ def serve(ctx: ActorContext, endpoint: str, compute: Compute) -> None:
         if pending is not None:
             label = pending.label
             if label in samples:
-                reply = compute(samples[label], pending)
+                reply = answer(frames, samples[label], pending, compute)
                 if isinstance(reply, str):
+                    bus._log_limited(f"{endpoint}/frame", f"{ctx.name}: {reply}")
                     requests.reply_error(reply)
                 else:
                     requests.reply(reply)

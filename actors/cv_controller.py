@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import time
 
+import numpy as np
+
 from deepnncar.lane_detection import LaneDetector
-from deepnncar.messages import CvReply, Sample, SteerRequest
+from deepnncar.messages import CvReply, SteerRequest
 
 from .base import ActorContext
 from .controller import serve
@@ -14,8 +16,8 @@ from .controller import serve
 def main(ctx: ActorContext) -> None:
     detector = LaneDetector(ctx.config.lane_detection)
 
-    def compute(sample: Sample, request: SteerRequest) -> CvReply:
-        out = detector.steer(sample.image)
+    def compute(image: np.ndarray, request: SteerRequest) -> CvReply:
+        out = detector.steer(image)
         return CvReply(
             label=request.label,
             theta_cv=out.theta_cv,

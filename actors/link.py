@@ -22,11 +22,12 @@ from deepnncar.hal.factory import open_thermometer
 from deepnncar.lec.dataset import DatasetRecorder
 from deepnncar.link import LinkLogic, desk_link_on, key_paths, link_addresses
 from deepnncar.messages import Actuation as ActuationMsg
-from deepnncar.messages import ImageMsg, Jpeg, Msg, Trace
+from deepnncar.messages import FrameMsg, Jpeg, Msg, Trace
 from deepnncar.messages import Speed as SpeedMsg
 from deepnncar.messages import Telemetry as TelemetryMsg
 from deepnncar.messaging.bus import Bus, Publisher, TcpLink
 from deepnncar.messaging.curve import CurveServer
+from deepnncar.messaging.frames import FrameReader
 
 from .base import ActorContext
 
@@ -135,11 +136,12 @@ def run(ctx: ActorContext, logic: LinkLogic, remote: Bus | None) -> None:
         ctx.log.info("listening on %s (+1 telemetry, +2 frames)", sources[-1].address)
     control = bus.publisher("link.control")
     images = bus.subscriber("camera.image")
+    frames = FrameReader(ctx.runtime_dir, bus.dims)
     feeds = [bus.subscriber("opto.speed"), bus.subscriber("dma.trace"), bus.subscriber("gpio.actuation")]
     thermometer = open_thermometer(cfg, bus, ctx.log)
     seen = Telemetry()
     recorder: RecorderThread | None = None
-    latest: ImageMsg | None = None
+    latest: FrameMsg | None = None
     streamed_id = -1
     next_control = next_telemetry = next_stream = time.monotonic()
     last_control: tuple[Any, ...] = ()
@@ -171,13 +173,13 @@ def run(ctx: ActorContext, logic: LinkLogic, remote: Bus | None) -> None:
                 next_control = now + p.control_period_s
             if latest is not None and latest.frame_id != streamed_id:
                 streamed_id = latest.frame_id
-                image = latest.image
-                if state.recording and logic.driving(now):
+                image = frames.copy(latest)  # a copy: the recorder's thread writes it later; None if overwritten
+                if image is not None and state.recording and logic.driving(now):
                     if recorder is None:
                         recorder = RecorderThread(Path(p.dataset_dir).expanduser(), ctx.log)
                     recorder.put(image, seen.steering_duty, seen.throttle_duty, seen.speed_mps, now)
-                if frames_out is not None and now >= next_stream:
-                    send_frame(frames_out, latest, p.jpeg_quality)
+                if image is not None and frames_out is not None and now >= next_stream:
+                    send_frame(frames_out, latest, image, p.jpeg_quality)
                     next_stream = max(next_stream + 1.0 / p.stream_hz, now - 0.5 / p.stream_hz)
             if telemetry_out is not None and now >= next_telemetry:
                 temperature = thermometer.read_celsius() if thermometer is not None else None
@@ -199,8 +201,8 @@ def poll_commands(bus: Bus, remote: Bus | None, sources: list[Any]) -> list[Any]
     return bus.poll(local, 0) + remote.poll([s for s in sources if s.bus is remote], POLL_MS)
 
 
-def send_frame(frames_out: Publisher, msg: ImageMsg, quality: int) -> None:
-    ok, jpeg = cv2.imencode(".jpg", msg.image, [cv2.IMWRITE_JPEG_QUALITY, quality])
+def send_frame(frames_out: Publisher, msg: FrameMsg, image: np.ndarray, quality: int) -> None:
+    ok, jpeg = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, quality])
     if ok:
         frames_out.send(Jpeg(frame_id=msg.frame_id, t_capture=msg.t_capture, jpeg=jpeg.reshape(-1)))
 

@@ -1,13 +1,12 @@
 """The message buffer actor (MBA): one slot holding the newest frame and speed; on the DMA's sampling tick it
-labels the slot and publishes it to the controllers, waiting first for a frame newer than the last one sent."""
+labels the slot and publishes it to the controllers, waiting first for a frame newer than the last one sent.
+The frame stays in the camera's shared-memory ring: the MBA passes on where it is (deepnncar/messaging/frames.py)."""
 
 from __future__ import annotations
 
 import time
 
-import msgspec
-
-from deepnncar.messages import ImageMsg, Sample, Tick, TickReply
+from deepnncar.messages import FrameMsg, Sample, Tick, TickReply
 
 from .base import ActorContext
 
@@ -20,7 +19,7 @@ def main(ctx: ActorContext) -> None:
     speeds = bus.subscriber("opto.speed")
     ticks = bus.replier("mba.tick")
     samples = bus.publisher("mba.sample")
-    frame: ImageMsg | None = None
+    frame: FrameMsg | None = None
     speed_mps = 0.0
     last_sent_capture = -1.0
     pending: Tick | None = None
@@ -47,7 +46,17 @@ def main(ctx: ActorContext) -> None:
                 t_capture=frame.t_capture,
                 t_published=time.monotonic(),
             )
-            samples.send(Sample(**msgspec.structs.asdict(reply), image=frame.image))
+            samples.send(
+                Sample(
+                    label=reply.label,
+                    frame_id=frame.frame_id,
+                    speed_mps=speed_mps,
+                    t_capture=frame.t_capture,
+                    t_published=reply.t_published,
+                    ring=frame.ring,
+                    slot=frame.slot,
+                )
+            )
             ticks.reply(reply)
             last_sent_capture = frame.t_capture
             pending = None

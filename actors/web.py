@@ -15,6 +15,7 @@ from typing import Any
 from deepnncar.client.controls import KEY_HELP, PAD_HELP
 from deepnncar.hal.factory import open_thermometer
 from deepnncar.messages import ClientCommand, WebInput, fields_of
+from deepnncar.messaging.frames import FrameReader
 from deepnncar.web.control import WebControl
 from deepnncar.web.dashboard import Dashboard, FrameRenderer, track_geometry
 from deepnncar.web.server import make_app, start_site
@@ -46,6 +47,7 @@ class LiveSource:
         self.renderer = FrameRenderer(cfg.lane_detection, cfg.web.jpeg_quality)
         bus = ctx.bus
         self.images = bus.subscriber("camera.image")
+        self.frames = FrameReader(ctx.runtime_dir, bus.dims)
         self.feeds = [bus.subscriber(name) for name in FEEDS]
         if cfg.hal == "sim":
             self.feeds.append(bus.subscriber("world.truth"))
@@ -65,8 +67,9 @@ class LiveSource:
             while (msg := sock.recv(0)) is not None:
                 self.dashboard.on(msg.type, fields_of(msg))
         latest = self.images.recv_latest(0)
-        if latest is not None and self.viewers and now >= self._next_frame:
-            self.jpeg = self.renderer.render(latest.image)
+        image = self.frames.copy(latest) if latest is not None and self.viewers and now >= self._next_frame else None
+        if image is not None:
+            self.jpeg = self.renderer.render(image)
             self.frame_seq += 1
             self._next_frame = max(self._next_frame + 1.0 / self.web.stream_hz, now - 0.5 / self.web.stream_hz)
         if self.thermometer is not None and now >= self._next_temperature:

@@ -61,6 +61,9 @@ class RuntimeParams(BaseModel):
     supervisor_wake_s: float = Field(
         0.1, ge=0, le=0.4, description="the supervisor takes in heartbeats and feeds this often (0: on every message)"
     )
+    frame_slots: int = Field(
+        16, ge=4, le=256, description="slots of the camera's shared-memory frame ring (a frame lives slots/fps s)"
+    )
     process_start: Literal["zygote", "spawn"] = Field(
         "zygote", description="actors forked from a preloaded zygote, or each spawned as a fresh interpreter"
     )

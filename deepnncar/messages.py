@@ -73,6 +73,7 @@ ThrottleDuty = Annotated[float, Meta(ge=10.0, le=20.0)]
 RlSpeed = Annotated[float, Meta(ge=14.0, le=17.0)]
 Duty = Annotated[float, Meta(ge=0.0, le=100.0)]  # any PWM duty %, as applied
 LaneCount = Annotated[int, Meta(ge=0, le=2)]
+Slot = Annotated[int, Meta(ge=0, le=255)]  # a slot of the camera's frame ring (deepnncar/messaging/frames.py)
 Str = Annotated[str, Meta(max_length=256)]
 Name = Annotated[str, Meta(max_length=64)]
 Reason = Annotated[str, Meta(max_length=200)]
@@ -149,6 +150,17 @@ class ImageMsg(Msg, kw_only=True, frozen=True):
     image: Image
 
 
+class FrameMsg(Msg, kw_only=True, frozen=True):
+    """A camera frame in the camera actor's shared-memory ring (deepnncar/messaging/frames.py): where, not the
+    pixels."""
+
+    type: ClassVar[str] = "frame"
+    ring: Uint32
+    slot: Slot
+    frame_id: Count
+    t_capture: Time
+
+
 class Speed(Msg, kw_only=True, frozen=True):
     type: ClassVar[str] = "speed"
     speed_mps: SpeedMps
@@ -171,13 +183,16 @@ class TickReply(Msg, kw_only=True, frozen=True):
 
 
 class Sample(Msg, kw_only=True, frozen=True):
+    """Sample L: the frame (in the camera's ring, see FrameMsg) and the speed the controllers answer label L from."""
+
     type: ClassVar[str] = "sample"
     label: Label
     frame_id: Count
     speed_mps: SpeedMps
     t_capture: Time
     t_published: Time
-    image: Image
+    ring: Uint32
+    slot: Slot
 
 
 class SteerRequest(Msg, kw_only=True, frozen=True):

@@ -30,6 +30,7 @@ from deepnncar.cycle import Controllers, Cycle, Sample, Steer
 from deepnncar.decision import CvOutput, RlOutput
 from deepnncar.messages import Sample as MsgSample
 from deepnncar.messaging.bus import Bus
+from deepnncar.messaging.frames import FrameRing
 from deepnncar.messaging.runtime_dir import create_runtime_dir, remove_runtime_dir
 from deepnncar.run_log import read_run_log
 from deepnncar.runtime.bus_controllers import BusControllers
@@ -69,11 +70,20 @@ def controller_actors(request: pytest.FixtureRequest) -> Iterator[tuple[Config, 
     remove_runtime_dir(runtime_dir)
 
 
-def publish_sample(samples: Any, label: int, image: Any, speed_mps: float) -> None:
-    """What the message buffer publishes for label L."""
+def publish_sample(samples: Any, ring: FrameRing, label: int, image: Any, speed_mps: float) -> None:
+    """What the camera and the message buffer do for label L: the frame into the ring, where it is on the bus."""
     now = time.monotonic()
+    slot = ring.write(label, image)
     samples.send(
-        MsgSample(label=label, frame_id=label, speed_mps=speed_mps, t_capture=now, t_published=now, image=image)
+        MsgSample(
+            label=label,
+            frame_id=label,
+            speed_mps=speed_mps,
+            t_capture=now,
+            t_published=now,
+            ring=ring.ring_id,
+            slot=slot,
+        )
     )
 
 
@@ -86,6 +96,8 @@ def test_bus_port_gives_the_in_process_commands(controller_actors: tuple[Config,
     needs = needed_controllers(cfg.run.strategy)
     mba, dma = Bus(runtime_dir, "mba"), Bus(runtime_dir, "dma")
     samples = mba.publisher("mba.sample")
+    dims = cfg.image_dims()
+    ring = FrameRing(runtime_dir, (dims["camera_height"], dims["camera_width"], 3), cfg.runtime.frame_slots)
     port = BusControllers(dma, cfg, needs, runtime_dir, logging.getLogger("test.dma"))
     local = build_cycle(cfg, agent=load_agent(cfg, learning=cfg.rl.learning, seed=cfg.run.seed))
     over_bus = Cycle(make_strategy(cfg), port, local.speed_pwm, needs)
@@ -95,7 +107,7 @@ def test_bus_port_gives_the_in_process_commands(controller_actors: tuple[Config,
         image, ready, give_up = world.render(), False, time.monotonic() + 60.0
         port.deadline_s = 0.1
         while not ready and time.monotonic() < give_up:  # a subscriber misses what was sent before it joined
-            publish_sample(samples, 1, image, 0.0)
+            publish_sample(samples, ring, 1, image, 0.0)
             first = port.steer(1, Sample(0.0), local.speed_pwm, "lec" in needs)
             ready = first.cv is not None and (first.theta_lec is not None or "lec" not in needs)
         assert ready, "the controller actors never answered"
@@ -103,7 +115,7 @@ def test_bus_port_gives_the_in_process_commands(controller_actors: tuple[Config,
         steering_seen = set()
         for label in range(2, 152):
             image, speed = world.render(), min(world.truth().speed_mps, 10.0)
-            publish_sample(samples, label, image, speed)
+            publish_sample(samples, ring, label, image, speed)
             cmd, trace = over_bus.step(label, Sample(speed))
             expected, expected_trace = local.step(label, Sample(speed, image))
             where = f"{cfg.run.strategy} label {label}"
@@ -122,6 +134,7 @@ def test_bus_port_gives_the_in_process_commands(controller_actors: tuple[Config,
     finally:
         dma.close()
         mba.close()
+        ring.close()
 
 
 def record_run(folder: Path, strategy: str, seconds: float) -> Path:

@@ -60,7 +60,7 @@ def _join(proc: Any) -> None:
 # -- child processes (top level so spawn can import them) --------------------------------------------------------
 def _image_publisher(runtime_dir: Path, ready: Any, burst_done: Any, stop: Any) -> None:
     with Bus(runtime_dir, "test-camera") as bus:
-        pub = bus.publisher("camera.image", hwm=64)
+        pub = bus.publisher("world.camera", hwm=64)
         blank = np.zeros((240, 320, 3), np.uint8)
         give_up = time.monotonic() + CHILD_TIMEOUT_S
         while not ready.is_set() and time.monotonic() < give_up:  # slow joiner: until the subscriber hears us
@@ -137,7 +137,7 @@ def _garbage_sender(runtime_dir: Path) -> None:
 def test_pub_sub_and_latest_only_between_processes(runtime_dir: Path) -> None:
     ready, burst_done, stop = SPAWN.Event(), SPAWN.Event(), SPAWN.Event()
     with Bus(runtime_dir, "test-sub") as bus:
-        sub = bus.subscriber("camera.image", hwm=64)
+        sub = bus.subscriber("world.camera", hwm=64)
         proc = SPAWN.Process(target=_image_publisher, args=(runtime_dir, ready, burst_done, stop))
         proc.start()
         try:
@@ -154,7 +154,7 @@ def test_pub_sub_and_latest_only_between_processes(runtime_dir: Path) -> None:
                 seen.append(msg.frame_id)
             assert seen == sorted(set(seen))
             assert len(seen) < 20  # latest-only: the drain skipped older frames
-            assert bus.superseded["camera.image"] >= 1
+            assert bus.superseded["world.camera"] >= 1
             assert int(msg.image.min()) == 20 and int(msg.image.max()) == 20
             assert sub.recv(0) is None  # drained: nothing left behind
             assert bus.rejected.total() == 0

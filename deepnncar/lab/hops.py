@@ -34,7 +34,7 @@ def _raw_address(runtime_dir: Path) -> str:
 def _sender(runtime_dir: Path, n: int, ready: Any, stop: Any) -> None:
     with Bus(runtime_dir, "bench-sender") as bus:
         small = bus.publisher("opto.speed", hwm=n + 100)
-        image = bus.publisher("camera.image", hwm=n + 100)
+        image = bus.publisher("world.camera", hwm=n + 100)  # the one stream that still carries pixels
         raw = bus.context.socket(zmq.PUB)
         raw.linger = 0
         raw.sndhwm = n + 100
@@ -103,7 +103,7 @@ def measure_hops(n: int = 3000) -> dict[str, dict[str, float]]:
     try:
         with Bus(runtime_dir, "bench-receiver") as bus:
             small = bus.subscriber("opto.speed", hwm=n + 100)
-            image = bus.subscriber("camera.image", hwm=n + 100)
+            image = bus.subscriber("world.camera", hwm=n + 100)
             raw = bus.context.socket(zmq.SUB)
             raw.linger = 0
             raw.rcvhwm = n + 100

@@ -25,7 +25,9 @@ class Endpoint:
 
 
 ENDPOINTS: tuple[Endpoint, ...] = (
-    Endpoint("camera.image", "pub", "image", doc="camera actor -> message buffer: newest frame"),
+    Endpoint(
+        "camera.image", "pub", "frame", doc="camera actor -> message buffer: newest frame (in its shared-memory ring)"
+    ),
     Endpoint("opto.speed", "pub", "speed", doc="opto-coupler actor -> message buffer: measured speed"),
     Endpoint(
         "mba.tick",
@@ -34,7 +36,7 @@ ENDPOINTS: tuple[Endpoint, ...] = (
         reply="tick_reply",
         doc="DMA sampling tick -> message buffer; reply names the label",
     ),
-    Endpoint("mba.sample", "pub", "sample", doc="message buffer -> controllers: labelled image + speed"),
+    Endpoint("mba.sample", "pub", "sample", doc="message buffer -> controllers: labelled frame (ring slot) + speed"),
     Endpoint("cv.steer", "rep", "steer_request", reply="cv_reply", doc="DMA asks the OpenCV controller for label L"),
     Endpoint("lec.steer", "rep", "steer_request", reply="lec_reply", doc="DMA asks the LEC for label L"),
     Endpoint("rl.decide", "rep", "rl_request", reply="rl_reply", doc="DMA asks the RL agent for W_L, W_C, nu_SET"),

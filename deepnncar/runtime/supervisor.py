@@ -22,6 +22,7 @@ from deepnncar.config import Config
 from deepnncar.errors import EXIT_USER_ERROR
 from deepnncar.messages import Heartbeat, SupervisorStatus, fields_of
 from deepnncar.messaging.bus import Bus
+from deepnncar.messaging.frames import FrameReader
 from deepnncar.messaging.runtime_dir import create_runtime_dir, remove_runtime_dir, resolved_config_path
 from deepnncar.run_log import RunRecorder
 from deepnncar.runtime.actor_output import LogSink, OutputTap
@@ -83,8 +84,11 @@ class Supervisor:
         errors_out: IO[str] | None = sys.stderr,
         starter: ProcessStarter | None = None,
     ) -> None:
+        if recorder is not None:  # each sample's frame is read from the camera's ring up to a batch later
+            cfg.runtime.frame_slots = max(cfg.runtime.frame_slots, RECORD_SAMPLES_HWM)
         self.cfg = cfg
         self.recorder = recorder
+        self._frames: FrameReader | None = None  # the samples' frames, for the recorder
         self.log = LogSink(log_file, log_path)
         self.status_out = status_out
         self.errors_out = errors_out  # actors' errors, even with the status line off
@@ -259,6 +263,7 @@ class Supervisor:
         if self.recorder is not None:
             # every sample is recorded: a queue deep enough for the batches of supervisor_wake_s and a stall
             feeds.append(bus.subscriber("mba.sample", hwm=RECORD_SAMPLES_HWM))
+            self._frames = FrameReader(bus.runtime_dir, bus.dims)
         status = bus.publisher("supervisor.status")  # restarts per actor, for the web dashboard
         thermometer = self._car_thermometer()
         t0 = time.monotonic()
@@ -308,8 +313,12 @@ class Supervisor:
                         self.stats.on_heartbeat(msg)
                 else:
                     self.stats.on_message(msg, now)
-                    if self.recorder is not None and msg.type in ("sample", "trace", "truth"):
-                        self.recorder.add(msg.type, fields_of(msg), getattr(msg, "image", None))
+                    if self.recorder is not None and msg.type in ("trace", "truth"):
+                        self.recorder.add(msg.type, fields_of(msg))
+                    elif self.recorder is not None and self._frames is not None and msg.type == "sample":
+                        image = self._frames.copy(msg)  # None: the camera lapped the ring first, not recorded
+                        if image is not None:
+                            self.recorder.add(msg.type, fields_of(msg), image)
 
     def _car_thermometer(self) -> Thermometer | None:
         """The car's thermometer, read by the supervisor for the status line and the report (None on the simulated
