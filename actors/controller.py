@@ -13,6 +13,7 @@ import numpy as np
 
 from deepnncar.messages import Msg, Sample, SteerRequest
 from deepnncar.messaging.frames import FrameReader
+from deepnncar.strategies import needed_controllers
 
 from .base import ActorContext
 
@@ -33,8 +34,11 @@ def answer(frames: FrameReader, sample: Sample, request: SteerRequest, compute: 
     return reply
 
 
-def serve(ctx: ActorContext, endpoint: str, compute: Compute) -> None:
+def serve(ctx: ActorContext, endpoint: str, compute: Compute, outputs: str) -> None:
+    """Answer `endpoint`; with the RL agent in the run, also publish each answer on `outputs` for the RL actor,
+    which decides label L from them (rl.join) while the DMA gets the same answers (docs/architecture.md)."""
     bus = ctx.bus
+    published = bus.publisher(outputs) if "rl" in needed_controllers(ctx.config.run.strategy) else None
     frames = FrameReader(ctx.runtime_dir, bus.dims)
     samples_in = bus.subscriber("mba.sample")
     requests = bus.replier(endpoint)
@@ -61,6 +65,8 @@ def serve(ctx: ActorContext, endpoint: str, compute: Compute) -> None:
                     bus._log_limited(f"{endpoint}/frame", f"{ctx.name}: {reply}")
                     requests.reply_error(reply)
                 else:
+                    if published is not None:
+                        published.send(reply)  # first: the RL actor's answer waits for this, the DMA for both
                     requests.reply(reply)
                 pending = None
             elif now - pending_since > deadline_s:

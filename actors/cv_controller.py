@@ -27,4 +27,4 @@ def main(ctx: ActorContext) -> None:
             t_done=time.monotonic(),
         )
 
-    serve(ctx, "cv.steer", compute)
+    serve(ctx, "cv.steer", compute, "cv.out")

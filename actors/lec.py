@@ -22,4 +22,4 @@ def main(ctx: ActorContext) -> None:
         theta_lec = model.predict(image, request.speed_pwm)
         return LecReply(label=request.label, theta_lec=theta_lec, t_done=time.monotonic())
 
-    serve(ctx, "lec.steer", compute)
+    serve(ctx, "lec.steer", compute, "lec.out")

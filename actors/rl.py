@@ -1,5 +1,11 @@
 """The RL actor: the Q-learning agent's W_L, W_C and nu_SET for each cycle, from that cycle's theta_L and theta_C.
 
+Two ways in, one agent:
+- `rl.join` (the DMA's usual path while the task is on board): the DMA asks for label L together with the
+  controllers; the actor takes theta_L and theta_C for L from what the LEC and the OpenCV controller publish
+  (`lec.out`, `cv.out`) and answers as soon as both are in. Same decision as asking afterwards (paper, "System
+  Integration": the RL decides on this cycle's outputs), without a second sequential hop through the DMA.
+- `rl.decide`: a request carrying theta_L and theta_C (the failover path when the task was on a fog device).
 With the resource manager on, it also answers `rl.control` (export / import the agent state when the task moves to
 a fog device and back). It keeps answering `rl.decide` while the task is away: it is the DMA's failover path.
 """
@@ -7,33 +13,96 @@ a fog device and back). It keeps answering `rl.decide` while the task is away: i
 from __future__ import annotations
 
 import os
+import time
+from collections import OrderedDict
+from typing import Any
 
 from deepnncar.build import load_agent
+from deepnncar.messages import CvReply, LecReply, RlJoin, RlRequest
 from deepnncar.resources.rl_service import RlService
 
 from .base import ActorContext
 
 POLL_MS = 50
+KEEP_LABELS = 8  # outputs kept per label: a join may come in after the outputs it needs
+
+
+class Joins:
+    """The controllers' outputs by label, and the one join waiting for them."""
+
+    def __init__(self, give_up_s: float) -> None:
+        self.outputs: OrderedDict[int, dict[str, Any]] = OrderedDict()
+        self.pending: RlJoin | None = None
+        self.since = 0.0
+        self.give_up_s = give_up_s
+
+    def add(self, msg: CvReply | LecReply) -> None:
+        self.outputs.setdefault(msg.label, {})[msg.type] = msg
+        self.outputs.move_to_end(msg.label)
+        while len(self.outputs) > KEEP_LABELS:
+            self.outputs.popitem(last=False)
+
+    def ready(self) -> RlRequest | None:
+        """The pending join as a full request, once both outputs for its label are in."""
+        if self.pending is None:
+            return None
+        got = self.outputs.get(self.pending.label, {})
+        cv, lec = got.get("cv_reply"), got.get("lec_reply")
+        if cv is None or lec is None:
+            return None
+        j = self.pending
+        return RlRequest(
+            label=j.label,
+            theta_lec=lec.theta_lec,
+            theta_cv=cv.theta_cv,
+            lane_count=cv.lane_count,
+            speed_mps=j.speed_mps,
+            t_request=j.t_request,
+        )
+
+    def abandoned(self, now: float) -> bool:
+        """The DMA has moved on: a newer label's output came, or the join waited past the DMA's deadlines."""
+        if self.pending is None:
+            return False
+        newest = next(reversed(self.outputs), -1) if self.outputs else -1
+        return newest > self.pending.label or now - self.since > self.give_up_s
 
 
 def main(ctx: ActorContext) -> None:
-    agent = load_agent(ctx.config, learning=ctx.config.rl.learning, seed=ctx.config.run.seed)
+    cfg, bus = ctx.config, ctx.bus
+    agent = load_agent(cfg, learning=cfg.rl.learning, seed=cfg.run.seed)
     service = RlService(agent, os.getpid(), active=True, serve_inactive=True)
-    requests = ctx.bus.replier("rl.decide")
-    control = ctx.bus.replier("rl.control") if ctx.config.rm.enabled else None
-    sockets = [requests] if control is None else [requests, control]
+    requests = bus.replier("rl.decide")
+    join = bus.replier("rl.join")
+    outputs = [bus.subscriber("cv.out"), bus.subscriber("lec.out")]
+    control = bus.replier("rl.control") if cfg.rm.enabled else None
+    joins = Joins(cfg.runtime.controller_deadline_s + cfg.runtime.rl_deadline_s)
     while not ctx.stopping:
-        for sock in ctx.bus.poll(sockets, POLL_MS):
-            msg = sock.recv(0)
-            if msg is None:
-                continue
-            if sock is requests:
-                reply = service.decide(msg)
-                assert reply is not None  # the local actor always serves
-                requests.reply(reply)
-            elif control is not None:
-                answer = service.control(msg)
-                control.reply(answer)
-                if answer.op != "ping":
-                    ctx.log.info("%s: ok=%s active=%s", answer.op, answer.ok, answer.active)
+        asks = [requests] if control is None else [requests, control]
+        ready = bus.poll([*asks, *outputs] if joins.pending is not None else [*asks, join, *outputs], POLL_MS)
+        for sock in ready:
+            if sock in outputs:
+                while (out := sock.recv(0)) is not None:
+                    joins.add(out)
+            elif sock is join and joins.pending is None:
+                joins.pending, joins.since = join.recv(0), time.monotonic()
+            elif (msg := sock.recv(0)) is not None:
+                if sock is requests:
+                    reply = service.decide(msg)
+                    assert reply is not None  # the local actor always serves
+                    requests.reply(reply)
+                elif control is not None:
+                    answer = service.control(msg)
+                    control.reply(answer)
+                    if answer.op != "ping":
+                        ctx.log.info("%s: ok=%s active=%s", answer.op, answer.ok, answer.active)
+        full = joins.ready()
+        if full is not None:
+            reply = service.decide(full)
+            assert reply is not None
+            join.reply(reply)
+            joins.pending = None
+        elif joins.abandoned(time.monotonic()):
+            join.reply_error(f"no controller outputs for label {joins.pending.label if joins.pending else '?'}")
+            joins.pending = None
         ctx.heartbeat()

@@ -227,6 +227,16 @@ class RlRequest(Msg, kw_only=True, frozen=True):
     t_request: Time
 
 
+class RlJoin(Msg, kw_only=True, frozen=True):
+    """DMA -> local RL actor, sent with the controllers' requests: decide on label L from the OpenCV controller's
+    and the LEC's outputs for L as they publish them (cv.out, lec.out), so the RL's hop overlaps theirs."""
+
+    type: ClassVar[str] = "rl_join"
+    label: Label
+    speed_mps: SpeedMps
+    t_request: Time
+
+
 class RlReply(RlOutput, Msg, kw_only=True, frozen=True):
     type: ClassVar[str] = "rl_reply"
     label: Label

@@ -106,12 +106,14 @@ def test_bus_port_gives_the_in_process_commands(controller_actors: tuple[Config,
     try:
         image, ready, give_up = world.render(), False, time.monotonic() + 60.0
         port.deadline_s = 0.1
+        rl_join, port.rl_join = port.rl_join, None  # the warm-up asks the controllers only: the agent stays as loaded
         while not ready and time.monotonic() < give_up:  # a subscriber misses what was sent before it joined
             publish_sample(samples, ring, 1, image, 0.0)
             first = port.steer(1, Sample(0.0), local.speed_pwm, "lec" in needs)
             ready = first.cv is not None and (first.theta_lec is not None or "lec" not in needs)
         assert ready, "the controller actors never answered"
-        port.deadline_s = cfg.runtime.controller_deadline_s
+        port.deadline_s, port.rl_join = cfg.runtime.controller_deadline_s, rl_join
+        time.sleep(0.5)  # the RL actor's subscriptions to cv.out / lec.out retry their connect every 100 ms
         steering_seen = set()
         for label in range(2, 152):
             image, speed = world.render(), min(world.truth().speed_mps, 10.0)

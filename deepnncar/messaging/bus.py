@@ -292,12 +292,19 @@ class Requester(BusSocket):
 
         Returns None on a miss. Raises BadMessage if the request itself is invalid (nothing is sent then).
         """
-        frames = self._start(msg)
-        label = getattr(msg, "label", None)
-        deadline = time.monotonic() + max(0.0, deadline_s)
-        if not self._send(frames):
+        return self.wait(getattr(msg, "label", None), deadline_s) if self.send(msg) else None
+
+    def send(self, msg: Msg) -> bool:
+        """Send a request without waiting for it (then `wait`); False, a miss, if the queue is full. Raises
+        BadMessage if the request is invalid."""
+        if not self._send(self._start(msg)):
             self._miss("send queue full")
-            return None
+            return False
+        return True
+
+    def wait(self, label: Any, deadline_s: float) -> Received:
+        """The reply to the request sent with `label`, waiting at most `deadline_s` more seconds; None on a miss."""
+        deadline = time.monotonic() + max(0.0, deadline_s)
         while True:
             if not self._socket.poll(_remaining_ms(deadline), zmq.POLLIN):
                 self._miss("deadline")

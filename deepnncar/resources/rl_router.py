@@ -63,6 +63,14 @@ class RlRouter:
         reply = self.local.request(req, rt.rl_deadline_s)
         return reply if isinstance(reply, RlReply) else None
 
+    def onboard(self) -> bool:
+        """The task runs on the local RL actor (so the DMA may ask it on rl.join)."""
+        return self.where == LOCAL
+
+    def served_locally(self) -> None:
+        """This cycle's reply came from the local actor's rl.join."""
+        self.host = LOCAL
+
     def trace_fields(self, reply: RlReply | None) -> dict[str, Any]:
         """rl_host / rl_server_pid / rl_event for this cycle's trace (the event is reported once)."""
         out: dict[str, Any] = {}

@@ -21,6 +21,7 @@ from deepnncar.messages import (
     LecReply,
     LinkControl,
     Msg,
+    RlJoin,
     RlReply,
     RlRequest,
     SteerRequest,
@@ -39,13 +40,21 @@ class BusControllers:
         self.cv = bus.requester("cv.steer")
         self.lec = bus.requester("lec.steer") if "lec" in needs else None
         self.rl = RlRouter(bus, cfg, runtime_dir, log) if "rl" in needs else None
+        self.rl_join = bus.requester("rl.join") if self.rl is not None else None
+        self.rl_deadline_s = cfg.runtime.rl_deadline_s
+        self._joined: int | None = None  # the label this cycle's rl.join was sent for
         self.replies: dict[str, CvReply | LecReply | RlReply] = {}  # this cycle's, for the trace
 
-    def steer(self, label: int, _sample: Sample, speed_pwm: float, lec: bool) -> Steer:
+    def steer(self, label: int, sample: Sample, speed_pwm: float, lec: bool) -> Steer:
         request = SteerRequest(label=label, t_request=time.monotonic(), speed_pwm=speed_pwm)
         asks = [(self.cv, request)]
         if lec and self.lec is not None:
             asks.append((self.lec, request))
+        self._joined = None
+        if self.rl is not None and self.rl_join is not None and self.rl.onboard():
+            # the local RL actor takes theta_L and theta_C for L from the controllers as they answer: ask it now
+            join = RlJoin(label=label, speed_mps=sample.speed_mps, t_request=request.t_request)
+            self._joined = label if self.rl_join.send(join) else None
         replies = self.bus.request_all(asks, self.deadline_s)
         cv_reply = replies[0] if isinstance(replies[0], CvReply) else None
         lec_reply = replies[1] if len(replies) > 1 and isinstance(replies[1], LecReply) else None
@@ -56,6 +65,14 @@ class BusControllers:
     def weights(self, label: int, sample: Sample, theta_lec: float, cv: CvOutput) -> RlOutput | None:
         if self.rl is None:
             return None
+        if self._joined == label and self.rl_join is not None:  # asked with the controllers: its answer is due now
+            joined = self.rl_join.wait(label, self.rl_deadline_s)
+            reply = joined if isinstance(joined, RlReply) else None
+            if reply is None:
+                return None
+            self.rl.served_locally()
+            self.replies["rl"] = reply
+            return RlOutput(**fields_from(RlOutput, reply))
         reply = self.rl.request(
             RlRequest(
                 label=label,

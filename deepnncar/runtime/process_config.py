@@ -88,7 +88,7 @@ def _check_qtable(cfg: Config) -> None:
 
 _WORLD = ("world.camera", "world.tacho", "world.truth")  # what the simulated HAL's stand-ins read (world.pwm: gpio)
 _FEEDS = ("dma.trace", "opto.speed", "gpio.actuation")
-_DMA_ASKS = ("mba.tick", "cv.steer", "lec.steer", "rl.decide", "rl.control", "fog.rl.decide", "fog.control")
+_DMA_ASKS = ("mba.tick", "cv.steer", "lec.steer", "rl.decide", "rl.join", "rl.control", "fog.rl.decide", "fog.control")
 
 # shutdown_first: the DMA stops deciding (0), then GPIO goes neutral (1). neutral_on_loss: without frames (world,
 # camera), samples (mba), the safe controller (cv) or the DMA no cycle is trusted.
@@ -105,11 +105,12 @@ ACTORS: tuple[ActorSpec, ...] = (
     ActorSpec("mba", "message_buffer", _always, "message buffer: one slot, labelled samples on the DMA's tick",
               binds=("mba.tick", "mba.sample"), uses=("camera.image", "opto.speed"), neutral_on_loss=True),
     ActorSpec("cv", "cv_controller", _needs("cv"), "OpenCV lane-detection controller: theta_C, M-hat, STOP",
-              binds=("cv.steer",), uses=("mba.sample",), neutral_on_loss=True, controller=True),
+              binds=("cv.steer", "cv.out"), uses=("mba.sample",), neutral_on_loss=True, controller=True),
     ActorSpec("lec", "lec", _needs("lec"), "speed-aware DAVE-II: theta_L",
-              binds=("lec.steer",), uses=("mba.sample",), controller=True, preflight=(_check_lec,)),
+              binds=("lec.steer", "lec.out"), uses=("mba.sample",), controller=True, preflight=(_check_lec,)),
     ActorSpec("rl", "rl", _needs("rl"), "Q-learning agent: W_L, W_C, nu_SET",
-              binds=("rl.decide", "rl.control"), controller=True, preflight=(_check_qtable,)),
+              binds=("rl.decide", "rl.control", "rl.join"), uses=("cv.out", "lec.out"), controller=True,
+              preflight=(_check_qtable,)),
     ActorSpec("link", "link", _link, "desk-client link (CurveZMQ tcp): modes, e-stop, recording, live view",
               binds=("link.control", "web.command", "link.command", "link.telemetry", "link.frames"),
               uses=("camera.image", *_FEEDS, "world.truth")),
