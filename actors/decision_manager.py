@@ -50,7 +50,7 @@ def main(ctx: ActorContext) -> None:
         sample = tick.request(Tick(label=label, t_tick=t_tick), cfg.runtime.tick_deadline_s)
         if not isinstance(sample, TickReply):
             continue  # no fresh sample: send nothing, so GPIO's watchdog goes neutral if this persists
-        cmd, trace = cycle.step(label, Sample(sample.speed_mps))
+        cmd, trace = cycle.step(label, Sample(sample.speed_mps, frame=sample))
         t_sent = send_command(commands, label, cmd, t_tick)
         traces.send(controllers.trace(t_tick, t_sent, sample, cmd, trace, vmax_fields))
         controllers.between_cycles()  # a task move happens here, after this cycle's command went out

@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import time
 
+import msgspec
+
 from deepnncar.messages import FrameMsg, Sample, Tick, TickReply
 
 from .base import ActorContext
@@ -45,18 +47,10 @@ def main(ctx: ActorContext) -> None:
                 speed_mps=speed_mps,
                 t_capture=frame.t_capture,
                 t_published=time.monotonic(),
+                ring=frame.ring,
+                slot=frame.slot,
             )
-            samples.send(
-                Sample(
-                    label=reply.label,
-                    frame_id=frame.frame_id,
-                    speed_mps=speed_mps,
-                    t_capture=frame.t_capture,
-                    t_published=reply.t_published,
-                    ring=frame.ring,
-                    slot=frame.slot,
-                )
-            )
+            samples.send(Sample(**msgspec.structs.asdict(reply)))  # for the recorder; the DMA names the frame
             ticks.reply(reply)
             last_sent_capture = frame.t_capture
             pending = None

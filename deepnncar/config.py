@@ -64,6 +64,9 @@ class RuntimeParams(BaseModel):
     frame_slots: int = Field(
         16, ge=4, le=256, description="slots of the camera's shared-memory frame ring (a frame lives slots/fps s)"
     )
+    rl_join: bool = Field(
+        True, description="dw: ask the local RL actor together with the controllers (rl.join), not after them"
+    )
     process_start: Literal["zygote", "spawn"] = Field(
         "zygote", description="actors forked from a preloaded zygote, or each spawned as a fresh interpreter"
     )

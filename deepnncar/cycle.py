@@ -10,7 +10,7 @@ components in-process (lockstep, eval, explore, bench); deepnncar.runtime.bus_co
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -21,7 +21,8 @@ from deepnncar.lane_detection import LaneDetector
 @dataclass(frozen=True)
 class Sample:
     speed_mps: float  # measured by the opto-coupler
-    image: np.ndarray | None = None  # in-process only: on the bus each controller takes the frame from the MBA
+    image: np.ndarray | None = None  # in-process only
+    frame: Any = None  # on the bus only: where the frame is in the camera's ring (the MBA's tick reply)
 
 
 @dataclass(frozen=True)

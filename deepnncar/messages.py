@@ -174,12 +174,16 @@ class Tick(Msg, kw_only=True, frozen=True):
 
 
 class TickReply(Msg, kw_only=True, frozen=True):
+    """Sample L's fields, and where its frame is in the camera's ring (the DMA names it in the steer requests)."""
+
     type: ClassVar[str] = "tick_reply"
     label: Label
     frame_id: Count
     speed_mps: SpeedMps
     t_capture: Time
     t_published: Time
+    ring: Uint32
+    slot: Slot
 
 
 class Sample(Msg, kw_only=True, frozen=True):
@@ -196,11 +200,15 @@ class Sample(Msg, kw_only=True, frozen=True):
 
 
 class SteerRequest(Msg, kw_only=True, frozen=True):
-    """speed_pwm: the DMA's current throttle duty (nu), for controllers that use it."""
+    """Steer on sample L, whose frame is (ring, slot, frame_id) in the camera's ring; speed_pwm: the DMA's current
+    throttle duty (nu), for controllers that use it."""
 
     type: ClassVar[str] = "steer_request"
     label: Label
     t_request: Time
+    ring: Uint32
+    slot: Slot
+    frame_id: Count
     speed_pwm: ThrottleDuty | None = None
 
 

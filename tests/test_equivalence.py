@@ -28,6 +28,7 @@ from deepnncar.build import build_cycle, build_world, load_agent
 from deepnncar.config import Config, load_config
 from deepnncar.cycle import Controllers, Cycle, Sample, Steer
 from deepnncar.decision import CvOutput, RlOutput
+from deepnncar.messages import FrameMsg
 from deepnncar.messages import Sample as MsgSample
 from deepnncar.messaging.bus import Bus
 from deepnncar.messaging.frames import FrameRing
@@ -70,8 +71,9 @@ def controller_actors(request: pytest.FixtureRequest) -> Iterator[tuple[Config, 
     remove_runtime_dir(runtime_dir)
 
 
-def publish_sample(samples: Any, ring: FrameRing, label: int, image: Any, speed_mps: float) -> None:
-    """What the camera and the message buffer do for label L: the frame into the ring, where it is on the bus."""
+def publish_sample(samples: Any, ring: FrameRing, label: int, image: Any, speed_mps: float) -> FrameMsg:
+    """What the camera and the message buffer do for label L: the frame into the ring, where it is on the bus (and
+    in the tick reply the DMA gets, returned)."""
     now = time.monotonic()
     slot = ring.write(label, image)
     samples.send(
@@ -85,6 +87,7 @@ def publish_sample(samples: Any, ring: FrameRing, label: int, image: Any, speed_
             slot=slot,
         )
     )
+    return FrameMsg(ring=ring.ring_id, slot=slot, frame_id=label, t_capture=now)
 
 
 @pytest.mark.parametrize("controller_actors", STRATEGIES, indirect=True)
@@ -108,8 +111,8 @@ def test_bus_port_gives_the_in_process_commands(controller_actors: tuple[Config,
         port.deadline_s = 0.1
         rl_join, port.rl_join = port.rl_join, None  # the warm-up asks the controllers only: the agent stays as loaded
         while not ready and time.monotonic() < give_up:  # a subscriber misses what was sent before it joined
-            publish_sample(samples, ring, 1, image, 0.0)
-            first = port.steer(1, Sample(0.0), local.speed_pwm, "lec" in needs)
+            frame = publish_sample(samples, ring, 1, image, 0.0)
+            first = port.steer(1, Sample(0.0, frame=frame), local.speed_pwm, "lec" in needs)
             ready = first.cv is not None and (first.theta_lec is not None or "lec" not in needs)
         assert ready, "the controller actors never answered"
         port.deadline_s, port.rl_join = cfg.runtime.controller_deadline_s, rl_join
@@ -117,8 +120,8 @@ def test_bus_port_gives_the_in_process_commands(controller_actors: tuple[Config,
         steering_seen = set()
         for label in range(2, 152):
             image, speed = world.render(), min(world.truth().speed_mps, 10.0)
-            publish_sample(samples, ring, label, image, speed)
-            cmd, trace = over_bus.step(label, Sample(speed))
+            frame = publish_sample(samples, ring, label, image, speed)
+            cmd, trace = over_bus.step(label, Sample(speed, frame=frame))
             expected, expected_trace = local.step(label, Sample(speed, image))
             where = f"{cfg.run.strategy} label {label}"
             assert trace.missed == expected_trace.missed == (), where

@@ -19,7 +19,7 @@ import pytest
 from stack_helpers import record_actuations, start_up, stop_up
 
 from deepnncar.actors.controller import answer
-from deepnncar.messages import FrameMsg, Sample, SteerRequest
+from deepnncar.messages import FrameMsg, SteerRequest
 from deepnncar.messaging import frames
 from deepnncar.messaging.frames import FrameReader, FrameRing
 from deepnncar.messaging.runtime_dir import create_runtime_dir, remove_runtime_dir
@@ -88,23 +88,19 @@ def test_overwritten_while_read_is_never_an_answer(runtime_dir: Path) -> None:
     reader = FrameReader(runtime_dir, DIMS)
     try:
         ring.write(3, _frame(3))
-        sample = Sample(label=9, frame_id=3, speed_mps=0.0, t_capture=1.0, t_published=1.0, ring=ring.ring_id, slot=3)
-        request = SteerRequest(label=9, t_request=1.0)
+        request = SteerRequest(label=9, t_request=1.0, ring=ring.ring_id, slot=3, frame_id=3)
 
         def lapping(image: np.ndarray, _request: SteerRequest) -> Any:
             ring.write(7, _frame(7))  # slot 3 reused mid-computation
             return FrameMsg(ring=0, slot=0, frame_id=int(image[0, 0, 0]), t_capture=1.0)
 
-        reply = answer(reader, sample, request, lapping)
+        reply = answer(reader, request, lapping)
         assert isinstance(reply, str) and "overwritten while read" in reply
 
         ring.write(11, _frame(11))
-        fresh = Sample(label=10, frame_id=11, speed_mps=0.0, t_capture=1.0, t_published=1.0, ring=ring.ring_id, slot=3)
+        fresh = SteerRequest(label=10, t_request=1.0, ring=ring.ring_id, slot=3, frame_id=11)
         kept = answer(
-            reader,
-            fresh,
-            request,
-            lambda image, _r: FrameMsg(ring=0, slot=0, frame_id=int(image[0, 0, 0]), t_capture=1.0),
+            reader, fresh, lambda image, _r: FrameMsg(ring=0, slot=0, frame_id=int(image[0, 0, 0]), t_capture=1.0)
         )
         assert isinstance(kept, FrameMsg) and kept.frame_id == 11
     finally:

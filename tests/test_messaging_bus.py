@@ -46,7 +46,7 @@ def _cv_fields(label: int) -> dict[str, Any]:
 
 
 def _steer(label: int) -> dict[str, Any]:
-    return {"label": label, "t_request": time.monotonic()}
+    return {"label": label, "t_request": time.monotonic(), "ring": 0, "slot": 0, "frame_id": label}
 
 
 def _join(proc: Any) -> None:

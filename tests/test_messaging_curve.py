@@ -164,7 +164,9 @@ def test_bus_tcp_endpoint_with_curve(keys: Keys, runtime_dir: Path, monkeypatch:
         thread.start()
         client_link = TcpLink(rep.address, curve.CurveClient(keys.allowed_secret, keys.server_public))
         with Bus(runtime_dir, "test-desk", tcp={ep.name: client_link}) as desk:
-            reply = desk.requester(ep.name).request(make("steer_request", {"label": 3, "t_request": 1.0}), GUARD_S)
+            reply = desk.requester(ep.name).request(
+                make("steer_request", {"label": 3, "t_request": 1.0, "ring": 0, "slot": 0, "frame_id": 3}), GUARD_S
+            )
         thread.join(GUARD_S)
         assert reply is not None and fields_of(reply) == {"label": 3, "theta_lec": 14.0, "t_done": 1.0}
         with Bus(runtime_dir, "test-nolink") as bare, pytest.raises(UserError, match="TcpLink"):

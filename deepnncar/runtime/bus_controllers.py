@@ -40,13 +40,18 @@ class BusControllers:
         self.cv = bus.requester("cv.steer")
         self.lec = bus.requester("lec.steer") if "lec" in needs else None
         self.rl = RlRouter(bus, cfg, runtime_dir, log) if "rl" in needs else None
-        self.rl_join = bus.requester("rl.join") if self.rl is not None else None
+        self.rl_join = bus.requester("rl.join") if self.rl is not None and cfg.runtime.rl_join else None
         self.rl_deadline_s = cfg.runtime.rl_deadline_s
         self._joined: int | None = None  # the label this cycle's rl.join was sent for
         self.replies: dict[str, CvReply | LecReply | RlReply] = {}  # this cycle's, for the trace
 
     def steer(self, label: int, sample: Sample, speed_pwm: float, lec: bool) -> Steer:
-        request = SteerRequest(label=label, t_request=time.monotonic(), speed_pwm=speed_pwm)
+        f = sample.frame  # the MBA's tick reply: the frame the controllers read from the ring
+        if f is None:
+            raise ValueError("the bus's controllers need the sample's frame (ring, slot, frame_id)")
+        request = SteerRequest(
+            label=label, t_request=time.monotonic(), ring=f.ring, slot=f.slot, frame_id=f.frame_id, speed_pwm=speed_pwm
+        )
         asks = [(self.cv, request)]
         if lec and self.lec is not None:
             asks.append((self.lec, request))
