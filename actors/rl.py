@@ -19,6 +19,7 @@ from typing import Any
 
 from deepnncar.build import load_agent
 from deepnncar.messages import CvReply, LecReply, RlJoin, RlRequest
+from deepnncar.messaging.bus import Replier
 from deepnncar.resources.rl_service import RlService
 
 from .base import ActorContext
@@ -68,18 +69,32 @@ class Joins:
         return newest > self.pending.label or now - self.since > self.give_up_s
 
 
+def answer_join(join: Replier, joins: Joins, service: RlService) -> None:
+    """Answer the pending join once both outputs are in; give it up (an error) once the DMA has moved on."""
+    full = joins.ready()
+    if full is not None:
+        reply = service.decide(full)
+        assert reply is not None  # the local actor always serves
+        join.reply(reply)
+        joins.pending = None
+    elif joins.pending is not None and joins.abandoned(time.monotonic()):
+        join.reply_error(f"no controller outputs for label {joins.pending.label}")
+        joins.pending = None
+
+
 def main(ctx: ActorContext) -> None:
     cfg, bus = ctx.config, ctx.bus
     agent = load_agent(cfg, learning=cfg.rl.learning, seed=cfg.run.seed)
     service = RlService(agent, os.getpid(), active=True, serve_inactive=True)
     requests = bus.replier("rl.decide")
-    join = bus.replier("rl.join")
-    outputs = [bus.subscriber("cv.out"), bus.subscriber("lec.out")]
+    join = bus.replier("rl.join") if cfg.runtime.rl_join else None
+    outputs = [bus.subscriber("cv.out"), bus.subscriber("lec.out")] if join is not None else []
     control = bus.replier("rl.control") if cfg.rm.enabled else None
     joins = Joins(cfg.runtime.controller_deadline_s + cfg.runtime.rl_deadline_s)
     while not ctx.stopping:
         asks = [requests] if control is None else [requests, control]
-        ready = bus.poll([*asks, *outputs] if joins.pending is not None else [*asks, join, *outputs], POLL_MS)
+        joining = [] if join is None or joins.pending is not None else [join]  # a REP polled must have answered
+        ready = bus.poll([*asks, *joining, *outputs], POLL_MS)
         for sock in ready:
             if sock in outputs:
                 while (out := sock.recv(0)) is not None:
@@ -96,13 +111,6 @@ def main(ctx: ActorContext) -> None:
                     control.reply(answer)
                     if answer.op != "ping":
                         ctx.log.info("%s: ok=%s active=%s", answer.op, answer.ok, answer.active)
-        full = joins.ready()
-        if full is not None:
-            reply = service.decide(full)
-            assert reply is not None
-            join.reply(reply)
-            joins.pending = None
-        elif joins.abandoned(time.monotonic()):
-            join.reply_error(f"no controller outputs for label {joins.pending.label if joins.pending else '?'}")
-            joins.pending = None
+        if join is not None:
+            answer_join(join, joins, service)
         ctx.heartbeat()

@@ -144,7 +144,8 @@ def test_sigstop_each_actor_deadlines_and_simplex_rules(tmp_path: Path, stack_fa
 
 def test_dropped_and_delayed_messages_on_every_link(tmp_path: Path, stack_factory: list[StackUnderTest]) -> None:
     chaos = "seed=8,drop=0.08,delay=0.04,delay_ms=20:300,links=all"
-    links = {"camera.image", "opto.speed", "mba.tick", "mba.sample", "cv.steer", "lec.steer", "rl.decide",
+    # dw asks the RL actor on rl.join, which takes the controllers' cv.out / lec.out; mba.sample is the recorder's
+    links = {"camera.image", "opto.speed", "mba.tick", "cv.steer", "lec.steer", "rl.join", "cv.out", "lec.out",
              "gpio.command", "world.camera", "world.pwm", "supervisor.heartbeat"}  # fmt: skip
     stack = StackUnderTest(tmp_path / "chaos", "dw", duration_s=120, chaos=chaos)
     stack_factory.append(stack)
