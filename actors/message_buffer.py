@@ -1,5 +1,6 @@
 """The message buffer actor (MBA): one slot holding the newest frame and speed; on the DMA's sampling tick it
-labels the slot and publishes it to the controllers, waiting first for a frame newer than the last one sent."""
+labels the slot and publishes it to the controllers, waiting first for a frame newer than the last one sent.
+The frame stays in the camera's shared-memory ring: the MBA passes on where it is (deepnncar/messaging/frames.py)."""
 
 from __future__ import annotations
 
@@ -7,7 +8,7 @@ import time
 
 import msgspec
 
-from deepnncar.messages import ImageMsg, Sample, Tick, TickReply
+from deepnncar.messages import FrameMsg, Sample, Tick, TickReply
 
 from .base import ActorContext
 
@@ -20,7 +21,7 @@ def main(ctx: ActorContext) -> None:
     speeds = bus.subscriber("opto.speed")
     ticks = bus.replier("mba.tick")
     samples = bus.publisher("mba.sample")
-    frame: ImageMsg | None = None
+    frame: FrameMsg | None = None
     speed_mps = 0.0
     last_sent_capture = -1.0
     pending: Tick | None = None
@@ -46,8 +47,10 @@ def main(ctx: ActorContext) -> None:
                 speed_mps=speed_mps,
                 t_capture=frame.t_capture,
                 t_published=time.monotonic(),
+                ring=frame.ring,
+                slot=frame.slot,
             )
-            samples.send(Sample(**msgspec.structs.asdict(reply), image=frame.image))
+            samples.send(Sample(**msgspec.structs.asdict(reply)))  # for the recorder; the DMA names the frame
             ticks.reply(reply)
             last_sent_capture = frame.t_capture
             pending = None

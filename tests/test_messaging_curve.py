@@ -164,7 +164,9 @@ def test_bus_tcp_endpoint_with_curve(keys: Keys, runtime_dir: Path, monkeypatch:
         thread.start()
         client_link = TcpLink(rep.address, curve.CurveClient(keys.allowed_secret, keys.server_public))
         with Bus(None, "test-desk", tcp={ep.name: client_link}) as desk:  # tcp only: no runtime directory
-            reply = desk.requester(ep.name).request(make("steer_request", {"label": 3, "t_request": 1.0}), GUARD_S)
+            reply = desk.requester(ep.name).request(
+                make("steer_request", {"label": 3, "t_request": 1.0, "ring": 0, "slot": 0, "frame_id": 3}), GUARD_S
+            )
             with pytest.raises(ValueError, match="no runtime directory"):
                 desk.publisher("gpio.command")  # an ipc endpoint
         thread.join(GUARD_S)
