@@ -17,7 +17,8 @@ import psutil
 import pytest
 from stack_helpers import record_actuations, run_up, start_up
 
-from deepnncar.runtime.process_start import COMM_PREFIX
+from deepnncar.config import load_config
+from deepnncar.runtime.process_start import COMM_PREFIX, make_starter
 
 pytestmark = pytest.mark.stack
 
@@ -124,6 +125,10 @@ def test_zygote_inherits_nothing_restarts_and_dies_with_the_supervisor(tmp_path:
             held = [os.readlink(f"/proc/{actor.pid}/fd/{fd}") for fd in os.listdir(f"/proc/{actor.pid}/fd")]
             assert sockets[0] not in held and "anon_inode:[pidfd]" not in held, held
 
+        # `up`'s pre-flight check ran in a child that is gone: the zygote is the supervisor's only child (no
+        # multiprocessing resource tracker, no check interpreter left over).
+        assert [c.pid for c in psutil.Process(up.pid).children()] == [zygote.pid]
+
         # Restart: a killed actor is forked again by the zygote.
         old = actors["opto"].pid
         os.kill(old, signal.SIGKILL)
@@ -141,3 +146,38 @@ def test_zygote_inherits_nothing_restarts_and_dies_with_the_supervisor(tmp_path:
         if up.poll() is None:
             up.kill()
             up.wait()
+
+
+@pytest.mark.parametrize("method", ["zygote", "spawn"])
+def test_preflight_check_runs_in_a_child_and_reports_one_line(tmp_path: Path, method: str) -> None:
+    """`up`'s check of the run's files, through either process start: a good run's files pass, a missing Q-table is
+    its one line; the zygote forks the check (a child of its own) and, after it, has no child left."""
+    good = load_config(overrides={"run.strategy": "dw"})
+    missing = tmp_path / "no-such-q.npz"
+    bad = load_config(overrides={"run.strategy": "dw", "rl.qtable": str(missing)})
+    starter = make_starter(method, ["deepnncar.actors.rl"])
+    starter.start_service()
+    try:
+        assert starter.check(good.model_dump_json()) is None
+        problem = starter.check(bad.model_dump_json())
+        assert problem is not None and str(missing) in problem and "\n" not in problem, problem
+        if method == "zygote":
+            assert starter.pid is not None
+            assert _wait_for(lambda: psutil.Process(starter.pid).children() == [] or None, 10), "check child left"
+    finally:
+        starter.close()
+    if starter.pid is not None:
+        assert not _alive(starter.pid)
+
+
+def test_zygote_refuses_an_unknown_entry() -> None:
+    """A fork request names what the child runs from a fixed table (an actor or the pre-flight check), nothing else;
+    a bad request is answered with an error and the zygote goes on serving."""
+    starter = make_starter("zygote")
+    starter.start_service()
+    try:
+        with pytest.raises(OSError, match="no entry 'os'"):
+            starter._fork("os", ["x"], "x")  # type: ignore[attr-defined]
+        assert starter.check(load_config().model_dump_json()) is None  # still serving
+    finally:
+        starter.close()

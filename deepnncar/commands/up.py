@@ -6,6 +6,7 @@ import argparse
 import json
 import sys
 import tempfile
+import time
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -85,6 +86,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     from deepnncar.errors import UserError
 
+    marks = {"up_t": time.monotonic()}  # start-up phases, in the report (docs/results.md, "Start-up")
     args.config = args.config or default_config(args.hal)
     cfg = config_from_args(args, FLAGS)
     if args.camera is not None and cfg.hal != "car":
@@ -106,15 +108,16 @@ def run(args: argparse.Namespace) -> int:
 
     starter = open_starter(cfg)  # the zygote imports while the run's files are checked (docs/architecture.md)
     try:
-        return _checked_run(args, cfg, starter)
+        return _checked_run(args, cfg, starter, marks)
     finally:
         starter.close()
 
 
-def _checked_run(args: argparse.Namespace, cfg: Config, starter: ProcessStarter) -> int:
+def _checked_run(args: argparse.Namespace, cfg: Config, starter: ProcessStarter, marks: dict[str, float]) -> int:
     from deepnncar.errors import EXIT_USER_ERROR
 
-    check_in_child(cfg)
+    check_files(cfg, starter)
+    marks["checked_t"] = time.monotonic()
     if cfg.rm.enabled and cfg.rm.fog_devices:
         from deepnncar.resources.fog_link import check_car_keys
 
@@ -131,7 +134,13 @@ def _checked_run(args: argparse.Namespace, cfg: Config, starter: ProcessStarter)
     try:
         with open(log_path, "ab") as log_file:
             supervisor = Supervisor(
-                cfg, log_file, None if args.quiet else sys.stderr, recorder, log_path=log_path, starter=starter
+                cfg,
+                log_file,
+                None if args.quiet else sys.stderr,
+                recorder,
+                log_path=log_path,
+                starter=starter,
+                startup_marks=marks,
             )
             report = supervisor.run()
     finally:
@@ -156,34 +165,14 @@ def fmt(value: float | None) -> str:
     return "-" if value is None else f"{value:.1f}"
 
 
-def check_run_files(cfg_json: str) -> str | None:
-    """Run this run's actors' pre-flight checks (the track or the camera, the model, the Q-table: what the actors will
-    open); the first problem as one line, or None."""
-    from deepnncar.config import Config
-    from deepnncar.errors import UserError
-    from deepnncar.runtime.process_config import actors_for
-
-    cfg = Config.model_validate_json(cfg_json)
-    try:
-        for spec in actors_for(cfg):
-            for check in spec.preflight:
-                check(cfg)
-    except UserError as exc:
-        return str(exc)
-    return None
-
-
-def check_in_child(cfg: Config) -> None:
+def check_files(cfg: Config, starter: ProcessStarter) -> None:
     """A bad track, model or Q-table, or no camera, fails here, in one line, not inside an actor. The check runs in a
-    short-lived process so SciPy, OpenCV, onnxruntime and the Q-table do not stay resident in the supervisor for the
-    whole drive."""
-    import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor
-
+    short-lived child of the process start (forked from the zygote, whose libraries are loaded already), so SciPy,
+    onnxruntime and the Q-table do not stay resident in the supervisor for the whole drive
+    (deepnncar/runtime/preflight.py)."""
     from deepnncar.errors import UserError
 
-    with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn")) as pool:
-        problem = pool.submit(check_run_files, cfg.model_dump_json()).result()
+    problem = starter.check(cfg.model_dump_json())
     if problem is not None:
         where, _, what = problem.partition(": ")
         raise UserError(where, what)

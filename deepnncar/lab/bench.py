@@ -80,6 +80,49 @@ class CpuSampler:
         return (inside[-1][1] - inside[0][1]) / (inside[-1][0] - inside[0][0])
 
 
+STARTUP_ORDER = (
+    ("process_t", "interpreter started"),
+    ("up_t", "`up` imported"),
+    ("zygote_launched_t", "zygote launched"),
+    ("zygote_ready_t", "zygote preloaded"),
+    ("checked_t", "run's files checked"),
+    ("supervisor_t", "supervisor loop"),
+)
+FIRST_CYCLE = (
+    ("first_capture_t", "first frame captured"),
+    ("first_sample_t", "first sample"),
+    ("first_command_t", "first command sent"),
+    ("first_actuation_t", "first actuation"),
+)
+
+
+def startup_phases(marks: dict[str, Any], launched: float) -> dict[str, Any]:
+    """Seconds from launch to the end of each start-up phase (the report's `startup_t`, CLOCK_MONOTONIC): `up`'s
+    own steps, each actor started and ready (its first heartbeat), then the first cycle."""
+
+    def since(t: float | None) -> float | None:
+        return None if t is None else round(t - launched, 3)
+
+    out: dict[str, Any] = {key: since(marks.get(key)) for key, _ in (*STARTUP_ORDER, *FIRST_CYCLE)}
+    out["actor_started"] = {n: since(t) for n, t in (marks.get("actor_started_t") or {}).items()}
+    out["actor_ready"] = {n: since(t) for n, t in (marks.get("actor_ready_t") or {}).items()}
+    return out
+
+
+def format_startup(phases: dict[str, Any]) -> str:
+    """One line: each phase's end, seconds after launch."""
+
+    def f(v: float | None) -> str:
+        return "-" if v is None else f"{v:.2f}"
+
+    head = [f"{label} {f(phases.get(key))}" for key, label in STARTUP_ORDER]
+    ready = phases.get("actor_ready") or {}
+    started = phases.get("actor_started") or {}
+    actors = ", ".join(f"{n} {f(started.get(n))}->{f(t)}" for n, t in sorted(ready.items(), key=lambda kv: kv[1] or 0))
+    tail = [f"{label} {f(phases.get(key))}" for key, label in FIRST_CYCLE]
+    return " | ".join([*head, f"actors started->ready: {actors}", *tail])
+
+
 def actor_names(report: dict[str, Any]) -> dict[int, str]:
     names = {int(pid): name for name, a in report["actors"].items() for pid in a["pids"]}
     names[int(report["supervisor_pid"])] = "supervisor"
@@ -142,6 +185,7 @@ def run_up(
     report = json.loads(report_path.read_text())
     first = report.get("first_actuation_t")
     report["startup_s"] = None if first is None else first - launched
+    report["startup_phases_s"] = startup_phases(report.get("startup_t") or {}, launched)
     names = actor_names(report)
     report["pss_mb"] = peak_pss
     report["pss_by_actor_mb"] = {names.get(pid, "other"): mb for pid, mb in peak_by_pid.items()}
@@ -209,6 +253,7 @@ def _up_entry(rep: dict[str, Any]) -> dict[str, Any]:
         "frames_skipped": rep["frames_skipped"],
         "missed_deadlines": rep["missed_deadlines"],
         "startup_s": rep["startup_s"],
+        "startup_phases_s": rep["startup_phases_s"],
         "pss_mb": rep["pss_mb"],
         "pss_without_world_mb": rep["pss_without_world_mb"],
         "pss_by_actor_mb": rep["pss_by_actor_mb"],
@@ -347,6 +392,9 @@ def format_bench(result: dict[str, Any]) -> str:
         for name, s in block.items():
             per = ", ".join(f"{k} {v:.2f}" for k, v in s["cpu_ms"]["actors_ms"].items())
             lines.append(f"CPU ms/cycle {name} ({start}): {per}")
+    for start, block in result["process_start"].items():
+        for name, s in block.items():
+            lines.append(f"start-up {name} ({start}), s after launch: {format_startup(s['startup_phases_s'])}")
     for label, p in result.get("peer", {}).items():
         lines.append(
             f"peer loop ({label}, one process, 30 Hz): CPU {f(p['cpu_ms_per_cycle'])} ms/cycle, f->a p50 "

@@ -59,7 +59,11 @@ PRELOAD_LIBRARIES = (
 )
 ZYGOTE_MODULE = "deepnncar.runtime.process_start"
 COMM_PREFIX = "dnc-"  # an actor's process name (/proc/PID/comm, 15 characters at most): dnc-cv, dnc-lec, ...
-MAX_MESSAGE = 65536
+MAX_MESSAGE = 1 << 17  # a request carries the config's JSON for the pre-flight check (about 5 kB)
+# What a forked child may run, by the name a request gives: an actor, or up's pre-flight check of the run's files.
+# Found by module name: the runtime starts them, it does not depend on their code (docs/architecture.md, "Layers").
+ENTRIES = {"actor": "deepnncar.actors.__main__", "preflight": "deepnncar.runtime.preflight"}
+PREFLIGHT_NAME = "preflight"
 READY_TIMEOUT_S = 60.0
 
 
@@ -80,10 +84,25 @@ class ProcessStarter(Protocol):
     method: StartMethod
     pid: int | None  # the zygote's pid (None for spawn)
     output: IO[bytes] | None  # the zygote's own output, for the run's log (None for spawn)
+    marks: dict[str, float]  # start-up timestamps (CLOCK_MONOTONIC): zygote launched, zygote ready
 
     def start_service(self) -> None: ...
     def start(self, name: str, runtime_dir: Path) -> ActorHandle: ...
+    def check(self, cfg_json: str) -> str | None: ...
     def close(self) -> None: ...
+
+
+def preflight_result(code: int, output: str) -> str | None:
+    """The pre-flight child's verdict: None (exit 0), its one line (exit 2, a user error); anything else is a bug in
+    the check, raised with what it printed."""
+    from deepnncar.errors import EXIT_USER_ERROR
+
+    lines = [ln for ln in output.splitlines() if ln.strip()]
+    if code == 0:
+        return None
+    if code == EXIT_USER_ERROR and lines:
+        return lines[-1]
+    raise RuntimeError(f"the pre-flight check of the run's files failed (status {code}): {output.strip()}")
 
 
 def actor_name(proc: psutil.Process) -> str | None:
@@ -114,12 +133,21 @@ class SpawnStarter:
     pid: int | None = None
     output: IO[bytes] | None = None
 
+    def __init__(self) -> None:
+        self.marks: dict[str, float] = {}
+
     def start_service(self) -> None:
         pass
 
     def start(self, name: str, runtime_dir: Path) -> ActorHandle:
         cmd = [sys.executable, "-m", "deepnncar.actors", *actor_argv(name, runtime_dir)]
         return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+
+    def check(self, cfg_json: str) -> str | None:
+        """The run's files checked in a fresh interpreter; the config's JSON on its stdin, not its command line."""
+        cmd = [sys.executable, "-m", ENTRIES["preflight"]]
+        done = subprocess.run(cmd, input=cfg_json, capture_output=True, text=True, check=False)
+        return preflight_result(done.returncode, done.stdout + done.stderr)
 
     def close(self) -> None:
         pass
@@ -173,6 +201,7 @@ class ZygoteStarter:
         self._exits: dict[int, int] = {}
         self._live: set[int] = set()
         self._ready = False
+        self.marks: dict[str, float] = {}
 
     def start_service(self) -> None:
         """Launch the zygote now, without waiting: its imports run while the caller goes on (`up` checks the run's
@@ -195,6 +224,7 @@ class ZygoteStarter:
         if not reply.get("ok"):
             raise RuntimeError(f"process start: the zygote failed to preload: {reply.get('error')}")
         self._ready = True
+        self.marks.setdefault("zygote_ready_t", float(reply.get("t", time.monotonic())))
 
     def _launch(self) -> None:
         self._lost()
@@ -204,6 +234,7 @@ class ZygoteStarter:
         env.setdefault("OPENBLAS_NUM_THREADS", "1")  # importing numpy then starts no thread in the zygote
         cmd = [sys.executable, "-m", ZYGOTE_MODULE, "--fd", str(theirs.fileno())]
         cmd += ["--preload", ",".join(self.preload)]
+        self.marks.setdefault("zygote_launched_t", time.monotonic())
         with theirs:
             self._popen = subprocess.Popen(
                 cmd,
@@ -270,13 +301,27 @@ class ZygoteStarter:
         return self._exits.pop(pid, None)
 
     def start(self, name: str, runtime_dir: Path) -> ActorHandle:
+        return self._fork("actor", actor_argv(name, runtime_dir), name)
+
+    def check(self, cfg_json: str) -> str | None:
+        """The run's files checked in a child forked from the zygote (its libraries are loaded already); the config
+        travels in the request, over the private socketpair."""
+        child = self._fork("preflight", [cfg_json], PREFLIGHT_NAME)
+        assert child.stdout is not None
+        with child.stdout:
+            output = child.stdout.read().decode(errors="replace")  # until the child exits and the pipe closes
+        return preflight_result(child.wait(), output)
+
+    def _fork(self, entry: str, argv: list[str], name: str) -> ZygoteChild:
         sock = self._ensure_running()
+        request = json.dumps({"entry": entry, "argv": argv}).encode()
+        if len(request) > MAX_MESSAGE:
+            raise OSError(f"process start: the request for {name} is {len(request)} bytes (at most {MAX_MESSAGE})")
         read_end, write_end = os.pipe()
         try:
-            request = json.dumps({"argv": actor_argv(name, runtime_dir)}).encode()
             socket.send_fds(sock, [request], [write_end])
         finally:
-            os.close(write_end)  # the actor holds the only write end: its exit closes the pipe
+            os.close(write_end)  # the child holds the only write end: its exit closes the pipe
         reply = self._request_reply("started", READY_TIMEOUT_S)
         if "error" in reply:
             os.close(read_end)
@@ -330,8 +375,8 @@ def _send(sock: socket.socket, msg: dict) -> None:
         sock.send(json.dumps(msg).encode())
 
 
-def _run_actor(argv: list[str], out_fd: int, zygote_pid: int) -> int:
-    """In the forked child: stdio to the supervisor's pipe, nothing else inherited, then the actor's main."""
+def _run_child(entry: str, argv: list[str], out_fd: int, zygote_pid: int) -> int:
+    """In the forked child: stdio to the supervisor's pipe, nothing else inherited, then the entry's main."""
     null = os.open(os.devnull, os.O_RDONLY)
     os.dup2(null, 0)
     os.dup2(out_fd, 1)
@@ -342,15 +387,15 @@ def _run_actor(argv: list[str], out_fd: int, zygote_pid: int) -> int:
     die_with_parent()
     if os.getppid() != zygote_pid:  # the zygote died before PDEATHSIG was armed
         return 1
+    name = argv[0] if entry == "actor" else PREFLIGHT_NAME
     with contextlib.suppress(OSError):  # ps and top show the actor's name, not ten times the zygote's command
-        Path("/proc/self/comm").write_text(f"{COMM_PREFIX}{argv[0]}"[:15])
-    # the entry point spawn runs as `-m deepnncar.actors`, found by the same name: the runtime starts actors, it does
-    # not depend on their code (docs/architecture.md, "Layers")
-    entry: Callable[[list[str]], int] = importlib.import_module("deepnncar.actors.__main__").main
-    return entry(argv)
+        Path("/proc/self/comm").write_text(f"{COMM_PREFIX}{name}"[:15])
+    # the entry point spawn runs as `-m deepnncar.actors` (or `-m deepnncar.runtime.preflight`), by the same name
+    main: Callable[[list[str]], int] = importlib.import_module(ENTRIES[entry]).main
+    return main(argv)
 
 
-def _fork_actor(argv: list[str], out_fd: int) -> int:
+def _fork_child(entry: str, argv: list[str], out_fd: int) -> int:
     zygote_pid = os.getpid()
     sys.stdout.flush()
     sys.stderr.flush()
@@ -360,7 +405,7 @@ def _fork_actor(argv: list[str], out_fd: int) -> int:
         return pid
     code = 1
     try:
-        code = _run_actor(argv, out_fd, zygote_pid)
+        code = _run_child(entry, argv, out_fd, zygote_pid)
     except SystemExit as exc:
         code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
     except BaseException:
@@ -373,21 +418,24 @@ def _fork_actor(argv: list[str], out_fd: int) -> int:
     return 0  # not reached
 
 
-def _request(sock: socket.socket) -> tuple[list[str], int] | None:
-    """The next fork request (argv, output fd); None once the supervisor has closed the link."""
+def _request(sock: socket.socket) -> tuple[str, list[str], int] | None:
+    """The next fork request (entry, argv, output fd); None once the supervisor has closed the link."""
     data, fds, _flags, _addr = socket.recv_fds(sock, MAX_MESSAGE, 1)
     if not data:
         return None
     try:
-        argv = json.loads(data)["argv"]
+        request = json.loads(data)
+        argv, entry = request["argv"], request.get("entry", "actor")
         if not (isinstance(argv, list) and all(isinstance(a, str) for a in argv)) or len(fds) != 1:
             raise ValueError("expected {'argv': [str, ...]} and one descriptor")
+        if entry not in ENTRIES or (entry == "actor" and not argv):
+            raise ValueError(f"no entry {entry!r} (one of {', '.join(ENTRIES)})")
     except (ValueError, KeyError, TypeError) as err:
         for fd in fds:
             os.close(fd)
         _send(sock, {"started": None, "error": f"bad request: {err}"})
         return _request(sock)
-    return argv, fds[0]
+    return entry, argv, fds[0]
 
 
 def serve(sock: socket.socket) -> None:
@@ -408,9 +456,9 @@ def serve(sock: socket.socket) -> None:
         req = _request(sock)
         if req is None:
             return  # the supervisor closed the link; exiting SIGTERMs any actor left (PR_SET_PDEATHSIG)
-        argv, out_fd = req
+        entry, argv, out_fd = req
         try:
-            pid = _fork_actor(argv, out_fd)
+            pid = _fork_child(entry, argv, out_fd)
             children[os.pidfd_open(pid)] = pid
         except OSError as err:
             with contextlib.suppress(OSError):
@@ -433,7 +481,7 @@ def main(argv: list[str] | None = None) -> int:
     except Exception as err:  # an actor module that fails to import: the supervisor says so and stops
         _send(sock, {"ready": True, "ok": False, "error": f"{type(err).__name__}: {err}"})
         return 1
-    _send(sock, {"ready": True, "ok": True, "pid": os.getpid()})
+    _send(sock, {"ready": True, "ok": True, "pid": os.getpid(), "t": time.monotonic()})
     serve(sock)
     return 0
 

@@ -25,6 +25,7 @@ class RunStats:
         self.hal = hal
         self.offload = OffloadStats()  # resource manager: RL placement, events, nu_MAX
         self.first_actuation_t: float | None = None
+        self._first_trace: Trace | None = None
         self.last_frame_id: int | None = None
         self.frames_skipped = 0  # camera frames no cycle used: the pipeline fell behind the camera
         self.cycles = 0
@@ -69,6 +70,8 @@ class RunStats:
             self.measured_temperature_c = celsius
 
     def _on_trace(self, f: Trace) -> None:
+        if self._first_trace is None:
+            self._first_trace = f
         label = f.label
         self.cycles += 1
         if self.last_label and label > self.last_label + 1:
@@ -89,6 +92,16 @@ class RunStats:
         self._captures[label] = f.t_capture
         while len(self._captures) > KEEP_CAPTURES:
             self._captures.popitem(last=False)
+
+    def first_cycle_marks(self) -> dict[str, float | None]:
+        """The first traced cycle's frame capture, sample and command times, and the first applied command."""
+        first = self._first_trace
+        return {
+            "first_capture_t": None if first is None else first.t_capture,
+            "first_sample_t": None if first is None else first.t_sample,
+            "first_command_t": None if first is None else first.t_sent,
+            "first_actuation_t": self.first_actuation_t,
+        }
 
     def _on_actuation(self, f: Actuation) -> None:
         self.actuations += 1

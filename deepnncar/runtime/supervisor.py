@@ -48,6 +48,8 @@ class ActorProcess:
     backoff_s: float = 0.0
     pids: list[int] = field(default_factory=list)
     tap: OutputTap | None = None  # the running process's output
+    first_started_t: float | None = None  # start-up phases: its first process started, its first heartbeat sent
+    first_ready_t: float | None = None
 
 
 @dataclass(frozen=True)
@@ -82,6 +84,7 @@ class Supervisor:
         log_path: Path | None = None,
         errors_out: IO[str] | None = sys.stderr,
         starter: ProcessStarter | None = None,
+        startup_marks: dict[str, float] | None = None,
     ) -> None:
         self.cfg = cfg
         self.recorder = recorder
@@ -98,6 +101,7 @@ class Supervisor:
         self._bus: Bus | None = None
         self._last_watch: float | None = None
         self._starter: ProcessStarter | None = starter  # given: already launched by `up` (open_starter)
+        self._marks = dict(startup_marks or {})  # `up`'s own start-up timestamps, for the report's phases
 
     # --- processes -------------------------------------------------------------------------------------------
     def _spawn(self, proc: ActorProcess, now: float) -> int:
@@ -107,6 +111,8 @@ class Supervisor:
         assert proc.popen.stdout is not None
         proc.tap = OutputTap(proc.spec.name, proc.popen.stdout, self.log)
         proc.started_at = now
+        if proc.first_started_t is None:
+            proc.first_started_t = time.monotonic()
         proc.last_beat = None
         proc.restart_at = None
         proc.pids.append(proc.popen.pid)
@@ -305,6 +311,8 @@ class Supervisor:
                     proc = self.actors.get(msg.name)
                     if proc is not None and proc.popen is not None and msg.pid == proc.popen.pid:
                         proc.last_beat = now
+                        if proc.first_ready_t is None:  # the actor's first heartbeat: set up and in its loop
+                            proc.first_ready_t = msg.t
                         self.stats.on_heartbeat(msg)
                 else:
                     self.stats.on_message(msg, now)
@@ -346,4 +354,21 @@ class Supervisor:
         report["supervisor_pid"] = os.getpid()
         starter = self._starter
         report["process_start"] = {"method": self.cfg.runtime.process_start, "zygote_pid": starter and starter.pid}
+        report["startup_t"] = self._startup_marks()
         return report
+
+    def _startup_marks(self) -> dict[str, Any]:
+        """When each start-up phase ended (CLOCK_MONOTONIC, shared by every process; docs/results.md, "Start-up"):
+        `up` launched and checked the run's files, the zygote was ready, each actor was started and sent its first
+        heartbeat, the first frame was captured and sampled, the first command applied."""
+        import psutil  # (the supervisor already has it loaded: the process start's actor naming)
+
+        wall_to_mono = time.monotonic() - time.time()
+        marks: dict[str, Any] = {"process_t": psutil.Process().create_time() + wall_to_mono, **self._marks}
+        if self._starter is not None:
+            marks.update(self._starter.marks)
+        marks["supervisor_t"] = self.stats.started_at
+        marks["actor_started_t"] = {n: p.first_started_t for n, p in self.actors.items()}
+        marks["actor_ready_t"] = {n: p.first_ready_t for n, p in self.actors.items()}
+        marks.update(self.stats.first_cycle_marks())
+        return marks
