@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from typing import NoReturn
 
@@ -48,6 +49,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    if (sys.argv[1:] if argv is None else argv)[:1] == ["up"] and "numpy" not in sys.modules:
+        # The supervisor does no linear algebra. With OpenBLAS held to one thread, importing numpy (the parser does)
+        # starts no thread, so `up` is single-threaded until its bus opens and can fork the zygote from itself,
+        # sharing its libraries with every actor (deepnncar/runtime/process_start.py). The actors had it anyway.
+        os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args))

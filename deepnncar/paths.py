@@ -60,3 +60,12 @@ def resolve_shipped(name: str | Path) -> Path:
     if path.is_absolute() or path.exists():
         return path.resolve()
     return project_root() / path
+
+
+def cache_dir() -> Path:
+    """Where built artefacts are kept (tarp textures, track tables): $DEEPNNCAR_CACHE, else $XDG_CACHE_HOME/deepnncar,
+    else ~/.cache/deepnncar."""
+    if os.environ.get("DEEPNNCAR_CACHE"):
+        return Path(os.environ["DEEPNNCAR_CACHE"])
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "deepnncar"

@@ -72,7 +72,9 @@ def test_help_without_the_lab(tmp_path: Path) -> None:
 
 
 def test_the_simulator_without_the_sim_extra_is_one_line(tmp_path: Path) -> None:
-    done = deepnncar(car_env(tmp_path), "up", "--hal", "sim", "--duration", "2", "--quiet")
+    """A track built before is cached (deepnncar/sim/track.py): the cold cache of a new install needs SciPy."""
+    env = car_env(tmp_path, DEEPNNCAR_CACHE=str(tmp_path / "cache"))
+    done = deepnncar(env, "up", "--hal", "sim", "--duration", "2", "--quiet")
     assert done.returncode == 2, done.stderr
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1 and "track1.yaml: the simulated track needs SciPy: pip install 'deepnncar[sim]'" in lines[0]

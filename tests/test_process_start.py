@@ -18,7 +18,7 @@ import pytest
 from stack_helpers import record_actuations, run_up, start_up
 
 from deepnncar.config import load_config
-from deepnncar.runtime.process_start import COMM_PREFIX, make_starter
+from deepnncar.runtime.process_start import COMM_PREFIX, ZYGOTE_COMM, make_starter
 
 pytestmark = pytest.mark.stack
 
@@ -30,7 +30,7 @@ def _zygote_of(up_pid: int) -> psutil.Process | None:
         kids = psutil.Process(up_pid).children()
     except psutil.NoSuchProcess:
         return None
-    zygotes = [k for k in kids if "deepnncar.runtime.process_start" in " ".join(k.cmdline())]
+    zygotes = [k for k in kids if k.name() == ZYGOTE_COMM]
     return zygotes[0] if zygotes else None
 
 
@@ -41,7 +41,7 @@ def _actors(zygote: psutil.Process) -> dict[str, psutil.Process]:
             name = Path(f"/proc/{child.pid}/comm").read_text().strip()
         except OSError:
             continue
-        if name.startswith(COMM_PREFIX):
+        if name.startswith(COMM_PREFIX) and name != ZYGOTE_COMM:
             out[name.removeprefix(COMM_PREFIX)] = child
     return out
 
@@ -68,6 +68,7 @@ def test_run_through_the_zygote_leaves_no_process(tmp_path: Path) -> None:
     assert res.returncode == 0, res.stderr
     report = json.loads((tmp_path / "r.json").read_text())
     assert report["process_start"]["method"] == "zygote"
+    assert report["process_start"]["zygote_launches"] == ["fork"]  # from `up` itself: its libraries shared
     assert set(report["actors"]) == CV_ACTORS
     assert report["cycles"] > 0  # the forked actors ran the cycle
     pids = [p for a in report["actors"].values() for p in a["pids"]] + [report["process_start"]["zygote_pid"]]
@@ -100,7 +101,7 @@ def test_spawn_is_still_there(tmp_path: Path) -> None:
             up.wait()
     assert up.returncode == 0
     report = json.loads((tmp_path / "r.json").read_text())
-    assert report["process_start"] == {"method": "spawn", "zygote_pid": None}
+    assert report["process_start"] == {"method": "spawn", "zygote_pid": None, "zygote_launches": []}
     assert report["cycles"] > 0
     assert [p for a in report["actors"].values() for p in a["pids"] if _alive(p)] == []
 
@@ -116,10 +117,16 @@ def test_zygote_inherits_nothing_restarts_and_dies_with_the_supervisor(tmp_path:
         # Nothing to inherit: one thread, and no descriptor but stdio, the link to the supervisor and one pidfd
         # per actor (how it waits for them); a forked actor holds none of these.
         assert zygote.num_threads() == 1
-        fds = {int(fd) for fd in os.listdir(f"/proc/{zygote.pid}/fd")}
-        links = sorted(os.readlink(f"/proc/{zygote.pid}/fd/{fd}") for fd in fds - {0, 1, 2})
+
+        def zygote_links() -> list[str]:
+            fds = {int(fd) for fd in os.listdir(f"/proc/{zygote.pid}/fd")}
+            return sorted(os.readlink(f"/proc/{zygote.pid}/fd/{fd}") for fd in fds - {0, 1, 2})
+
+        # (the zygote opens an actor's pidfd just after forking it: on a loaded machine, a moment later)
+        links = _wait_for(lambda: (x := zygote_links()).count("anon_inode:[pidfd]") == len(actors) and x, 10)
+        links = links or zygote_links()
         sockets = [x for x in links if x.startswith("socket:")]
-        assert len(sockets) == 1 and links.count("anon_inode:[pidfd]") == len(actors), links
+        assert len(sockets) == 1 and links.count("anon_inode:[pidfd]") == len(actors), (links, actors)
         assert len(links) == 1 + len(actors), links
         for actor in actors.values():
             held = [os.readlink(f"/proc/{actor.pid}/fd/{fd}") for fd in os.listdir(f"/proc/{actor.pid}/fd")]

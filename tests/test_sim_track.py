@@ -143,3 +143,44 @@ def test_octagon_track1_is_the_photo_measurement_and_drivable(tmp_path: Path) ->
     share = float(np.mean([t.segment_at(x) == "straight" for x in s]))
     kidney_share = float(np.mean([kidney.segment_at(x) == "straight" for x in np.arange(0, kidney.length_m, 0.02)]))
     assert share > kidney_share
+
+
+def _table_of(track: Track) -> dict[str, np.ndarray]:
+    return {"s": track._s, "x": track._x, "y": track._y, "heading": track._heading, "kappa": track._kappa}
+
+
+def test_the_arc_length_table_is_cached_and_a_damaged_entry_rebuilt(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The spline's table is kept in the cache (a second load needs no SciPy); the cached table is the built one, bit
+    for bit, and a damaged entry is built again."""
+    monkeypatch.setenv("DEEPNNCAR_CACHE", str(tmp_path / "cache"))
+    built = load_track(tracks_dir() / "track1.yaml")
+    entries = list((tmp_path / "cache" / "tracks").glob("*.npz"))
+    assert len(entries) == 1
+    cached = load_track(tracks_dir() / "track1.yaml")
+    assert cached.length_m == built.length_m
+    for name, values in _table_of(built).items():
+        assert np.array_equal(_table_of(cached)[name], values), name
+    entries[0].write_bytes(b"not an npz")
+    again = load_track(tracks_dir() / "track1.yaml")
+    assert np.array_equal(again._x, built._x)
+    with np.load(entries[0], allow_pickle=False) as rewritten:
+        assert np.array_equal(rewritten["x"], built._x)
+
+
+def test_a_cached_track_loads_without_scipy(tmp_path: Path) -> None:
+    import os
+    import subprocess
+    import sys
+
+    env = {**os.environ, "DEEPNNCAR_CACHE": str(tmp_path / "cache")}
+    code = (
+        "import sys; from deepnncar.paths import tracks_dir; from deepnncar.sim.track import load_track; "
+        "load_track(tracks_dir() / 'track1.yaml'); print('scipy' in sys.modules)"
+    )
+    runs = [
+        subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120)
+        for _ in (1, 2)
+    ]
+    assert [r.stdout.strip() for r in runs] == ["True", "False"], [r.stderr for r in runs]

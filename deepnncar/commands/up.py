@@ -105,8 +105,11 @@ def run(args: argparse.Namespace) -> int:
         cfg = cfg.model_copy(update={"web": prepare(cfg.web, args.web)})
         print(f"web dashboard: {page_url(cfg.web)}", flush=True)  # the token is shown here, once
     from deepnncar.runtime.process_start import open_starter
+    from deepnncar.runtime.supervisor import Supervisor  # noqa: F401 (loaded before the zygote forks: shared with it)
 
-    starter = open_starter(cfg)  # the zygote imports while the run's files are checked (docs/architecture.md)
+    # forked from this process by the check of the run's files, its first request, the zygote then loads the actors'
+    # modules while the check runs (docs/architecture.md, "Process start")
+    starter = open_starter(cfg, launch=False)
     try:
         return _checked_run(args, cfg, starter, marks)
     finally:

@@ -24,6 +24,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import ctypes
+import gc
 import importlib
 import json
 import os
@@ -53,12 +54,14 @@ PRELOAD_LIBRARIES = (
     "pydantic",
     "yaml",
     "cv2",
+    "numpy.random",
     "deepnncar.config",
     "deepnncar.messaging.bus",
     "deepnncar.actors.__main__",
 )
 ZYGOTE_MODULE = "deepnncar.runtime.process_start"
 COMM_PREFIX = "dnc-"  # an actor's process name (/proc/PID/comm, 15 characters at most): dnc-cv, dnc-lec, ...
+ZYGOTE_COMM = f"{COMM_PREFIX}zygote"
 MAX_MESSAGE = 1 << 17  # a request carries the config's JSON for the pre-flight check (about 5 kB)
 # What a forked child may run, by the name a request gives: an actor, or up's pre-flight check of the run's files.
 # Found by module name: the runtime starts them, it does not depend on their code (docs/architecture.md, "Layers").
@@ -106,11 +109,12 @@ def preflight_result(code: int, output: str) -> str | None:
 
 
 def actor_name(proc: psutil.Process) -> str | None:
-    """The actor a process of the stack runs, or None: a forked actor by its process name (dnc-NAME), a spawned one
-    by its command line (`-m deepnncar.actors NAME`). Raises psutil.Error for a process that is gone."""
+    """The actor a process of the stack runs, or None: a forked actor by its process name (dnc-NAME; the zygote,
+    forked from `up` itself, shares up's command line), a spawned one by its command line (`-m deepnncar.actors
+    NAME`). Raises psutil.Error for a process that is gone."""
     comm = proc.name()
-    if comm.startswith(COMM_PREFIX) and proc.cmdline()[1:3] == ["-m", ZYGOTE_MODULE]:
-        return comm.removeprefix(COMM_PREFIX)
+    if comm.startswith(COMM_PREFIX):
+        return None if comm == ZYGOTE_COMM else comm.removeprefix(COMM_PREFIX)
     cmd = proc.cmdline()
     if "deepnncar.actors" in cmd and cmd.index("deepnncar.actors") + 1 < len(cmd):
         return cmd[cmd.index("deepnncar.actors") + 1]
@@ -118,8 +122,56 @@ def actor_name(proc: psutil.Process) -> str | None:
 
 
 def is_zygote(proc: psutil.Process) -> bool:
-    cmd = proc.cmdline()
-    return cmd[1:3] == ["-m", ZYGOTE_MODULE] and not proc.name().startswith(COMM_PREFIX)
+    return proc.name() == ZYGOTE_COMM
+
+
+def _name_self(comm: str) -> None:
+    with contextlib.suppress(OSError):  # ps and top show which process is which, not ten times up's command
+        Path("/proc/self/comm").write_text(comm[:15])
+
+
+def _threads() -> int:
+    try:
+        return len(os.listdir("/proc/self/task"))
+    except OSError:
+        return 2  # unknown: as if threaded
+
+
+class ForkedZygote:
+    """The zygote forked from `up` itself (no exec): Popen's poll/wait/terminate/kill on a bare pid."""
+
+    def __init__(self, pid: int, stdout: IO[bytes]) -> None:
+        self.pid = pid
+        self.stdout: IO[bytes] | None = stdout
+        self.returncode: int | None = None
+
+    def poll(self) -> int | None:
+        if self.returncode is None:
+            with contextlib.suppress(ChildProcessError):
+                pid, status = os.waitpid(self.pid, os.WNOHANG)
+                if pid == self.pid:
+                    self.returncode = os.waitstatus_to_exitcode(status)
+        return self.returncode
+
+    def wait(self, timeout: float | None = None) -> int:
+        deadline = None if timeout is None else time.monotonic() + timeout
+        while self.poll() is None:
+            if deadline is not None and time.monotonic() >= deadline:
+                raise subprocess.TimeoutExpired(f"zygote pid {self.pid}", timeout or 0.0)
+            time.sleep(0.01)
+        assert self.returncode is not None
+        return self.returncode
+
+    def send_signal(self, sig: int) -> None:
+        if self.poll() is None:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(self.pid, sig)
+
+    def terminate(self) -> None:
+        self.send_signal(signal.SIGTERM)
+
+    def kill(self) -> None:
+        self.send_signal(signal.SIGKILL)
 
 
 def actor_argv(name: str, runtime_dir: Path) -> list[str]:
@@ -196,12 +248,14 @@ class ZygoteStarter:
         self.preload = tuple(dict.fromkeys((*PRELOAD_LIBRARIES, *preload)))
         self.pid: int | None = None
         self.output: IO[bytes] | None = None  # the zygote's own stdout/stderr (it writes only on failure)
-        self._popen: subprocess.Popen[bytes] | None = None
+        self._popen: subprocess.Popen[bytes] | ForkedZygote | None = None
         self._sock: socket.socket | None = None
         self._exits: dict[int, int] = {}
         self._live: set[int] = set()
         self._ready = False
+        self._ready_reply: dict | None = None
         self.marks: dict[str, float] = {}
+        self.launches: list[str] = []  # how each zygote was started: "fork" (from `up`) or "exec"
 
     def start_service(self) -> None:
         """Launch the zygote now, without waiting: its imports run while the caller goes on (`up` checks the run's
@@ -209,44 +263,80 @@ class ZygoteStarter:
         if self._popen is None:
             self._launch()
 
+    def _running(self) -> bool:
+        return self._sock is not None and self._popen is not None and self._popen.poll() is None
+
     def _ensure_running(self) -> socket.socket:
-        if self._sock is not None and self._popen is not None and self._popen.poll() is None:
-            if not self._ready:
-                self._await_ready()
-            return self._sock
-        self._launch()
-        self._await_ready()
+        if not self._running():
+            self._launch()
+        if not self._ready:
+            self._await_ready()
         assert self._sock is not None
         return self._sock
 
     def _await_ready(self) -> None:
-        reply = self._request_reply("ready", READY_TIMEOUT_S)
+        reply = self._ready_reply or self._request_reply("ready", READY_TIMEOUT_S)
         if not reply.get("ok"):
             raise RuntimeError(f"process start: the zygote failed to preload: {reply.get('error')}")
         self._ready = True
         self.marks.setdefault("zygote_ready_t", float(reply.get("t", time.monotonic())))
+        self._ready_reply = None
 
-    def _launch(self) -> None:
+    def _launch(self, first: tuple[bytes, int] | None = None) -> None:
+        """Fork the zygote from this process while it runs one thread (`up`, before the supervisor opens its ZeroMQ
+        context): the libraries `up` has loaded (numpy, pydantic, pyzmq, the config) are then shared with the zygote
+        and every actor, not loaded a second time. Otherwise (a relaunch, once the supervisor's bus runs threads)
+        start it as a fresh interpreter. `first`: a request (and its descriptor) queued on the link before the
+        zygote starts, which it serves before its preload."""
         self._lost()
         self._ready = False
+        self._ready_reply = None
         ours, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+        if first is not None:
+            socket.send_fds(ours, [first[0]], [first[1]])
+        self.marks.setdefault("zygote_launched_t", time.monotonic())
+        with theirs:
+            forked = _threads() == 1
+            self._popen = self._fork_zygote(theirs) if forked else self._exec_zygote(theirs)
+        self.launches.append("fork" if forked else "exec")
+        self._sock = ours
+        self.pid = self._popen.pid
+        self.output = self._popen.stdout
+
+    def _exec_zygote(self, theirs: socket.socket) -> subprocess.Popen[bytes]:
         env = {**os.environ}
         env.setdefault("OPENBLAS_NUM_THREADS", "1")  # importing numpy then starts no thread in the zygote
         cmd = [sys.executable, "-m", ZYGOTE_MODULE, "--fd", str(theirs.fileno())]
         cmd += ["--preload", ",".join(self.preload)]
-        self.marks.setdefault("zygote_launched_t", time.monotonic())
-        with theirs:
-            self._popen = subprocess.Popen(
-                cmd,
-                pass_fds=[theirs.fileno()],
-                stdin=subprocess.DEVNULL,
-                stdout=subprocess.PIPE,
-                stderr=subprocess.STDOUT,
-                env=env,
-            )
-        self._sock = ours
-        self.pid = self._popen.pid
-        self.output = self._popen.stdout
+        return subprocess.Popen(
+            cmd,
+            pass_fds=[theirs.fileno()],
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            env=env,
+        )
+
+    def _fork_zygote(self, theirs: socket.socket) -> ForkedZygote:
+        read_end, write_end = os.pipe()
+        sys.stdout.flush()
+        sys.stderr.flush()
+        parent = os.getpid()
+        pid = os.fork()
+        if pid == 0:  # the zygote: never returns into `up`
+            code = 1
+            try:
+                os.close(read_end)
+                code = _zygote_after_fork(theirs.fileno(), write_end, parent, self.preload)
+            except BaseException:
+                traceback.print_exc()
+            finally:
+                with contextlib.suppress(Exception):
+                    sys.stdout.flush()
+                    sys.stderr.flush()
+                os._exit(code)
+        os.close(write_end)
+        return ForkedZygote(pid, os.fdopen(read_end, "rb"))
 
     def _lost(self) -> None:
         """The zygote is gone (or was never started): its actors got SIGTERM from PR_SET_PDEATHSIG."""
@@ -258,6 +348,8 @@ class ZygoteStarter:
         self._live.clear()
 
     def _handle(self, msg: dict) -> None:
+        if "ready" in msg:  # (while waiting for a check's reply: the zygote finished its preload meanwhile)
+            self._ready_reply = msg
         if "exited" in msg:
             pid = int(msg["exited"])
             self._live.discard(pid)
@@ -306,20 +398,26 @@ class ZygoteStarter:
     def check(self, cfg_json: str) -> str | None:
         """The run's files checked in a child forked from the zygote (its libraries are loaded already); the config
         travels in the request, over the private socketpair."""
-        child = self._fork("preflight", [cfg_json], PREFLIGHT_NAME)
+        child = self._fork("preflight", [cfg_json], PREFLIGHT_NAME, early=True)  # forked before the preload
         assert child.stdout is not None
         with child.stdout:
             output = child.stdout.read().decode(errors="replace")  # until the child exits and the pipe closes
         return preflight_result(child.wait(), output)
 
-    def _fork(self, entry: str, argv: list[str], name: str) -> ZygoteChild:
-        sock = self._ensure_running()
+    def _fork(self, entry: str, argv: list[str], name: str, early: bool = False) -> ZygoteChild:
+        """Ask the zygote for a child. `early` (the check): without waiting for the preload; if the zygote is not
+        running yet, the request is queued before it starts, so it is forked first."""
         request = json.dumps({"entry": entry, "argv": argv}).encode()
         if len(request) > MAX_MESSAGE:
             raise OSError(f"process start: the request for {name} is {len(request)} bytes (at most {MAX_MESSAGE})")
         read_end, write_end = os.pipe()
         try:
-            socket.send_fds(sock, [request], [write_end])
+            if early and not self._running():
+                self._launch(first=(request, write_end))
+            else:
+                sock = self._ensure_running() if not early else self._sock
+                assert sock is not None
+                socket.send_fds(sock, [request], [write_end])
         finally:
             os.close(write_end)  # the child holds the only write end: its exit closes the pipe
         reply = self._request_reply("started", READY_TIMEOUT_S)
@@ -350,13 +448,15 @@ def make_starter(method: StartMethod, preload: Iterable[str] = ()) -> ProcessSta
     return ZygoteStarter(preload) if method == "zygote" else SpawnStarter()
 
 
-def open_starter(cfg: Config) -> ProcessStarter:
-    """The run's process start, launched: the zygote begins importing the run's actor modules at once."""
+def open_starter(cfg: Config, launch: bool = True) -> ProcessStarter:
+    """The run's process start. launch: start the zygote now, so it begins importing the run's actor modules at once
+    (`up` leaves that to its check of the run's files, the zygote's first request)."""
     from deepnncar.runtime.process_config import actors_for
 
     modules = [f"deepnncar.actors.{spec.module}" for spec in actors_for(cfg)]
     starter = make_starter(cfg.runtime.process_start, modules)
-    starter.start_service()
+    if launch:
+        starter.start_service()
     return starter
 
 
@@ -388,8 +488,7 @@ def _run_child(entry: str, argv: list[str], out_fd: int, zygote_pid: int) -> int
     if os.getppid() != zygote_pid:  # the zygote died before PDEATHSIG was armed
         return 1
     name = argv[0] if entry == "actor" else PREFLIGHT_NAME
-    with contextlib.suppress(OSError):  # ps and top show the actor's name, not ten times the zygote's command
-        Path("/proc/self/comm").write_text(f"{COMM_PREFIX}{name}"[:15])
+    _name_self(f"{COMM_PREFIX}{name}")
     # the entry point spawn runs as `-m deepnncar.actors` (or `-m deepnncar.runtime.preflight`), by the same name
     main: Callable[[list[str]], int] = importlib.import_module(ENTRIES[entry]).main
     return main(argv)
@@ -438,34 +537,86 @@ def _request(sock: socket.socket) -> tuple[str, list[str], int] | None:
     return entry, argv, fds[0]
 
 
-def serve(sock: socket.socket) -> None:
-    """Fork an actor per request; report each child's exit status as it is reaped (pidfds: no polling)."""
+def serve(sock: socket.socket, children: dict[int, int] | None = None) -> None:
+    """Fork a child per request; report each child's exit status as it is reaped (pidfds: no polling)."""
+    children = {} if children is None else children
+    while serve_once(sock, children, None):
+        pass
+
+
+def serve_once(sock: socket.socket, children: dict[int, int], timeout: float | None) -> bool:
+    """Reap the children that exited and fork what was asked, waiting up to timeout (None: until something
+    happens); False once the supervisor has closed the link (exiting then SIGTERMs any actor left:
+    PR_SET_PDEATHSIG). children: pidfd -> pid."""
+    watched: list[socket.socket | int] = [sock, *children]
+    ready = select.select(watched, [], [], timeout)[0]
+    for fd in ready:
+        if not isinstance(fd, int):  # the supervisor's socket: requests are read below
+            continue
+        pid = children.pop(fd)
+        os.close(fd)
+        _, status = os.waitpid(pid, 0)
+        _send(sock, {"exited": pid, "code": os.waitstatus_to_exitcode(status)})
+    if sock not in ready:
+        return True
+    req = _request(sock)
+    if req is None:
+        return False
+    entry, argv, out_fd = req
+    try:
+        pid = _fork_child(entry, argv, out_fd)
+        children[os.pidfd_open(pid)] = pid
+    except OSError as err:
+        with contextlib.suppress(OSError):
+            os.close(out_fd)  # fork failed: the descriptor is still ours
+        _send(sock, {"started": None, "error": str(err)})
+        return True
+    _send(sock, {"started": pid})
+    return True
+
+
+def _zygote_after_fork(fd: int, out_fd: int, parent: int, preload: Iterable[str]) -> int:
+    """In the zygote forked from `up`: stdio to its pipe, every other descriptor of `up` closed but the link, the
+    signal handlers and environment a fresh zygote would have, then the zygote's life."""
+    null = os.open(os.devnull, os.O_RDONLY)
+    os.dup2(null, 0)
+    os.dup2(out_fd, 1)
+    os.dup2(out_fd, 2)
+    os.closerange(3, fd)
+    os.closerange(fd + 1, os.sysconf("SC_OPEN_MAX"))
+    for sig in (signal.SIGTERM, signal.SIGCHLD):
+        signal.signal(sig, signal.SIG_DFL)
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # for a numpy imported after this (up has it loaded)
+    die_with_parent()
+    if os.getppid() != parent:  # `up` died before PDEATHSIG was armed
+        return 1
+    return zygote(socket.socket(fileno=fd), preload)
+
+
+def zygote(sock: socket.socket, preload: Iterable[str]) -> int:
+    """Import the preload list, say ready, then fork on request until the supervisor closes the link."""
+    _name_self(ZYGOTE_COMM)
+    # Ctrl-C reaches the whole process group: the supervisor stops the actors in order and then closes the link,
+    # which ends the zygote; it must not die first and SIGTERM every actor at once (PR_SET_PDEATHSIG).
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     children: dict[int, int] = {}  # pidfd -> pid
-    while True:
-        watched: list[socket.socket | int] = [sock, *children]
-        ready = select.select(watched, [], [])[0]
-        for fd in ready:
-            if not isinstance(fd, int):  # the supervisor's socket: requests are read below
-                continue
-            pid = children.pop(fd)
-            os.close(fd)
-            _, status = os.waitpid(pid, 0)
-            _send(sock, {"exited": pid, "code": os.waitstatus_to_exitcode(status)})
-        if sock not in ready:
-            continue
-        req = _request(sock)
-        if req is None:
-            return  # the supervisor closed the link; exiting SIGTERMs any actor left (PR_SET_PDEATHSIG)
-        entry, argv, out_fd = req
-        try:
-            pid = _fork_child(entry, argv, out_fd)
-            children[os.pidfd_open(pid)] = pid
-        except OSError as err:
-            with contextlib.suppress(OSError):
-                os.close(out_fd)  # fork failed: the descriptor is still ours
-            _send(sock, {"started": None, "error": str(err)})
-            continue
-        _send(sock, {"started": pid})
+    try:
+        for name in preload:
+            # `up`'s check of the run's files is asked for before the zygote is ready: it is forked between two
+            # imports, so the check and the rest of the preload run side by side (docs/results.md, "Start-up")
+            if not serve_once(sock, children, 0.0):
+                return 0  # `up` has gone (its check failed, or it was stopped)
+            importlib.import_module(name)
+    except Exception as err:  # an actor module that fails to import: the supervisor says so and stops
+        _send(sock, {"ready": True, "ok": False, "error": f"{type(err).__name__}: {err}"})
+        return 1
+    # What was loaded stays out of the collector's reach: a collection in an actor then does not touch (and copy)
+    # the pages of the objects it shares with the zygote and its siblings (docs/results.md, "Memory").
+    gc.collect()
+    gc.freeze()
+    _send(sock, {"ready": True, "ok": True, "pid": os.getpid(), "t": time.monotonic()})
+    serve(sock, children)
+    return 0
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -474,16 +625,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--preload", default="", help="comma-separated modules to import before forking")
     args = parser.parse_args(argv)
     die_with_parent()  # SIGTERM when the supervisor dies; the actors then get theirs from this process's death
-    sock = socket.socket(fileno=args.fd)
-    try:
-        for name in filter(None, args.preload.split(",")):
-            importlib.import_module(name)
-    except Exception as err:  # an actor module that fails to import: the supervisor says so and stops
-        _send(sock, {"ready": True, "ok": False, "error": f"{type(err).__name__}: {err}"})
-        return 1
-    _send(sock, {"ready": True, "ok": True, "pid": os.getpid(), "t": time.monotonic()})
-    serve(sock)
-    return 0
+    return zygote(socket.socket(fileno=args.fd), filter(None, args.preload.split(",")))
 
 
 if __name__ == "__main__":

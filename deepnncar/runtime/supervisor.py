@@ -353,7 +353,11 @@ class Supervisor:
         report["events"] = self.events
         report["supervisor_pid"] = os.getpid()
         starter = self._starter
-        report["process_start"] = {"method": self.cfg.runtime.process_start, "zygote_pid": starter and starter.pid}
+        report["process_start"] = {
+            "method": self.cfg.runtime.process_start,
+            "zygote_pid": starter and starter.pid,
+            "zygote_launches": getattr(starter, "launches", []),  # "fork" from `up`, or "exec" (process_start.py)
+        }
         report["startup_t"] = self._startup_marks()
         return report
 

@@ -18,7 +18,6 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-import os
 import zlib
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,6 +26,7 @@ import cv2
 import numpy as np
 
 from deepnncar.atomic import atomic_path
+from deepnncar.paths import cache_dir
 from deepnncar.sim.camera import camera_to_car, floor_points, focal_px, pixel_rays
 from deepnncar.sim.params import TEXTURE_FIELDS, RenderParams
 from deepnncar.sim.track import Track
@@ -289,11 +289,8 @@ def _smooth_noise(shape: tuple[int, int], cell_px: float, rng: np.random.Generat
 
 
 def texture_cache_dir() -> Path:
-    """Where built tarp textures are kept: $DEEPNNCAR_CACHE, else $XDG_CACHE_HOME/deepnncar, else ~/.cache."""
-    if os.environ.get("DEEPNNCAR_CACHE"):
-        return Path(os.environ["DEEPNNCAR_CACHE"]) / "textures"
-    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
-    return Path(base) / "deepnncar" / "textures"
+    """Where built tarp textures are kept (deepnncar.paths.cache_dir)."""
+    return cache_dir() / "textures"
 
 
 def cached_texture(

@@ -9,6 +9,8 @@ the order of the points.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
+import json
 import math
 from collections.abc import Sequence
 from pathlib import Path
@@ -18,7 +20,9 @@ import numpy as np
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
+from deepnncar.atomic import atomic_path
 from deepnncar.errors import UserError
+from deepnncar.paths import cache_dir
 from deepnncar.sim.params import SegmentParams
 
 Segment = Literal["straight", "near_curve", "in_curve"]
@@ -28,6 +32,8 @@ CurveDirection = Literal["left", "right"]
 DEFAULT_MIN_RADIUS_M = 0.335 / math.tan(math.radians(30.0))
 
 _SAMPLE_DS_M = 0.01  # arc-length table resolution
+TABLE_VERSION = 1  # bump when _tabulate changes what it computes (the cached tables are keyed on it)
+TABLE_KEYS = ("s", "x", "y", "heading", "kappa", "length")
 _PROJECT_WINDOW_M = 0.6  # local search half-width when a hint is given (parts of a track are >= 0.8 m apart)
 
 Num = Annotated[float, Field(strict=True)]
@@ -284,6 +290,9 @@ def _tabulate(points: np.ndarray, start: int, where: str) -> dict[str, np.ndarra
     if np.any(chords < 1e-3):
         k = int(np.argmin(chords))
         raise UserError(where, f"centerline: points {(k + start) % len(pts)} and next coincide")
+    cached = _cached_table(closed)
+    if cached is not None:
+        return cached
     u = np.concatenate([[0.0], np.cumsum(chords)])
     try:
         from scipy.interpolate import CubicSpline  # here, not at the top: only a track build needs SciPy
@@ -302,7 +311,39 @@ def _tabulate(points: np.ndarray, start: int, where: str) -> dict[str, np.ndarra
     p, d1, d2 = spline(us), spline(us, 1), spline(us, 2)
     heading = np.unwrap(np.arctan2(d1[:, 1], d1[:, 0]))
     kappa = (d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0]) / np.hypot(d1[:, 0], d1[:, 1]) ** 3
-    return {"s": s, "x": p[:, 0], "y": p[:, 1], "heading": heading, "kappa": kappa, "length": np.array([length])}
+    table = {"s": s, "x": p[:, 0], "y": p[:, 1], "heading": heading, "kappa": kappa, "length": np.array([length])}
+    _store_table(closed, table)
+    return table
+
+
+def _table_path(closed: np.ndarray) -> Path:
+    key = hashlib.sha256(json.dumps({"v": TABLE_VERSION, "ds": _SAMPLE_DS_M, "points": closed.tolist()}).encode())
+    return cache_dir() / "tracks" / f"{key.hexdigest()[:24]}.npz"
+
+
+def _cached_table(closed: np.ndarray) -> dict[str, np.ndarray] | None:
+    """The table built earlier from the same points, or None. Memoised on disk because the spline needs SciPy, whose
+    import takes about a second and 50 MB in every process that builds a track (the world actor, `up`'s check):
+    docs/results.md, "Start-up"."""
+    try:
+        with np.load(_table_path(closed), allow_pickle=False) as cached:
+            table = {name: cached[name] for name in TABLE_KEYS}
+    except (OSError, KeyError, ValueError):
+        return None  # not cached yet, or a damaged entry: build it again
+    n = len(table["s"])
+    if n == 0 or any(len(table[k]) != n for k in TABLE_KEYS if k != "length"):
+        return None
+    return table
+
+
+def _store_table(closed: np.ndarray, table: dict[str, np.ndarray]) -> None:
+    path = _table_path(closed)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with atomic_path(path, durable=False) as tmp, tmp.open("wb") as f:
+            np.savez(f, **table)
+    except OSError:
+        pass  # a read-only home is fine: the spline is built every time
 
 
 def _check_geometry(
