@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 from deepnncar.errors import EXIT_USER_ERROR, UserError
+from deepnncar.runtime.gc_watch import GcWatch
 from deepnncar.runtime.process_config import ACTORS_BY_NAME
 from deepnncar.runtime.process_start import die_with_parent
 
@@ -23,6 +24,7 @@ def main(argv: list[str] | None = None) -> int:
     spec = ACTORS_BY_NAME[args.name]
     module = importlib.import_module(f"deepnncar.actors.{spec.module}")
     ctx = open_context(args.name, args.runtime_dir)
+    gc_watch = GcWatch(ctx.log)  # long collector pauses in the actors' log, against a run's missed deadlines
     try:
         module.main(ctx)
     except UserError as exc:
@@ -31,6 +33,7 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         pass
     finally:
+        gc_watch.close()
         ctx.bus.close()
     return 0
 

@@ -13,7 +13,7 @@ run:
   strategy: cv                 # cv | lec | simplex | fw (theta_F, 'Fixed-Weighted Simplex Strategy') | dw (theta_D)
   track: track1                # configs/tracks/<name>.yaml, or a path
   speed_mps: 0.30              # nu, set speed chosen by the human supervisor, m/s (paper 'Vehicle Control')
-  duration_s: 60               # stop after this long (or give --laps)
+  duration_s: 60               # stop after this long (or give --laps, --cycles)
   seed: 0
 
 actuation:

@@ -39,6 +39,7 @@ class RunParams(BaseModel):
     track: str = Field("track1", description="simulated track: a name in configs/tracks/ or a path")
     speed_mps: float = Field(0.30, ge=0.0, le=1.0, description="set speed nu chosen by the supervisor, m/s")
     laps: int | None = Field(None, ge=1, le=10_000, description="stop after this many laps (simulated HAL)")
+    cycles: int | None = Field(None, ge=1, le=100_000_000, description="stop after this many decision cycles")
     duration_s: float | None = Field(60.0, gt=0, le=86_400, description="stop after this long")
     seed: int = Field(0, ge=0, description="seed of the simulated world")
 

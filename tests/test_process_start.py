@@ -188,3 +188,45 @@ def test_zygote_refuses_an_unknown_entry() -> None:
         assert starter.check(load_config().model_dump_json()) is None  # still serving
     finally:
         starter.close()
+
+
+def test_run_stats_time_the_late_cycles_and_the_supervisors_late_wakes() -> None:
+    """The report says when cycles were late (a missed tick, a missed reply, skipped frames) and when the supervisor
+    woke late, so a run's misses can be set against machine-wide stalls."""
+    from deepnncar.messages import Trace
+    from deepnncar.runtime.run_stats import RunStats
+
+    def trace(label: int, t: float, frame_id: int, missed: list[str] | None = None) -> Trace:
+        return Trace(
+            label=label, t_tick=t, t_sample=t + 0.001, t_sent=t + 0.004, w_lec=0.5, w_cv=0.5, steering_duty=15.0,
+            throttle_duty=15.5, speed_mps=0.3, source="dw", missed=missed or [], frame_id=frame_id, t_capture=t,
+        )  # fmt: skip
+
+    stats = RunStats(hal="sim")
+    for msg in (trace(1, 10.0, 1), trace(2, 10.033, 2), trace(4, 10.3, 9), trace(5, 10.333, 10, ["lec"])):
+        stats.on_message(msg, 0.0)
+    stats.on_supervisor_gap(10.4, 0.1)  # on time
+    stats.on_supervisor_gap(10.9, 0.5)
+    report = stats.report(1.0)
+    assert report["missed_deadlines"] == 2 and report["frames_skipped"] == 6
+    late = [(c["t"], c["kind"], c["n"]) for c in report["late_cycles"]]
+    assert late == [(10.3, "tick", 1), (10.3, "skip", 6), (10.333, "reply", 1)]
+    assert report["late_cycles"][0]["period_ms"] == 267.0 and report["late_cycles"][2]["missed"] == ["lec"]
+    assert report["supervisor_late_wakes"] == [(10.9, 0.5)]
+
+
+def test_gc_watch_logs_long_pauses_and_its_totals(caplog: pytest.LogCaptureFixture) -> None:
+    import gc
+    import logging
+
+    from deepnncar.runtime.gc_watch import GcWatch
+
+    log = logging.getLogger("test.gc_watch")
+    watch = GcWatch(log, long_pause_s=0.0)  # every pause is "long" here
+    with caplog.at_level(logging.INFO, logger="test.gc_watch"):
+        gc.collect()
+        watch.close()
+    assert watch.count[2] >= 1
+    assert any("gc: generation 2 paused" in r.message for r in caplog.records)
+    assert any("collections (gen 0/1/2)" in r.message for r in caplog.records)
+    assert watch._callback not in gc.callbacks

@@ -30,6 +30,7 @@ FLAGS = {
     "track": "run.track",
     "speed": "run.speed_mps",
     "laps": "run.laps",
+    "cycles": "run.cycles",
     "duration": "run.duration_s",
     "link": "link.enabled",
     "listen": "link.bind",
@@ -52,6 +53,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--speed", type=positive_float, help="set speed, m/s")
     p.add_argument("--laps", type=positive_int, help="stop after N laps (simulated HAL)")
     p.add_argument("--duration", type=positive_float, help="stop after S seconds")
+    p.add_argument("--cycles", type=positive_int, help="stop after N decision cycles (e.g. a 10,000-cycle soak)")
     p.add_argument("--report", type=Path, help="write the run's report as JSON")
     p.add_argument("--record", type=Path, help="log every labelled sample and traced cycle here (for replay)")
     p.add_argument("--log", type=Path, help="append the actors' logs here (default: a temporary file)")
@@ -97,7 +99,7 @@ def run(args: argparse.Namespace) -> int:
         from deepnncar.hal.car.preflight import check_pigpiod
 
         check_pigpiod(cfg.car)  # first and in this process: the commonest problem on a new car, told at once
-    if args.laps is not None and args.duration is None:  # --laps alone: run until the laps are done
+    if (args.laps is not None or args.cycles is not None) and args.duration is None:  # run until they are done
         cfg = cfg.model_copy(update={"run": cfg.run.model_copy(update={"duration_s": None})})
     if args.web is not None or cfg.web.enabled:
         from deepnncar.web.params import page_url, prepare

@@ -14,6 +14,8 @@ from deepnncar.resources.offload_stats import OffloadStats
 from deepnncar.stats import percentiles
 
 KEEP_CAPTURES = 64
+KEEP_LATE = 1000  # the report keeps this many late cycles and late supervisor wakes, with their times
+LATE_WAKE_S = 0.25  # a gap this long between two of the supervisor's 100 ms turns: the machine (or it) stalled
 
 
 MEASURED, GROUND_TRUTH = "measured", "ground truth"
@@ -26,6 +28,11 @@ class RunStats:
         self.offload = OffloadStats()  # resource manager: RL placement, events, nu_MAX
         self.first_actuation_t: float | None = None
         self._first_trace: Trace | None = None
+        # when cycles were late (missed ticks and replies, skipped frames) and the supervisor woke late: to tell
+        # machine-wide stalls from the stack's own (docs/results.md, "The 10,000-cycle run")
+        self.late_cycles: list[dict[str, Any]] = []
+        self.late_wakes: list[tuple[float, float]] = []
+        self._period: float | None = None  # this trace's tick to tick
         self.last_frame_id: int | None = None
         self.frames_skipped = 0  # camera frames no cycle used: the pipeline fell behind the camera
         self.cycles = 0
@@ -72,13 +79,16 @@ class RunStats:
     def _on_trace(self, f: Trace) -> None:
         if self._first_trace is None:
             self._first_trace = f
+        self._period = None if self._last_tick is None else f.t_tick - self._last_tick
         label = f.label
         self.cycles += 1
         if self.last_label and label > self.last_label + 1:
             self.missed_deadlines += label - self.last_label - 1  # ticks that got no sample in time
+            self._late(f, "tick", label - self.last_label - 1)
         self.last_label = label
         if f.missed:
             self.missed_deadlines += 1
+            self._late(f, "reply", 1, missed=list(f.missed))
         self.pipeline_s.append(f.t_sent - f.t_sample)
         if self._last_tick is not None:
             self.period_s.append(f.t_tick - self._last_tick)
@@ -86,12 +96,24 @@ class RunStats:
         self.sources[f.source] = self.sources.get(f.source, 0) + 1
         self.offload.on_trace(fields_of(f))
         frame_id = f.frame_id
-        if self.last_frame_id is not None and frame_id > self.last_frame_id:  # (a restarted camera counts from 0)
+        if self.last_frame_id is not None and frame_id > self.last_frame_id + 1:  # (a restarted camera: from 0)
             self.frames_skipped += frame_id - self.last_frame_id - 1
+            self._late(f, "skip", frame_id - self.last_frame_id - 1)
         self.last_frame_id = frame_id
         self._captures[label] = f.t_capture
         while len(self._captures) > KEEP_CAPTURES:
             self._captures.popitem(last=False)
+
+    def _late(self, f: Trace, kind: str, n: int, **extra: Any) -> None:
+        if len(self.late_cycles) < KEEP_LATE:
+            period = None if self._period is None else round(1000 * self._period, 1)
+            t_r = round(1000 * (f.t_sent - f.t_sample), 1)
+            self.late_cycles.append({"t": f.t_tick, "kind": kind, "n": n, "period_ms": period, "t_r_ms": t_r, **extra})
+
+    def on_supervisor_gap(self, now: float, gap_s: float) -> None:
+        """The supervisor's loop came round gap_s after its previous turn (it sleeps 100 ms between turns)."""
+        if gap_s >= LATE_WAKE_S and len(self.late_wakes) < KEEP_LATE:
+            self.late_wakes.append((round(now, 3), round(gap_s, 3)))
 
     def first_cycle_marks(self) -> dict[str, float | None]:
         """The first traced cycle's frame capture, sample and command times, and the first applied command."""
@@ -199,6 +221,8 @@ class RunStats:
             "cycle_period_ms": percentiles(self.period_s, 1000.0),
             "frame_to_actuation_ms": percentiles(self.frame_to_actuation_s, 1000.0),
             "frames_skipped": self.frames_skipped,
+            "late_cycles": self.late_cycles,
+            "supervisor_late_wakes": self.late_wakes,
             "first_actuation_t": self.first_actuation_t,
             "first_actuation_s": None if self.first_actuation_t is None else self.first_actuation_t - self.started_at,
             "actuations": self.actuations,

@@ -189,6 +189,7 @@ class Supervisor:
         stall does not read as every actor hung at once."""
         gap = now - self._last_watch if self._last_watch is not None else 0.0
         self._last_watch = now
+        self.stats.on_supervisor_gap(now, gap)
         if gap <= STALL_S:
             return
         for proc in self.actors.values():
@@ -283,6 +284,8 @@ class Supervisor:
             self._watch(now)
             elapsed = now - t0
             if run.laps is not None and self.stats.laps >= run.laps:
+                break
+            if run.cycles is not None and self.stats.cycles >= run.cycles:
                 break
             if run.duration_s is not None and elapsed >= run.duration_s:
                 break
