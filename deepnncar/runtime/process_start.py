@@ -322,6 +322,10 @@ class ZygoteStarter:
         sys.stdout.flush()
         sys.stderr.flush()
         parent = os.getpid()
+        # What `up` has loaded is shared with the zygote from here on: out of the collector's reach on both sides, so
+        # the supervisor's own collections do not copy those pages either (docs/results.md, "Start-up and memory")
+        gc.collect()
+        gc.freeze()
         pid = os.fork()
         if pid == 0:  # the zygote: never returns into `up`
             code = 1
