@@ -17,7 +17,8 @@ import psutil
 import pytest
 from stack_helpers import record_actuations, run_up, start_up
 
-from deepnncar.runtime.process_start import COMM_PREFIX
+from deepnncar.config import load_config
+from deepnncar.runtime.process_start import COMM_PREFIX, ZYGOTE_COMM, make_starter
 
 pytestmark = pytest.mark.stack
 
@@ -29,7 +30,7 @@ def _zygote_of(up_pid: int) -> psutil.Process | None:
         kids = psutil.Process(up_pid).children()
     except psutil.NoSuchProcess:
         return None
-    zygotes = [k for k in kids if "deepnncar.runtime.process_start" in " ".join(k.cmdline())]
+    zygotes = [k for k in kids if k.name() == ZYGOTE_COMM]
     return zygotes[0] if zygotes else None
 
 
@@ -40,7 +41,7 @@ def _actors(zygote: psutil.Process) -> dict[str, psutil.Process]:
             name = Path(f"/proc/{child.pid}/comm").read_text().strip()
         except OSError:
             continue
-        if name.startswith(COMM_PREFIX):
+        if name.startswith(COMM_PREFIX) and name != ZYGOTE_COMM:
             out[name.removeprefix(COMM_PREFIX)] = child
     return out
 
@@ -67,6 +68,7 @@ def test_run_through_the_zygote_leaves_no_process(tmp_path: Path) -> None:
     assert res.returncode == 0, res.stderr
     report = json.loads((tmp_path / "r.json").read_text())
     assert report["process_start"]["method"] == "zygote"
+    assert report["process_start"]["zygote_launches"] == ["fork"]  # from `up` itself: its libraries shared
     assert set(report["actors"]) == CV_ACTORS
     assert report["cycles"] > 0  # the forked actors ran the cycle
     pids = [p for a in report["actors"].values() for p in a["pids"]] + [report["process_start"]["zygote_pid"]]
@@ -99,7 +101,7 @@ def test_spawn_is_still_there(tmp_path: Path) -> None:
             up.wait()
     assert up.returncode == 0
     report = json.loads((tmp_path / "r.json").read_text())
-    assert report["process_start"] == {"method": "spawn", "zygote_pid": None}
+    assert report["process_start"] == {"method": "spawn", "zygote_pid": None, "zygote_launches": []}
     assert report["cycles"] > 0
     assert [p for a in report["actors"].values() for p in a["pids"] if _alive(p)] == []
 
@@ -115,14 +117,24 @@ def test_zygote_inherits_nothing_restarts_and_dies_with_the_supervisor(tmp_path:
         # Nothing to inherit: one thread, and no descriptor but stdio, the link to the supervisor and one pidfd
         # per actor (how it waits for them); a forked actor holds none of these.
         assert zygote.num_threads() == 1
-        fds = {int(fd) for fd in os.listdir(f"/proc/{zygote.pid}/fd")}
-        links = sorted(os.readlink(f"/proc/{zygote.pid}/fd/{fd}") for fd in fds - {0, 1, 2})
+
+        def zygote_links() -> list[str]:
+            fds = {int(fd) for fd in os.listdir(f"/proc/{zygote.pid}/fd")}
+            return sorted(os.readlink(f"/proc/{zygote.pid}/fd/{fd}") for fd in fds - {0, 1, 2})
+
+        # (the zygote opens an actor's pidfd just after forking it: on a loaded machine, a moment later)
+        links = _wait_for(lambda: (x := zygote_links()).count("anon_inode:[pidfd]") == len(actors) and x, 10)
+        links = links or zygote_links()
         sockets = [x for x in links if x.startswith("socket:")]
-        assert len(sockets) == 1 and links.count("anon_inode:[pidfd]") == len(actors), links
+        assert len(sockets) == 1 and links.count("anon_inode:[pidfd]") == len(actors), (links, actors)
         assert len(links) == 1 + len(actors), links
         for actor in actors.values():
             held = [os.readlink(f"/proc/{actor.pid}/fd/{fd}") for fd in os.listdir(f"/proc/{actor.pid}/fd")]
             assert sockets[0] not in held and "anon_inode:[pidfd]" not in held, held
+
+        # `up`'s pre-flight check ran in a child that is gone: the zygote is the supervisor's only child (no
+        # multiprocessing resource tracker, no check interpreter left over).
+        assert [c.pid for c in psutil.Process(up.pid).children()] == [zygote.pid]
 
         # Restart: a killed actor is forked again by the zygote.
         old = actors["opto"].pid
@@ -141,3 +153,80 @@ def test_zygote_inherits_nothing_restarts_and_dies_with_the_supervisor(tmp_path:
         if up.poll() is None:
             up.kill()
             up.wait()
+
+
+@pytest.mark.parametrize("method", ["zygote", "spawn"])
+def test_preflight_check_runs_in_a_child_and_reports_one_line(tmp_path: Path, method: str) -> None:
+    """`up`'s check of the run's files, through either process start: a good run's files pass, a missing Q-table is
+    its one line; the zygote forks the check (a child of its own) and, after it, has no child left."""
+    good = load_config(overrides={"run.strategy": "dw"})
+    missing = tmp_path / "no-such-q.npz"
+    bad = load_config(overrides={"run.strategy": "dw", "rl.qtable": str(missing)})
+    starter = make_starter(method, ["deepnncar.actors.rl"])
+    starter.start_service()
+    try:
+        assert starter.check(good.model_dump_json()) is None
+        problem = starter.check(bad.model_dump_json())
+        assert problem is not None and str(missing) in problem and "\n" not in problem, problem
+        if method == "zygote":
+            assert starter.pid is not None
+            assert _wait_for(lambda: psutil.Process(starter.pid).children() == [] or None, 10), "check child left"
+    finally:
+        starter.close()
+    if starter.pid is not None:
+        assert not _alive(starter.pid)
+
+
+def test_zygote_refuses_an_unknown_entry() -> None:
+    """A fork request names what the child runs from a fixed table (an actor or the pre-flight check), nothing else;
+    a bad request is answered with an error and the zygote goes on serving."""
+    starter = make_starter("zygote")
+    starter.start_service()
+    try:
+        with pytest.raises(OSError, match="no entry 'os'"):
+            starter._fork("os", ["x"], "x")  # type: ignore[attr-defined]
+        assert starter.check(load_config().model_dump_json()) is None  # still serving
+    finally:
+        starter.close()
+
+
+def test_run_stats_time_the_late_cycles_and_the_supervisors_late_wakes() -> None:
+    """The report says when cycles were late (a missed tick, a missed reply, skipped frames) and when the supervisor
+    woke late, so a run's misses can be set against machine-wide stalls."""
+    from deepnncar.messages import Trace
+    from deepnncar.runtime.run_stats import RunStats
+
+    def trace(label: int, t: float, frame_id: int, missed: list[str] | None = None) -> Trace:
+        return Trace(
+            label=label, t_tick=t, t_sample=t + 0.001, t_sent=t + 0.004, w_lec=0.5, w_cv=0.5, steering_duty=15.0,
+            throttle_duty=15.5, speed_mps=0.3, source="dw", missed=missed or [], frame_id=frame_id, t_capture=t,
+        )  # fmt: skip
+
+    stats = RunStats(hal="sim")
+    for msg in (trace(1, 10.0, 1), trace(2, 10.033, 2), trace(4, 10.3, 9), trace(5, 10.333, 10, ["lec"])):
+        stats.on_message(msg, 0.0)
+    stats.on_supervisor_gap(10.4, 0.1)  # on time
+    stats.on_supervisor_gap(10.9, 0.5)
+    report = stats.report(1.0)
+    assert report["missed_deadlines"] == 2 and report["frames_skipped"] == 6
+    late = [(c["t"], c["kind"], c["n"]) for c in report["late_cycles"]]
+    assert late == [(10.3, "tick", 1), (10.3, "skip", 6), (10.333, "reply", 1)]
+    assert report["late_cycles"][0]["period_ms"] == 267.0 and report["late_cycles"][2]["missed"] == ["lec"]
+    assert report["supervisor_late_wakes"] == [(10.9, 0.5)]
+
+
+def test_gc_watch_logs_long_pauses_and_its_totals(caplog: pytest.LogCaptureFixture) -> None:
+    import gc
+    import logging
+
+    from deepnncar.runtime.gc_watch import GcWatch
+
+    log = logging.getLogger("test.gc_watch")
+    watch = GcWatch(log, long_pause_s=0.0)  # every pause is "long" here
+    with caplog.at_level(logging.INFO, logger="test.gc_watch"):
+        gc.collect()
+        watch.close()
+    assert watch.count[2] >= 1
+    assert any("gc: generation 2 paused" in r.message for r in caplog.records)
+    assert any("collections (gen 0/1/2)" in r.message for r in caplog.records)
+    assert watch._callback not in gc.callbacks

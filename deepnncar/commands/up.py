@@ -6,6 +6,7 @@ import argparse
 import json
 import sys
 import tempfile
+import time
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -29,6 +30,7 @@ FLAGS = {
     "track": "run.track",
     "speed": "run.speed_mps",
     "laps": "run.laps",
+    "cycles": "run.cycles",
     "duration": "run.duration_s",
     "link": "link.enabled",
     "listen": "link.bind",
@@ -51,6 +53,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--speed", type=positive_float, help="set speed, m/s")
     p.add_argument("--laps", type=positive_int, help="stop after N laps (simulated HAL)")
     p.add_argument("--duration", type=positive_float, help="stop after S seconds")
+    p.add_argument("--cycles", type=positive_int, help="stop after N decision cycles (e.g. a 10,000-cycle soak)")
     p.add_argument("--report", type=Path, help="write the run's report as JSON")
     p.add_argument("--record", type=Path, help="log every labelled sample and traced cycle here (for replay)")
     p.add_argument("--log", type=Path, help="append the actors' logs here (default: a temporary file)")
@@ -85,6 +88,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     from deepnncar.errors import UserError
 
+    marks = {"up_t": time.monotonic()}  # start-up phases, in the report (docs/results.md, "Start-up")
     args.config = args.config or default_config(args.hal)
     cfg = config_from_args(args, FLAGS)
     if args.camera is not None and cfg.hal != "car":
@@ -95,7 +99,7 @@ def run(args: argparse.Namespace) -> int:
         from deepnncar.hal.car.preflight import check_pigpiod
 
         check_pigpiod(cfg.car)  # first and in this process: the commonest problem on a new car, told at once
-    if args.laps is not None and args.duration is None:  # --laps alone: run until the laps are done
+    if (args.laps is not None or args.cycles is not None) and args.duration is None:  # run until they are done
         cfg = cfg.model_copy(update={"run": cfg.run.model_copy(update={"duration_s": None})})
     if args.web is not None or cfg.web.enabled:
         from deepnncar.web.params import page_url, prepare
@@ -103,18 +107,22 @@ def run(args: argparse.Namespace) -> int:
         cfg = cfg.model_copy(update={"web": prepare(cfg.web, args.web)})
         print(f"web dashboard: {page_url(cfg.web)}", flush=True)  # the token is shown here, once
     from deepnncar.runtime.process_start import open_starter
+    from deepnncar.runtime.supervisor import Supervisor  # noqa: F401 (loaded before the zygote forks: shared with it)
 
-    starter = open_starter(cfg)  # the zygote imports while the run's files are checked (docs/architecture.md)
+    # forked from this process by the check of the run's files, its first request, the zygote then loads the actors'
+    # modules while the check runs (docs/architecture.md, "Process start")
+    starter = open_starter(cfg, launch=False)
     try:
-        return _checked_run(args, cfg, starter)
+        return _checked_run(args, cfg, starter, marks)
     finally:
         starter.close()
 
 
-def _checked_run(args: argparse.Namespace, cfg: Config, starter: ProcessStarter) -> int:
+def _checked_run(args: argparse.Namespace, cfg: Config, starter: ProcessStarter, marks: dict[str, float]) -> int:
     from deepnncar.errors import EXIT_USER_ERROR
 
-    check_in_child(cfg)
+    check_files(cfg, starter)
+    marks["checked_t"] = time.monotonic()
     if cfg.rm.enabled and cfg.rm.fog_devices:
         from deepnncar.resources.fog_link import check_car_keys
 
@@ -131,7 +139,13 @@ def _checked_run(args: argparse.Namespace, cfg: Config, starter: ProcessStarter)
     try:
         with open(log_path, "ab") as log_file:
             supervisor = Supervisor(
-                cfg, log_file, None if args.quiet else sys.stderr, recorder, log_path=log_path, starter=starter
+                cfg,
+                log_file,
+                None if args.quiet else sys.stderr,
+                recorder,
+                log_path=log_path,
+                starter=starter,
+                startup_marks=marks,
             )
             report = supervisor.run()
     finally:
@@ -156,34 +170,14 @@ def fmt(value: float | None) -> str:
     return "-" if value is None else f"{value:.1f}"
 
 
-def check_run_files(cfg_json: str) -> str | None:
-    """Run this run's actors' pre-flight checks (the track or the camera, the model, the Q-table: what the actors will
-    open); the first problem as one line, or None."""
-    from deepnncar.config import Config
-    from deepnncar.errors import UserError
-    from deepnncar.runtime.process_config import actors_for
-
-    cfg = Config.model_validate_json(cfg_json)
-    try:
-        for spec in actors_for(cfg):
-            for check in spec.preflight:
-                check(cfg)
-    except UserError as exc:
-        return str(exc)
-    return None
-
-
-def check_in_child(cfg: Config) -> None:
+def check_files(cfg: Config, starter: ProcessStarter) -> None:
     """A bad track, model or Q-table, or no camera, fails here, in one line, not inside an actor. The check runs in a
-    short-lived process so SciPy, OpenCV, onnxruntime and the Q-table do not stay resident in the supervisor for the
-    whole drive."""
-    import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor
-
+    short-lived child of the process start (forked from the zygote, whose libraries are loaded already), so SciPy,
+    onnxruntime and the Q-table do not stay resident in the supervisor for the whole drive
+    (deepnncar/runtime/preflight.py)."""
     from deepnncar.errors import UserError
 
-    with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn")) as pool:
-        problem = pool.submit(check_run_files, cfg.model_dump_json()).result()
+    problem = starter.check(cfg.model_dump_json())
     if problem is not None:
         where, _, what = problem.partition(": ")
         raise UserError(where, what)

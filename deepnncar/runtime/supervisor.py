@@ -49,6 +49,8 @@ class ActorProcess:
     backoff_s: float = 0.0
     pids: list[int] = field(default_factory=list)
     tap: OutputTap | None = None  # the running process's output
+    first_started_t: float | None = None  # start-up phases: its first process started, its first heartbeat sent
+    first_ready_t: float | None = None
 
 
 @dataclass(frozen=True)
@@ -83,6 +85,7 @@ class Supervisor:
         log_path: Path | None = None,
         errors_out: IO[str] | None = sys.stderr,
         starter: ProcessStarter | None = None,
+        startup_marks: dict[str, float] | None = None,
     ) -> None:
         if recorder is not None:  # each sample's frame is read from the camera's ring up to a batch later
             cfg.runtime.frame_slots = max(cfg.runtime.frame_slots, RECORD_SAMPLES_HWM)
@@ -102,6 +105,7 @@ class Supervisor:
         self._bus: Bus | None = None
         self._last_watch: float | None = None
         self._starter: ProcessStarter | None = starter  # given: already launched by `up` (open_starter)
+        self._marks = dict(startup_marks or {})  # `up`'s own start-up timestamps, for the report's phases
 
     # --- processes -------------------------------------------------------------------------------------------
     def _spawn(self, proc: ActorProcess, now: float) -> int:
@@ -111,6 +115,8 @@ class Supervisor:
         assert proc.popen.stdout is not None
         proc.tap = OutputTap(proc.spec.name, proc.popen.stdout, self.log)
         proc.started_at = now
+        if proc.first_started_t is None:
+            proc.first_started_t = time.monotonic()
         proc.last_beat = None
         proc.restart_at = None
         proc.pids.append(proc.popen.pid)
@@ -187,6 +193,7 @@ class Supervisor:
         stall does not read as every actor hung at once."""
         gap = now - self._last_watch if self._last_watch is not None else 0.0
         self._last_watch = now
+        self.stats.on_supervisor_gap(now, gap)
         if gap <= STALL_S:
             return
         for proc in self.actors.values():
@@ -285,6 +292,8 @@ class Supervisor:
             elapsed = now - t0
             if run.laps is not None and self.stats.laps >= run.laps:
                 break
+            if run.cycles is not None and self.stats.cycles >= run.cycles:
+                break
             if run.duration_s is not None and elapsed >= run.duration_s:
                 break
             if now >= next_status:
@@ -312,6 +321,8 @@ class Supervisor:
                     proc = self.actors.get(msg.name)
                     if proc is not None and proc.popen is not None and msg.pid == proc.popen.pid:
                         proc.last_beat = now
+                        if proc.first_ready_t is None:  # the actor's first heartbeat: set up and in its loop
+                            proc.first_ready_t = msg.t
                         self.stats.on_heartbeat(msg)
                 else:
                     self.stats.on_message(msg, now)
@@ -356,5 +367,26 @@ class Supervisor:
         report["events"] = self.events
         report["supervisor_pid"] = os.getpid()
         starter = self._starter
-        report["process_start"] = {"method": self.cfg.runtime.process_start, "zygote_pid": starter and starter.pid}
+        report["process_start"] = {
+            "method": self.cfg.runtime.process_start,
+            "zygote_pid": starter and starter.pid,
+            "zygote_launches": getattr(starter, "launches", []),  # "fork" from `up`, or "exec" (process_start.py)
+        }
+        report["startup_t"] = self._startup_marks()
         return report
+
+    def _startup_marks(self) -> dict[str, Any]:
+        """When each start-up phase ended (CLOCK_MONOTONIC, shared by every process; docs/results.md, "Start-up"):
+        `up` launched and checked the run's files, the zygote was ready, each actor was started and sent its first
+        heartbeat, the first frame was captured and sampled, the first command applied."""
+        import psutil  # (the supervisor already has it loaded: the process start's actor naming)
+
+        wall_to_mono = time.monotonic() - time.time()
+        marks: dict[str, Any] = {"process_t": psutil.Process().create_time() + wall_to_mono, **self._marks}
+        if self._starter is not None:
+            marks.update(self._starter.marks)
+        marks["supervisor_t"] = self.stats.started_at
+        marks["actor_started_t"] = {n: p.first_started_t for n, p in self.actors.items()}
+        marks["actor_ready_t"] = {n: p.first_ready_t for n, p in self.actors.items()}
+        marks.update(self.stats.first_cycle_marks())
+        return marks
