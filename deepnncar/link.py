@@ -105,11 +105,12 @@ class LinkState:
     estop: bool = False
     reason: str = ""
     recording: bool = False
-    last_heard: float | None = None  # the driver's last command
+    last_heard: float | None = None  # the driver's last command (or its release)
     ever_connected: bool = False
     lost: bool = False  # a client that was connected went quiet (and has not come back)
     last_seq: int = 0
     applied: dict[int, int] = field(default_factory=dict)  # session -> last request_id applied
+    waiting: dict[int, tuple[int, float]] = field(default_factory=dict)  # watcher -> (request_id, first heard)
 
 
 class LinkLogic:
@@ -119,8 +120,9 @@ class LinkLogic:
     command; another client's commands are ignored until the driver sends `release` or is silent for
     `lease_timeout_s`. A driver silent for `client_timeout_s` already means neutral (the lost-link rule); it drives
     again with its next command while it still holds the lease. A watcher's e-stop applies: anyone connected may
-    stop the car, only the driver drives. A watcher's other request is refused for good while the driver is alive;
-    sent while the driver is silent, it is not lost but applies when the watcher takes the lapsed lease.
+    stop the car, only the driver drives. A watcher's other request waits: when the watcher takes the lease, it
+    applies if the driver never spoke after it (the driver had quit: a desk client started anew within the lease),
+    and is refused, not queued, if the driver did (somebody else was driving when it was pressed).
     """
 
     def __init__(self, params: LinkParams, actuation: ActuationParams, mode: str, set_speed_mps: float) -> None:
@@ -153,6 +155,7 @@ class LinkLogic:
         if request == "release" and s.applied.get(session) != request_id:
             s.applied[session] = request_id
             if self.lease.release(session, now):
+                s.last_heard = now
                 self._let_go()
             return False
         if not self.lease.acquire(session, now):
@@ -160,11 +163,10 @@ class LinkLogic:
                 if request == "estop":
                     s.applied[session] = request_id
                     self._apply(request)
-                elif self.alive(now):
-                    s.applied[session] = request_id  # refused, not queued: it must not apply when the lease frees
-                # else the driver has gone quiet and its lease is lapsing (a desk client that quit or restarted):
-                # the press waits, and applies when this client takes the lease, unless the driver comes back first
+                elif s.waiting.get(session, (None, 0.0))[0] != request_id:
+                    s.waiting[session] = (request_id, now)  # decided when this client takes the lease
             return False
+        driver_heard = s.last_heard  # when this command takes the lease over: the previous driver's last word
         s.ever_connected = True
         s.last_heard = now
         s.last_seq = cmd.seq
@@ -177,9 +179,12 @@ class LinkLogic:
         act = limit_command(self.actuation, cmd.steering_duty, cmd.throttle_duty)
         s.steering_duty, s.throttle_duty = act.steering_duty, act.throttle_duty
         s.set_speed_mps = cmd.set_speed_mps
+        waited = s.waiting.pop(session, None)
         if request and s.applied.get(session) != request_id:
             s.applied[session] = request_id
-            self._apply(request)
+            driven_after = waited is not None and waited[0] == request_id and (driver_heard or 0.0) > waited[1]
+            if not driven_after:  # pressed while another drove: refused, not queued for when the lease frees
+                self._apply(request)
         return True
 
     def _let_go(self) -> None:

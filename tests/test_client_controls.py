@@ -135,6 +135,7 @@ def test_requests_apply_once_per_session_and_id() -> None:
     assert lg.state.recording
     lg.on_command(_cmd(3, "record_toggle", 1, session=2), 1.06)  # another session, while session 1 drives
     assert lg.state.recording, "a second client's request applied while the first held the lease"
+    lg.on_command(_cmd(3, "record_toggle", 1), 1.09)  # session 1 drives on after the press (tests/test_lease.py)
     lg.on_command(_cmd(3, "record_toggle", 1, session=2), 2.1)  # session 1 silent > lease_timeout_s: 2 drives
     assert lg.state.recording, "a request refused while watching applied when the lease freed"
     lg.on_command(_cmd(4, "record_toggle", 2, session=2), 2.11)  # pressed again, as the driver

@@ -292,6 +292,32 @@ def test_livestream_shows_frames_with_the_lane_overlay(car: Car) -> None:
     assert count((0, 255, 0)) > 100 or (found == 0 and missing > 100)
 
 
+def test_a_press_right_after_the_last_client_quit_waits_for_its_lease(
+    car: Car, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The desk client started again at once (in this process, so within ~0.1 s): its X lands while the old
+    client's lease (link.lease_timeout_s, 1 s) is lapsing, and must apply when it lapses, not be lost (a fresh-clone
+    CI run lost an A press so)."""
+    pytest.importorskip("pygame")
+    from deepnncar.client.app import ClientOptions, run_client
+
+    monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")
+    monkeypatch.setenv("SDL_AUDIODRIVER", "dummy")
+
+    def run(duration_s: float, script: list[dict[str, Any]]) -> dict[str, Any]:
+        secret, public = car.keys / "desk.key_secret", car.keys / "car.key"
+        return run_client(ClientOptions(car.address, secret, public, duration_s=duration_s, script=script))
+
+    first = run(3.0, [])  # it takes the lease once the one the livestream client left has lapsed
+    assert first["telemetry"] is not None and first["telemetry"]["driver"] == first["session"], "never drove"
+    second = run(4.0, [{"t": 0.0, "button": 2}])  # X: data-collection, recording
+    assert second["requests"] == 1
+    t = second["telemetry"]
+    assert t["driver"] == second["session"] and t["mode"] == "data-collection" and t["recording"], (
+        f"the X pressed within the old client's lease was lost: {t}"
+    )
+
+
 def test_autonomous_mode_and_b_from_the_client(car: Car) -> None:
     pytest.importorskip("pygame")
     t0 = time.monotonic()

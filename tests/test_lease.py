@@ -122,7 +122,7 @@ def test_a_press_while_the_old_driver_is_gone_applies_when_its_lease_lapses() ->
     client restarted fast, seen on a fresh-clone CI run) must not be lost."""
     logic = link()
     logic.on_command(command(1, 0.0), 0.0)  # the old client's last command
-    for t in (0.3, 0.6, 0.9):  # the new client, A pressed at 0.3 s and repeated in every command
+    for t in (0.05, 0.3, 0.6, 0.9):  # the new client, A pressed at once (within client_timeout_s) and repeated
         assert not logic.on_command(command(2, t, request="autonomous", request_id=1), t)
     assert logic.state.mode == "data-collection" and logic.control(0.95).driver == 1
     assert logic.on_command(command(2, LEASE + 0.01, request="autonomous", request_id=1), LEASE + 0.01)
@@ -133,11 +133,22 @@ def test_a_press_while_the_driver_is_silent_is_refused_once_it_is_back() -> None
     logic = link()
     logic.on_command(command(1, 0.0), 0.0)
     logic.on_command(command(2, 0.3, request="autonomous", request_id=1), 0.3)  # driver silent: waits
-    logic.on_command(command(1, 0.5), 0.5)  # the driver is back (a Wi-Fi hiccup)
-    logic.on_command(command(2, 0.51, request="autonomous", request_id=1), 0.51)  # repeated: now refused
+    logic.on_command(command(1, 0.5), 0.5)  # the driver is back (a Wi-Fi hiccup): it was driving after the press
+    logic.on_command(command(2, 0.51, request="autonomous", request_id=1), 0.51)
     logic.on_command(command(1, 0.6, request="release", request_id=1), 0.6)
     assert logic.on_command(command(2, 0.7, request="autonomous", request_id=1), 0.7)
     assert logic.state.mode == "data-collection", "a request refused while the driver drove applied later"
+
+
+def test_a_press_the_driver_outlived_is_refused_even_when_the_lease_lapses() -> None:
+    logic = link()
+    logic.on_command(command(2, 0.0, request="autonomous", request_id=1), 0.0)  # nobody drives: it applies
+    logic.on_command(command(2, 0.01, request="release", request_id=2), 0.01)
+    logic.on_command(command(1, 0.02), 0.02)  # another client drives
+    logic.on_command(command(2, 0.03, request="livestream", request_id=3), 0.03)  # pressed while it drives
+    logic.on_command(command(1, 0.06), 0.06)  # its last command, after the press
+    assert logic.on_command(command(2, 0.07 + LEASE, request="livestream", request_id=3), 0.07 + LEASE)
+    assert logic.state.mode == "autonomous", "a press made while another client drove applied later"
 
 
 def test_a_stale_release_does_not_drop_a_new_lease() -> None:
