@@ -36,7 +36,12 @@ ENDPOINTS: tuple[Endpoint, ...] = (
         reply="tick_reply",
         doc="DMA sampling tick -> message buffer; reply names the label",
     ),
-    Endpoint("mba.sample", "pub", "sample", doc="message buffer -> controllers: labelled frame (ring slot) + speed"),
+    Endpoint(
+        "mba.sample",
+        "pub",
+        "sample",
+        doc="message buffer: labelled sample (its frame's ring slot) + speed, for the recorder",
+    ),
     Endpoint("cv.steer", "rep", "steer_request", reply="cv_reply", doc="DMA asks the OpenCV controller for label L"),
     Endpoint("lec.steer", "rep", "steer_request", reply="lec_reply", doc="DMA asks the LEC for label L"),
     Endpoint("rl.decide", "rep", "rl_request", reply="rl_reply", doc="DMA asks the RL agent for W_L, W_C, nu_SET"),
