@@ -39,11 +39,14 @@ PREFIX, SUFFIX = "frames-", ".ring"
 
 
 class FrameRef(Protocol):
-    """What locates a frame: the `frame` and `sample` messages both carry it."""
+    """What locates a frame: the frame, sample, tick reply and steer request messages all carry it."""
 
-    ring: int
-    slot: int
-    frame_id: int
+    @property
+    def ring(self) -> int: ...
+    @property
+    def slot(self) -> int: ...
+    @property
+    def frame_id(self) -> int: ...
 
 
 def _load_fence() -> Callable[[], None]:
