@@ -225,10 +225,10 @@ def _rings(folder: Path) -> list[Path]:
     return sorted(folder.glob("deepnncar-*/frames-*.ring"))
 
 
-def _camera_pid(up_pid: int) -> int | None:
+def _actor_pid(up_pid: int, name: str) -> int | None:
     try:
         for p in psutil.Process(up_pid).children(recursive=True):
-            if Path(f"/proc/{p.pid}/comm").read_text().strip() == "dnc-camera":
+            if Path(f"/proc/{p.pid}/comm").read_text().strip() == f"dnc-{name}":
                 return p.pid
     except (psutil.NoSuchProcess, OSError):
         return None
@@ -243,7 +243,7 @@ def _wait_for(predicate: Any, timeout_s: float) -> Any:
 
 
 @pytest.mark.stack
-def test_the_stack_drives_on_shared_frames_across_a_camera_restart_and_leaves_nothing(tmp_path: Path) -> None:
+def test_the_stack_drives_on_shared_frames_across_camera_and_reader_restarts_and_leaves_nothing(tmp_path: Path) -> None:
     up = start_up(tmp_path, "--strategy", "cv", "--duration", "120")
     actuations: list[tuple[float, dict[str, Any]]] = []
     lock, stop = threading.Lock(), threading.Event()
@@ -257,14 +257,24 @@ def test_the_stack_drives_on_shared_frames_across_a_camera_restart_and_leaves_no
         driving = _wait_for(lambda: any(not a["neutral"] for _, a in list(actuations)), 90)
         assert driving, "the stack never drove on the ring's frames"
 
-        camera = _camera_pid(up.pid)
+        camera = _actor_pid(up.pid, "camera")
         assert camera is not None
-        os.kill(camera, signal.SIGKILL)
+        os.kill(camera, signal.SIGKILL)  # the writer: a new ring
         replaced = _wait_for(lambda: (r := _rings(tmp_path)) and r != rings and r, 60)
         assert replaced and len(replaced) == 1, f"the restarted camera's ring: {replaced} (before {rings})"
         t_new = time.monotonic()
         again = _wait_for(lambda: any(t > t_new and not a["neutral"] for t, a in list(actuations)), 60)
         assert again, "no driving on the restarted camera's frames"
+
+        cv = _actor_pid(up.pid, "cv")
+        assert cv is not None
+        os.kill(cv, signal.SIGKILL)  # a reader: its successor maps the ring afresh
+        restarted = _wait_for(lambda: (p := _actor_pid(up.pid, "cv")) is not None and p != cv, 60)
+        assert restarted, "the killed cv actor was not restarted"
+        t_cv = time.monotonic()
+        steered = _wait_for(lambda: any(t > t_cv and not a["neutral"] for t, a in list(actuations)), 60)
+        assert steered, "no driving after the reader's restart"
+        assert _rings(tmp_path) == replaced  # readers never make or remove a ring
     finally:
         stop.set()
         if watcher is not None:
