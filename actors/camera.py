@@ -14,8 +14,8 @@ from .base import ActorContext
 
 def main(ctx: ActorContext) -> None:
     dims = ctx.config.image_dims()
+    camera = open_camera(ctx.config, ctx.bus)  # first: a camera that fails to open leaves no ring behind
     ring = FrameRing(ctx.runtime_dir, (dims["camera_height"], dims["camera_width"], 3), ctx.config.runtime.frame_slots)
-    camera = open_camera(ctx.config, ctx.bus)
     images = ctx.bus.publisher("camera.image")
     frame_id = 0
     try:
