@@ -155,7 +155,9 @@ def test_a_writer_lapping_a_reader_in_another_process_never_gives_a_torn_copy(ru
         whole = asked = 0
         while not done.is_set():
             seqs = reader._mapped(ring_id.value).seqs  # the newest complete frame: the one the writer laps next
-            newest = max(int(s) for s in seqs if s % 2 == 0) // 2 - 1
+            # read slot by slot, so both can look mid-write (slot 0 before its end, slot 1 after its start)
+            complete = [int(s) for s in seqs if s % 2 == 0]
+            newest = max(complete) // 2 - 1 if complete else -1
             if newest < 0:
                 continue
             got = reader.copy(FrameMsg(ring=ring_id.value, slot=newest % 2, frame_id=newest, t_capture=1.0))
