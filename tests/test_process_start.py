@@ -230,3 +230,29 @@ def test_gc_watch_logs_long_pauses_and_its_totals(caplog: pytest.LogCaptureFixtu
     assert any("gc: generation 2 paused" in r.message for r in caplog.records)
     assert any("collections (gen 0/1/2)" in r.message for r in caplog.records)
     assert watch._callback not in gc.callbacks
+
+
+def test_a_killed_zygote_is_started_again_as_a_fresh_interpreter(tmp_path: Path) -> None:
+    """The first zygote is forked from `up`; once the supervisor's bus runs threads, a zygote that died is started
+    again by exec, and its actors come back under it."""
+    up = start_up(tmp_path, "--strategy", "cv", "--duration", "300")
+    try:
+        first = _wait_for(lambda: _zygote_of(up.pid), 60)
+        assert first is not None, "no zygote under the supervisor"
+        assert _wait_for(lambda: set(_actors(first)) == CV_ACTORS, 90), sorted(_actors(first))
+        os.kill(first.pid, signal.SIGKILL)  # its actors get SIGTERM (PR_SET_PDEATHSIG) and are restarted
+        second = _wait_for(lambda: (z := _zygote_of(up.pid)) is not None and z.pid != first.pid and z, 90)
+        assert second, "no new zygote"
+        assert second.cmdline()[1:3] == ["-m", "deepnncar.runtime.process_start"]  # exec'd, not forked from up
+        assert _wait_for(lambda: set(_actors(second)) == CV_ACTORS, 120), sorted(_actors(second))
+        assert second.num_threads() == 1
+        up.send_signal(signal.SIGINT)
+        up.communicate(timeout=60)
+    finally:
+        if up.poll() is None:
+            up.kill()
+            up.wait()
+    assert up.returncode == 0
+    report = json.loads((tmp_path / "r.json").read_text())
+    assert report["process_start"]["zygote_launches"] == ["fork", "exec"]
+    assert [p for a in report["actors"].values() for p in a["pids"] if _alive(p)] == []
