@@ -73,6 +73,7 @@ ThrottleDuty = Annotated[float, Meta(ge=10.0, le=20.0)]
 RlSpeed = Annotated[float, Meta(ge=14.0, le=17.0)]
 Duty = Annotated[float, Meta(ge=0.0, le=100.0)]  # any PWM duty %, as applied
 LaneCount = Annotated[int, Meta(ge=0, le=2)]
+Slot = Annotated[int, Meta(ge=0, le=255)]  # a slot of the camera's frame ring (deepnncar/messaging/frames.py)
 Str = Annotated[str, Meta(max_length=256)]
 Name = Annotated[str, Meta(max_length=64)]
 Reason = Annotated[str, Meta(max_length=200)]
@@ -149,6 +150,17 @@ class ImageMsg(Msg, kw_only=True, frozen=True):
     image: Image
 
 
+class FrameMsg(Msg, kw_only=True, frozen=True):
+    """A camera frame in the camera actor's shared-memory ring (deepnncar/messaging/frames.py): where, not the
+    pixels."""
+
+    type: ClassVar[str] = "frame"
+    ring: Uint32
+    slot: Slot
+    frame_id: Count
+    t_capture: Time
+
+
 class Speed(Msg, kw_only=True, frozen=True):
     type: ClassVar[str] = "speed"
     speed_mps: SpeedMps
@@ -162,30 +174,41 @@ class Tick(Msg, kw_only=True, frozen=True):
 
 
 class TickReply(Msg, kw_only=True, frozen=True):
+    """Sample L's fields, and where its frame is in the camera's ring (the DMA names it in the steer requests)."""
+
     type: ClassVar[str] = "tick_reply"
     label: Label
     frame_id: Count
     speed_mps: SpeedMps
     t_capture: Time
     t_published: Time
+    ring: Uint32
+    slot: Slot
 
 
 class Sample(Msg, kw_only=True, frozen=True):
+    """Sample L: the frame (in the camera's ring, see FrameMsg) and the speed the controllers answer label L from."""
+
     type: ClassVar[str] = "sample"
     label: Label
     frame_id: Count
     speed_mps: SpeedMps
     t_capture: Time
     t_published: Time
-    image: Image
+    ring: Uint32
+    slot: Slot
 
 
 class SteerRequest(Msg, kw_only=True, frozen=True):
-    """speed_pwm: the DMA's current throttle duty (nu), for controllers that use it."""
+    """Steer on sample L, whose frame is (ring, slot, frame_id) in the camera's ring; speed_pwm: the DMA's current
+    throttle duty (nu), for controllers that use it."""
 
     type: ClassVar[str] = "steer_request"
     label: Label
     t_request: Time
+    ring: Uint32
+    slot: Slot
+    frame_id: Count
     speed_pwm: ThrottleDuty | None = None
 
 
@@ -208,6 +231,16 @@ class RlRequest(Msg, kw_only=True, frozen=True):
     theta_lec: SteerDuty
     theta_cv: ThetaCv
     lane_count: LaneCount
+    speed_mps: SpeedMps
+    t_request: Time
+
+
+class RlJoin(Msg, kw_only=True, frozen=True):
+    """DMA -> local RL actor, sent with the controllers' requests: decide on label L from the OpenCV controller's
+    and the LEC's outputs for L as they publish them (cv.out, lec.out), so the RL's hop overlaps theirs."""
+
+    type: ClassVar[str] = "rl_join"
+    label: Label
     speed_mps: SpeedMps
     t_request: Time
 

@@ -25,7 +25,9 @@ class Endpoint:
 
 
 ENDPOINTS: tuple[Endpoint, ...] = (
-    Endpoint("camera.image", "pub", "image", doc="camera actor -> message buffer: newest frame"),
+    Endpoint(
+        "camera.image", "pub", "frame", doc="camera actor -> message buffer: newest frame (in its shared-memory ring)"
+    ),
     Endpoint("opto.speed", "pub", "speed", doc="opto-coupler actor -> message buffer: measured speed"),
     Endpoint(
         "mba.tick",
@@ -34,10 +36,19 @@ ENDPOINTS: tuple[Endpoint, ...] = (
         reply="tick_reply",
         doc="DMA sampling tick -> message buffer; reply names the label",
     ),
-    Endpoint("mba.sample", "pub", "sample", doc="message buffer -> controllers: labelled image + speed"),
+    Endpoint("mba.sample", "pub", "sample", doc="message buffer -> controllers: labelled frame (ring slot) + speed"),
     Endpoint("cv.steer", "rep", "steer_request", reply="cv_reply", doc="DMA asks the OpenCV controller for label L"),
     Endpoint("lec.steer", "rep", "steer_request", reply="lec_reply", doc="DMA asks the LEC for label L"),
     Endpoint("rl.decide", "rep", "rl_request", reply="rl_reply", doc="DMA asks the RL agent for W_L, W_C, nu_SET"),
+    Endpoint(
+        "rl.join",
+        "rep",
+        "rl_join",
+        reply="rl_reply",
+        doc="DMA asks the local RL agent for label L with the controllers; it answers from their cv.out / lec.out",
+    ),
+    Endpoint("cv.out", "pub", "cv_reply", doc="OpenCV controller: each answer it gives the DMA, for the RL actor"),
+    Endpoint("lec.out", "pub", "lec_reply", doc="LEC: each answer it gives the DMA, for the RL actor"),
     Endpoint("gpio.command", "pub", "command", doc="DMA -> GPIO actor: steering and throttle duty"),
     Endpoint("gpio.actuation", "pub", "actuation", doc="GPIO actor: what was applied, and when"),
     Endpoint("dma.trace", "pub", "trace", doc="DMA: per-cycle trace (label, timestamps, decision)"),
