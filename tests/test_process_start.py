@@ -30,7 +30,7 @@ def _zygote_of(up_pid: int) -> psutil.Process | None:
         kids = psutil.Process(up_pid).children()
     except psutil.NoSuchProcess:
         return None
-    zygotes = [k for k in kids if k.name() == ZYGOTE_COMM]
+    zygotes = [k for k in kids if k.name() == ZYGOTE_COMM and _alive(k.pid)]
     return zygotes[0] if zygotes else None
 
 
@@ -246,6 +246,7 @@ def test_a_killed_zygote_is_started_again_as_a_fresh_interpreter(tmp_path: Path)
         assert second.cmdline()[1:3] == ["-m", "deepnncar.runtime.process_start"]  # exec'd, not forked from up
         assert _wait_for(lambda: set(_actors(second)) == CV_ACTORS, 120), sorted(_actors(second))
         assert second.num_threads() == 1
+        assert not psutil.pid_exists(first.pid), "the killed zygote was not reaped"
         up.send_signal(signal.SIGINT)
         up.communicate(timeout=60)
     finally:

@@ -289,6 +289,7 @@ class ZygoteStarter:
         start it as a fresh interpreter. `first`: a request (and its descriptor) queued on the link before the
         zygote starts, which it serves before its preload."""
         self._lost()
+        self._reap_old()
         self._ready = False
         self._ready_reply = None
         ours, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
@@ -302,6 +303,16 @@ class ZygoteStarter:
         self._sock = ours
         self.pid = self._popen.pid
         self.output = self._popen.stdout
+
+    def _reap_old(self) -> None:
+        """The zygote this replaces is gone (its link closed) or going: make sure, and reap it (no zombie left)."""
+        old, self._popen = self._popen, None
+        if old is None:
+            return
+        if old.poll() is None:
+            old.kill()
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            old.wait(timeout=5.0)
 
     def _exec_zygote(self, theirs: socket.socket) -> subprocess.Popen[bytes]:
         env = {**os.environ}
