@@ -14,7 +14,7 @@ import json
 import math
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Annotated, Any, Literal, NamedTuple
+from typing import Annotated, Any, Literal, NamedTuple, cast
 
 import numpy as np
 import yaml
@@ -341,7 +341,7 @@ def _store_table(closed: np.ndarray, table: dict[str, np.ndarray]) -> None:
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         with atomic_path(path, durable=False) as tmp, tmp.open("wb") as f:
-            np.savez(f, **table)
+            np.savez(f, **cast(dict[str, Any], table))  # (numpy's stub would read a key as allow_pickle)
     except OSError:
         pass  # a read-only home is fine: the spline is built every time
 
