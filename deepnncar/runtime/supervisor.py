@@ -272,6 +272,7 @@ class Supervisor:
         if self.recorder is not None:
             # every sample is recorded: a queue deep enough for the batches of supervisor_wake_s and a stall
             feeds.append(bus.subscriber("mba.sample", hwm=RECORD_SAMPLES_HWM))
+            assert bus.runtime_dir is not None  # the supervisor's bus is the one that owns the run's dir
             self._frames = FrameReader(bus.runtime_dir, bus.dims)
         status = bus.publisher("supervisor.status")  # restarts per actor, for the web dashboard
         thermometer = self._car_thermometer()
