@@ -12,7 +12,7 @@ The written centerline is the idealised octagon midway between the tapes (mean l
 chamfer / (2 tan 22.5 deg)); it is sampled every 0.25 m, through which the simulator's spline passes
 (see deepnncar/sim/track.py).
 
-Usage: python scripts/measure_track1_photo.py [--margin 0] [--radius 0.85] [--out configs/tracks/track1-octagon.yaml]
+Usage: python scripts/measure_track1_photo.py [--margin 0] [--radius 0.85] [--out configs/tracks/track1.yaml]
        [--json docs/fit/diagnosis/track1-octagon-measure.json]
 """
 
@@ -142,8 +142,8 @@ def main() -> None:
     p.add_argument("--margin", type=float, default=0.0, help="tarp edge to the outer tape's outer edge, m")
     p.add_argument("--radius", type=float, default=0.85, help="arc radius at each 45-deg kink of the centerline, m")
     p.add_argument("--lane", type=float, help="lane width to write instead of the measured mean (a what-if), m")
-    p.add_argument("--name", default="track1-octagon")
-    p.add_argument("--out", type=Path, default=Path("configs/tracks/track1-octagon.yaml"))
+    p.add_argument("--name", default="track1")
+    p.add_argument("--out", type=Path, default=Path("configs/tracks/track1.yaml"))
     p.add_argument("--rectified", type=Path, help="also write the panel warped to the tarp, centreline drawn (PNG)")
     p.add_argument("--json", type=Path, default=Path("docs/fit/diagnosis/track1-octagon-measure.json"))
     a = p.parse_args()

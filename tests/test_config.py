@@ -65,7 +65,7 @@ def test_overrides_apply_over_the_file() -> None:
 
 
 def test_unknown_track_lists_the_known_ones() -> None:
-    with pytest.raises(UserError, match="known tracks: track1, track1-octagon, track2, track3"):
+    with pytest.raises(UserError, match="known tracks: track1, track1-kidney, track2, track3"):
         resolve_track("track9")
 
 

@@ -72,6 +72,23 @@ def test_train_exports_a_model_that_matches_torch(tmp_path: Path) -> None:
         train([data], prefix, epochs=1, progress=False, log=lambda _s: None)
 
 
+def test_cosine_schedule_anneals_the_rate_to_zero_over_the_trial(tmp_path: Path) -> None:
+    from deepnncar.lec.train import TrainParams
+
+    data = tmp_path / "ds"
+    _synthetic_dataset(data, 200, seed=0)
+    runs = {}
+    for cosine in (True, False):
+        params = TrainParams(cosine_lr=cosine, default_lr=1e-3)
+        meta = train(
+            [data], tmp_path / f"m{cosine}" / "lec", epochs=2, progress=False, params=params, log=lambda _s: None
+        )
+        runs[cosine] = meta["training"]["trials"][0]
+    assert runs[True]["epochs_run"] == runs[False]["epochs_run"] == 2
+    assert runs[True]["final_lr"] == pytest.approx(0.0, abs=1e-9)  # cos(pi) at the last batch of the last epoch
+    assert runs[False]["final_lr"] == pytest.approx(1e-3)
+
+
 def test_onnx_matches_torch_within_1e4(tmp_path: Path) -> None:
     from deepnncar.lec.train import build_metadata, export_onnx
 

@@ -99,7 +99,7 @@ def test_bumper_shows_in_the_bottom_rows_only() -> None:
 
 
 def _pose_render(params: RenderParams):
-    track = load_track(tracks_dir() / "track1.yaml")
+    track = load_track(tracks_dir() / f"{camera_compare.DEFAULT_POSE.track}.yaml")
     lit, bare = Renderer(track, params), Renderer(track, params.model_copy(update={"glare_gain": 0.0}))
     return camera_compare.pose_renderer(track, camera_compare.DEFAULT_POSE, lit, bare, wheelbase_m=0.335)
 

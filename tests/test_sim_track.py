@@ -31,7 +31,7 @@ def yaml_track(points: list[list[float]], extra: str = "", tarp: str = "[3.05, 3
     return f"name: t\nlane_width: 0.70\nline_width: 0.05\ntarp: {tarp}\nstart: 0\n{extra}centerline:\n{pts}\n"
 
 
-@pytest.mark.parametrize("name", ["track1", "track2", "track3"])
+@pytest.mark.parametrize("name", ["track1-kidney", "track2", "track3"])
 def test_shipped_tracks_load_and_turn_both_ways(name: str) -> None:
     t = load_track(tracks_dir() / f"{name}.yaml")
     assert t.name == name
@@ -123,9 +123,9 @@ def test_missing_file() -> None:
 
 
 def test_octagon_track1_is_the_photo_measurement_and_drivable(tmp_path: Path) -> None:
-    """configs/tracks/track1-octagon.yaml is what scripts/measure_track1_photo.py writes from the photo, and it is a
+    """configs/tracks/track1.yaml is what scripts/measure_track1_photo.py writes from the photo, and it is a
     clockwise octagon the car can turn (the kinks rounded above its minimum radius) with straighter laps than the
-    kidney track1."""
+    kidney the first two passes used (track1-kidney)."""
     import subprocess
     import sys
 
@@ -133,9 +133,11 @@ def test_octagon_track1_is_the_photo_measurement_and_drivable(tmp_path: Path) ->
     out, js = tmp_path / "o.yaml", tmp_path / "o.json"
     cmd = [sys.executable, str(root / "scripts/measure_track1_photo.py"), "--out", str(out), "--json", str(js)]
     subprocess.run(cmd, check=True, capture_output=True, cwd=tmp_path)
-    assert out.read_text() == (tracks_dir() / "track1-octagon.yaml").read_text()
-    t = load_track(tracks_dir() / "track1-octagon.yaml")
-    kidney = load_track(tracks_dir() / "track1.yaml")
+    assert out.read_text() == (tracks_dir() / "track1.yaml").read_text()
+    t = load_track(tracks_dir() / "track1.yaml")
+    assert t.name == "track1" and 5.0 < t.length_m < 12.0
+    assert {t.segment_at(x) for x in np.arange(0, t.length_m, 0.05)} == {"straight", "near_curve", "in_curve"}
+    kidney = load_track(tracks_dir() / "track1-kidney.yaml")
     s = np.arange(0, t.length_m, 0.02)
     kappa = np.array([t.curvature_at(x) for x in s])
     assert kappa.max() < 0.2  # no left turn to speak of: every corner turns right

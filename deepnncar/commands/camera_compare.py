@@ -24,7 +24,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         default=project_root() / "data" / "real-car",
         help="folder with frame0.png (and frame1.png, frame2.png)",
     )
-    p.add_argument("--track", default="track1", help="track name or path (default track1)")
+    p.add_argument("--track", default="track1-kidney", help="track name or path (default: the camera's fit pose's)")
     p.add_argument("--s", type=float, default=None, help="arc length of the car's centre (m); default: mid-turn")
     p.add_argument("--offset", type=float, default=None, help="lateral offset, + = left (m); default -0.06")
     p.add_argument("--speed", type=positive_float, default=0.65, help="speed of the moving frame (m/s)")

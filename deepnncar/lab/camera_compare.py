@@ -39,9 +39,10 @@ class Pose:
     speed_mps: float  # the moving frame's speed; its yaw rate is speed x the centreline's curvature
 
 
-# Like frame0: mid-way through a right turn (track 1's second curve, |kappa| 1.4 1/m), the outer tape sweeping
-# across the top left, the inner one in the right-hand edge; 6 cm right of the centreline.
-DEFAULT_POSE = Pose("track1", 3.25, -0.06, 0.65)
+# Like frame0: mid-way through a right turn (the kidney's second curve, |kappa| 1.4 1/m), the outer tape sweeping
+# across the top left, the inner one in the right-hand edge; 6 cm right of the centreline. The camera was matched
+# at this pose (docs/simulator.md, "The camera"); the octagon track 1 has no turn this tight.
+DEFAULT_POSE = Pose("track1-kidney", 3.25, -0.06, 0.65)
 
 
 def pose_renderer(track: Any, pose: Pose, lit: Any, bare: Any, wheelbase_m: float) -> Any:

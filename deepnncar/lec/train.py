@@ -68,6 +68,11 @@ class TrainParams(BaseModel):
         "so neighbouring near-duplicate frames do not leak across the split",
     )
     patience: int = Field(3, ge=1, description="early stopping: epochs without a better validation MSE")
+    cosine_lr: bool = Field(
+        True,
+        description="anneal the learning rate to 0 over the trial's epochs (cosine, per batch), so the searched "
+        "epoch count sets the schedule and the last epochs do not jump by the constant rate's step",
+    )
     dropout: float = Field(0.2, ge=0, lt=1)
     weight_decay: float = Field(1e-5, ge=0)
     flip_augment: bool = Field(True, description="mirror half the training images and their steering")
@@ -182,6 +187,8 @@ def train_trial(
     rng = np.random.default_rng(seed)
     model = DaveIISpeed(dropout=params.dropout)
     opt = torch.optim.Adam(model.parameters(), lr=lr, weight_decay=params.weight_decay)
+    steps = max_epochs * len(_batches(train_idx, params.batch_size))
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=steps) if params.cosine_lr else None
     history: dict[str, Any] = {"lr": lr, "max_epochs": max_epochs, "train_mse_scaled": [], "val_mse_scaled": []}
     best_val, best_state, best_epoch, stale = math.inf, None, 0, 0
     for epoch in range(1, max_epochs + 1):
@@ -201,6 +208,8 @@ def train_trial(
             opt.zero_grad()
             loss.backward()
             opt.step()
+            if sched is not None:
+                sched.step()
             total += loss.item() * len(b)
             n += len(b)
             bar.set_postfix(mse=f"{total / n:.4f}")
@@ -218,7 +227,12 @@ def train_trial(
     assert best_state is not None
     model.load_state_dict(best_state)
     model.train(False)
-    history.update(best_epoch=best_epoch, best_val_mse_scaled=best_val, epochs_run=len(history["val_mse_scaled"]))
+    history.update(
+        best_epoch=best_epoch,
+        best_val_mse_scaled=best_val,
+        epochs_run=len(history["val_mse_scaled"]),
+        final_lr=float(opt.param_groups[0]["lr"]),
+    )
     return model, history
 
 
@@ -325,8 +339,6 @@ def train(
     """Train, pick the best of `search` trials by validation MSE, export. Returns the metadata written."""
     import torch
 
-    from deepnncar.lec.model import layer_table
-
     params = params or TrainParams()
     throttle_curve = throttle_curve if throttle_curve is not None else ActuationParams().throttle_curve
     if search < 1 or epochs < 1:
@@ -343,7 +355,8 @@ def train(
     train_idx, val_idx = split_blocks(data.block, params.val_fraction, rng)
     log(f"{len(data.target)} records: {len(train_idx)} train, {len(val_idx)} validation")
 
-    trials, models = [], []
+    trials: list[dict[str, Any]] = []
+    best, meta = None, {}
     for t in range(search):
         if t == 0:
             lr, max_epochs = params.default_lr, epochs
@@ -361,11 +374,38 @@ def train(
             f"{hist['best_epoch']}, val MSE {hist['best_val_mse_scaled'] * 25:.4f} duty%^2"
         )
         trials.append(hist)
-        models.append(model)
-    chosen = int(np.argmin([h["best_val_mse_scaled"] for h in trials]))
-    best = models[chosen]
-    layers, total = layer_table(best)
+        chosen = int(np.argmin([h["best_val_mse_scaled"] for h in trials]))
+        if chosen == t:
+            best = model
+        # Written after every trial, so a search stopped early leaves the best model so far, saying how far it got.
+        meta = _write_outputs(best, paths, data, train_idx, val_idx, trials, chosen, params, throttle_curve, seed)
+        meta["training"]["search"], meta["training"]["epochs"] = search, epochs
+        atomic_write(paths["json"], json.dumps(meta, indent=2) + "\n")
+    log(
+        f"wrote {paths['onnx']}, {paths['json']}, {paths['png']}: val MSE {meta['validation']['mse_duty2']:.4f} "
+        f"duty%^2 ({meta['validation']['mse_scaled']:.5f} scaled), ONNX parity {meta['onnx_parity_max_abs_scaled']:.2e}"
+    )
+    return meta
 
+
+def _write_outputs(
+    best: Any,
+    paths: dict[str, Path],
+    data: LoadedData,
+    train_idx: np.ndarray,
+    val_idx: np.ndarray,
+    trials: list[dict[str, Any]],
+    chosen: int,
+    params: TrainParams,
+    throttle_curve: Sequence[tuple[float, float]],
+    seed: int,
+) -> dict[str, Any]:
+    """Export the chosen model and write its metadata (the trials so far, the parity check) and the search plot."""
+    import torch
+
+    from deepnncar.lec.model import layer_table
+
+    layers, total = layer_table(best)
     export_onnx(best, paths["onnx"])
     meta = build_metadata(layers, total)
     val_scaled = trials[chosen]["best_val_mse_scaled"]
@@ -384,8 +424,7 @@ def train(
             "throttle_curve": [list(p) for p in throttle_curve],
             "training": {
                 "seed": seed,
-                "search": search,
-                "epochs": epochs,
+                "trials_completed": len(trials),
                 "chosen_trial": chosen + 1,
                 "params": params.model_dump(),
                 "trials": trials,
@@ -398,8 +437,4 @@ def train(
     meta["onnx_parity_max_abs_scaled"] = _check_parity(best, paths["onnx"], data, val_idx)
     atomic_write(paths["json"], json.dumps(meta, indent=2) + "\n")
     _plot(trials, chosen, paths["png"])
-    log(
-        f"wrote {paths['onnx']}, {paths['json']}, {paths['png']}: val MSE {meta['validation']['mse_duty2']:.4f} "
-        f"duty%^2 ({val_scaled:.5f} scaled), ONNX parity {meta['onnx_parity_max_abs_scaled']:.2e}"
-    )
     return meta
