@@ -137,15 +137,18 @@ def world_record(overrides: dict[str, Any]) -> dict[str, Any]:
     fitted values), and the LEC it drove: what configs/default.yaml freezes (tests/test_fit_world.py)."""
     import hashlib
 
-    from deepnncar.config import load_config
+    from deepnncar.config import load_config, resolve_track
     from deepnncar.paths import project_root
 
     cfg = load_config(overrides=overrides)
     lec = project_root() / cfg.lec.model
+    track = Path(resolve_track(TRACK))
     return {
         "sim": json.loads(cfg.sim.model_dump_json()),
         "lec_model": _repo_relative(Path(cfg.lec.model), project_root()),  # not the worktree's absolute path
         "lec_onnx_sha256": hashlib.sha256(lec.read_bytes()).hexdigest() if lec.exists() else None,
+        "track": _repo_relative(track, project_root()),  # the fit's track 1: its shape is part of the world
+        "track_sha256": hashlib.sha256(track.read_bytes()).hexdigest(),
     }
 
 

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from deepnncar.config import load_config
+from deepnncar.config import load_config, resolve_track
 from deepnncar.paths import project_root
 from deepnncar.report.paper import PAPER_CURVED_OOT, PAPER_SPEEDS_MPS, PAPER_TRACK1_OOT
 
@@ -90,6 +90,9 @@ def test_the_config_freezes_the_world_the_committed_fit_ran_on() -> None:
     assert json.loads(cfg.sim.model_dump_json()) == world["sim"]
     assert Path(cfg.lec.model).resolve() == (project_root() / world["lec_model"]).resolve()
     assert hashlib.sha256((project_root() / cfg.lec.model).read_bytes()).hexdigest() == world["lec_onnx_sha256"]
+    track = project_root() / world["track"]  # the track the fit ran on is the one track1 names now
+    assert track.resolve() == Path(resolve_track("track1")).resolve()
+    assert hashlib.sha256(track.read_bytes()).hexdigest() == world["track_sha256"]
     for key, value in fit_json["fitted"].items():  # the fitted values are written in the config, not only defaults
         section, name = key.split(".")[1:]
         assert getattr(getattr(cfg.sim, section), name) == value

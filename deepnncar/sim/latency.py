@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import csv
 import math
+from collections import deque
 from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -110,3 +111,72 @@ class CommandHold:
             return None
         self._busy_until = t_tick + self._sampler.next_s()
         return self._busy_until
+
+
+def capture_queue_frame_ages(
+    cycle_s: Sequence[float] | np.ndarray,
+    n_buffers: int = 4,
+    period_s: float = 1.0 / 30.0,
+    buffer_actor: bool = True,
+) -> np.ndarray:
+    """How old (s, from capture) the frame each pipeline cycle starts on is, in the paper's car's camera path.
+
+    The authors' code (scope-lab-vu/deep-nn-car, `AutonomousDriving/Autonomous.py`; docs/simulator.md "Latency"): a
+    camera thread loops on `cv2.VideoCapture.read()` and puts each frame into a one-slot blocking queue
+    (`Queue(maxsize=1)`). OpenCV's V4L2 backend has a ring of `n_buffers` driver buffers (4 unless
+    CAP_PROP_BUFFERSIZE is set, and the code does not set it): the webcam fills a free one every `period_s` (a frame
+    with no free buffer is dropped); `read()` gives back the buffer it returned last time and dequeues the oldest
+    filled one. With `buffer_actor`, the buffer actor takes a frame from the queue as soon as it has published the
+    last one and holds it until the next cycle's tick. A pipeline slower than the camera therefore finds every
+    buffer full of frames taken just after past reads and works on a frame several cycles old. Exposure and USB
+    transfer come on top (not included here).
+    """
+    if n_buffers < 2 or period_s <= 0.0:
+        raise ValueError("need at least two driver buffers and a positive frame period")
+    filled: deque[float] = deque()
+    free, held, next_capture = n_buffers, False, 0.0
+
+    def capture(upto: float) -> None:
+        nonlocal free, next_capture
+        while next_capture <= upto:
+            if free:
+                free -= 1
+                filled.append(next_capture)
+            next_capture += period_s
+
+    def read(now: float) -> tuple[float, float]:
+        """(capture time of the frame read, time read() returns)."""
+        nonlocal free, held
+        capture(now)
+        if held:
+            free += 1  # the buffer handed out last time goes back to the driver
+        held = True
+        if not filled:
+            capture(next_capture)  # a buffer is free: wait for the next frame
+        taken = filled.popleft()
+        return taken, max(now, taken)
+
+    slot, slot_ready = read(0.0)  # the thread's first frame goes straight into the empty queue ...
+    in_hand, hand_ready = read(slot_ready)  # ... and it blocks with the second in hand
+
+    def get(now: float) -> tuple[float, float]:
+        """The consumer takes the queued frame (waiting for one); the thread puts the one in hand, reads the next."""
+        nonlocal slot, slot_ready, in_hand, hand_ready
+        now = max(now, slot_ready)
+        frame = slot
+        slot, slot_ready = in_hand, max(now, hand_ready)
+        in_hand, hand_ready = read(slot_ready)
+        return frame, now
+
+    now = slot_ready
+    holding = get(now)[0] if buffer_actor else None
+    ages = []
+    for t_r in cycle_s:
+        if holding is None:
+            frame, now = get(now)
+        else:  # publish the frame held since the last cycle, then take the next one to hold
+            frame = holding
+            holding, now = get(now)
+        ages.append(now - frame)
+        now += float(t_r)
+    return np.asarray(ages)

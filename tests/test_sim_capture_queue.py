@@ -1,0 +1,50 @@
+"""The frame age that the paper's car's camera path gives (deepnncar/sim/latency.py, capture_queue_frame_ages)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from deepnncar.sim.latency import capture_queue_frame_ages
+
+PERIOD = 1.0 / 30.0
+
+
+def test_a_pipeline_faster_than_the_camera_gets_fresh_frames() -> None:
+    ages = capture_queue_frame_ages([0.01] * 300)
+    assert ages[10:].max() <= PERIOD + 1e-9  # it waits for each new frame: never older than one frame period
+
+
+@pytest.mark.parametrize("t_r", [0.085, 0.105, 0.13])
+def test_a_slow_pipeline_works_on_frames_several_cycles_old(t_r: float) -> None:
+    """Each read() returns the oldest of the 3 filled buffers (the 4th is the one handed out), each filled by the
+    first frame after a past read; the frame then waits in the thread's hand and in the queue (one cycle each), and
+    the buffer actor holds it one cycle more: 6 cycles, less the wait for the first frame after a read (< 1 period).
+    """
+    steady = capture_queue_frame_ages([t_r] * 300)[20:]
+    assert np.all(steady <= 6 * t_r + 1e-9) and np.all(steady > 6 * t_r - PERIOD)
+    without = capture_queue_frame_ages([t_r] * 300, buffer_actor=False)[20:]
+    assert np.all(without <= 5 * t_r + 1e-9) and np.all(without > 5 * t_r - PERIOD)
+
+
+def test_fewer_driver_buffers_mean_younger_frames() -> None:
+    four = capture_queue_frame_ages([0.1] * 200)[20:].mean()
+    two = capture_queue_frame_ages([0.1] * 200, n_buffers=2)[20:].mean()
+    assert two == pytest.approx(four - 2 * 0.1, abs=PERIOD)  # two buffers fewer: two cycles younger
+
+
+def test_the_age_follows_each_cycles_time() -> None:
+    rng = np.random.default_rng(0)
+    t_r = rng.uniform(0.06, 0.14, 400)
+    ages = capture_queue_frame_ages(t_r)
+    assert len(ages) == len(t_r)
+    # the frame a cycle starts on was taken just after a read 6 cycles earlier: the sum of those 6 cycles' times
+    window = np.array([t_r[i - 6 : i].sum() for i in range(26, 400)])
+    assert np.all(ages[26:] <= window + 1e-9) and np.all(ages[26:] > window - PERIOD)
+
+
+def test_bad_arguments_are_refused() -> None:
+    with pytest.raises(ValueError):
+        capture_queue_frame_ages([0.1], n_buffers=1)
+    with pytest.raises(ValueError):
+        capture_queue_frame_ages([0.1], period_s=0.0)
