@@ -284,6 +284,21 @@ class Fit:
         }
 
 
+def prerun(args: argparse.Namespace, pool: ProcessPoolExecutor) -> None:
+    """One baseline's runs at the first grid values, written as a fit writes them, so a fit started later (e.g.
+    once the LEC is trained) takes them with --reuse instead of running them again."""
+    values = {p.key: p.coarse[0] for p in FREE_PARAMETERS}
+    overrides = {**parse_set(args.set or []), **values}
+    jobs = [
+        pool.submit(run_cell, overrides, args.only, v, seed, args.laps) for seed in args.seeds for v in PAPER_SPEEDS_MPS
+    ]
+    for job in as_completed(jobs):
+        row = job.result()
+        with open(args.out / "runs.jsonl", "a") as f:
+            f.write(json.dumps({"stage": "final", "values": values, **row}) + "\n")
+        print(json.dumps(row), flush=True)
+
+
 def set_grids(items: list[str]) -> None:
     global FREE_PARAMETERS
     grids = {}
@@ -360,6 +375,11 @@ def main() -> None:
         help="override a parameter's coarse grid: KEY=V1,V2,... (within its bounds)",
     )
     ap.add_argument("--set", action="append", help="fixed config KEY=VALUE for every run (not a free parameter)")
+    ap.add_argument(
+        "--only",
+        choices=STRATEGIES,
+        help="run only this baseline's final cells into OUT/runs.jsonl, for a later fit's --reuse (no fit.json)",
+    )
     args = ap.parse_args()
     if args.summarize is not None:
         summarize(args.summarize)
@@ -372,6 +392,9 @@ def main() -> None:
     (args.out / "runs.jsonl").unlink(missing_ok=True)
     ctx = multiprocessing.get_context("spawn")
     with ProcessPoolExecutor(args.jobs, mp_context=ctx, initializer=_init_worker) as pool:
+        if args.only is not None:
+            prerun(args, pool)
+            return
         result = Fit(args, pool).run()
     (args.out / "fit.json").write_text(json.dumps(result, indent=1) + "\n")
     print(markdown(result["runs"], args.laps))

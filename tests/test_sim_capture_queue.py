@@ -48,3 +48,40 @@ def test_bad_arguments_are_refused() -> None:
         capture_queue_frame_ages([0.1], n_buffers=1)
     with pytest.raises(ValueError):
         capture_queue_frame_ages([0.1], period_s=0.0)
+
+
+def _world(**world: object):
+    from deepnncar.paths import tracks_dir
+    from deepnncar.sim.params import SimParams
+    from deepnncar.sim.track import load_track
+    from deepnncar.sim.world import World
+
+    return World(load_track(tracks_dir() / "track1.yaml"), SimParams.model_validate({"world": world}), seed=0)
+
+
+def test_the_world_charges_the_queue_per_render_call() -> None:
+    """frame_age_model capture_queue: each frame handed out is as old as the queue makes it at that call, plus the
+    exposure and transfer; called once per 0.105 s cycle, about 6 cycles; called at the camera's rate, fresh."""
+    slow = _world(frame_age_model="capture_queue", capture_base_s=0.05)
+    ages = []
+    for _ in range(40):
+        ages.append(slow.next_frame_age_s())
+        slow.step(0.105)
+    assert all(0.05 + 0.63 - PERIOD - 1e-6 < a <= 0.05 + 0.63 + 1e-6 for a in ages[10:])
+    fast = _world(frame_age_model="capture_queue", capture_base_s=0.05)
+    ages = []
+    for _ in range(60):
+        ages.append(fast.next_frame_age_s())
+        fast.step(PERIOD)
+    assert max(ages[10:]) <= 0.05 + 2 * PERIOD + 1e-6  # the collection loop's pace: at most two frames queued
+    assert _world().next_frame_age_s() == 0.30  # the default: the constant frame age
+
+
+def test_the_rendered_pose_is_that_old() -> None:
+    w = _world(frame_age_model="capture_queue", capture_base_s=0.0)
+    w.apply_pwm(15.0, 15.65)
+    for _ in range(30):
+        w.step(0.1)
+        age = w.next_frame_age_s()
+        pose = w.camera_pose(age)
+    assert (w.time_us - pose.time_us) / 1e6 == pytest.approx(age, abs=0.006)  # one physics sub-step

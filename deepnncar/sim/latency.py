@@ -113,13 +113,8 @@ class CommandHold:
         return self._busy_until
 
 
-def capture_queue_frame_ages(
-    cycle_s: Sequence[float] | np.ndarray,
-    n_buffers: int = 4,
-    period_s: float = 1.0 / 30.0,
-    buffer_actor: bool = True,
-) -> np.ndarray:
-    """How old (s, from capture) the frame each pipeline cycle starts on is, in the paper's car's camera path.
+class CaptureQueue:
+    """The paper's car's camera path, online: which frame each pipeline cycle starts on.
 
     The authors' code (scope-lab-vu/deep-nn-car, `AutonomousDriving/Autonomous.py`; docs/simulator.md "Latency"): a
     camera thread loops on `cv2.VideoCapture.read()` and puts each frame into a one-slot blocking queue
@@ -129,54 +124,75 @@ def capture_queue_frame_ages(
     filled one. With `buffer_actor`, the buffer actor takes a frame from the queue as soon as it has published the
     last one and holds it until the next cycle's tick. A pipeline slower than the camera therefore finds every
     buffer full of frames taken just after past reads and works on a frame several cycles old. Exposure and USB
-    transfer come on top (not included here).
+    transfer come on top (not included here). Times are seconds on one clock; the camera's frames are at multiples
+    of `period_s`.
     """
-    if n_buffers < 2 or period_s <= 0.0:
-        raise ValueError("need at least two driver buffers and a positive frame period")
-    filled: deque[float] = deque()
-    free, held, next_capture = n_buffers, False, 0.0
 
-    def capture(upto: float) -> None:
-        nonlocal free, next_capture
-        while next_capture <= upto:
-            if free:
-                free -= 1
-                filled.append(next_capture)
-            next_capture += period_s
+    def __init__(self, n_buffers: int = 4, period_s: float = 1.0 / 30.0, buffer_actor: bool = True) -> None:
+        if n_buffers < 2 or period_s <= 0.0:
+            raise ValueError("need at least two driver buffers and a positive frame period")
+        self._period, self._buffer_actor = period_s, buffer_actor
+        self._filled: deque[float] = deque()
+        self._free, self._held, self._next_capture = n_buffers, False, 0.0
+        self._slot: float | None = None  # capture time of the frame in the one-slot queue
+        self._slot_ready = self._hand_ready = 0.0
+        self._in_hand = 0.0  # the frame the camera thread is blocked with
+        self._holding = 0.0  # the frame the buffer actor holds for the next tick
 
-    def read(now: float) -> tuple[float, float]:
-        """(capture time of the frame read, time read() returns)."""
-        nonlocal free, held
-        capture(now)
-        if held:
-            free += 1  # the buffer handed out last time goes back to the driver
-        held = True
-        if not filled:
-            capture(next_capture)  # a buffer is free: wait for the next frame
-        taken = filled.popleft()
-        return taken, max(now, taken)
-
-    slot, slot_ready = read(0.0)  # the thread's first frame goes straight into the empty queue ...
-    in_hand, hand_ready = read(slot_ready)  # ... and it blocks with the second in hand
-
-    def get(now: float) -> tuple[float, float]:
-        """The consumer takes the queued frame (waiting for one); the thread puts the one in hand, reads the next."""
-        nonlocal slot, slot_ready, in_hand, hand_ready
-        now = max(now, slot_ready)
-        frame = slot
-        slot, slot_ready = in_hand, max(now, hand_ready)
-        in_hand, hand_ready = read(slot_ready)
+    def take(self, now: float) -> tuple[float, float]:
+        """A cycle starts at `now`: (capture time of its frame, when it could start: later than `now` only if the
+        pipeline would have had to wait for a frame)."""
+        if self._slot is None:  # the first cycle: the camera thread starts with the pipeline
+            self._slot, self._slot_ready = self._read(now)
+            self._in_hand, self._hand_ready = self._read(self._slot_ready)
+            if self._buffer_actor:
+                self._holding, now = self._get(now)
+        if not self._buffer_actor:
+            return self._get(now)
+        frame = self._holding  # publish the frame held since the last cycle, then take the next one to hold
+        self._holding, now = self._get(now)
         return frame, now
 
-    now = slot_ready
-    holding = get(now)[0] if buffer_actor else None
-    ages = []
+    def _capture(self, upto: float) -> None:
+        while self._next_capture <= upto:
+            if self._free:
+                self._free -= 1
+                self._filled.append(self._next_capture)
+            self._next_capture += self._period
+
+    def _read(self, now: float) -> tuple[float, float]:
+        """(capture time of the frame read, time read() returns)."""
+        self._capture(now)
+        if self._held:
+            self._free += 1  # the buffer handed out last time goes back to the driver
+        self._held = True
+        if not self._filled:
+            self._capture(self._next_capture)  # a buffer is free: wait for the next frame
+        taken = self._filled.popleft()
+        return taken, max(now, taken)
+
+    def _get(self, now: float) -> tuple[float, float]:
+        """The consumer takes the queued frame (waiting for one); the thread puts the one in hand, reads the next."""
+        assert self._slot is not None
+        now = max(now, self._slot_ready)
+        frame = self._slot
+        self._slot, self._slot_ready = self._in_hand, max(now, self._hand_ready)
+        self._in_hand, self._hand_ready = self._read(self._slot_ready)
+        return frame, now
+
+
+def capture_queue_frame_ages(
+    cycle_s: Sequence[float] | np.ndarray,
+    n_buffers: int = 4,
+    period_s: float = 1.0 / 30.0,
+    buffer_actor: bool = True,
+) -> np.ndarray:
+    """Replays per-cycle pipeline times `cycle_s` through the CaptureQueue from time 0: how old (s, from capture)
+    each cycle's frame is when the cycle starts (a cycle waits when no frame is there yet)."""
+    queue = CaptureQueue(n_buffers, period_s, buffer_actor)
+    now, ages = 0.0, []
     for t_r in cycle_s:
-        if holding is None:
-            frame, now = get(now)
-        else:  # publish the frame held since the last cycle, then take the next one to hold
-            frame = holding
-            holding, now = get(now)
+        frame, now = queue.take(now)
         ages.append(now - frame)
         now += float(t_r)
     return np.asarray(ages)

@@ -121,6 +121,16 @@ class WorldParams(BaseModel):
             "(exposure, USB transfer, frames queued by cv2.VideoCapture); fitted, docs/simulator.md 'Latency'"
         ),
     )
+    frame_age_model: Literal["constant", "capture_queue"] = Field(
+        "constant",
+        description="constant: every frame is frame_age_s old; capture_queue: each render() is a pipeline cycle's "
+        "start and gets the frame the paper's car's camera path would give it (V4L2 buffers, one-slot queue, buffer "
+        "actor; deepnncar/sim/latency.py CaptureQueue), plus capture_base_s",
+    )
+    capture_buffers: int = Field(4, ge=2, le=32, description="V4L2 driver buffers (OpenCV's default 4), capture_queue")
+    capture_base_s: float = Field(
+        0.05, ge=0.0, le=0.2, description="exposure (half of ~30 ms) + USB transfer (~33 ms) on top, capture_queue (s)"
+    )
 
 
 class SimParams(BaseModel):

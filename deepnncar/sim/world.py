@@ -13,6 +13,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from deepnncar.sim.latency import CaptureQueue
 from deepnncar.sim.params import SimParams
 from deepnncar.sim.render import Renderer
 from deepnncar.sim.thermal import Thermal
@@ -29,6 +30,7 @@ class _Pose(NamedTuple):
     steer_deg: float  # wheel angle (the yaw rate for motion blur follows from it)
 
 
+MAX_QUEUED_AGE_S = 1.5  # poses kept for the capture queue: 6 cycles of the slowest logged T_R (190 ms) and more
 WRINKLE_STREAM = 0x3A7  # the wrinkles' own random stream (same seed), apart from the camera's noise
 
 
@@ -67,7 +69,9 @@ class World:
         t0_c = wp.cpu_temp0_c if wp.cpu_temp0_c is not None else params.thermal.steady_state_c(0.0)
         self.thermal = Thermal(params.thermal, t0_c)
         # poses of the last frame_age_s (one per physics sub-step), so a frame can show the car as it was
-        self._history: deque[_Pose] = deque(maxlen=int(wp.frame_age_s / wp.max_substep_s) + 3)
+        self._queue = CaptureQueue(wp.capture_buffers) if wp.frame_age_model == "capture_queue" else None
+        kept_s = wp.frame_age_s if self._queue is None else wp.capture_base_s + MAX_QUEUED_AGE_S
+        self._history: deque[_Pose] = deque(maxlen=int(kept_s / wp.max_substep_s) + 3)
         self._t0_us = int(t0_us)
         self._elapsed_us = 0
         self._cpu_load = 0.0
@@ -140,15 +144,26 @@ class World:
         return ticks
 
     def render(self) -> np.ndarray:
-        """The camera frame handed out now: it shows the car as it was frame_age_s ago (or since it was last
-        placed, if that is more recent: the supervisor lifting the car is seen at once)."""
-        pose = self.camera_pose()
+        """The camera frame handed out now: it shows the car as it was frame_age_s ago, or as old as the camera
+        path makes it (frame_age_model capture_queue: this call is a cycle's start), or since it was last placed,
+        if that is more recent: the supervisor lifting the car is seen at once."""
+        pose = self.camera_pose(self.next_frame_age_s())
         yaw_rate = pose.speed * self.vehicle.curvature(pose.speed, pose.steer_deg)
         return self.renderer.render(pose.x, pose.y, pose.heading, pose.speed, yaw_rate, self._rng)
 
-    def camera_pose(self) -> _Pose:
-        """The newest recorded pose at least frame_age_s old, else the oldest one kept."""
-        want_us = self.time_us - round(self.params.world.frame_age_s * 1e6)
+    def next_frame_age_s(self) -> float:
+        """How old the frame handed out now is; with the capture queue, each call is one pipeline cycle."""
+        wp = self.params.world
+        if self._queue is None:
+            return wp.frame_age_s
+        now = self._elapsed_us / 1e6
+        captured, _ = self._queue.take(now)  # a frame not taken yet when the cycle starts: the newest there is
+        return wp.capture_base_s + min(max(now - captured, 0.0), MAX_QUEUED_AGE_S)
+
+    def camera_pose(self, age_s: float | None = None) -> _Pose:
+        """The newest recorded pose at least age_s (default frame_age_s) old, else the oldest one kept."""
+        age = self.params.world.frame_age_s if age_s is None else age_s
+        want_us = self.time_us - round(age * 1e6)
         chosen = self._history[0]
         for pose in reversed(self._history):
             if pose.time_us <= want_us:
