@@ -6,6 +6,7 @@
 # Built by smoothing a turtle path of straights and arcs (curvature averaged over 0.3 m) and sampling it every
 # 0.25 m; the simulator's periodic spline passes through these points.
 name: track1-kidney
+wrinkle_seed: 3166636690  # crc32("track1"), the texture seed it had as track1, so the first two passes reproduce
 lane_width: 0.70      # m, between the inner edges of the two tape lines
 line_width: 0.05      # m, width of each white tape line
 tarp: [3.05, 3.66]    # m, the 10' x 12' blue tarp (x right, y up)
