@@ -6,6 +6,7 @@ import json
 
 import pytest
 
+from deepnncar import paths
 from deepnncar.config import load_config
 from deepnncar.errors import UserError
 from deepnncar.lab.evaluation import RunSpec
@@ -111,6 +112,11 @@ def test_run_all_runs_every_seed_and_reuses_the_cache(cfg, tmp_path, monkeypatch
         cfg, [spec, RunSpec("cv", 0.25, "track1", 1)], seeds=(3, 9), cache=cache, cached_only=True
     )
     assert calls == [5] and [(r["speed"], r["seed"]) for r in partial] == [(0.45, 3)]  # nothing ran
+    remeasured = tmp_path / "tracks"  # track1 re-measured: the same name, another file, not reused
+    remeasured.mkdir()
+    (remeasured / "track1.yaml").write_text((paths.tracks_dir() / "track1.yaml").read_text() + "# re-measured\n")
+    monkeypatch.setattr(paths, "tracks_dir", lambda: remeasured)
+    assert runs_mod.RunCache(tmp_path / "cache", cfg).get(spec, 3) is None
 
 
 def test_total_variation():

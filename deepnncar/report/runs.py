@@ -130,13 +130,20 @@ def code_hash() -> str:
 
 
 def run_key(cfg: Config, spec: RunSpec, seed: int | None, code: str) -> str:
-    """Names one run's outcome: config, spec, seed, run code, and the LEC / Q-table files the run loads."""
+    """Names one run's outcome: config, spec, seed, run code, and the track / LEC / Q-table files the run loads."""
+    from deepnncar.config import resolve_track
     from deepnncar.lab.evaluation import run_config
 
     dump = run_config(with_seed(cfg, seed), spec).model_dump(mode="json")
     if spec.strategy != "dw":
         dump.pop("rl")  # the agent's settings (e.g. the unvisited-state rule) cannot change a run without it
-    parts: dict[str, Any] = {"cfg": dump, "laps": spec.laps, "code": code}
+    # the config names the track; its file can change under the same name (issue 11 re-measured track 1)
+    parts: dict[str, Any] = {
+        "cfg": dump,
+        "laps": spec.laps,
+        "code": code,
+        "track": sha256_file(resolve_track(spec.track)),
+    }
     if spec.strategy in ("lec", "simplex", "fw", "dw"):
         parts["lec"] = sha256_file(Path(cfg.lec.model))
     if spec.strategy == "dw":
