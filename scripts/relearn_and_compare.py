@@ -8,11 +8,11 @@ scripts/forecast_vs_actual.py), printed before it runs; nothing here repeats the
 1. explore: `deepnncar explore --track track1 --runs R --steps S --seed 0 --out qtables/dw-track1.npz --force`
    (its output also in qtables/dw-track1.txt, beside the .json provenance and the .png learning curve).
 2. sweep: one `deepnncar report --tracks T --speed V --strategy ... --seeds ... --cache DIR --jobs 1` per part.
-   Two parts run at a time (two cores): while explore runs, the parts that do not load the Q-table (cv, lec, fw,
-   simplex) run beside it; the dw parts wait for the new table. Parts start in order, the paper's goal cells first
-   (issue 12: track 1 at 0.65 and 0.55 m/s, then track 3 from 0.65 m/s down); a dw part goes first once the
-   table is there. Finished runs stay in the cache
-   (keyed by config, code, track, LEC and Q-table), so a stopped sweep resumes where it was.
+   Two parts run at a time (--slots, two cores): while explore runs, the parts that do not load the Q-table (cv,
+   lec, fw, simplex) run beside it; the dw parts wait for the new table. Parts start in order, the paper's goal
+   cells first (issue 12: track 1 at 0.65 and 0.55 m/s, then track 3 from 0.65 m/s down); a dw part goes first once
+   the table is there. Finished runs stay in the cache (keyed by config, code, track, LEC and Q-table), so a
+   stopped sweep resumes where it was.
    --reduced: the goal cells alone (track 1 at 0.55/0.65 m/s: cv, lec, fw, dw; track 3 at 0.25-0.65 m/s: cv, lec,
    dw), seeds 0-2, 69 runs. Default: those first, then the issue's whole sweep (5 strategies x 5 speeds x tracks 1
    and 3 x seeds 0-4, 250 runs).
@@ -227,7 +227,7 @@ def stop(task: Task) -> None:
 
 
 def run_sweep(queue: list[Task], args: argparse.Namespace, records: list[dict[str, Any]]) -> bool:
-    """Runs `queue` two at a time (explore counts as one); dw parts wait for explore. False if explore failed."""
+    """Runs `queue` args.slots at a time (explore counts as one); dw parts wait for explore. False if explore failed."""
     deadline = stop_time(args.stop_at)
     running: list[Task] = []
     explore_ok: bool | None = None if any(t.name == "explore" for t in queue) else True
@@ -252,7 +252,7 @@ def run_sweep(queue: list[Task], args: argparse.Namespace, records: list[dict[st
                 print(f"[{now:%H:%M:%S}] --stop-at {args.stop_at}: not started: {', '.join(skipped)}", flush=True)
                 records.append({"not_started_at_deadline": skipped})
             queue.clear()
-        while len(running) < 2:
+        while len(running) < args.slots:
             ready = [t for t in queue if not t.needs_qtable or explore_ok]
             if not ready:
                 break
@@ -298,6 +298,7 @@ def main() -> int:
     p.add_argument("--cache", type=Path, default=TMP / "cache", help="the run cache")
     p.add_argument("--work", type=Path, default=TMP, help="logs and part reports")
     p.add_argument("--out", type=Path, default=Path("docs/report"), help="the report's folder")
+    p.add_argument("--slots", type=int, default=2, help="processes at a time (each part runs --jobs 1)")
     p.add_argument("--dry-run", action="store_true", help="print the commands in order and stop")
     args = p.parse_args()
     os.chdir(ROOT)

@@ -25,7 +25,15 @@ def pipeline():
 
 
 def _args(tmp_path: Path, **kw) -> argparse.Namespace:
-    base = {"reduced": False, "laps": 10, "cache": tmp_path / "c", "work": tmp_path, "stop_at": None, "grace": 300.0}
+    base = {
+        "reduced": False,
+        "laps": 10,
+        "cache": tmp_path / "c",
+        "work": tmp_path,
+        "stop_at": None,
+        "grace": 300.0,
+        "slots": 2,
+    }
     return argparse.Namespace(**{**base, **kw})
 
 

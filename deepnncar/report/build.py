@@ -751,9 +751,7 @@ def section_resources(rep: Report, plan: ReportPlan) -> None:
                 if persistence is not None
                 else "."
             )
-        )
-        rep.text(
-            " The paper's 0.16 % cannot be recomputed from the authors' own logs: in their NNtemp.csv the "
+            + " The paper's 0.16 % cannot be recomputed from the authors' own logs: in their NNtemp.csv the "
             '"Predicted" value of each row equals the "Actual" value of the next row '
             "(docs/resource-manager.md)."
         )

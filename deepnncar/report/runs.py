@@ -92,8 +92,14 @@ def run_one(cfg: Config, spec: RunSpec, seed: int | None = None) -> dict[str, An
     return out
 
 
-# The code a lockstep run's outcome depends on (the report's own code is not: it only reads outcomes).
+# The code a lockstep run's outcome depends on (the rest of the report only reads outcomes).
 RUN_CODE = (
+    "build.py",
+    "cycle.py",
+    "stats.py",
+    "lab/lockstep.py",
+    "lab/evaluation.py",
+    "report/runs.py",
     "sim",
     "runtime",
     "rl",
