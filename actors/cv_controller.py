@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import time
 
+import cv2
 import numpy as np
 
 from deepnncar.lane_detection import LaneDetector
@@ -14,6 +15,9 @@ from .controller import serve
 
 
 def main(ctx: ActorContext) -> None:
+    # OpenCV's worker pool cost this actor about as much CPU as the lane detection itself on a 320x240 frame,
+    # for no latency gained (docs/results.md, issue 13); the actor is its own process, so the setting is its own
+    cv2.setNumThreads(1)
     detector = LaneDetector(ctx.config.lane_detection)
 
     def compute(image: np.ndarray, request: SteerRequest) -> CvReply:
