@@ -134,3 +134,22 @@ def test_command_hold_delays_each_command_by_its_sampled_pipeline_time() -> None
     assert sorted(set(delays)) == sorted(samples)  # each command held for one logged T_R
     start = samples.index(delays[0])
     assert delays == [samples[(start + i) % 3] for i in range(6)]  # in the log's order, wrapping around
+
+
+def test_a_strategy_can_replay_another_strategys_pipeline_time() -> None:
+    # the diagnostic of docs/results.md (FW at the LEC's T_R): one dotted --set key swaps the column, nothing else
+    seed = 3
+    lec = pipeline_time_sampler(load_config(overrides={"run.strategy": "lec", "run.seed": seed}))
+    fw_default = pipeline_time_sampler(load_config(overrides={"run.strategy": "fw", "run.seed": seed}))
+    cfg = load_config(overrides={"run.strategy": "fw", "run.seed": seed, "lockstep.pipeline_time_columns.fw": "CNN"})
+    assert cfg.lockstep.pipeline_time_columns["lec"] == "CNN" and cfg.lockstep.pipeline_time_columns["cv"] == "SS"
+    fw_at_cnn = pipeline_time_sampler(cfg)
+    lec_draws = [lec.next_s() for _ in range(200)]
+    assert [fw_at_cnn.next_s() for _ in range(200)] == lec_draws
+    assert [fw_default.next_s() for _ in range(200)] != lec_draws
+
+
+def test_unknown_pipeline_time_column_is_one_line() -> None:
+    cfg = load_config(overrides={"run.strategy": "fw", "lockstep.pipeline_time_columns.fw": "NoSuch"})
+    with pytest.raises(UserError, match="no column 'NoSuch'"):
+        pipeline_time_sampler(cfg)
