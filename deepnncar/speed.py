@@ -36,7 +36,11 @@ class SpeedEstimator:
     """Speed from the time between the last pulses; 0 after `timeout_s` without a pulse.
 
     - A pulse closer than `debounce_us` to the last accepted pulse is ignored (contact bounce / slot edge noise).
-    - A pulse after a gap longer than `timeout_s` starts a new measurement: the gap itself is not a valid interval.
+    - A pulse after a gap longer than `timeout_s` starts a new measurement whose only interval is that gap, so a
+      car driving slower than distance_per_pulse / timeout_s (0.251 m/s with one pulse per 80 mm wheel revolution)
+      still reads its speed after each pulse instead of 0 for ever (the real car logged 0.13-0.25 m/s:
+      measured on the real DeepNNCar (scope-lab-vu/deep-nn-car)). The next in-time interval replaces it, so a gap
+      that was a stop is never averaged into a window. After `timeout_s` without a pulse the reading is 0.
     - `speed_mps(now)` = distance of the last `window` intervals / their duration, capped by distance_per_pulse /
       (time since the last pulse): while slowing down no pulse has arrived for longer than the last interval,
       so the true average speed since that pulse is below the cap. The cap makes deceleration visible before
@@ -57,6 +61,7 @@ class SpeedEstimator:
         self._debounce_us = int(debounce_us)
         self._timeout_us = round(timeout_s * 1e6)
         self._intervals: deque[int] = deque(maxlen=window)
+        self._long_gap = False  # the only interval is a gap longer than the timeout (see the class docstring)
         self._last_tick: int | None = None
         self._accepted = 0
         self._lock = threading.Lock()
@@ -77,10 +82,10 @@ class SpeedEstimator:
             gap = tick_diff(self._last_tick, tick)
             if gap == 0 or gap < self._debounce_us:
                 return False
-            if gap > self._timeout_us:
+            if gap > self._timeout_us or self._long_gap:
                 self._intervals.clear()
-            else:
-                self._intervals.append(gap)
+            self._intervals.append(gap)
+            self._long_gap = gap > self._timeout_us
             self._accept(tick)
             return True
 
@@ -109,6 +114,7 @@ class SpeedEstimator:
         """Forget all pulses (e.g. after the tachometer restarts)."""
         with self._lock:
             self._intervals.clear()
+            self._long_gap = False
             self._last_tick = None
 
 

@@ -115,14 +115,49 @@ def test_reader_tick_just_before_the_latest_pulse_is_not_a_timeout() -> None:
     assert est.speed_mps(1_249_990) == pytest.approx(PER_PULSE_M / 0.25, rel=1e-6)
 
 
-def test_a_gap_longer_than_the_timeout_is_not_a_measurement() -> None:
-    est = make(timeout_s=1.0)
+def test_a_stop_gap_reads_its_mean_speed_once_and_is_not_averaged_into_the_window() -> None:
+    est = make(timeout_s=1.0, window=4)
     est.on_pulse(0)
     est.on_pulse(250_000)
     est.on_pulse(250_000 + 10_000_000)  # moving again after 10 s stopped
-    assert est.speed_mps(250_000 + 10_000_000) == 0.0  # not 0.025 m/s from the 10 s gap
+    # the mean speed over the gap, far below the sensor's 0.251 m/s in 1 s
+    assert est.speed_mps(250_000 + 10_000_000) == pytest.approx(PER_PULSE_M / 10.0, rel=1e-6)
     est.on_pulse(250_000 + 10_000_000 + 500_000)
+    # the 10 s gap is dropped, not averaged with the 0.5 s interval
     assert est.speed_mps(250_000 + 10_500_000) == pytest.approx(PER_PULSE_M / 0.5, rel=1e-6)
+    est.on_pulse(250_000 + 10_500_000 + 250_000)
+    assert est.speed_mps(250_000 + 10_750_000) == pytest.approx(2 * PER_PULSE_M / 0.75, rel=1e-6)
+
+
+@pytest.mark.parametrize("speed_mps", [0.13, 0.16, 0.2, 0.24])
+def test_steady_driving_below_distance_per_timeout_reads_its_speed_after_each_pulse(speed_mps: float) -> None:
+    # one pulse per 0.251 m: below 0.251 m/s every interval is longer than the 1 s timeout
+    est = make(timeout_s=1.0)
+    interval_us = round(PER_PULSE_M / speed_mps * 1e6)
+    ticks = [i * interval_us for i in range(6)]
+    for tick in ticks:
+        est.on_pulse(tick)
+    last = ticks[-1]
+    assert est.speed_mps(last) == pytest.approx(speed_mps, rel=1e-3)
+    assert est.speed_mps(last + 900_000) == pytest.approx(speed_mps, rel=1e-3)
+    assert est.speed_mps(last + 1_000_001) == 0.0  # still 0 after the timeout without a pulse
+
+
+def test_time_average_of_a_20_hz_reader_at_a_steady_slow_speed() -> None:
+    """Sampled like the opto actor (20 Hz), the mean reading is speed x timeout / interval: it reads 0 for the part
+    of each interval past the timeout (a one-pulse-per-revolution sensor cannot tell slow from stopped sooner)."""
+    speed, timeout_s = 0.2, 1.0
+    est = make(timeout_s=timeout_s)
+    interval_us = round(PER_PULSE_M / speed * 1e6)
+    readings, next_pulse = [], 0
+    for k in range(20 * 60):
+        now = 5_000_000 + k * 50_000
+        while next_pulse <= now:
+            est.on_pulse(next_pulse)
+            next_pulse += interval_us
+        readings.append(est.speed_mps(now))
+    expected = speed * timeout_s / (interval_us / 1e6)
+    assert sum(readings) / len(readings) == pytest.approx(expected, rel=0.05)
 
 
 def test_a_timed_out_speed_does_not_come_back_after_half_a_wrap() -> None:
