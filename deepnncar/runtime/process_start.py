@@ -137,7 +137,24 @@ def _threads() -> int:
         return 2  # unknown: as if threaded
 
 
-class ForkedZygote:
+class _SignalsByPid:
+    """send_signal/kill the way Popen does them, for a child this process did not spawn: by pid, while it lives."""
+
+    pid: int
+
+    def poll(self) -> int | None:
+        raise NotImplementedError
+
+    def send_signal(self, sig: int) -> None:
+        if self.poll() is None:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(self.pid, sig)
+
+    def kill(self) -> None:
+        self.send_signal(signal.SIGKILL)
+
+
+class ForkedZygote(_SignalsByPid):
     """The zygote forked from `up` itself (no exec): Popen's poll/wait/terminate/kill on a bare pid."""
 
     def __init__(self, pid: int, stdout: IO[bytes]) -> None:
@@ -162,16 +179,8 @@ class ForkedZygote:
         assert self.returncode is not None
         return self.returncode
 
-    def send_signal(self, sig: int) -> None:
-        if self.poll() is None:
-            with contextlib.suppress(ProcessLookupError):
-                os.kill(self.pid, sig)
-
     def terminate(self) -> None:
         self.send_signal(signal.SIGTERM)
-
-    def kill(self) -> None:
-        self.send_signal(signal.SIGKILL)
 
 
 def actor_argv(name: str, runtime_dir: Path) -> list[str]:
@@ -205,7 +214,7 @@ class SpawnStarter:
         pass
 
 
-class ZygoteChild:
+class ZygoteChild(_SignalsByPid):
     """An actor forked by the zygote: Popen's poll/wait/kill, with its exit status reported by the zygote."""
 
     def __init__(self, zygote: ZygoteStarter, pid: int, stdout: IO[bytes]) -> None:
@@ -229,14 +238,6 @@ class ZygoteChild:
             self._zygote.collect(left)
         assert self.returncode is not None
         return self.returncode
-
-    def send_signal(self, sig: int) -> None:
-        if self.poll() is None:
-            with contextlib.suppress(ProcessLookupError):
-                os.kill(self.pid, sig)
-
-    def kill(self) -> None:
-        self.send_signal(signal.SIGKILL)
 
 
 class ZygoteStarter:
