@@ -9,8 +9,9 @@ import psutil
 from deepnncar.config import resolve_track
 from deepnncar.hal.sim.standins import TICK_WRAP, monotonic_tick_us
 from deepnncar.messages import ImageMsg, Pulses, Truth, fields_from
+from deepnncar.sim.latency import sampler_from
 from deepnncar.sim.track import load_track
-from deepnncar.sim.world import World
+from deepnncar.sim.world import CameraRateFrameAges, World
 
 from .base import ActorContext
 
@@ -25,6 +26,9 @@ def truth_message(world: World) -> Truth:
 def main(ctx: ActorContext) -> None:
     cfg = ctx.config
     world = World(load_track(resolve_track(cfg.run.track)), cfg.sim, seed=cfg.run.seed, t0_us=monotonic_tick_us())
+    # frame_age_model capture_queue: the frames are as old as the paper's camera path makes them for the strategy's
+    # cycles, whose T_R is drawn as --hold-pipeline-time draws it (docs/simulator.md "Latency")
+    ages = CameraRateFrameAges(world, sampler_from(cfg.lockstep, cfg.run.strategy, cfg.run.seed))
     frames = ctx.bus.publisher("world.camera")
     pulses = ctx.bus.publisher("world.tacho")
     truth = ctx.bus.publisher("world.truth")
@@ -48,7 +52,7 @@ def main(ctx: ActorContext) -> None:
         if ticks:
             pulses.send(Pulses(ticks=[int(t) % TICK_WRAP for t in ticks]))
         if now >= next_frame:
-            frames.send(ImageMsg(frame_id=frame_id, t_capture=now, image=world.render()))
+            frames.send(ImageMsg(frame_id=frame_id, t_capture=now, image=world.render(ages.age_s())))
             if frame_id % TRUTH_EVERY_N_FRAMES == 0:
                 truth.send(truth_message(world))
             frame_id += 1

@@ -101,7 +101,8 @@ link:                                 # the desk client's link (paper 'Operating
 # docs/fit/fit.json ran on, so the world cannot drift under issue 12's comparison without a new fit.
 sim:
   world:
-    frame_age_s: 0.30        # fitted (0.03-0.40 s plausible): exposure + USB + frames queued by cv2.VideoCapture
+    frame_age_model: capture_queue  # the authors' camera path per cycle (docs/simulator.md "Latency"); no free parameter
+    frame_age_s: 0.30        # used only with frame_age_model: constant (the third pass's fitted value)
   render:
     glare_gain: 1.0          # set by frame0's bright-pixel fraction (deepnncar camera-compare)
   vehicle:

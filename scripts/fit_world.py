@@ -45,8 +45,12 @@ class FreeParameter:
 
 # At most three, each a physical quantity that the reference data cannot pin down (docs/simulator.md). The glare's
 # strength was one on the first camera; the camera matched to the real frame fixes it from that frame, so it is no
-# longer free (docs/simulator.md "Calibration").
-FREE_PARAMETERS: tuple[FreeParameter, ...] = (
+# longer free (docs/simulator.md "Calibration"). The frame age was one until the fourth pass; the world now charges
+# each cycle the frame the authors' camera path gives it (sim.world.frame_age_model: capture_queue), so none is
+# free by default and the fit is the evaluation of the world as configured.
+FREE_PARAMETERS: tuple[FreeParameter, ...] = ()
+# Free only when named with --grid (e.g. with --set sim.world.frame_age_model=constant, the third pass's world).
+OPTIONAL_PARAMETERS: tuple[FreeParameter, ...] = (
     FreeParameter("sim.world.frame_age_s", "camera frame age", "s", (0.03, 0.40), (0.2, 0.3, 0.4)),
 )
 
@@ -249,7 +253,7 @@ class Fit:
 
     def run(self) -> dict[str, Any]:
         a = self.args
-        if a.no_search:  # the final evaluation only, at each parameter's first grid value
+        if a.no_search or not FREE_PARAMETERS:  # the final evaluation only, at each parameter's first grid value
             values = tuple(p.coarse[0] for p in FREE_PARAMETERS)
         else:
             best = self.search()
@@ -300,16 +304,18 @@ def prerun(args: argparse.Namespace, pool: ProcessPoolExecutor) -> None:
 
 
 def set_grids(items: list[str]) -> None:
+    """--grid KEY=V1,...: that parameter's coarse grid; an optional parameter named here becomes free."""
     global FREE_PARAMETERS
     grids = {}
     for item in items:
         key, _, values = item.partition("=")
         grids[key] = tuple(float(v) for v in values.split(","))
-    unknown = set(grids) - {p.key for p in FREE_PARAMETERS}
+    known = (*FREE_PARAMETERS, *(p for p in OPTIONAL_PARAMETERS if p.key in grids))
+    unknown = set(grids) - {p.key for p in known}
     if unknown:
         raise SystemExit(f"--grid: {sorted(unknown)} is not a free parameter")
     params = []
-    for p in FREE_PARAMETERS:
+    for p in known:
         grid = grids.get(p.key, p.coarse)
         if not all(p.bounds[0] <= v <= p.bounds[1] for v in grid):
             raise SystemExit(f"--grid {p.key}: values must lie within {p.bounds}")

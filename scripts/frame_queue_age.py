@@ -7,7 +7,12 @@ capture_queue_frame_ages) and prints the age of the frame each cycle starts on, 
 (--base-s, docs/simulator.md "Latency"). Its data-collection mode (Webcam.py) read the camera in a loop and stamped
 each frame, so its frames were only --base-s old.
 
+With --lockstep SECONDS it also runs each strategy that long in the lockstep simulator on the world as configured
+(configs/default.yaml, track 1, --speed) and prints the ages its frames were charged (World.last_frame_age_s):
+a lockstep cycle waits for the camera's next frame after its T_R, so its cycles, and its frames, are a little older.
+
 Usage: python scripts/frame_queue_age.py [--buffers 4] [--base-s 0.05] [--no-buffer-actor] [--out J]
+       [--lockstep 20 --speed 0.45 --strategies cv,lec,fw,dw,simplex]
 """
 
 from __future__ import annotations
@@ -28,6 +33,9 @@ def main() -> None:
     ap.add_argument("--base-s", type=float, default=0.05, help="exposure (half of ~30 ms) + USB transfer (~33 ms)")
     ap.add_argument("--no-buffer-actor", action="store_true", help="the pipeline takes the queued frame at its tick")
     ap.add_argument("--out", type=Path, help="also write the figures as JSON here")
+    ap.add_argument("--lockstep", type=float, default=0.0, help="also run each strategy this long (simulated s)")
+    ap.add_argument("--speed", type=float, default=0.45, help="set speed of the --lockstep runs (m/s)")
+    ap.add_argument("--strategies", default="cv,lec,fw,dw,simplex", help="strategies of the --lockstep runs")
     a = ap.parse_args()
     columns = load_pipeline_times(project_root() / "data" / "real-car" / "pipeline.csv")
     out = {"buffers": a.buffers, "base_s": a.base_s, "buffer_actor": not a.no_buffer_actor, "columns": {}}
@@ -41,8 +49,37 @@ def main() -> None:
             **{f"age_p{p}_s": round(float(v), 4) for p, v in zip((10, 50, 90, 99), q, strict=True)},
         }
         print(f"{name:10s} {t_r_ms.mean() / 1000:9.3f} {ages.mean():9.3f} " + " ".join(f"{v:6.3f}" for v in q))
+    if a.lockstep:
+        out["lockstep"] = {"seconds": a.lockstep, "speed_mps": a.speed, "strategies": {}}
+        for strategy in a.strategies.split(","):
+            ages = lockstep_ages(strategy, a.speed, a.lockstep)[20:]
+            q = np.percentile(ages, [10, 50, 90, 99])
+            out["lockstep"]["strategies"][strategy] = {
+                "cycles": len(ages),
+                "age_mean_s": round(float(ages.mean()), 4),
+                **{f"age_p{p}_s": round(float(v), 4) for p, v in zip((10, 50, 90, 99), q, strict=True)},
+            }
+            print(f"lockstep {strategy:8s} {'':9s} {ages.mean():9.3f} " + " ".join(f"{v:6.3f}" for v in q))
     if a.out:
         a.out.write_text(json.dumps(out, indent=2) + "\n")
+
+
+def lockstep_ages(strategy: str, speed: float, seconds: float) -> np.ndarray:
+    """The frame age of each cycle of one lockstep run on the configured world (after its first 20 cycles)."""
+    from deepnncar.build import build_cycle, build_world
+    from deepnncar.config import load_config
+    from deepnncar.lab.lockstep import build_lockstep
+
+    cfg = load_config(overrides={"run.strategy": strategy, "run.speed_mps": speed, "run.track": "track1"})
+    world = build_world(cfg)
+    ages: list[float] = []
+
+    def on_cycle(_record: object) -> None:
+        assert world.last_frame_age_s is not None
+        ages.append(world.last_frame_age_s)
+
+    build_lockstep(cfg, world, build_cycle(cfg)).run(None, seconds, on_cycle, keep_records=False)
+    return np.asarray(ages)
 
 
 if __name__ == "__main__":

@@ -43,9 +43,9 @@ def rows_matching_paper(scale: float = 1.0, bump: int = 0) -> list[dict]:
 
 def test_only_the_two_baselines_and_at_most_three_physical_parameters(fit) -> None:
     assert fit.STRATEGIES == ("cv", "lec")  # fw, dw and simplex never enter the fit
-    assert len(fit.FREE_PARAMETERS) <= 3
+    assert len(fit.FREE_PARAMETERS) + len(fit.OPTIONAL_PARAMETERS) <= 3
     cfg = load_config()
-    for p in fit.FREE_PARAMETERS:  # each is a real config key, with its coarse grid inside its bounds
+    for p in (*fit.FREE_PARAMETERS, *fit.OPTIONAL_PARAMETERS):  # real config keys, coarse grids inside the bounds
         section = cfg
         for part in p.key.split("."):
             section = getattr(section, part)
@@ -96,3 +96,17 @@ def test_the_config_freezes_the_world_the_committed_fit_ran_on() -> None:
     for key, value in fit_json["fitted"].items():  # the fitted values are written in the config, not only defaults
         section, name = key.split(".")[1:]
         assert getattr(getattr(cfg.sim, section), name) == value
+
+
+def test_no_frame_age_is_free_on_the_camera_path_world(fit) -> None:
+    """The default world charges each cycle the capture queue's frame, so the fit has no frame age to choose; the
+    third pass's constant frame age is free again only when named with --grid."""
+    assert load_config().sim.world.frame_age_model == "capture_queue"
+    assert fit.FREE_PARAMETERS == ()
+    try:
+        fit.set_grids(["sim.world.frame_age_s=0.2,0.3"])
+        assert [(p.key, p.coarse) for p in fit.FREE_PARAMETERS] == [("sim.world.frame_age_s", (0.2, 0.3))]
+        with pytest.raises(SystemExit, match="not a free parameter"):
+            fit.set_grids(["sim.render.glare_gain=1.0"])
+    finally:
+        fit.FREE_PARAMETERS = ()  # set_grids rebinds the module's tuple; the module is shared by this file's tests

@@ -133,3 +133,25 @@ def test_collect_then_train_then_predict(tmp_path: Path) -> None:
     prefix = tmp_path / "lec"
     train([data], prefix, search=1, epochs=1, seed=0, progress=False, log=lambda _s: None)
     _check_model(prefix, data)
+
+
+def test_photometric_augmentation_scales_brightness_and_shifts_rows() -> None:
+    from deepnncar.lec.train import augment_photometric
+
+    images = np.tile(np.linspace(0.1, 0.6, 66, dtype=np.float32)[None, None, :, None], (200, 3, 1, 200))
+    assert np.array_equal(augment_photometric(images, np.random.default_rng(0), 0.0, 0), images)  # off: unchanged
+    bright = augment_photometric(images, np.random.default_rng(0), 0.2, 0)
+    ratio = bright[:, 0, 30, 0] / images[:, 0, 30, 0]
+    assert 0.8 - 1e-6 <= ratio.min() < 0.85 and 1.15 < ratio.max() <= 1.2 + 1e-6  # U(0.8, 1.2), image by image
+    assert np.allclose(bright / images, ratio[:, None, None, None], atol=1e-5)  # one factor per image
+    shifted = augment_photometric(images, np.random.default_rng(1), 0.0, 2)
+    column = images[0, 0, :, 0]
+    seen = set()
+    for img in shifted:
+        k = 33 - int(np.argmin(np.abs(column - img[0, 33, 0])))  # row 33 now shows row 33 - k
+        assert -2 <= k <= 2
+        rows = np.clip(np.arange(66) - k, 0, 65)
+        assert np.array_equal(img, images[0][:, rows, :])  # a whole-row shift, the edge row repeated
+        seen.add(k)
+    assert seen == {-2, -1, 0, 1, 2}
+    assert np.array_equal(images[0, 0, :, 0], column)  # the input is not modified

@@ -29,8 +29,14 @@ def in_process(strategy: TurnRight, cfg: Config) -> Cycle:
     return Cycle(strategy, LocalControllers(LaneDetector(cfg.lane_detection)), cfg.actuation.neutral_throttle_duty)
 
 
-def run(pipeline_ms: float, seconds: float):
-    cfg = load_config(overrides={"lockstep.pipeline_time_ms.cv": pipeline_ms, "lockstep.pipeline_time": "constant"})
+def run(pipeline_ms: float, seconds: float, frame_age_model: str = "constant"):
+    cfg = load_config(
+        overrides={
+            "lockstep.pipeline_time_ms.cv": pipeline_ms,
+            "lockstep.pipeline_time": "constant",
+            "sim.world.frame_age_model": frame_age_model,
+        }
+    )
     world = build_world(cfg)
     seen: list[tuple[float, float]] = []
     lockstep = build_lockstep(cfg, world, in_process(TurnRight(), cfg))
@@ -44,8 +50,15 @@ def run(pipeline_ms: float, seconds: float):
 
 @pytest.mark.parametrize(("pipeline_ms", "cycles_per_s"), [(84.0, 10.0), (0.0, 30.0), (130.0, 7.5)])
 def test_cycle_rate_follows_the_pipeline_time(pipeline_ms: float, cycles_per_s: float) -> None:
-    # a cycle starts on the next fresh frame after the previous command was applied (30 Hz camera)
+    # constant frame age: a cycle starts on the next fresh frame after the previous command was applied (30 Hz)
     result, _ = run(pipeline_ms, 6.0)
+    assert len(result.records) == pytest.approx(6.0 * cycles_per_s, abs=2)
+
+
+@pytest.mark.parametrize(("pipeline_ms", "cycles_per_s"), [(84.0, 1000 / 84), (0.0, 30.0), (130.0, 1000 / 130)])
+def test_with_the_capture_queue_a_cycle_starts_as_the_last_one_ends(pipeline_ms: float, cycles_per_s: float) -> None:
+    # the buffer actor holds a frame for the next cycle, so it does not wait for the camera (unless none is there)
+    result, _ = run(pipeline_ms, 6.0, "capture_queue")
     assert len(result.records) == pytest.approx(6.0 * cycles_per_s, abs=2)
 
 

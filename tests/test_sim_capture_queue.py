@@ -74,7 +74,7 @@ def test_the_world_charges_the_queue_per_render_call() -> None:
         ages.append(fast.next_frame_age_s())
         fast.step(PERIOD)
     assert max(ages[10:]) <= 0.05 + 2 * PERIOD + 1e-6  # the collection loop's pace: at most two frames queued
-    assert _world().next_frame_age_s() == 0.30  # the default: the constant frame age
+    assert _world(frame_age_model="constant").next_frame_age_s() == 0.30  # the constant model: frame_age_s
 
 
 def test_the_rendered_pose_is_that_old() -> None:
@@ -85,3 +85,69 @@ def test_the_rendered_pose_is_that_old() -> None:
         age = w.next_frame_age_s()
         pose = w.camera_pose(age)
     assert (w.time_us - pose.time_us) / 1e6 == pytest.approx(age, abs=0.006)  # one physics sub-step
+
+
+@pytest.fixture
+def rendered_ages(monkeypatch: pytest.MonkeyPatch) -> list[float]:
+    """The age of every frame the world renders (World.camera_pose's argument)."""
+    from deepnncar.sim.world import World
+
+    ages: list[float] = []
+    pose = World.camera_pose
+
+    def spy(self: World, age_s: float | None = None):  # type: ignore[no-untyped-def]
+        ages.append(self.params.world.frame_age_s if age_s is None else age_s)
+        return pose(self, age_s)
+
+    monkeypatch.setattr(World, "camera_pose", spy)
+    return ages
+
+
+def test_the_default_world_collects_on_fresh_frames(rendered_ages: list[float], tmp_path) -> None:
+    """`deepnncar collect` (30 Hz, a loop reading the camera itself, as the authors' data-collection mode did) gets
+    frames as old as the exposure and transfer only, not the queue's ~0.5 s."""
+    from deepnncar.cli import main
+    from deepnncar.config import load_config
+
+    assert load_config().sim.world.frame_age_model == "capture_queue"  # the default world
+    argv = ["collect", "--hal", "sim", "--driver", "human", "--track", "track1", "--frames", "60", "--no-progress"]
+    assert main([*argv, "--out", str(tmp_path / "d")]) == 0
+    assert len(rendered_ages) == 60
+    assert rendered_ages == pytest.approx([0.05] * 60)
+
+
+@pytest.mark.parametrize("strategy", ["cv", "fw"])
+def test_the_default_world_drives_on_the_queues_frames(rendered_ages: list[float], strategy: str) -> None:
+    """The lockstep (eval, explore, report) renders once per cycle: each frame is as old as the queue makes it for
+    the strategy's measured T_R (docs/simulator.md "Latency": ~0.54 s for cv, ~0.8 s for fw), and a cycle starts as
+    the last one ends."""
+    from deepnncar.build import build_cycle, build_world
+    from deepnncar.config import load_config
+    from deepnncar.lab.lockstep import build_lockstep
+
+    cfg = load_config(overrides={"run.strategy": strategy, "run.speed_mps": 0.35})
+    world = build_world(cfg)
+    build_lockstep(cfg, world, build_cycle(cfg)).run(None, 8.0, keep_records=False)
+    steady = np.array(rendered_ages[20:])
+    assert len(steady) > 30
+    low, high = {"cv": (0.45, 0.65), "fw": (0.65, 0.9)}[strategy]
+    assert low < float(np.median(steady)) < high
+    assert steady.min() > 0.3  # never a fresh frame while driving
+
+
+def test_the_real_time_world_ages_its_camera_rate_frames_by_the_strategys_cycles() -> None:
+    """`up --hal sim`: the world actor renders at 30 Hz; CameraRateFrameAges gives each frame the age of the cycle
+    the pipeline is in, cycles drawn from the strategy's T_R (cv: ~0.54 s); the constant model: frame_age_s."""
+    from deepnncar.config import load_config
+    from deepnncar.sim.latency import sampler_from
+    from deepnncar.sim.world import CameraRateFrameAges
+
+    cfg = load_config(overrides={"run.strategy": "cv"})
+    for model, low, high in (("capture_queue", 0.45, 0.65), ("constant", 0.3 - 1e-9, 0.3 + 1e-9)):
+        world = _world(frame_age_model=model)
+        ages = CameraRateFrameAges(world, sampler_from(cfg.lockstep, "cv", 0))
+        seen = []
+        for _ in range(300):
+            seen.append(ages.age_s())
+            world.step(PERIOD)
+        assert low < float(np.median(seen[60:])) < high

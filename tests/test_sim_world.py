@@ -137,7 +137,7 @@ def test_battery_charge_is_drawn_per_run_within_its_range(track: Track) -> None:
 
 def test_camera_shows_the_car_as_it_was_frame_age_ago(track: Track) -> None:
     params = SimParams()
-    params.world.frame_age_s = 0.1
+    params.world.frame_age_model, params.world.frame_age_s = "constant", 0.1
     w = World(track, params, seed=0)
     w.apply_pwm(15.0, 15.70)
     w.step(2.0)

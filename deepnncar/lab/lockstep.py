@@ -1,10 +1,11 @@
 """The simulator's fast clock: the cycle and the world in one process, in lockstep, faster than real time.
 
-Each cycle takes the next fresh camera frame, runs the cycle (deepnncar.cycle, in-process controllers) on it, and
-applies the command T_R later: the on-car pipeline time is charged as actuation delay, and the next cycle starts
-only after it, as the DMA does on the car. T_R comes from a sampler: by default each cycle's value is replayed from
-the real car's measured log for the strategy (deepnncar.sim.latency); the camera's frame age is the world's
-(World.render shows the car as it was).
+Each cycle takes a camera frame, runs the cycle (deepnncar.cycle, in-process controllers) on it, and applies the
+command T_R later: the on-car pipeline time is charged as actuation delay, and the next cycle starts only after it,
+as the DMA does on the car. T_R comes from a sampler: by default each cycle's value is replayed from the real car's
+measured log for the strategy (deepnncar.sim.latency). The frame is the world's: with sim.world.frame_age_model
+capture_queue (the default) the one the paper's camera path holds for the cycle, taken at once (World.take_frame;
+docs/simulator.md "Latency"); with the constant model, the camera's next fresh frame, frame_age_s old.
 """
 
 from __future__ import annotations
@@ -92,8 +93,13 @@ class Lockstep:
         oot_seen = first.out_of_track
         while True:
             now = self.world.time_s
-            last_index = self._next_frame_index(now - start, last_index)
-            t_frame = start + last_index * self.frame_period_s
+            age: float | None = None
+            if self.world.queues_frames:  # the paper's camera path holds a frame for the cycle: it starts at once
+                age, wait = self.world.take_frame()
+                t_frame = now + wait
+            else:  # a cycle starts on the camera's next fresh frame
+                last_index = self._next_frame_index(now - start, last_index)
+                t_frame = start + last_index * self.frame_period_s
             self._advance(t_frame - now)
             truth = self.world.truth()
             if truth.out_of_track > oot_seen:
@@ -104,7 +110,7 @@ class Lockstep:
                 break
             self.label += 1
             speed_mps = self.speed.speed_mps(self.world.time_us % TICK_WRAP)
-            cmd, trace = self.cycle.step(self.label, Sample(speed_mps, self.world.render()))
+            cmd, trace = self.cycle.step(self.label, Sample(speed_mps, self.world.render(age)))
             t_r = self.pipeline_time.next_s()
             self._advance(t_r)  # the car keeps going on the old command for T_R
             act = (

@@ -180,7 +180,7 @@ def collect(
             estimator = make_speed_estimator()
             for _ in range(n_frames):
                 truth = world.truth()
-                image = world.render()
+                image = world.render(world.direct_read_age_s())  # collection reads the camera directly
                 speed_mps = estimator.speed_mps(int(world.time_us) % TICK_WRAP)
                 throttle = driving.throttle_duty(truth.time_s)
                 label, applied, perturbed = driving.commands(truth, dt)

@@ -76,6 +76,20 @@ class TrainParams(BaseModel):
     dropout: float = Field(0.2, ge=0, lt=1)
     weight_decay: float = Field(1e-5, ge=0)
     flip_augment: bool = Field(True, description="mirror half the training images and their steering")
+    brightness_augment: float = Field(
+        0.2,
+        ge=0,
+        lt=1,
+        description="scale each training image's brightness by U(1-b, 1+b): the lamps, the exposure and the tarp's "
+        "sheen differ from place to place and run to run (docs/lec.md)",
+    )
+    shift_augment_rows: int = Field(
+        2,
+        ge=0,
+        le=10,
+        description="shift each training image up or down by up to this many rows of the 66 (edge rows repeated): "
+        "the camera pitches on the tarp's wrinkles; a vertical shift leaves the steering label as it is (docs/lec.md)",
+    )
     torch_threads: int = Field(2, ge=1, le=64)
 
 
@@ -140,7 +154,28 @@ def _batches(idx: np.ndarray, batch_size: int) -> list[np.ndarray]:
     return [idx[i : i + batch_size] for i in range(0, len(idx), batch_size)]
 
 
-def _to_tensors(data: LoadedData, idx: np.ndarray, flip: np.ndarray | None = None) -> tuple[Any, Any, Any]:
+def augment_photometric(images: np.ndarray, rng: np.random.Generator, brightness: float, shift_rows: int) -> np.ndarray:
+    """(N, 3, H, W) float32 in [0, 1] -> each image's brightness scaled by U(1-b, 1+b) (clipped to [0, 1]) and
+    shifted vertically by an integer in [-shift_rows, shift_rows], the rows shifted in repeating the edge row."""
+    out = images
+    if brightness > 0:
+        scale = rng.uniform(1.0 - brightness, 1.0 + brightness, size=(len(out), 1, 1, 1)).astype(np.float32)
+        out = np.clip(out * scale, 0.0, 1.0)
+    if shift_rows > 0:
+        out = out.copy() if out is images else out
+        height = out.shape[2]
+        for i, k in enumerate(rng.integers(-shift_rows, shift_rows + 1, size=len(out))):
+            rows = np.clip(np.arange(height) - k, 0, height - 1)  # row r shows what row r - k showed
+            out[i] = out[i][:, rows, :]
+    return out
+
+
+def _to_tensors(
+    data: LoadedData,
+    idx: np.ndarray,
+    flip: np.ndarray | None = None,
+    augment: Callable[[np.ndarray], np.ndarray] | None = None,
+) -> tuple[Any, Any, Any]:
     import torch
 
     frames = data.frames[idx]
@@ -149,7 +184,10 @@ def _to_tensors(data: LoadedData, idx: np.ndarray, flip: np.ndarray | None = Non
         frames = frames.copy()
         frames[flip] = frames[flip, :, ::-1, :]
         target[flip] = -target[flip]  # scaled steering is symmetric about 0: a flipped image mirrors it
-    return (torch.from_numpy(normalise_batch(frames)), torch.from_numpy(data.speed[idx]), torch.from_numpy(target))
+    images = normalise_batch(frames)
+    if augment is not None:
+        images = np.ascontiguousarray(augment(images))
+    return (torch.from_numpy(images), torch.from_numpy(data.speed[idx]), torch.from_numpy(target))
 
 
 def evaluate(model: Any, data: LoadedData, idx: np.ndarray, batch_size: int) -> float:
@@ -185,6 +223,10 @@ def train_trial(
 
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
+
+    def augment(images: np.ndarray) -> np.ndarray:
+        return augment_photometric(images, rng, params.brightness_augment, params.shift_augment_rows)
+
     model = DaveIISpeed(dropout=params.dropout)
     opt = torch.optim.Adam(model.parameters(), lr=lr, weight_decay=params.weight_decay)
     steps = max_epochs * len(_batches(train_idx, params.batch_size))
@@ -203,7 +245,7 @@ def train_trial(
         )
         for b in bar:
             flip = rng.random(len(b)) < 0.5 if params.flip_augment else None
-            image, speed, target = _to_tensors(data, b, flip)
+            image, speed, target = _to_tensors(data, b, flip, augment)
             loss = torch.nn.functional.mse_loss(model(image, speed), target)
             opt.zero_grad()
             loss.backward()

@@ -117,12 +117,13 @@ class WorldParams(BaseModel):
         ge=0.0,
         le=0.5,
         description=(
-            "camera frame age: a frame shows the car as it was this long before the frame is handed out "
-            "(exposure, USB transfer, frames queued by cv2.VideoCapture); fitted, docs/simulator.md 'Latency'"
+            "camera frame age with frame_age_model constant: a frame shows the car as it was this long before the "
+            "frame is handed out (exposure, USB transfer, frames queued by cv2.VideoCapture); the third pass's "
+            "fitted value, docs/simulator.md 'Latency'"
         ),
     )
     frame_age_model: Literal["constant", "capture_queue"] = Field(
-        "constant",
+        "capture_queue",
         description="constant: every frame is frame_age_s old; capture_queue: each render() is a pipeline cycle's "
         "start and gets the frame the paper's car's camera path would give it (V4L2 buffers, one-slot queue, buffer "
         "actor; deepnncar/sim/latency.py CaptureQueue), plus capture_base_s",

@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import NamedTuple, Protocol
 
 import numpy as np
 
@@ -32,6 +32,10 @@ class _Pose(NamedTuple):
 
 MAX_QUEUED_AGE_S = 1.5  # poses kept for the capture queue: 6 cycles of the slowest logged T_R (190 ms) and more
 WRINKLE_STREAM = 0x3A7  # the wrinkles' own random stream (same seed), apart from the camera's noise
+
+
+class _PipelineTime(Protocol):
+    def next_s(self) -> float: ...
 
 
 @dataclass(frozen=True)
@@ -73,6 +77,7 @@ class World:
         kept_s = wp.frame_age_s if self._queue is None else wp.capture_base_s + MAX_QUEUED_AGE_S
         self._history: deque[_Pose] = deque(maxlen=int(kept_s / wp.max_substep_s) + 3)
         self._t0_us = int(t0_us)
+        self.last_frame_age_s: float | None = None  # the age charged to the last frame rendered
         self._elapsed_us = 0
         self._cpu_load = 0.0
         self._out_of_track = 0
@@ -89,6 +94,11 @@ class World:
     @property
     def time_s(self) -> float:
         return self.time_us / 1e6
+
+    @property
+    def elapsed_s(self) -> float:
+        """Seconds simulated since the world was made (the capture queue's clock)."""
+        return self._elapsed_us / 1e6
 
     @property
     def renderer(self) -> Renderer:
@@ -143,22 +153,49 @@ class World:
         self.thermal.step(total_us / 1e6, self._cpu_load)
         return ticks
 
-    def render(self) -> np.ndarray:
+    def render(self, age_s: float | None = None) -> np.ndarray:
         """The camera frame handed out now: it shows the car as it was frame_age_s ago, or as old as the camera
         path makes it (frame_age_model capture_queue: this call is a cycle's start), or since it was last placed,
-        if that is more recent: the supervisor lifting the car is seen at once."""
-        pose = self.camera_pose(self.next_frame_age_s())
+        if that is more recent: the supervisor lifting the car is seen at once. With `age_s` the caller has charged
+        the camera path itself (direct_read_age_s, or a QueuedFrameAges at the camera's rate) and the frame is
+        that old."""
+        self.last_frame_age_s = self.next_frame_age_s() if age_s is None else age_s
+        pose = self.camera_pose(self.last_frame_age_s)
         yaw_rate = pose.speed * self.vehicle.curvature(pose.speed, pose.steer_deg)
         return self.renderer.render(pose.x, pose.y, pose.heading, pose.speed, yaw_rate, self._rng)
 
+    @property
+    def queues_frames(self) -> bool:
+        """frame_age_model capture_queue: each pipeline cycle takes the frame the paper's camera path holds for it."""
+        return self._queue is not None
+
+    def take_frame(self) -> tuple[float, float]:
+        """A pipeline cycle starts now: (the age its frame will have when the cycle can start, how long it waits
+        for that frame: more than 0 only when the camera has none ready). The constant model: (frame_age_s, 0)."""
+        wp = self.params.world
+        if self._queue is None:
+            return wp.frame_age_s, 0.0
+        now = self._elapsed_us / 1e6
+        captured, start = self._queue.take(now)
+        return wp.capture_base_s + min(max(start - captured, 0.0), MAX_QUEUED_AGE_S), max(start - now, 0.0)
+
     def next_frame_age_s(self) -> float:
-        """How old the frame handed out now is; with the capture queue, each call is one pipeline cycle."""
+        """How old the frame handed out now is; with the capture queue, each call is one pipeline cycle (one that
+        cannot wait: a frame not there yet counts as the newest there is)."""
         wp = self.params.world
         if self._queue is None:
             return wp.frame_age_s
         now = self._elapsed_us / 1e6
-        captured, _ = self._queue.take(now)  # a frame not taken yet when the cycle starts: the newest there is
+        captured, _ = self._queue.take(now)
         return wp.capture_base_s + min(max(now - captured, 0.0), MAX_QUEUED_AGE_S)
+
+    def direct_read_age_s(self) -> float:
+        """How old a frame is for a loop that reads the camera itself, as the authors' data-collection mode did
+        (`Webcam.py`, mode 1: no camera thread, no one-slot queue, the driver's buffers drained at the camera's
+        rate; docs/simulator.md "Latency"): the exposure and the transfer, capture_base_s; frame_age_s for the
+        constant model, which charges every frame the same age."""
+        wp = self.params.world
+        return wp.frame_age_s if self._queue is None else wp.capture_base_s
 
     def camera_pose(self, age_s: float | None = None) -> _Pose:
         """The newest recorded pose at least age_s (default frame_age_s) old, else the oldest one kept."""
@@ -265,3 +302,28 @@ class World:
         if self._stopped_us >= int(wp.stall_timeout_s * 1e6):
             self._interventions += 1
             self._respawn()
+
+
+class CameraRateFrameAges:
+    """Frame ages for a caller that renders at the camera's rate while the pipeline runs cycles of its own, as the
+    real-time world actor does (`deepnncar up --hal sim`): with frame_age_model capture_queue, cycles of T_R drawn
+    from `pipeline_time` (the strategy's, as the lockstep's and `--hold-pipeline-time`'s) start one after another,
+    each takes its frame from the world's capture queue, and a frame rendered now is as old as the current cycle's.
+    With the constant model, every frame is frame_age_s old."""
+
+    def __init__(self, world: World, pipeline_time: _PipelineTime) -> None:
+        self._world = world
+        self._pipeline_time = pipeline_time
+        self._next_cycle_s = 0.0  # on the world's elapsed clock
+        self._age_s = world.params.world.frame_age_s
+
+    def age_s(self) -> float:
+        """The age of the frame rendered now; starts the pipeline's cycles that are due."""
+        world = self._world
+        if world.params.world.frame_age_model == "constant":
+            return world.params.world.frame_age_s
+        now = world.elapsed_s
+        while self._next_cycle_s <= now:
+            self._age_s = world.next_frame_age_s()
+            self._next_cycle_s = max(self._next_cycle_s + self._pipeline_time.next_s(), now)
+        return self._age_s
