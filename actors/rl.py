@@ -19,7 +19,7 @@ from typing import Any
 
 from deepnncar.build import load_agent
 from deepnncar.messages import CvReply, LecReply, RlJoin, RlRequest
-from deepnncar.messaging.bus import Replier
+from deepnncar.messaging.bus import Replier, Subscriber
 from deepnncar.resources.rl_service import RlService
 
 from .base import ActorContext
@@ -69,17 +69,42 @@ class Joins:
         return newest > self.pending.label or now - self.since > self.give_up_s
 
 
-def answer_join(join: Replier, joins: Joins, service: RlService) -> None:
-    """Answer the pending join once both outputs are in; give it up (an error) once the DMA has moved on."""
+def answer_join(join: Replier, joins: Joins, service: RlService) -> bool:
+    """Answer the pending join once both outputs are in (True); give it up (an error) once the DMA has moved on."""
     full = joins.ready()
     if full is not None:
         reply = service.decide(full)
         assert reply is not None  # the local actor always serves
         join.reply(reply)
         joins.pending = None
-    elif joins.pending is not None and joins.abandoned(time.monotonic()):
+        return True
+    if joins.pending is not None and joins.abandoned(time.monotonic()):
         join.reply_error(f"no controller outputs for label {joins.pending.label}")
         joins.pending = None
+    return False
+
+
+def take_joins(join: Replier, joins: Joins, service: RlService) -> bool:
+    """Answer or give up every queued join that can be (a backlog left by a stalled controller is worked off at
+    once, not one per wake-up); True if one was answered."""
+    answered = False
+    while True:
+        if joins.pending is None:
+            joins.pending, joins.since = join.recv(0), time.monotonic()
+            if joins.pending is None:
+                return answered
+        answered = answer_join(join, joins, service) or answered
+        if joins.pending is not None:
+            return answered  # still waiting for its outputs
+
+
+def watched(joins: Joins, outputs: list[Subscriber], last: Subscriber) -> list[Subscriber]:
+    """The output sockets to wake for: the one that came last in the previous cycle, while the pending join (or the
+    next one) still lacks it, else the ones still missing. The join and the other output are drained without a
+    wake-up of their own: one wake-up per cycle instead of three (docs/results.md, issue 13)."""
+    have = joins.outputs.get(joins.pending.label, {}) if joins.pending is not None else {}
+    missing = [s for s in outputs if s.endpoint.message not in have]
+    return [last] if last in missing else missing
 
 
 def main(ctx: ActorContext) -> None:
@@ -89,19 +114,15 @@ def main(ctx: ActorContext) -> None:
     requests = bus.replier("rl.decide")
     join = bus.replier("rl.join") if cfg.runtime.rl_join else None
     outputs = [bus.subscriber("cv.out"), bus.subscriber("lec.out")] if join is not None else []
+    last = outputs[-1] if outputs else None  # the LEC is the slower controller here; learnt below
     control = bus.replier("rl.control") if cfg.rm.enabled else None
     joins = Joins(cfg.runtime.controller_deadline_s + cfg.runtime.rl_deadline_s)
+    asks = [requests] if control is None else [requests, control]
     while not ctx.stopping:
-        asks = [requests] if control is None else [requests, control]
-        joining = [] if join is None or joins.pending is not None else [join]  # a REP polled must have answered
-        ready = bus.poll([*asks, *joining, *outputs], POLL_MS)
+        watch = watched(joins, outputs, last) if last is not None else []
+        ready = bus.poll([*asks, *watch], POLL_MS)
         for sock in ready:
-            if sock in outputs:
-                while (out := sock.recv(0)) is not None:
-                    joins.add(out)
-            elif sock is join and joins.pending is None:
-                joins.pending, joins.since = join.recv(0), time.monotonic()
-            elif (msg := sock.recv(0)) is not None:
+            if sock in asks and (msg := sock.recv(0)) is not None:
                 if sock is requests:
                     reply = service.decide(msg)
                     assert reply is not None  # the local actor always serves
@@ -112,5 +133,10 @@ def main(ctx: ActorContext) -> None:
                     if answer.op != "ping":
                         ctx.log.info("%s: ok=%s active=%s", answer.op, answer.ok, answer.active)
         if join is not None:
-            answer_join(join, joins, service)
+            for sock in outputs:  # what came since the last wake-up, newest labels last
+                while (out := sock.recv(0)) is not None:
+                    joins.add(out)
+            if take_joins(join, joins, service):
+                woke = [s for s in ready if s in outputs]
+                last = woke[0] if len(woke) == 1 else last
         ctx.heartbeat()
