@@ -349,6 +349,7 @@ class Bus:
         self.superseded: Counter[str] = Counter()
         self.dropped: Counter[str] = Counter()
         self.unanswered: Counter[str] = Counter()
+        self._last_to_answer: Requester | None = None  # request_all: whose reply woke us last (it waits on that one)
 
     # -- sockets ---------------------------------------------------------------------------------------------
     def _address(self, ep: registry.Endpoint) -> str:
@@ -460,21 +461,41 @@ class Bus:
             else:
                 req._miss("send queue full")
         while waiting:
-            poller = zmq.Poller()
-            for i in waiting:
-                poller.register(requesters[i].socket, zmq.POLLIN)
-            ready = dict(poller.poll(_remaining_ms(deadline)))
+            # What is queued already is taken without waiting. Then wait on the reply that came last in the previous
+            # call alone: the others come before it and are taken when it wakes us, so one wake-up serves the call
+            # instead of one per reply (docs/results.md, issue 13). The deadline is the same for all.
+            ready = self._ready([requesters[i] for i in waiting], 0)
             if not ready:
-                break
+                last = self._last_to_answer
+                pending = [requesters[i] for i in waiting]
+                watch = [last] if any(r is last for r in pending) else pending
+                ready = self._ready(watch, _remaining_ms(deadline))
+                if not ready and len(watch) < len(pending):
+                    ready = self._ready(pending, 0)
+                if not ready:
+                    break
+                woke = True
+            else:
+                woke = False
             for i in list(waiting):
-                if ready.get(requesters[i].socket, 0) & zmq.POLLIN:
+                if requesters[i] in ready:
                     finished, reply = requesters[i]._handle_reply(waiting[i])
                     if finished:
                         results[i] = reply
                         del waiting[i]
+                        if woke:
+                            self._last_to_answer = requesters[i]
         for i in waiting:
             requesters[i]._miss("deadline")
         return results
+
+    @staticmethod
+    def _ready(requesters: Sequence[Requester], timeout_ms: int | None) -> list[Requester]:
+        poller = zmq.Poller()
+        for r in requesters:
+            poller.register(r.socket, zmq.POLLIN)
+        ready = dict(poller.poll(timeout_ms))
+        return [r for r in requesters if ready.get(r.socket, 0) & zmq.POLLIN]
 
     # -- polling, logging, shutdown --------------------------------------------------------------------------
     def poll(self, wrappers: Iterable[W], timeout_ms: float | None) -> list[W]:
