@@ -20,6 +20,7 @@ from typing import Any, Protocol, TypeVar
 
 import zmq
 from zmq.auth.thread import ThreadAuthenticator
+from zmq.backend import zmq_poll
 
 from deepnncar.errors import BadMessage, UserError
 from deepnncar.messages import Dims, Error, Msg, spec
@@ -34,6 +35,12 @@ MAX_DRAIN = 1000  # recv_latest gives up draining after this many, so a flooding
 LOG_EVERY_S = 5.0  # at most one "rejected" log line per endpoint per this interval
 ARRAY_HWM = 4  # queue depth for image-carrying streams: latest-only, and bounds memory (230 KB a frame)
 SCALAR_HWM = 100
+
+# Plain ints: pyzmq's flag enums cost a Python-level __and__ per test, on the hot path of every actor
+POLLIN = int(zmq.POLLIN)
+EVENTS = int(zmq.EVENTS)
+NOBLOCK = int(zmq.NOBLOCK)
+NOBLOCK_MORE = int(zmq.NOBLOCK) | int(zmq.SNDMORE)
 
 # A received message: an instance of the endpoint's declared class (deepnncar.messages; the codec checked it), or None.
 # Typed Any so that a reader names the attributes of that class without a cast at every endpoint.
@@ -68,6 +75,13 @@ def _remaining_ms(deadline: float | None) -> int | None:
     return max(0, int((deadline - time.monotonic()) * 1000.0 + 0.999))
 
 
+def poll_sockets(sockets: Sequence[zmq.Socket], timeout_ms: int | None) -> set[zmq.Socket]:
+    """The sockets with a message waiting, waiting up to `timeout_ms` (None: forever): libzmq's poll, called
+    directly (zmq.Poller builds its lists and flag enums in Python on every call)."""
+    timeout = -1 if timeout_ms is None else timeout_ms
+    return {sock for sock, events in zmq_poll([(sock, POLLIN) for sock in sockets], timeout) if events & POLLIN}
+
+
 class BusSocket:
     """A socket on one registry endpoint. `.socket` is the raw zmq socket (for zmq.Poller / Bus.poll)."""
 
@@ -77,14 +91,30 @@ class BusSocket:
         self.name = endpoint.name
         self.address = address
         self._socket = socket
+        # small messages as bytes (cheaper than zmq.Frame objects); messages with arrays as frames, not copied
+        self._copy = not _carries_arrays(endpoint)
 
     @property
     def socket(self) -> zmq.Socket:
         return self._socket
 
-    def _send(self, frames: Sequence[codec.Frame]) -> bool:
+    def _recv(self) -> list[Any] | None:
+        """The next queued multipart message, or None: readiness is asked first, since a receive that finds
+        nothing raises zmq.Again, which costs several times more than the question (drains end that way)."""
+        if not self._socket.getsockopt(EVENTS) & POLLIN:
+            return None
         try:
-            self._socket.send_multipart(frames, flags=zmq.NOBLOCK, copy=False)  # pyzmq copies < 64 KiB anyway
+            return self._socket.recv_multipart(NOBLOCK, copy=self._copy)
+        except zmq.Again:
+            return None
+
+    def _send(self, frames: Sequence[codec.Frame]) -> bool:
+        """Frame by frame with plain-int flags (send_multipart re-checks every frame and ORs flag enums in Python).
+        A multipart message is queued whole or not at all: only its first frame can meet the high-water mark."""
+        sock, last = self._socket, len(frames) - 1
+        try:
+            for i, frame in enumerate(frames):
+                sock.send(frame, NOBLOCK_MORE if i < last else NOBLOCK, copy=False)  # pyzmq copies < 64 KiB anyway
         except zmq.Again:
             self.bus.dropped[self.name] += 1
             return False
@@ -100,6 +130,12 @@ class BusSocket:
         return msg
 
 
+def _carries_arrays(ep: registry.Endpoint) -> bool:
+    """Whether a message received on `ep` can carry arrays (a requester receives the reply type)."""
+    received = ep.reply if ep.reply is not None and ep.pattern == "rep" else ep.message
+    return bool(spec(ep.message).arrays or spec(received).arrays)
+
+
 class _Sender(BusSocket):
     def send(self, msg: Msg) -> bool:
         """Validate and send; False if dropped because the queue is full. Raises BadMessage on bad content."""
@@ -111,9 +147,8 @@ class _Sender(BusSocket):
 class _Waiting(BusSocket):
     def _take(self) -> tuple[bool, Msg | None]:
         """(was anything queued, the decoded message or None if it was bad: counted and dropped)."""
-        try:
-            frames = self._socket.recv_multipart(flags=zmq.NOBLOCK, copy=False)
-        except zmq.Again:
+        frames = self._recv()
+        if frames is None:
             return False, None
         return True, self._decode(frames, self.endpoint.message)
 
@@ -129,7 +164,7 @@ class _Waiting(BusSocket):
                     break
             if deadline is not None and time.monotonic() >= deadline:
                 return None
-            self._socket.poll(_remaining_ms(deadline), zmq.POLLIN)
+            poll_sockets([self._socket], _remaining_ms(deadline))
 
 
 class _Receiver(_Waiting):
@@ -194,9 +229,8 @@ class Replier(_Waiting):
             self._send_error("request not answered", self._pending_label)
 
     def _take(self) -> tuple[bool, Msg | None]:
-        try:
-            frames = self._socket.recv_multipart(flags=zmq.NOBLOCK, copy=False)
-        except zmq.Again:
+        frames = self._recv()
+        if frames is None:
             return False, None
         try:
             msg = codec.decode(frames, self.endpoint.message, self.bus.dims)
@@ -266,11 +300,10 @@ class Requester(BusSocket):
 
     def _handle_reply(self, label: Any) -> tuple[bool, Msg | None]:
         """Read one queued reply: (finished, reply). Finished with None is a miss (already counted and reset)."""
-        try:
-            raw = self._socket.recv_multipart(flags=zmq.NOBLOCK, copy=False)
-        except zmq.Again:
+        raw = self._recv()
+        if raw is None:
             return False, None
-        if len(raw) < 2 or raw[0].bytes != b"":
+        if len(raw) < 2 or bytes(raw[0]) != b"":
             self.bus._reject(self.name, "reply without the REQ envelope")
             self._miss("malformed reply")
             return True, None
@@ -306,7 +339,7 @@ class Requester(BusSocket):
         """The reply to the request sent with `label`, waiting at most `deadline_s` more seconds; None on a miss."""
         deadline = time.monotonic() + max(0.0, deadline_s)
         while True:
-            if not self._socket.poll(_remaining_ms(deadline), zmq.POLLIN):
+            if not poll_sockets([self._socket], _remaining_ms(deadline)):
                 self._miss("deadline")
                 return None
             finished, reply = self._handle_reply(label)
@@ -491,11 +524,8 @@ class Bus:
 
     @staticmethod
     def _ready(requesters: Sequence[Requester], timeout_ms: int | None) -> list[Requester]:
-        poller = zmq.Poller()
-        for r in requesters:
-            poller.register(r.socket, zmq.POLLIN)
-        ready = dict(poller.poll(timeout_ms))
-        return [r for r in requesters if ready.get(r.socket, 0) & zmq.POLLIN]
+        ready = poll_sockets([r.socket for r in requesters], timeout_ms)
+        return [r for r in requesters if r.socket in ready]
 
     # -- polling, logging, shutdown --------------------------------------------------------------------------
     def poll(self, wrappers: Iterable[W], timeout_ms: float | None) -> list[W]:
@@ -505,14 +535,12 @@ class Bus:
         (a REP socket never polls readable before it has replied); leave it out of the poll while you work on it.
         """
         wrappers = list(wrappers)
-        poller = zmq.Poller()
         for w in wrappers:
             if isinstance(w, Replier):
                 w._abandon_pending()
-            poller.register(w.socket, zmq.POLLIN)
         timeout = None if timeout_ms is None or timeout_ms < 0 else int(timeout_ms)
-        ready = dict(poller.poll(timeout))
-        return [w for w in wrappers if ready.get(w.socket, 0) & zmq.POLLIN]
+        ready = poll_sockets([w.socket for w in wrappers], timeout)
+        return [w for w in wrappers if w.socket in ready]
 
     def _log_limited(self, name: str, line: str) -> None:
         now = time.monotonic()
