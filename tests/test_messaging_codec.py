@@ -372,3 +372,37 @@ def test_structured_garbage_only_raises_bad_message(header: dict[str, Any], payl
         return
     # Whatever got through must satisfy its declaration when re-encoded.
     codec.encode(msg)
+
+
+def _fast_agrees_with_full(frames: list[Any], expected: Any) -> None:
+    """The fast path (msgspec in C) answers as the full path would, or leaves the message to it."""
+    fast = codec._decode_fast(frames, expected)
+    try:
+        full = codec.decode_full(frames, expected, {})
+    except BadMessage:
+        assert fast is None, (frames[:1], expected)
+        return
+    assert fast is None or fast == full
+
+
+def test_fast_decode_agrees_with_the_full_path_on_fuzzed_messages() -> None:
+    from deepnncar.lab.fuzz import BAD_KINDS, GOOD_KINDS, fuzz_message
+
+    rng = np.random.default_rng(RNG_SEED)
+    taken = 0
+    for msg_type, sch in sorted(SPECS.items()):
+        for kind in (*BAD_KINDS, *GOOD_KINDS):
+            for _ in range(4):
+                frames = fuzz_message(msg_type, kind, rng, 5)
+                for expected in (msg_type, None, {msg_type, "error"}, "error"):
+                    _fast_agrees_with_full(frames, expected)
+                taken += codec._decode_fast(frames, msg_type) is not None
+        if not sch.arrays:  # every message of the cycle takes the fast path when it is good
+            assert codec._decode_fast(fuzz_message(msg_type, "replayed_label", rng, 5), msg_type) is not None
+    assert taken > 0
+
+
+@settings(max_examples=300, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
+@given(header=_header_parts, expected=st.sampled_from([None, "speed", "tick", {"cv_reply", "error"}]))
+def test_fast_decode_agrees_with_the_full_path_on_structured_garbage(header: dict[str, Any], expected: Any) -> None:
+    _fast_agrees_with_full([msgpack.packb(header)], expected)

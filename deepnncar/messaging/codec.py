@@ -31,6 +31,20 @@ _NO_DIMS: Dims = {}
 
 Frame = bytes | memoryview
 
+
+class _Header(msgspec.Struct, forbid_unknown_fields=True):
+    """The header, typed for the fast path of `decode`: fields left as raw msgpack for the class's decoder."""
+
+    t: str
+    v: int
+    f: msgspec.Raw
+    a: list[Any]
+
+
+_HEADER_DECODER = msgspec.msgpack.Decoder(_Header)
+# the classes without arrays (every message of the cycle), each with its decoder compiled once
+_FIELD_DECODERS = {name: msgspec.msgpack.Decoder(sch.cls) for name, sch in SPECS.items() if not sch.arrays}
+
 # msgspec's wording, reworded to name the field first and to read as the earlier codec's did ("\1": the value)
 _REWORD = (
     (re.compile(r"Expected `\w+` <= (.+)"), r"{value} > max \1"),
@@ -234,6 +248,28 @@ def build(sch: Spec, fields: Any, arrays: Mapping[str, np.ndarray] | None = None
         raise _reason(sch.name, exc, fields) from None
 
 
+def _decode_fast(frames: Sequence[Any], expected: str | set[str] | frozenset[str] | None) -> Msg | None:
+    """A message without arrays, decoded and validated by msgspec in C in two steps (the header, then its fields
+    into the class); None whenever anything is not as expected, and `decode` then takes the full path, which
+    decides and words the reason. It accepts nothing the full path refuses: the same declarations, strict
+    types, unknown fields refused, every list and string bounded by its declaration."""
+    if len(frames) != 1:
+        return None
+    try:
+        if memoryview(frames[0]).nbytes > MAX_HEADER_BYTES:
+            return None
+        header = _HEADER_DECODER.decode(frames[0])
+        decoder = _FIELD_DECODERS.get(header.t)
+        if decoder is None or header.a or header.v != SPECS[header.t].cls.version:
+            return None
+        if expected is not None and header.t != expected and (isinstance(expected, str) or header.t not in expected):
+            return None
+        msg: Msg = decoder.decode(header.f)
+    except Exception:  # msgspec's DecodeError / ValidationError, a frame without the buffer protocol, ...
+        return None
+    return msg
+
+
 def decode(
     frames: Sequence[Any], expected: str | set[str] | frozenset[str] | None = None, dims: Dims = _NO_DIMS
 ) -> Msg:
@@ -245,6 +281,12 @@ def decode(
     """
     if not isinstance(frames, Sequence) or isinstance(frames, bytes | bytearray | memoryview | str):
         raise BadMessage("frames are not a list")
+    fast = _decode_fast(frames, expected)
+    return fast if fast is not None else decode_full(frames, expected, dims)
+
+
+def decode_full(frames: Sequence[Any], expected: str | set[str] | frozenset[str] | None, dims: Dims) -> Msg:
+    """`decode` without its fast path: every check in Python, each failure with its reason."""
     if not frames:
         raise BadMessage("no frames")
     if len(frames) > 1 + MAX_ARRAYS:
