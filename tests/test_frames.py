@@ -22,7 +22,7 @@ from deepnncar.actors.controller import answer
 from deepnncar.messages import FrameMsg, SteerRequest
 from deepnncar.messaging import frames
 from deepnncar.messaging.frames import FrameReader, FrameRing
-from deepnncar.messaging.runtime_dir import create_runtime_dir, remove_runtime_dir
+from deepnncar.messaging.runtime_dir import OWNER_FILE, create_runtime_dir, remove_runtime_dir
 
 SHAPE = (240, 320, 3)
 DIMS = {"camera_height": 240, "camera_width": 320}
@@ -190,7 +190,7 @@ def test_a_new_ring_replaces_the_old_and_readers_follow(runtime_dir: Path) -> No
         assert int(held.max()) == 0  # a view of the old mapping stays valid while it is held
         assert reader.view(_ref(old, 0)) is None  # ... but the old ring is gone for new reads
         new.close()
-        assert list(runtime_dir.iterdir()) == []
+        assert [p.name for p in runtime_dir.iterdir()] == [OWNER_FILE]  # no ring file left
     finally:
         reader.close()
         old.close()

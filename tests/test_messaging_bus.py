@@ -5,7 +5,12 @@ from __future__ import annotations
 import logging
 import multiprocessing
 import os
+import shutil
+import socket
 import stat
+import subprocess
+import sys
+import tempfile
 import threading
 import time
 from collections.abc import Iterator
@@ -21,7 +26,12 @@ from wire import make
 from deepnncar.errors import BadMessage, UserError
 from deepnncar.messaging import codec, registry
 from deepnncar.messaging.bus import Bus
-from deepnncar.messaging.runtime_dir import check_runtime_dir, create_runtime_dir, remove_runtime_dir
+from deepnncar.messaging.runtime_dir import (
+    check_runtime_dir,
+    create_runtime_dir,
+    remove_runtime_dir,
+    sweep_stale_runtime_dirs,
+)
 
 SPAWN = multiprocessing.get_context("spawn")
 CHILD_TIMEOUT_S = 30.0  # generous upper bounds so a broken test fails instead of hanging; never asserted on
@@ -399,3 +409,37 @@ def test_remove_runtime_dir(tmp_path: Path) -> None:
     remove_runtime_dir(path)
     assert not path.exists()
     remove_runtime_dir(path)  # already gone: fine
+
+
+def test_sweep_removes_only_the_dirs_of_killed_runs() -> None:
+    """A SIGKILLed run cannot remove its runtime directory; the next run's sweep removes it, and nothing else."""
+    tmp_path = Path(tempfile.mkdtemp(prefix="dnc-sw-"))  # ipc paths must stay short
+    try:
+        _sweep_case(tmp_path)
+    finally:
+        shutil.rmtree(tmp_path, ignore_errors=True)
+
+
+def _sweep_case(tmp_path: Path) -> None:
+    code = "import sys, time; from deepnncar.messaging.runtime_dir import create_runtime_dir as c; "
+    code += "print(c(sys.argv[1]), flush=True); time.sleep(60)"
+    child = subprocess.Popen([sys.executable, "-c", code, str(tmp_path)], stdout=subprocess.PIPE, text=True)
+    assert child.stdout is not None
+    killed = Path(child.stdout.readline().strip())
+    (killed / "mba.tick.sock").write_bytes(b"")  # a socket file nobody listens on any more
+    child.kill()
+    child.wait()
+    live = create_runtime_dir(tmp_path)  # this process's: alive
+    foreign = tmp_path / "deepnncar-noowner"  # no owner file: not ours to judge
+    foreign.mkdir(mode=0o700)
+    listening = create_runtime_dir(tmp_path)
+    (listening / "owner").write_text(f"{child.pid} -\n")  # names the dead pid, but a socket in it still listens
+    server = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    server.bind(str(listening / "supervisor.heartbeat.sock"))
+    server.listen(1)
+    try:
+        assert sweep_stale_runtime_dirs(tmp_path) == [killed]
+    finally:
+        server.close()
+    assert not killed.exists() and live.is_dir() and foreign.is_dir() and listening.is_dir()
+    assert sweep_stale_runtime_dirs(tmp_path) == [listening]  # its socket closed: now it is stale too

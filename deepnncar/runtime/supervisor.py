@@ -23,7 +23,12 @@ from deepnncar.errors import EXIT_USER_ERROR
 from deepnncar.messages import Heartbeat, SupervisorStatus, fields_of
 from deepnncar.messaging.bus import Bus
 from deepnncar.messaging.frames import FrameReader
-from deepnncar.messaging.runtime_dir import create_runtime_dir, remove_runtime_dir, resolved_config_path
+from deepnncar.messaging.runtime_dir import (
+    create_runtime_dir,
+    remove_runtime_dir,
+    resolved_config_path,
+    sweep_stale_runtime_dirs,
+)
 from deepnncar.run_log import RunRecorder
 from deepnncar.runtime.actor_output import LogSink, OutputTap
 from deepnncar.runtime.process_config import ActorSpec, actors_for, shutdown_order
@@ -237,6 +242,8 @@ class Supervisor:
         previous = {s: signal.signal(s, self._on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
         bus: Bus | None = None
         try:
+            for stale in sweep_stale_runtime_dirs():  # what a SIGKILLed run left behind
+                self.log.write(f"supervisor: removed the runtime directory of a run that was killed: {stale}\n")
             self.runtime_dir = create_runtime_dir()
             atomic_write(resolved_config_path(self.runtime_dir), self.cfg.model_dump_json(), durable=False)
             bus = Bus(self.runtime_dir, "supervisor", dims=self.cfg.image_dims())
