@@ -49,12 +49,13 @@ def main(ctx: ActorContext) -> None:
     while not ctx.stopping:
         # a REP socket polled must have answered: the tick socket is left out while a tick is pending
         if pending is None:
-            ready = bus.poll([ticks], POLL_MS)
+            tick_came = bool(bus.poll([ticks], POLL_MS))
         else:
             left_ms = (pending_since + give_up_s - time.monotonic()) * 1000.0
-            ready = bus.poll([slot.images], max(0, min(WAIT_MS, int(left_ms) + 1)))
+            bus.poll([slot.images], max(0, min(WAIT_MS, int(left_ms) + 1)))
+            tick_came = False
         now = time.monotonic()
-        if pending is None and ticks in ready:
+        if tick_came:
             pending = ticks.recv(0)  # None if it was bad (already answered with an error)
             pending_since = now
         slot.drain()

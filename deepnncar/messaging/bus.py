@@ -16,7 +16,7 @@ from collections import Counter
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Protocol, TypeVar
+from typing import Any, Protocol, TypeVar, cast
 
 import zmq
 from zmq.auth.thread import ThreadAuthenticator
@@ -101,7 +101,7 @@ class BusSocket:
     def _recv(self) -> list[Any] | None:
         """The next queued multipart message, or None: readiness is asked first, since a receive that finds
         nothing raises zmq.Again, which costs several times more than the question (drains end that way)."""
-        if not self._socket.getsockopt(EVENTS) & POLLIN:
+        if not cast(int, self._socket.getsockopt(EVENTS)) & POLLIN:
             return None
         try:
             return self._socket.recv_multipart(NOBLOCK, copy=self._copy)
@@ -501,7 +501,7 @@ class Bus:
             if not ready:
                 last = self._last_to_answer
                 pending = [requesters[i] for i in waiting]
-                watch = [last] if any(r is last for r in pending) else pending
+                watch = [last] if last is not None and any(r is last for r in pending) else pending
                 ready = self._ready(watch, _remaining_ms(deadline))
                 if not ready and len(watch) < len(pending):
                     ready = self._ready(pending, 0)
