@@ -51,7 +51,7 @@ def pixel_rays(p: RenderParams, u: np.ndarray, v: np.ndarray) -> np.ndarray:
     else:
         norm = (pts[:, 0, :] - k[:2, 2]) / k[0, 0]
     rays = np.concatenate([norm, np.ones((len(norm), 1))], axis=1)
-    rays /= np.linalg.norm(rays, axis=1, keepdims=True)
+    rays = rays / np.linalg.norm(rays, axis=1, keepdims=True)  # not /=: numpy's stubs refuse it on a union dtype
     return rays.reshape(*np.shape(u), 3)
 
 
