@@ -2,26 +2,30 @@
 
 Usage: python scripts/compare_unvisited_rules.py --out docs/unvisited-rules.json [--track track2]
        [--rules hold,nearest,cautious,nearest_state] [--speeds 0.25,...,0.65] [--seeds 0,1,2] [--laps 10] [--jobs 2]
+       [--qtable qtables/dw-track1.npz] [--cache DIR] [--set KEY=VALUE ...]
 
-Runs dw with the shipped Q-table (rl.qtable) under each rule (`rl.agent.unvisited_rule`), set speed = DW's ceiling,
-and prints per rule: out-of-track mean [min-max] over seeds @ mean speed per set speed, the total, interventions and
-the share of decisions made in never-updated states. Best = fewest out-of-track events in all (mean over seeds
-summed over speeds), ties to more interventions avoided, then to the higher mean speed. Writes every run and the
-summary to --out (JSON).
+Runs dw with the shipped Q-table (rl.qtable, or --qtable) under each rule (`rl.agent.unvisited_rule`), set speed =
+DW's ceiling, and prints per rule: out-of-track mean [min-max] over seeds @ mean speed per set speed, the total,
+interventions and the share of decisions made in never-updated states. Best = fewest out-of-track events in all
+(mean over seeds summed over speeds), ties to more interventions avoided, then to the higher mean speed. Writes every
+run and the summary to --out (JSON). With --cache (a report run cache, keyed by config incl. the rule, and the
+Q-table's sha256) finished runs are kept, so a stopped comparison resumes.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 from pathlib import Path
 from typing import Any
 
-from deepnncar.commands.common import float_list, int_list, name_list, positive_int
+from deepnncar.commands.common import float_list, int_list, name_list, parse_set, positive_int
 from deepnncar.config import load_config
+from deepnncar.errors import EXIT_USER_ERROR, UserError
 from deepnncar.lab.evaluation import RunSpec
-from deepnncar.report.runs import for_json, run_all, summarise_seeds
+from deepnncar.report.runs import RunCache, for_json, run_all, sha256_file, summarise_seeds
 
 RULES = ("hold", "nearest", "cautious", "nearest_state")
 
@@ -52,8 +56,17 @@ def main() -> int:
     p.add_argument("--laps", type=positive_int, default=10)
     p.add_argument("--jobs", type=positive_int, default=2)
     p.add_argument("--progress", type=Path, help="append one line per finished run to this file")
+    p.add_argument("--qtable", type=Path, help="the Q-table to exploit (default: the config's rl.qtable)")
+    p.add_argument("--cache", type=Path, help="a run cache (deepnncar report --cache): reuse and keep finished runs")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     args = p.parse_args()
-    base = load_config()
+    overrides = parse_set(args.set)
+    if args.qtable is not None:
+        if not args.qtable.is_file():
+            print(f"--qtable: {args.qtable} is not a file", file=sys.stderr)
+            return 2
+        overrides["rl.qtable"] = str(args.qtable)
+    base = load_config(overrides=overrides)
     specs = [RunSpec("dw", v, args.track, args.laps) for v in args.speeds]
     runs: dict[str, list[dict[str, Any]]] = {}
     summary: dict[str, list[dict[str, Any]]] = {}
@@ -68,7 +81,9 @@ def main() -> int:
                         f"out {o['out_of_track']} interv {o['interventions']} v {o['mean_speed_mps']:.3f}\n"
                     )
 
-        outcomes = run_all(with_rule(base, rule), specs, jobs=args.jobs, seeds=args.seeds, on_done=done)
+        cfg = with_rule(base, rule)
+        cache = RunCache(args.cache, cfg) if args.cache is not None else None
+        outcomes = run_all(cfg, specs, jobs=args.jobs, seeds=args.seeds, on_done=done, cache=cache)
         runs[rule] = [for_json(o) for o in outcomes]
         summary[rule] = summarise_seeds(outcomes)
         print(
@@ -92,6 +107,7 @@ def main() -> int:
         "seeds": args.seeds,
         "laps": args.laps,
         "qtable": base.rl.qtable,
+        "qtable_sha256": sha256_file(Path(base.rl.qtable)),
         "wall_s": round(time.monotonic() - t0, 1),
         "best": ranking[0][0],
         "ranking": [{"rule": r, "out_of_track": o, "interventions": i, "mean_speed_mps": v} for r, o, i, v in ranking],
@@ -103,5 +119,13 @@ def main() -> int:
     return 0
 
 
+def run() -> int:
+    try:
+        return main()
+    except UserError as err:  # a bad --set or config: one line, exit 2
+        print(err, file=sys.stderr)
+        return EXIT_USER_ERROR
+
+
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(run())

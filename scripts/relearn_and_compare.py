@@ -22,6 +22,11 @@ scripts/forecast_vs_actual.py), printed before it runs; nothing here repeats the
    data/real-car/rpi3-thermal.csv), then `deepnncar report --out OUT --cache DIR --cached-only --seeds ...
    --forecast OUT/inputs/forecast.csv --monitor-log OUT/inputs/monitor.jsonl`. Sections 4 (T_R of real `up` runs)
    and 8's onboard-vs-offloaded rows need runs on the car and stay "not available".
+4. diagnose: `scripts/diagnose_dw.py --cache DIR --out DIAG` reads DW's runs from the cache (nothing re-run): per
+   out-of-track event who led, who was nearer pure pursuit, the segment, the ν, and the t̂ the reward saw before it.
+Optional, --rules-seeds S: `scripts/compare_unvisited_rules.py --track track2 --seeds S --speeds --rules-speeds
+   --qtable qtables/dw-track1.npz --cache DIR --out docs/unvisited-rules.json` (issue 12: the unvisited-state rules on
+   track 2, never explored), queued after the sweep's parts once the table is there, stopped by --stop-at like them.
 
 Writes WORK/pipeline.json (every command, its start, wall time and exit code), copied to OUT/pipeline.json.
 """
@@ -141,6 +146,54 @@ def explore_task(args: argparse.Namespace) -> Task:
     return Task("explore", argv, log=QTABLE.with_suffix(".txt"))
 
 
+def rules_task(args: argparse.Namespace) -> Task:
+    """The unvisited-state rules on track 2 with the new table, into the same run cache."""
+    argv = [
+        short(Path(sys.executable)),
+        "scripts/compare_unvisited_rules.py",
+        "--out",
+        str(args.rules_out),
+        "--track",
+        "track2",
+        "--speeds",
+        args.rules_speeds,
+        "--seeds",
+        args.rules_seeds,
+        "--laps",
+        str(args.laps),
+        "--jobs",
+        "1",
+        "--qtable",
+        str(QTABLE),
+        "--cache",
+        str(args.cache),
+        "--progress",
+        str(args.work / "logs" / "unvisited-rules-progress.txt"),
+    ]
+    return Task("unvisited-rules", argv, needs_qtable=True)
+
+
+def diagnose_task(args: argparse.Namespace) -> Task:
+    """DW's out-of-track events in the sweep's runs (from the cache), goal cells and track 3."""
+    argv = [
+        short(Path(sys.executable)),
+        "scripts/diagnose_dw.py",
+        "--cache",
+        str(args.cache),
+        "--out",
+        str(args.diagnose_out),
+        "--tracks",
+        "track1,track3",
+        "--speeds",
+        ",".join(f"{v:g}" for v in SPEEDS_DOWN),
+        "--seeds",
+        "0,1,2" if args.reduced else "0,1,2,3,4",
+        "--laps",
+        str(args.laps),
+    ]
+    return Task("diagnose-dw", argv)
+
+
 def report_tasks(args: argparse.Namespace) -> list[Task]:
     inputs = args.out / "inputs"
     seeds = "0,1,2" if args.reduced else "0,1,2,3,4"
@@ -167,6 +220,14 @@ def report_tasks(args: argparse.Namespace) -> list[Task]:
         str(inputs / "monitor.jsonl"),
     ]
     return [Task("forecast", forecast), Task("report", report)]
+
+
+def plan(args: argparse.Namespace) -> tuple[list[Task], list[Task]]:
+    """(the queue run_sweep schedules, the steps run one after another once it is done)."""
+    queue = [] if args.skip_explore else [explore_task(args)]
+    queue += [] if args.skip_sweep else sweep_parts(args)
+    queue += [rules_task(args)] if args.rules_seeds else []
+    return queue, [*report_tasks(args), diagnose_task(args)]
 
 
 def utc_now() -> dt.datetime:
@@ -299,15 +360,19 @@ def main() -> int:
     p.add_argument("--work", type=Path, default=TMP, help="logs and part reports")
     p.add_argument("--out", type=Path, default=Path("docs/report"), help="the report's folder")
     p.add_argument("--slots", type=int, default=2, help="processes at a time (each part runs --jobs 1)")
+    p.add_argument("--rules-seeds", help="also compare the unvisited-state rules on track 2 with these seeds")
+    p.add_argument("--rules-speeds", default="0.65", help="set speeds (DW's ceiling) of that comparison")
+    p.add_argument("--rules-out", type=Path, default=Path("docs/unvisited-rules.json"), help="its JSON")
+    p.add_argument(
+        "--diagnose-out", type=Path, default=Path("docs/diagnosis-dw/failures.json"), help="DW's failures, JSON"
+    )
     p.add_argument("--dry-run", action="store_true", help="print the commands in order and stop")
     args = p.parse_args()
     os.chdir(ROOT)
     args.work.mkdir(parents=True, exist_ok=True)
     if subprocess.run(["git", "status", "--porcelain"], capture_output=True, text=True).stdout.strip():
         print("note: the checkout has uncommitted changes; explore's provenance records HEAD only", file=sys.stderr)
-    queue = [] if args.skip_explore else [explore_task(args)]
-    queue += [] if args.skip_sweep else sweep_parts(args)
-    final = report_tasks(args)
+    queue, final = plan(args)
     if args.dry_run:
         for task in [*queue, *final]:
             print(f"{task.name}: {shlex.join(task.argv)}")

@@ -107,3 +107,20 @@ def test_stop_at_stops_a_running_part_and_starts_no_other(pipeline, tmp_path, mo
     assert sorted(r["name"] for r in finished) == ["long", "long2"]
     assert all(r["stopped_at_deadline"] and r["returncode"] == -15 for r in finished)  # SIGTERM, not the sleep's end
     assert {"not_started_at_deadline": ["never"]} in records
+
+
+def test_the_rules_comparison_waits_for_the_table_and_the_diagnosis_follows_the_report(pipeline, tmp_path):
+    more = {"runs": 20, "steps": 1000, "seed": 0, "skip_explore": False, "skip_sweep": False, "ld_frames": 300}
+    paths = {"out": tmp_path / "r", "rules_out": tmp_path / "u.json", "diagnose_out": tmp_path / "d.json"}
+    args = _args(tmp_path, reduced=True, rules_seeds="0,1,2", rules_speeds="0.65", **more, **paths)
+    queue, final = pipeline.plan(args)
+    assert queue[0].name == "explore" and queue[-1].name == "unvisited-rules" and queue[-1].needs_qtable
+    rules = queue[-1].argv
+    assert rules[rules.index("--track") + 1] == "track2" and rules[rules.index("--seeds") + 1] == "0,1,2"
+    assert rules[rules.index("--qtable") + 1] == str(pipeline.QTABLE)
+    assert rules[rules.index("--cache") + 1] == str(args.cache)
+    assert [t.name for t in final] == ["forecast", "report", "diagnose-dw"]
+    diag = final[-1].argv
+    assert diag[diag.index("--cache") + 1] == str(args.cache) and diag[diag.index("--seeds") + 1] == "0,1,2"
+    args.rules_seeds = None
+    assert "unvisited-rules" not in [t.name for t in pipeline.plan(args)[0]]

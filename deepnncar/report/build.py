@@ -21,6 +21,7 @@ from deepnncar.atomic import atomic_write
 from deepnncar.config import Config
 from deepnncar.lab.evaluation import RunSpec
 from deepnncar.report import figures, hooks, paper
+from deepnncar.report.failures import BEFORE_EVENT_CYCLES, event_indices, window_before
 from deepnncar.report.runs import RunCache, for_json, run_all, summarise_seeds
 
 NOT_AVAILABLE = "_not available in this report_"
@@ -631,9 +632,6 @@ def unvisited_shares(outcomes: Sequence[dict[str, Any]], plan: ReportPlan) -> di
     return out
 
 
-BEFORE_EVENT_CYCLES = 5  # cycles before an out-of-track event that say who was steering (~0.65 s at 130 ms)
-
-
 def failure_inheritance(outcomes: Sequence[dict[str, Any]], strategy: str = "dw") -> dict[str, dict[str, Any]]:
     """Per track: DW's out-of-track events, who was steering in the cycles before each (mean W_L: LEC-led when
     >= 0.5), and what the OpenCV controller's lane count, the only thing the reward r = ν(1 - t̂) sees, said in the
@@ -644,10 +642,8 @@ def failure_inheritance(outcomes: Sequence[dict[str, Any]], strategy: str = "dw"
             continue
         recs = o.get("blend_records") or []
         acc = out.setdefault(o["track"], {"events": 0, "lec_led": 0, "w_lec_before": [], "lanes_before": Counter()})
-        for i in range(1, len(recs)):
-            if recs[i].get("out_of_track") is None or recs[i]["out_of_track"] <= recs[i - 1]["out_of_track"]:
-                continue
-            before = [r for r in recs[max(0, i - BEFORE_EVENT_CYCLES) : i] if not r["stop"]]
+        for i in event_indices(recs):
+            before = window_before(recs, i, BEFORE_EVENT_CYCLES)
             if not before:
                 continue
             w = float(np.mean([r["w_lec"] for r in before]))

@@ -33,18 +33,34 @@ def steering_total_variation(steering_deg: Sequence[float], elapsed_s: float) ->
     return float(np.abs(np.diff(np.asarray(steering_deg, dtype=float))).sum() / elapsed_s)
 
 
-def blend_record(r: CycleRecord) -> dict[str, Any]:
-    """The fields deepnncar.rl.report's tables read, from one cycle."""
+def blend_record(r: CycleRecord, ideal_duty: float | None = None) -> dict[str, Any]:
+    """The fields deepnncar.rl.report's tables and deepnncar.report.failures read, from one cycle."""
     return {
         "w_lec": r.command.w_lec,
         "w_cv": r.command.w_cv,
         "theta_lec": r.outputs.theta_lec,
         "theta_cv": None if r.outputs.cv is None else r.outputs.cv.theta_cv,
+        "steering_duty": round(float(r.command.steering_duty), 4),  # θ_D, the blend that was applied
+        "throttle_duty": round(float(r.command.throttle_duty), 4),  # ν applied (DW: the agent's own)
+        "ideal_duty": None if ideal_duty is None else round(ideal_duty, 4),  # pure pursuit on the frame's truth
+        "speed_mps": round(float(r.truth.speed_mps), 4),
         "segment": str(r.truth.segment),
         "stop": r.command.stop,
         "lane_count": None if r.outputs.cv is None else r.outputs.cv.lane_count,
         "out_of_track": r.truth.out_of_track,  # the world's count at the frame: where it rises, the car left
     }
+
+
+def blend_cycles(cfg: Config, spec: RunSpec, records: Sequence[CycleRecord]) -> list[dict[str, Any]]:
+    """Per cycle of a blending run, with the steering a pure-pursuit driver on the ground truth at the frame's time
+    would have commanded (the simulator's expert, deepnncar.sim.expert): the yardstick deepnncar.report.failures
+    holds θ_L, θ_C and the blend against."""
+    from deepnncar.config import resolve_track
+    from deepnncar.sim.expert import ExpertParams, PurePursuitExpert
+    from deepnncar.sim.track import load_track
+
+    expert = PurePursuitExpert(load_track(resolve_track(spec.track)), ExpertParams(vehicle=cfg.sim.vehicle))
+    return [blend_record(r, expert.steering_duty(r.truth)) for r in records]
 
 
 def summarise_run(cfg: Config, spec: RunSpec, row: dict[str, Any], result: LockstepResult) -> dict[str, Any]:
@@ -54,7 +70,7 @@ def summarise_run(cfg: Config, spec: RunSpec, row: dict[str, Any], result: Locks
     out = dict(row)
     out["steering_tv_deg_per_s"] = steering_total_variation(steering_deg, float(row.get("sim_time_s", 0.0)))
     out["speed_samples"] = [round(float(r.truth.speed_mps), 4) for r in records]
-    out["blend_records"] = [blend_record(r) for r in records] if spec.strategy in BLEND_STRATEGIES else []
+    out["blend_records"] = blend_cycles(cfg, spec, records) if spec.strategy in BLEND_STRATEGIES else []
     return out
 
 
