@@ -98,3 +98,20 @@ def test_the_script_says_in_one_line_when_the_cache_has_no_such_runs(tmp_path):
     assert got.returncode == 2 and len(got.stderr.strip().splitlines()) == 1 and "no dw runs" in got.stderr
     got = subprocess.run([*cmd[:3], str(tmp_path / "nope"), *cmd[4:]], cwd=ROOT, capture_output=True, text=True)
     assert got.returncode == 2 and "is not a folder" in got.stderr
+
+
+def test_the_report_pools_each_tracks_dw_events_and_leaves_other_strategies_out():
+    from deepnncar.report.build import failure_diagnosis
+
+    recs = [rec(0.7, 16.0, 19.0, 19.5, 0)] * 5 + [rec(0.7, 16.0, 19.0, 19.5, 1)]
+    outcomes = [
+        {"strategy": "dw", "track": "track1", "seed": 0, "blend_records": recs},
+        {"strategy": "dw", "track": "track1", "seed": 1, "blend_records": recs},
+        {"strategy": "fw", "track": "track1", "seed": 0, "blend_records": recs},
+        {"strategy": "dw", "track": "track3", "seed": 0, "blend_records": recs[:5]},
+    ]
+    got = failure_diagnosis(outcomes, Reading())
+    assert set(got) == {"track1", "track3"} and got["track3"]["events"] == 0
+    t1 = got["track1"]
+    assert t1["events"] == 2 and t1["led_by"] == {"lec": 2} and t1["nearer_pure_pursuit"] == {"cv": 2}
+    assert t1["led_by_the_farther"] == 2 and t1["lanes_all_cycles_share"] == {"0": 0.0, "1": 1.0, "2": 0.0}

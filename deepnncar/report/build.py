@@ -21,7 +21,16 @@ from deepnncar.atomic import atomic_write
 from deepnncar.config import Config
 from deepnncar.lab.evaluation import RunSpec
 from deepnncar.report import figures, hooks, paper
-from deepnncar.report.failures import BEFORE_EVENT_CYCLES, event_indices, window_before
+from deepnncar.report.failures import (
+    BEFORE_EVENT_CYCLES,
+    Reading,
+    event_indices,
+    pooled_lane_shares,
+    reading_from_config,
+    run_events,
+    summarise_events,
+    window_before,
+)
 from deepnncar.report.runs import RunCache, for_json, run_all, summarise_seeds
 
 NOT_AVAILABLE = "_not available in this report_"
@@ -529,7 +538,25 @@ def section_pipeline_time(rep: Report, plan: ReportPlan) -> None:
     rep.figure(fig, f"Pipeline time T_R per strategy from `up` runs; black diamonds: the paper's means ({ref}).")
 
 
-def section_weights(rep: Report, plan: ReportPlan, outcomes: list[dict[str, Any]], inputs: Inputs) -> None:
+def failure_diagnosis(
+    outcomes: Sequence[dict[str, Any]], how: Reading, strategy: str = "dw"
+) -> dict[str, dict[str, Any]]:
+    """Per track: deepnncar.report.failures' summary of the strategy's events over all its runs there."""
+    by_track: dict[str, list[dict[str, Any]]] = {}
+    for o in outcomes:
+        if o["strategy"] == strategy and o.get("blend_records"):
+            by_track.setdefault(o["track"], []).append(o)
+    return {
+        t: summarise_events([e for o in os_ for e in run_events(o, how)], pooled_lane_shares(os_))
+        for t, os_ in by_track.items()
+    }
+
+
+def _shares(d: dict[str, float]) -> str:
+    return ", ".join(f"{k}: {v:.0%}" for k, v in sorted(d.items())) or "-"
+
+
+def section_weights(rep: Report, plan: ReportPlan, outcomes: list[dict[str, Any]], inputs: Inputs, cfg: Config) -> None:
     from deepnncar.rl.report import (
         SEGMENT_ORDER,
         format_segment_table,
@@ -580,6 +607,30 @@ def section_weights(rep: Report, plan: ReportPlan, outcomes: list[dict[str, Any]
             rep.row(
                 f"| {t} | {a['events']} | {a['lec_led']} | {_fmt(a['mean_w_lec_before'])} | "
                 f"{json.dumps(a['lanes_seen_last_cycle'])} |"
+            )
+    diag = failure_diagnosis(outcomes, reading_from_config(cfg))
+    rep.results["dw_failure_diagnosis"] = diag
+    if diag:
+        rep.text(
+            "**DW's events against pure pursuit** (deepnncar.report.failures: over the same cycles, which of θ_L and "
+            "θ_C was nearer the steering of a pure-pursuit driver on the ground truth, mean |error| in duty %; "
+            "'led by the farther': DW weighted the controller that was farther; hindsight W_L: the weight that would "
+            "have tracked pure pursuit best; under-steer: the blend turned less than pure pursuit; lanes seen in "
+            "those cycles against all of DW's cycles, which is all the reward r = ν(1 − t̂) sees):\n"
+        )
+        rep.text(
+            "| track | events | nearer: LEC / CV | led by the farther | mean \\|err\\| LEC / CV / blend | "
+            "W_L before / hindsight | under-steer | ν before (m/s) | lanes before (share) | lanes, all cycles |\n"
+            "|---|---|---|---|---|---|---|---|---|---|"
+        )
+        for t, d in diag.items():
+            near, err = d["nearer_pure_pursuit"], d["mean_err"]
+            rep.row(
+                f"| {t} | {d['events']} | {near.get('lec', 0)} / {near.get('cv', 0)} | {d['led_by_the_farther']} | "
+                f"{_fmt(err['lec'])} / {_fmt(err['cv'])} / {_fmt(err['blend'])} | "
+                f"{_fmt(d['mean_w_lec_before'])} / {_fmt(d['mean_hindsight_w_lec'])} | {d['under_steer']} | "
+                f"{_fmt(d['mean_nu_mps_before'])} | {_shares(d['lanes_in_windows_share'])} | "
+                f"{_shares(d['lanes_all_cycles_share'])} |"
             )
     if not per:
         rep.text(NOT_AVAILABLE + " (needs fw/dw runs).")
@@ -892,7 +943,7 @@ def build_report(cfg: Config, plan: ReportPlan, log: Callable[[str], None] = _lo
     section_oot(rep, plan, outcomes, inputs)
     section_speed(rep, plan, outcomes)
     section_pipeline_time(rep, plan)
-    section_weights(rep, plan, outcomes, inputs)
+    section_weights(rep, plan, outcomes, inputs, cfg)
     section_ld(rep, plan, cfg)
     section_resources(rep, plan)
     section_smoothness(rep, plan, outcomes)
