@@ -25,7 +25,13 @@ from deepnncar.commands.common import float_list, int_list, parse_set, positive_
 from deepnncar.config import load_config
 from deepnncar.errors import EXIT_USER_ERROR, UserError
 from deepnncar.lab.evaluation import RunSpec
-from deepnncar.report.failures import pooled_lane_shares, reading_from_config, run_events, summarise_events
+from deepnncar.report.failures import (
+    pooled_lane_shares,
+    reading_from_config,
+    run_events,
+    summarise_events,
+    warning_rates,
+)
 from deepnncar.report.runs import RunCache, run_all
 
 
@@ -89,7 +95,15 @@ def main() -> int:
     for track, outcomes in pooled.items():
         events = [e for o in outcomes for e in run_events(o, how)]
         data["pooled"][track] = summarise_events(events, pooled_lane_shares(outcomes))
+        data["pooled"][track]["warning_rates"] = rates = warning_rates(outcomes, args.before)
         print(cell_line(f"{args.strategy} {track} pooled", data["pooled"][track]))
+        print(
+            f"  share of cycles within {args.before} of an event, by lanes seen: "
+            + "; ".join(
+                f"{seg} " + ", ".join(f"{n} lanes {v['share']:.1%} of {v['cycles']}" for n, v in by.items())
+                for seg, by in rates.items()
+            )
+        )
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(data, indent=1) + "\n")
     print(f"wrote {args.out}")

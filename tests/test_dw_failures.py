@@ -115,3 +115,14 @@ def test_the_report_pools_each_tracks_dw_events_and_leaves_other_strategies_out(
     t1 = got["track1"]
     assert t1["events"] == 2 and t1["led_by"] == {"lec": 2} and t1["nearer_pure_pursuit"] == {"cv": 2}
     assert t1["led_by_the_farther"] == 2 and t1["lanes_all_cycles_share"] == {"0": 0.0, "1": 1.0, "2": 0.0}
+
+
+def test_warning_rates_count_the_cycles_before_events_by_lanes_seen():
+    from deepnncar.report.failures import warning_rates
+
+    recs = [rec(0.5, 15.0, 15.0, 15.0, 0, lanes=2)] * 4 + [rec(0.5, 15.0, 15.0, 15.0, 0, lanes=1)] * 2
+    recs += [rec(0.5, 15.0, 15.0, 15.0, 1, lanes=2)]
+    got = warning_rates([{"blend_records": recs}], before=2)["all"]
+    assert got["1"] == {"cycles": 2, "before_an_event": 2, "share": 1.0}
+    assert got["2"] == {"cycles": 5, "before_an_event": 0, "share": 0.0}
+    assert set(warning_rates([{"blend_records": recs}], before=2)) == {"all", "in_curve"}

@@ -29,6 +29,7 @@ from deepnncar.report.failures import (
     reading_from_config,
     run_events,
     summarise_events,
+    warning_rates,
     window_before,
 )
 from deepnncar.report.runs import RunCache, for_json, run_all, summarise_seeds
@@ -546,10 +547,11 @@ def failure_diagnosis(
     for o in outcomes:
         if o["strategy"] == strategy and o.get("blend_records"):
             by_track.setdefault(o["track"], []).append(o)
-    return {
-        t: summarise_events([e for o in os_ for e in run_events(o, how)], pooled_lane_shares(os_))
-        for t, os_ in by_track.items()
-    }
+    out = {}
+    for t, os_ in by_track.items():
+        out[t] = summarise_events([e for o in os_ for e in run_events(o, how)], pooled_lane_shares(os_))
+        out[t]["warning_rates"] = warning_rates(os_, how.before)
+    return out
 
 
 def _shares(d: dict[str, float]) -> str:
@@ -608,7 +610,8 @@ def section_weights(rep: Report, plan: ReportPlan, outcomes: list[dict[str, Any]
                 f"| {t} | {a['events']} | {a['lec_led']} | {_fmt(a['mean_w_lec_before'])} | "
                 f"{json.dumps(a['lanes_seen_last_cycle'])} |"
             )
-    diag = failure_diagnosis(outcomes, reading_from_config(cfg))
+    how = reading_from_config(cfg)
+    diag = failure_diagnosis(outcomes, how)
     rep.results["dw_failure_diagnosis"] = diag
     if diag:
         rep.text(
@@ -631,6 +634,16 @@ def section_weights(rep: Report, plan: ReportPlan, outcomes: list[dict[str, Any]
                 f"{_fmt(d['mean_w_lec_before'])} / {_fmt(d['mean_hindsight_w_lec'])} | {d['under_steer']} | "
                 f"{_fmt(d['mean_nu_mps_before'])} | {_shares(d['lanes_in_windows_share'])} | "
                 f"{_shares(d['lanes_all_cycles_share'])} |"
+            )
+        rep.text(
+            f"\nShare of DW's cycles that lay within {how.before} cycles before an event, by lanes seen (t̂ depends on "
+            "the lane count alone, so this is all the warning the reward carries; it does not depend on W_L):\n"
+        )
+        for t, d in diag.items():
+            by = d["warning_rates"].get("all", {})
+            rep.text(
+                f"- {t}: "
+                + "; ".join(f"{n} lane(s): {v['share']:.1%} of {v['cycles']} cycles" for n, v in sorted(by.items()))
             )
     if not per:
         rep.text(NOT_AVAILABLE + " (needs fw/dw runs).")

@@ -208,3 +208,32 @@ def pooled_lane_shares(outcomes: Sequence[Mapping[str, Any]]) -> dict[str, float
     """lane_shares over all cycles of all outcomes."""
     recs = [r for o in outcomes for r in (o.get("blend_records") or [])]
     return lane_shares(recs)
+
+
+def warning_rates(outcomes: Sequence[Mapping[str, Any]], before: int = BEFORE_EVENT_CYCLES) -> dict[str, Any]:
+    """Could the reward have seen the events coming? Per lanes seen ("0", "1", "2") over the runs' non-STOP cycles:
+    how many there were and the share of them that lay in the `before` cycles before an out-of-track event. t̂ (so the
+    reward's factor 1 − t̂) depends on the lane count alone, so these shares are all the warning the reward carries;
+    per ground-truth segment too, so that "one lane" is not merely "in a curve"."""
+    total: Counter[tuple[str, str]] = Counter()
+    warned: Counter[tuple[str, str]] = Counter()
+    for o in outcomes:
+        recs = o.get("blend_records") or []
+        near = set()
+        for i in event_indices(recs):
+            near.update(range(max(0, i - before), i))
+        for j, r in enumerate(recs):
+            n = lanes(r)
+            if r["stop"] or n is None:
+                continue
+            for seg in ("all", str(r["segment"])):
+                total[(seg, str(n))] += 1
+                warned[(seg, str(n))] += int(j in near)
+    out: dict[str, Any] = {}
+    for (seg, n), count in sorted(total.items()):
+        out.setdefault(seg, {})[n] = {
+            "cycles": count,
+            "before_an_event": warned[(seg, n)],
+            "share": warned[(seg, n)] / count,
+        }
+    return out
