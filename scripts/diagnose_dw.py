@@ -29,6 +29,7 @@ from deepnncar.report.failures import (
     pooled_lane_shares,
     reading_from_config,
     run_events,
+    steering_errors,
     summarise_events,
     warning_rates,
 )
@@ -96,7 +97,9 @@ def main() -> int:
         events = [e for o in outcomes for e in run_events(o, how)]
         data["pooled"][track] = summarise_events(events, pooled_lane_shares(outcomes))
         data["pooled"][track]["warning_rates"] = rates = warning_rates(outcomes, args.before)
+        data["pooled"][track]["all_cycles"] = base = steering_errors(outcomes)
         print(cell_line(f"{args.strategy} {track} pooled", data["pooled"][track]))
+        print(f"  all blended cycles: {base}")
         print(
             f"  share of cycles within {args.before} of an event, by lanes seen: "
             + "; ".join(

@@ -2,7 +2,7 @@
 run cache, and build the report with section 8 from the real Pi 3's log. Every step is a `deepnncar` command (or
 scripts/forecast_vs_actual.py), printed before it runs; nothing here repeats their logic.
 
-    .venv/bin/python scripts/relearn_and_compare.py [--reduced] [--runs 20 --steps 1000] [--stop-at HH:MM]
+    .venv/bin/python scripts/relearn_and_compare.py [--reduced] [--runs 40 --steps 1000] [--stop-at HH:MM]
         [--cache DIR] [--work DIR] [--out docs/report] [--skip-explore] [--dry-run]
 
 1. explore: `deepnncar explore --track track1 --runs R --steps S --seed 0 --out qtables/dw-track1.npz --force`
@@ -347,7 +347,7 @@ def run_serial(tasks: list[Task], args: argparse.Namespace, records: list[dict[s
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--reduced", action="store_true", help="the goal cells alone, seeds 0-2 (69 runs)")
-    p.add_argument("--runs", type=int, default=20, help="exploration runs (README: 20)")
+    p.add_argument("--runs", type=int, default=40, help="exploration runs (README: 40, docs/strategies.md's study)")
     p.add_argument("--steps", type=int, default=1000, help="decisions per exploration run (paper: 1000)")
     p.add_argument("--seed", type=int, default=0, help="exploration seed")
     p.add_argument("--laps", type=int, default=10, help="laps per comparison run (issue 12: 10)")

@@ -126,3 +126,13 @@ def test_warning_rates_count_the_cycles_before_events_by_lanes_seen():
     assert got["1"] == {"cycles": 2, "before_an_event": 2, "share": 1.0}
     assert got["2"] == {"cycles": 5, "before_an_event": 0, "share": 0.0}
     assert set(warning_rates([{"blend_records": recs}], before=2)) == {"all", "in_curve"}
+
+
+def test_steering_errors_over_all_cycles_are_the_base_rate():
+    from deepnncar.report.failures import steering_errors
+
+    recs = [rec(0.5, 16.0, 19.0, 18.0, 0), rec(0.5, 18.0, 14.0, 18.0, 0), rec(0.5, 10.0, 10.0, 18.0, 0, stop=True)]
+    got = steering_errors([{"blend_records": recs}])
+    assert got["cycles"] == 2 and got["cv_nearer_share"] == 0.5
+    assert got["mean_err"] == {"lec": 1.0, "cv": 2.5, "blend": pytest.approx(1.25)}  # blends 17.5 and 16.0
+    assert steering_errors([{"blend_records": []}]) == {}

@@ -28,6 +28,7 @@ from deepnncar.report.failures import (
     pooled_lane_shares,
     reading_from_config,
     run_events,
+    steering_errors,
     summarise_events,
     warning_rates,
     window_before,
@@ -551,6 +552,7 @@ def failure_diagnosis(
     for t, os_ in by_track.items():
         out[t] = summarise_events([e for o in os_ for e in run_events(o, how)], pooled_lane_shares(os_))
         out[t]["warning_rates"] = warning_rates(os_, how.before)
+        out[t]["all_cycles"] = steering_errors(os_)
     return out
 
 
@@ -639,6 +641,16 @@ def section_weights(rep: Report, plan: ReportPlan, outcomes: list[dict[str, Any]
             f"\nShare of DW's cycles that lay within {how.before} cycles before an event, by lanes seen (t̂ depends on "
             "the lane count alone, so this is all the warning the reward carries; it does not depend on W_L):\n"
         )
+        for t, d in diag.items():
+            base = d["all_cycles"]
+            if base:
+                rep.text(
+                    f"- {t}, over all {base['cycles']} of DW's cycles that blended: mean |err| LEC / CV / blend "
+                    f"{_fmt(base['mean_err']['lec'])} / {_fmt(base['mean_err']['cv'])} / "
+                    f"{_fmt(base['mean_err']['blend'])}; CV nearer pure pursuit in {base['cv_nearer_share']:.0%} "
+                    "of them."
+                )
+        rep.text("")
         for t, d in diag.items():
             by = d["warning_rates"].get("all", {})
             rep.text(

@@ -237,3 +237,29 @@ def warning_rates(outcomes: Sequence[Mapping[str, Any]], before: int = BEFORE_EV
             "share": warned[(seg, n)] / count,
         }
     return out
+
+
+def steering_errors(outcomes: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    """The base rate the events' errors are read against: over all the runs' cycles that steered with both θ_L and
+    θ_C, mean |θ − θ_PP| (duty %) of the LEC, CV and the applied blend, and the share of cycles where CV was nearer."""
+    rows = [
+        (
+            abs(r["theta_lec"] - r["ideal_duty"]),
+            abs(r["theta_cv"] - r["ideal_duty"]),
+            abs(r["steering_duty"] - r["ideal_duty"]),
+        )
+        for o in outcomes
+        for r in (o.get("blend_records") or [])
+        if not r["stop"]
+        and r.get("theta_lec") is not None
+        and r.get("theta_cv") is not None
+        and r.get("ideal_duty") is not None
+    ]
+    if not rows:
+        return {}
+    a = np.array(rows, dtype=float)
+    return {
+        "cycles": len(rows),
+        "mean_err": {k: round(float(a[:, j].mean()), 3) for j, k in enumerate(("lec", "cv", "blend"))},
+        "cv_nearer_share": round(float(np.mean(a[:, 1] < a[:, 0])), 3),
+    }
