@@ -7,9 +7,10 @@ Usage: python scripts/compare_unvisited_rules.py --out docs/unvisited-rules.json
 Runs dw with the shipped Q-table (rl.qtable, or --qtable) under each rule (`rl.agent.unvisited_rule`), set speed =
 DW's ceiling, and prints per rule: out-of-track mean [min-max] over seeds @ mean speed per set speed, the total,
 interventions and the share of decisions made in never-updated states. Best = fewest out-of-track events in all
-(mean over seeds summed over speeds), ties to more interventions avoided, then to the higher mean speed. Writes every
-run and the summary to --out (JSON). With --cache (a report run cache, keyed by config incl. the rule, and the
-Q-table's sha256) finished runs are kept, so a stopped comparison resumes.
+(mean over seeds summed over speeds), ties to more interventions avoided, then to the higher mean speed; a rule whose
+runs did not all drive their laps (it stalled the car) ranks last. Writes every run and the summary to --out (JSON).
+With --cache (a report run cache, keyed by config incl. the rule, and the Q-table's sha256) finished runs are kept,
+so a stopped comparison resumes.
 """
 
 from __future__ import annotations
@@ -35,15 +36,23 @@ def with_rule(cfg: Any, rule: str) -> Any:
     return cfg.model_copy(update={"rl": cfg.rl.model_copy(update={"agent": agent})})
 
 
-def rank(summary: dict[str, list[dict[str, Any]]]) -> list[tuple[str, float, float, float]]:
-    """(rule, total out-of-track, total interventions, mean speed), best first."""
+def drove_the_laps(runs: list[dict[str, Any]]) -> bool:
+    """Every run drove the laps it was asked for (a rule that stalls the car has no out-of-track events to count)."""
+    return all(int(r["laps"]) >= int(r["laps_asked"]) for r in runs)
+
+
+def rank(
+    summary: dict[str, list[dict[str, Any]]], runs: dict[str, list[dict[str, Any]]]
+) -> list[tuple[str, float, float, float, bool]]:
+    """(rule, total out-of-track, total interventions, mean speed, drove its laps), best first; a rule whose runs did
+    not all drive their laps ranks after every rule that did."""
     rows = []
     for rule, entries in summary.items():
         oot = sum(e["out_of_track"]["mean"] for e in entries)
         interventions = sum(e["interventions"]["mean"] for e in entries)
         speed = sum(e["mean_speed_mps"]["mean"] for e in entries) / len(entries)
-        rows.append((rule, oot, interventions, speed))
-    return sorted(rows, key=lambda r: (r[1], r[2], -r[3]))
+        rows.append((rule, oot, interventions, speed, drove_the_laps(runs[rule])))
+    return sorted(rows, key=lambda r: (not r[4], r[1], r[2], -r[3]))
 
 
 def main() -> int:
@@ -96,10 +105,10 @@ def main() -> int:
             ),
             flush=True,
         )
-    ranking = rank(summary)
-    print("rule           out-of-track (sum of means)  interventions  mean speed")
-    for rule, oot, interventions, speed in ranking:
-        print(f"{rule:14} {oot:27.1f} {interventions:14.1f} {speed:11.3f}")
+    ranking = rank(summary, runs)
+    print("rule           out-of-track (sum of means)  interventions  mean speed  drove its laps")
+    for rule, oot, interventions, speed, drove in ranking:
+        print(f"{rule:14} {oot:27.1f} {interventions:14.1f} {speed:11.3f}  {'yes' if drove else 'NO'}")
     print(f"best: {ranking[0][0]}")
     data = {
         "track": args.track,
@@ -110,7 +119,10 @@ def main() -> int:
         "qtable_sha256": sha256_file(Path(base.rl.qtable)),
         "wall_s": round(time.monotonic() - t0, 1),
         "best": ranking[0][0],
-        "ranking": [{"rule": r, "out_of_track": o, "interventions": i, "mean_speed_mps": v} for r, o, i, v in ranking],
+        "ranking": [
+            {"rule": r, "out_of_track": o, "interventions": i, "mean_speed_mps": v, "drove_the_laps": d}
+            for r, o, i, v, d in ranking
+        ],
         "summary": summary,
         "runs": runs,
     }

@@ -39,3 +39,22 @@ def test_a_missing_table_is_one_line_and_exit_2(tmp_path):
     got = _run("--out", str(tmp_path / "a.json"), "--qtable", str(tmp_path / "none.npz"))
     assert got.returncode == 2 and len(got.stderr.strip().splitlines()) == 1 and "is not a file" in got.stderr
     assert not (tmp_path / "a.json").exists()
+
+
+def test_a_rule_that_stalls_the_car_cannot_win():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("cur", ROOT / "scripts" / "compare_unvisited_rules.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+
+    def entry(oot, interventions, v):
+        return [
+            {"out_of_track": {"mean": oot}, "interventions": {"mean": interventions}, "mean_speed_mps": {"mean": v}}
+        ]
+
+    summary = {"hold": entry(30, 1, 0.34), "cautious": entry(0, 203, 0.001), "nearest": entry(29, 0, 0.33)}
+    runs = {"hold": [{"laps": 10, "laps_asked": 10}], "cautious": [{"laps": 4, "laps_asked": 10}]}
+    runs["nearest"] = [{"laps": 10, "laps_asked": 10}]
+    ranking = mod.rank(summary, runs)
+    assert [r[0] for r in ranking] == ["nearest", "hold", "cautious"] and ranking[-1][4] is False
