@@ -76,6 +76,12 @@ def lanes(rec: Mapping[str, Any]) -> int | None:
     return None if n is None else (0 if n <= 0 else min(2, int(n)))
 
 
+def t_hat_of(rec: Mapping[str, Any], t_hats: Mapping[int, float]) -> float | None:
+    """t̂ for the lanes a cycle saw (None without a CV reply)."""
+    n = lanes(rec)
+    return None if n is None else t_hats[n]
+
+
 def hindsight_w_lec(window: Sequence[Mapping[str, Any]]) -> float | None:
     """The W_L in [0, 1] minimising Σ(W·θ_L + (1−W)·θ_C − θ_PP)² over the window; None if θ_L = θ_C throughout."""
     a = np.array([r["theta_lec"] - r["theta_cv"] for r in window], dtype=float)
@@ -101,9 +107,9 @@ def describe_event(recs: Sequence[Mapping[str, Any]], i: int, how: Reading) -> d
         "w_lec_before": round(w, 3),
         "led_by": "lec" if w >= 0.5 else "cv",
         "lanes_before": [lanes(r) for r in window],
-        "t_hat_before": [None if lanes(r) is None else t_hats[lanes(r)] for r in window],
+        "t_hat_before": [t_hat_of(r, t_hats) for r in window],
     }
-    nu = [r.get("throttle_duty") for r in window if r.get("throttle_duty") is not None]
+    nu = [float(r["throttle_duty"]) for r in window if r.get("throttle_duty") is not None]
     if nu:
         ev["nu_duty_before"] = round(float(np.mean(nu)), 4)
         if speed_of_duty is not None:
@@ -219,22 +225,22 @@ def warning_rates(outcomes: Sequence[Mapping[str, Any]], before: int = BEFORE_EV
     warned: Counter[tuple[str, str]] = Counter()
     for o in outcomes:
         recs = o.get("blend_records") or []
-        near = set()
+        near: set[int] = set()
         for i in event_indices(recs):
             near.update(range(max(0, i - before), i))
         for j, r in enumerate(recs):
-            n = lanes(r)
-            if r["stop"] or n is None:
+            seen = lanes(r)
+            if r["stop"] or seen is None:
                 continue
             for seg in ("all", str(r["segment"])):
-                total[(seg, str(n))] += 1
-                warned[(seg, str(n))] += int(j in near)
+                total[(seg, str(seen))] += 1
+                warned[(seg, str(seen))] += int(j in near)
     out: dict[str, Any] = {}
-    for (seg, n), count in sorted(total.items()):
-        out.setdefault(seg, {})[n] = {
+    for key, count in sorted(total.items()):
+        out.setdefault(key[0], {})[key[1]] = {
             "cycles": count,
-            "before_an_event": warned[(seg, n)],
-            "share": warned[(seg, n)] / count,
+            "before_an_event": warned[key],
+            "share": warned[key] / count,
         }
     return out
 
