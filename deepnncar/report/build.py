@@ -21,6 +21,18 @@ from deepnncar.atomic import atomic_write
 from deepnncar.config import Config
 from deepnncar.lab.evaluation import RunSpec
 from deepnncar.report import figures, hooks, paper
+from deepnncar.report.failures import (
+    BEFORE_EVENT_CYCLES,
+    Reading,
+    event_indices,
+    pooled_lane_shares,
+    reading_from_config,
+    run_events,
+    steering_errors,
+    summarise_events,
+    warning_rates,
+    window_before,
+)
 from deepnncar.report.runs import RunCache, for_json, run_all, summarise_seeds
 
 NOT_AVAILABLE = "_not available in this report_"
@@ -528,7 +540,27 @@ def section_pipeline_time(rep: Report, plan: ReportPlan) -> None:
     rep.figure(fig, f"Pipeline time T_R per strategy from `up` runs; black diamonds: the paper's means ({ref}).")
 
 
-def section_weights(rep: Report, plan: ReportPlan, outcomes: list[dict[str, Any]], inputs: Inputs) -> None:
+def failure_diagnosis(
+    outcomes: Sequence[dict[str, Any]], how: Reading, strategy: str = "dw"
+) -> dict[str, dict[str, Any]]:
+    """Per track: deepnncar.report.failures' summary of the strategy's events over all its runs there."""
+    by_track: dict[str, list[dict[str, Any]]] = {}
+    for o in outcomes:
+        if o["strategy"] == strategy and o.get("blend_records"):
+            by_track.setdefault(o["track"], []).append(o)
+    out = {}
+    for t, os_ in by_track.items():
+        out[t] = summarise_events([e for o in os_ for e in run_events(o, how)], pooled_lane_shares(os_))
+        out[t]["warning_rates"] = warning_rates(os_, how.before)
+        out[t]["all_cycles"] = steering_errors(os_)
+    return out
+
+
+def _shares(d: dict[str, float]) -> str:
+    return ", ".join(f"{k}: {v:.0%}" for k, v in sorted(d.items())) or "-"
+
+
+def section_weights(rep: Report, plan: ReportPlan, outcomes: list[dict[str, Any]], inputs: Inputs, cfg: Config) -> None:
     from deepnncar.rl.report import (
         SEGMENT_ORDER,
         format_segment_table,
@@ -579,6 +611,51 @@ def section_weights(rep: Report, plan: ReportPlan, outcomes: list[dict[str, Any]
             rep.row(
                 f"| {t} | {a['events']} | {a['lec_led']} | {_fmt(a['mean_w_lec_before'])} | "
                 f"{json.dumps(a['lanes_seen_last_cycle'])} |"
+            )
+    how = reading_from_config(cfg)
+    diag = failure_diagnosis(outcomes, how)
+    rep.results["dw_failure_diagnosis"] = diag
+    if diag:
+        rep.text(
+            "**DW's events against pure pursuit** (deepnncar.report.failures: over the same cycles, which of θ_L and "
+            "θ_C was nearer the steering of a pure-pursuit driver on the ground truth, mean |error| in duty %; "
+            "'led by the farther': DW weighted the controller that was farther; hindsight W_L: the weight that would "
+            "have tracked pure pursuit best; under-steer: the blend turned less than pure pursuit; lanes seen in "
+            "those cycles against all of DW's cycles, which is all the reward r = ν(1 − t̂) sees):\n"
+        )
+        rep.text(
+            "| track | events | nearer: LEC / CV | led by the farther | mean \\|err\\| LEC / CV / blend | "
+            "W_L before / hindsight | under-steer | ν before (m/s) | lanes before (share) | lanes, all cycles |\n"
+            "|---|---|---|---|---|---|---|---|---|---|"
+        )
+        for t, d in diag.items():
+            near, err = d["nearer_pure_pursuit"], d["mean_err"]
+            rep.row(
+                f"| {t} | {d['events']} | {near.get('lec', 0)} / {near.get('cv', 0)} | {d['led_by_the_farther']} | "
+                f"{_fmt(err['lec'])} / {_fmt(err['cv'])} / {_fmt(err['blend'])} | "
+                f"{_fmt(d['mean_w_lec_before'])} / {_fmt(d['mean_hindsight_w_lec'])} | {d['under_steer']} | "
+                f"{_fmt(d['mean_nu_mps_before'])} | {_shares(d['lanes_in_windows_share'])} | "
+                f"{_shares(d['lanes_all_cycles_share'])} |"
+            )
+        rep.text(
+            f"\nShare of DW's cycles that lay within {how.before} cycles before an event, by lanes seen (t̂ depends on "
+            "the lane count alone, so this is all the warning the reward carries; it does not depend on W_L):\n"
+        )
+        for t, d in diag.items():
+            base = d["all_cycles"]
+            if base:
+                rep.text(
+                    f"- {t}, over all {base['cycles']} of DW's cycles that blended: mean |err| LEC / CV / blend "
+                    f"{_fmt(base['mean_err']['lec'])} / {_fmt(base['mean_err']['cv'])} / "
+                    f"{_fmt(base['mean_err']['blend'])}; CV nearer pure pursuit in {base['cv_nearer_share']:.0%} "
+                    "of them."
+                )
+        rep.text("")
+        for t, d in diag.items():
+            by = d["warning_rates"].get("all", {})
+            rep.text(
+                f"- {t}: "
+                + "; ".join(f"{n} lane(s): {v['share']:.1%} of {v['cycles']} cycles" for n, v in sorted(by.items()))
             )
     if not per:
         rep.text(NOT_AVAILABLE + " (needs fw/dw runs).")
@@ -631,9 +708,6 @@ def unvisited_shares(outcomes: Sequence[dict[str, Any]], plan: ReportPlan) -> di
     return out
 
 
-BEFORE_EVENT_CYCLES = 5  # cycles before an out-of-track event that say who was steering (~0.65 s at 130 ms)
-
-
 def failure_inheritance(outcomes: Sequence[dict[str, Any]], strategy: str = "dw") -> dict[str, dict[str, Any]]:
     """Per track: DW's out-of-track events, who was steering in the cycles before each (mean W_L: LEC-led when
     >= 0.5), and what the OpenCV controller's lane count, the only thing the reward r = ν(1 - t̂) sees, said in the
@@ -644,10 +718,8 @@ def failure_inheritance(outcomes: Sequence[dict[str, Any]], strategy: str = "dw"
             continue
         recs = o.get("blend_records") or []
         acc = out.setdefault(o["track"], {"events": 0, "lec_led": 0, "w_lec_before": [], "lanes_before": Counter()})
-        for i in range(1, len(recs)):
-            if recs[i].get("out_of_track") is None or recs[i]["out_of_track"] <= recs[i - 1]["out_of_track"]:
-                continue
-            before = [r for r in recs[max(0, i - BEFORE_EVENT_CYCLES) : i] if not r["stop"]]
+        for i in event_indices(recs):
+            before = window_before(recs, i, BEFORE_EVENT_CYCLES)
             if not before:
                 continue
             w = float(np.mean([r["w_lec"] for r in before]))
@@ -896,7 +968,7 @@ def build_report(cfg: Config, plan: ReportPlan, log: Callable[[str], None] = _lo
     section_oot(rep, plan, outcomes, inputs)
     section_speed(rep, plan, outcomes)
     section_pipeline_time(rep, plan)
-    section_weights(rep, plan, outcomes, inputs)
+    section_weights(rep, plan, outcomes, inputs, cfg)
     section_ld(rep, plan, cfg)
     section_resources(rep, plan)
     section_smoothness(rep, plan, outcomes)
