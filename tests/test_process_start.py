@@ -6,6 +6,7 @@ could inherit, and a SIGKILLed supervisor takes the zygote and every actor with 
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -106,6 +107,18 @@ def test_spawn_is_still_there(tmp_path: Path) -> None:
     assert [p for a in report["actors"].values() for p in a["pids"] if _alive(p)] == []
 
 
+def _fd_links(pid: int, skip: set[int] | frozenset[int] = frozenset()) -> list[str]:
+    """What a process's descriptors point at. A descriptor closed between the listing and its readlink (a running
+    actor opens and closes files) is left out: it was not held."""
+    links = []
+    for fd in os.listdir(f"/proc/{pid}/fd"):
+        if int(fd) in skip:
+            continue
+        with contextlib.suppress(FileNotFoundError):
+            links.append(os.readlink(f"/proc/{pid}/fd/{fd}"))
+    return links
+
+
 def test_zygote_inherits_nothing_restarts_and_dies_with_the_supervisor(tmp_path: Path) -> None:
     up = start_up(tmp_path, "--strategy", "cv", "--duration", "120")
     try:
@@ -119,8 +132,7 @@ def test_zygote_inherits_nothing_restarts_and_dies_with_the_supervisor(tmp_path:
         assert zygote.num_threads() == 1
 
         def zygote_links() -> list[str]:
-            fds = {int(fd) for fd in os.listdir(f"/proc/{zygote.pid}/fd")}
-            return sorted(os.readlink(f"/proc/{zygote.pid}/fd/{fd}") for fd in fds - {0, 1, 2})
+            return sorted(_fd_links(zygote.pid, skip={0, 1, 2}))
 
         # (the zygote opens an actor's pidfd just after forking it: on a loaded machine, a moment later)
         links = _wait_for(lambda: (x := zygote_links()).count("anon_inode:[pidfd]") == len(actors) and x, 10)
@@ -129,7 +141,7 @@ def test_zygote_inherits_nothing_restarts_and_dies_with_the_supervisor(tmp_path:
         assert len(sockets) == 1 and links.count("anon_inode:[pidfd]") == len(actors), (links, actors)
         assert len(links) == 1 + len(actors), links
         for actor in actors.values():
-            held = [os.readlink(f"/proc/{actor.pid}/fd/{fd}") for fd in os.listdir(f"/proc/{actor.pid}/fd")]
+            held = _fd_links(actor.pid)
             assert sockets[0] not in held and "anon_inode:[pidfd]" not in held, held
 
         # `up`'s pre-flight check ran in a child that is gone: the zygote is the supervisor's only child (no
