@@ -40,6 +40,7 @@ def test_confusion_sums_to_frames(result):
     assert sum(sum(row.values()) for row in result["by_segment"].values()) == 120
     assert sum(per["frames"] for per in result["per_track"].values()) == 120
     assert set(result["per_track"]) == {"track1", "track3"}
+    assert result["tracks"] == ["track1", "track3"]
 
 
 def test_figures_are_percentages(result):

@@ -292,7 +292,8 @@ def lane_detection_accuracy(
     out.update(
         {
             "seed": seed,
-            "tracks": [str(t) for t in tracks],
+            # names, not paths: the results are committed and must not carry this checkout's location
+            "tracks": [Path(t).stem for t in tracks],
             "primary_scheme": PRIMARY_SCHEME,
             "roi_look_ahead_m": roi_look_ahead_m(cfg.sim.render, cfg.lane_detection, cfg.sim.vehicle.wheelbase_m),
             "per_track": per_track,
