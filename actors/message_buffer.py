@@ -14,7 +14,7 @@ import time
 import msgspec
 
 from deepnncar.messages import FrameMsg, Sample, Tick, TickReply
-from deepnncar.messaging.bus import Subscriber
+from deepnncar.messaging.bus import Publisher, Replier, Subscriber
 
 from .base import ActorContext
 
@@ -35,6 +35,14 @@ class Slot:
         msg = self.speeds.recv_latest(0)
         if msg is not None:
             self.speed_mps = msg.speed_mps
+
+
+def answer_tick(ticks: Replier, samples: Publisher, reply: TickReply) -> None:
+    """The DMA's reply first, then the same sample on `mba.sample` for the recorder: the cycle's T_R runs from the
+    sample's t_published, and the recorder's copy (encoded and sent even with nobody subscribed) is not the
+    cycle's business (docs/results.md, issue 13, "Fifth pass")."""
+    ticks.reply(reply)
+    samples.send(Sample(**msgspec.structs.asdict(reply)))
 
 
 def main(ctx: ActorContext) -> None:
@@ -70,8 +78,7 @@ def main(ctx: ActorContext) -> None:
                 ring=frame.ring,
                 slot=frame.slot,
             )
-            samples.send(Sample(**msgspec.structs.asdict(reply)))  # for the recorder; the DMA names the frame
-            ticks.reply(reply)
+            answer_tick(ticks, samples, reply)
             last_sent_capture = frame.t_capture
             pending = None
         elif pending is not None and now - pending_since > give_up_s:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 
 import psutil
 
@@ -21,6 +22,15 @@ CPU_LOAD_PERIOD_S = 1.0
 
 def truth_message(world: World) -> Truth:
     return Truth(**fields_from(Truth, world.truth()))
+
+
+def camera_frame(world: World, age_s: float, frame_id: int, clock: Callable[[], float]) -> ImageMsg:
+    """The simulated camera's frame, stamped when the render is done: the moment the frame is in hand, as the car's
+    camera actor stamps a frame when `VideoCapture.read` returns it. The render is the simulator's own work
+    (milliseconds of its CPU per frame), which the car's camera does in hardware; stamped before it, every
+    frame->actuation figure counted the render as the runtime's latency (docs/results.md, issue 13, "Fifth pass")."""
+    image = world.render(age_s)
+    return ImageMsg(frame_id=frame_id, t_capture=clock(), image=image)
 
 
 def main(ctx: ActorContext) -> None:
@@ -52,7 +62,7 @@ def main(ctx: ActorContext) -> None:
         if ticks:
             pulses.send(Pulses(ticks=[int(t) % TICK_WRAP for t in ticks]))
         if now >= next_frame:
-            frames.send(ImageMsg(frame_id=frame_id, t_capture=now, image=world.render(ages.age_s())))
+            frames.send(camera_frame(world, ages.age_s(), frame_id, time.monotonic))
             if frame_id % TRUTH_EVERY_N_FRAMES == 0:
                 truth.send(truth_message(world))
             frame_id += 1
