@@ -1,16 +1,19 @@
-"""Where one frame's path is stamped and in which order its hops go (docs/results.md, issue 13, "Fifth pass"):
-the simulated camera stamps a frame when its render is done, and the message buffer answers the DMA's tick
-before it publishes the recorder's copy of the sample. Fake clocks and fake sockets: no timing asserted."""
+"""Where one frame's path is stamped, in which order its hops go and how the run report splits it (docs/results.md,
+issue 13, "Fifth pass"): the simulated camera stamps a frame when its render is done, the message buffer answers
+the DMA's tick before it publishes the recorder's copy of the sample, and the report's `frame_path_ms` takes each
+leg from the messages' stamps. Fake clocks, fake sockets and made-up stamps: no timing asserted."""
 
 from __future__ import annotations
 
 from typing import Any
 
 import numpy as np
+import pytest
 
 from deepnncar.actors.message_buffer import answer_tick
 from deepnncar.actors.world import camera_frame
-from deepnncar.messages import Sample, TickReply
+from deepnncar.messages import Actuation, Sample, TickReply, Trace
+from deepnncar.runtime.run_stats import RunStats
 
 
 class FakeClock:
@@ -70,3 +73,58 @@ def test_the_message_buffer_answers_the_tick_before_publishing_the_sample() -> N
     assert isinstance(sample, Sample)
     fields = ("label", "frame_id", "speed_mps", "t_capture", "t_published", "ring", "slot")
     assert {f: getattr(sample, f) for f in fields} == {f: getattr(reply, f) for f in fields}
+
+
+def _trace(label: int, t0: float, **answers: float) -> Trace:
+    return Trace(
+        label=label,
+        t_tick=t0 - 0.010,
+        t_capture=t0,
+        t_sample=t0 + 0.001,
+        t_sent=t0 + 0.006,
+        w_lec=0.5,
+        w_cv=0.5,
+        steering_duty=15.0,
+        throttle_duty=15.5,
+        speed_mps=0.3,
+        source="dw",
+        missed=[],
+        frame_id=label,
+        **answers,
+    )
+
+
+def _applied(label: int, t: float, reason: str = "command") -> Actuation:
+    return Actuation(
+        label=label, steering_duty=15.0, throttle_duty=15.5, neutral=reason != "command", reason=reason, t_applied=t
+    )
+
+
+def test_the_run_report_splits_a_frames_path_into_its_legs() -> None:
+    stats = RunStats()
+    for label, t0 in ((1, 10.0), (2, 10.0333)):
+        stats.on_message(_trace(label, t0, t_cv=t0 + 0.003, t_lec=t0 + 0.004, t_rl=t0 + 0.005), 0.0)
+        stats.on_message(_applied(label, t0 + 0.0065), 0.0)
+    stats.on_message(_applied(2, 10.3, reason="watchdog"), 0.0)  # a neutral after the commands stopped
+    path = stats.report(1.0)["frame_path_ms"]
+    expected = {
+        "frame_to_sample": 1.0,
+        "sample_to_cv": 2.0,
+        "sample_to_lec": 3.0,
+        "sample_to_rl": 4.0,
+        "last_answer_to_command": 1.0,
+        "command_to_applied": 0.5,  # the watchdog's neutral is not the command's last hop
+    }
+    assert set(path) == set(expected)
+    for leg, ms in expected.items():
+        assert path[leg]["p50"] == pytest.approx(ms, abs=1e-6), leg
+
+
+def test_a_cv_run_has_no_lec_or_rl_legs() -> None:
+    stats = RunStats()
+    stats.on_message(_trace(1, 5.0, t_cv=5.002), 0.0)
+    stats.on_message(_applied(1, 5.007), 0.0)
+    path = stats.report(1.0)["frame_path_ms"]
+    assert path["sample_to_lec"]["p50"] is None and path["sample_to_rl"]["p50"] is None
+    assert path["last_answer_to_command"]["p50"] == pytest.approx(4.0, abs=1e-6)  # t_sent - t_cv
+    assert path["command_to_applied"]["p50"] == pytest.approx(1.0, abs=1e-6)

@@ -148,7 +148,9 @@ def test_hold_pipeline_time_delays_actuation_to_the_pis_timing(tmp_path: Path) -
     # stack acts within a few ms here
     assert report["laps"] >= 1
     # each command waits for a T_R from the real car's SS log (p50 83.6 ms) counted from the DMA's tick; the frame
-    # may arrive up to one frame period (33 ms) after the tick. Without the hold the stack acts within a few ms.
-    assert report["frame_to_actuation_ms"]["p50"] >= 83.6 - 33.4
+    # may arrive up to one frame period (33 ms) after the tick, and it is stamped when the world's render of it is
+    # done (actors/world.camera_frame), at most about one more period later. Without the hold the stack acts within
+    # a few ms of the frame.
+    assert report["frame_to_actuation_ms"]["p50"] >= 83.6 - 2 * 33.4
     # one command acts per held cycle (~10 per second); the DMA's cycles in between are dropped
     assert report["actuations"] <= 0.6 * report["cycles"]

@@ -123,6 +123,14 @@ def format_startup(phases: dict[str, Any]) -> str:
     return " | ".join([*head, f"actors started->ready: {actors}", *tail])
 
 
+def format_frame_path(path: dict[str, Any]) -> str:
+    """One line: the p50 of each leg of a frame's path (the run report's `frame_path_ms`; legs with no samples are
+    left out, e.g. the LEC's in a cv run). The legs overlap where the controllers run in parallel, so they do not
+    add up to frame->actuation."""
+    legs = [(k, v.get("p50")) for k, v in path.items() if isinstance(v, dict) and v.get("p50") is not None]
+    return ", ".join(f"{k.replace('_', ' ')} {v:.2f}" for k, v in legs) or "-"
+
+
 def actor_names(report: dict[str, Any]) -> dict[int, str]:
     names = {int(pid): name for name, a in report["actors"].items() for pid in a["pids"]}
     names[int(report["supervisor_pid"])] = "supervisor"
@@ -248,6 +256,7 @@ def _up_entry(rep: dict[str, Any]) -> dict[str, Any]:
     return {
         "pipeline_ms": rep["cycle_ms"],
         "frame_to_actuation_ms": rep["frame_to_actuation_ms"],
+        "frame_path_ms": rep.get("frame_path_ms", {}),
         "cycles": rep["cycles"],
         "camera_frames": rep["cycles"] + rep["frames_skipped"],
         "frames_skipped": rep["frames_skipped"],
@@ -392,6 +401,9 @@ def format_bench(result: dict[str, Any]) -> str:
         for name, s in block.items():
             per = ", ".join(f"{k} {v:.2f}" for k, v in s["cpu_ms"]["actors_ms"].items())
             lines.append(f"CPU ms/cycle {name} ({start}): {per}")
+    for start, block in result["process_start"].items():
+        for name, s in block.items():
+            lines.append(f"frame path p50 ms {name} ({start}): {format_frame_path(s.get('frame_path_ms') or {})}")
     for start, block in result["process_start"].items():
         for name, s in block.items():
             lines.append(f"start-up {name} ({start}), s after launch: {format_startup(s['startup_phases_s'])}")

@@ -14,6 +14,17 @@ from deepnncar.resources.offload_stats import OffloadStats
 from deepnncar.stats import percentiles
 
 KEEP_CAPTURES = 64
+# One frame's path, from the stamps the cycle's messages carry (CLOCK_MONOTONIC, shared by every process):
+# camera frame -> sample published (camera and MBA), sample -> each controller's answer (its t_done), the last answer
+# -> command sent (the DMA), command -> PWM applied (GPIO). docs/results.md, issue 13, "Fifth pass".
+FRAME_PATH = (
+    "frame_to_sample",
+    "sample_to_cv",
+    "sample_to_lec",
+    "sample_to_rl",
+    "last_answer_to_command",
+    "command_to_applied",
+)
 KEEP_LATE = 1000  # the report keeps this many late cycles and late supervisor wakes, with their times
 LATE_WAKE_S = 0.25  # a gap this long between two of the supervisor's 100 ms turns: the machine (or it) stalled
 
@@ -53,7 +64,8 @@ class RunStats:
         self.neutral_events: dict[str, int] = {}
         self.rejected: dict[str, int] = {}
         self.sources: dict[str, int] = {}
-        self._captures: OrderedDict[int, float] = OrderedDict()
+        self._captures: OrderedDict[int, tuple[float, float]] = OrderedDict()  # label -> (t_capture, t_sent)
+        self.frame_path_s: dict[str, list[float]] = {name: [] for name in FRAME_PATH}
         self._last_tick: float | None = None
         self._first_truth: Truth | None = None
         self._truth: Truth | None = None
@@ -100,9 +112,22 @@ class RunStats:
             self.frames_skipped += frame_id - self.last_frame_id - 1
             self._late(f, "skip", frame_id - self.last_frame_id - 1)
         self.last_frame_id = frame_id
-        self._captures[label] = f.t_capture
+        self._captures[label] = (f.t_capture, f.t_sent)
+        self._frame_path(f)
         while len(self._captures) > KEEP_CAPTURES:
             self._captures.popitem(last=False)
+
+    def _frame_path(self, f: Trace) -> None:
+        """The traced cycle's share of its frame's path (the command's last hop comes with its actuation)."""
+        path = self.frame_path_s
+        path["frame_to_sample"].append(f.t_sample - f.t_capture)
+        answers = {"cv": f.t_cv, "lec": f.t_lec, "rl": f.t_rl}
+        for name, t_done in answers.items():
+            if t_done is not None:
+                path[f"sample_to_{name}"].append(t_done - f.t_sample)
+        done = [t for t in answers.values() if t is not None]
+        if done:
+            path["last_answer_to_command"].append(f.t_sent - max(done))
 
     def _late(self, f: Trace, kind: str, n: int, **extra: Any) -> None:
         if len(self.late_cycles) < KEEP_LATE:
@@ -131,9 +156,12 @@ class RunStats:
             self.first_actuation_t = f.t_applied
         if f.neutral:
             self.neutral_events[f.reason] = self.neutral_events.get(f.reason, 0) + 1
-        captured = self._captures.get(f.label)
-        if captured is not None:
+        traced = self._captures.get(f.label)
+        if traced is not None:
+            captured, sent = traced
             self.frame_to_actuation_s.append(f.t_applied - captured)
+            if f.reason in ("command", "stop"):  # the cycle's own command (a watchdog's neutral carries its label)
+                self.frame_path_s["command_to_applied"].append(f.t_applied - sent)
 
     def _on_truth(self, f: Truth) -> None:
         if self._first_truth is None:
@@ -220,6 +248,7 @@ class RunStats:
             "pipeline_time_ms_samples": [round(t * 1000.0, 3) for t in self.pipeline_s],
             "cycle_period_ms": percentiles(self.period_s, 1000.0),
             "frame_to_actuation_ms": percentiles(self.frame_to_actuation_s, 1000.0),
+            "frame_path_ms": {name: percentiles(xs, 1000.0) for name, xs in self.frame_path_s.items()},
             "frames_skipped": self.frames_skipped,
             "late_cycles": self.late_cycles,
             "supervisor_late_wakes": self.late_wakes,
