@@ -47,6 +47,7 @@ class _Geometry:
     blur_px_per_m: np.ndarray  # (height,) image motion (px) per metre of forward travel, row by row
     shade: np.ndarray | None  # (height, width, 1) float32: exposure x vignetting
     bumper: np.ndarray | None  # (height, width) bool: pixels that see the car's bumper
+    bumper_px: tuple[np.ndarray, np.ndarray] | None  # the same pixels' (rows, columns): indexing by them is faster
 
 
 TEXTURE_VERSION = 2  # bump when _build_texture changes what it draws
@@ -75,6 +76,7 @@ class Renderer:
         self.wall = _build_wall(self.geometry, np.random.default_rng(seed + 1))
         self.noise_pos, self.noise_neg = _noise_bank(params, np.random.default_rng(seed + 2))
         self.lamp_bgr = np.array(params.lamp_bgr, np.float32)
+        self.bumper_bgr = np.array(params.bumper_bgr, np.uint8)
 
     def render(
         self, x_rear: float, y_rear: float, heading: float, speed_mps: float, yaw_rate: float, rng: np.random.Generator
@@ -120,8 +122,8 @@ class Renderer:
             1 + round(abs(yaw_rate) * p.exposure_s * g.fx),
             1 + np.rint(abs(speed_mps) * p.exposure_s * g.blur_px_per_m).astype(int),
         )
-        if g.bumper is not None:  # rides with the camera: never motion-blurred
-            frame[g.bumper] = np.array(p.bumper_bgr, np.uint8)
+        if g.bumper_px is not None:  # rides with the camera: never motion-blurred
+            frame[g.bumper_px] = self.bumper_bgr
         frame = cv2.multiply(frame, g.shade, dtype=cv2.CV_8U) if g.shade is not None else frame
         if p.noise_sigma > 0:
             oy = int(rng.integers(0, self.noise_pos.shape[0] - p.height + 1))
@@ -152,7 +154,6 @@ class Renderer:
         p, g = self.params, self.geometry
         if self.glare_gain <= 0 or len(self.lights) == 0:
             return
-        h = p.mount_height_m
         rows = frame.shape[0] - g.row0
         # the glints are evaluated on every second pixel and row, then upsampled: a glint spans several pixels, and
         # the lane detector sees the frame squashed to 200x66 anyway
@@ -164,26 +165,49 @@ class Renderer:
         sx = c * sx_w + s * sy_w
         sy = c * sy_w - s * sx_w
         inv_n = 1.0 / np.sqrt(1.0 + sx * sx + sy * sy)
+        lamps, weights = self._lamps_in_car_frame(cam_x, cam_y, c, s)
+        half = _half_vectors(g, lamps)
+        # one resize per lamp: OpenCV's resize of all lamps' channels at once rounds differently
+        up = np.empty((len(half), size[1], size[0], 3), np.float32)
+        for h, dst in zip(half, up, strict=True):
+            cv2.resize(h, size, dst=dst, interpolation=cv2.INTER_LINEAR)
+        cos_h = np.maximum((up[..., 2] - (up[..., 0] * sx + up[..., 1] * sy)) * inv_n, np.float32(0.0))
         total = np.zeros(size[::-1], np.float32)
-        for lx_w, ly_w, lz in self.lights.tolist():  # Python floats: numpy scalars would promote to float64
-            dx, dy = lx_w - cam_x, ly_w - cam_y
-            lx, ly = c * dx + s * dy, -s * dx + c * dy  # lamp in the car frame, relative to the lens's foot
-            ux, uy = lx - g.low_gx, ly - g.low_gy
-            inv = 1.0 / np.sqrt(ux * ux + uy * uy + np.float32(lz * lz))
-            half = cv2.merge([g.low_v[0] + ux * inv, g.low_v[1] + uy * inv, g.low_v[2] + np.float32(lz) * inv])
-            half /= np.sqrt((half * half).sum(axis=-1, keepdims=True))
-            up = cv2.resize(half, size, interpolation=cv2.INTER_LINEAR)
-            cos_h = cv2.multiply(
-                cv2.subtract(up[..., 2], cv2.add(cv2.multiply(up[..., 0], sx), cv2.multiply(up[..., 1], sy))), inv_n
-            )
-            # brightness falls with the lamp's distance along the reflected path (inverse square, 3 m reference)
-            weight = 9.0 / (lx * lx + ly * ly + (h + lz) ** 2)
-            cv2.scaleAdd(cv2.pow(cv2.max(cos_h, 0.0), p.glare_shininess), weight, total, dst=total)
+        for lamp_cos, weight in zip(cos_h, weights, strict=True):
+            # lamp by lamp, each on a frame-sized array, in this order: OpenCV's vector paths (pow with a fractional
+            # exponent, scaleAdd's fused multiply-add) round differently from its scalar tail, so the array's shape
+            # and the order of the lamps are part of the result
+            cv2.scaleAdd(cv2.pow(lamp_cos, p.glare_shininess), weight, total, dst=total)
         gloss = cv2.remap(self.gloss, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0.3)
         glare = cv2.multiply(total, gloss, scale=255.0 * 1.6 * self.glare_gain)
         glare = cv2.resize(glare, (p.width, rows), interpolation=cv2.INTER_LINEAR)
         glare8 = cv2.merge([cv2.convertScaleAbs(glare, alpha=float(k)) for k in self.lamp_bgr])  # rounds, saturates
         cv2.add(frame[g.row0 :], glare8, dst=frame[g.row0 :])
+
+    def _lamps_in_car_frame(self, cam_x: float, cam_y: float, c: float, s: float) -> tuple[np.ndarray, list[float]]:
+        """Each lamp relative to the lens's foot in the car frame, as float32 (lamps, 4): x, y, z and z squared (in
+        double, then rounded: as the per-lamp code did), and its brightness weight, falling with the lamp's distance
+        along the reflected path (inverse square, 3 m reference)."""
+        h = self.params.mount_height_m
+        lamps: list[tuple[float, float, float, float]] = []
+        weights: list[float] = []
+        for lx_w, ly_w, lz in self.lights.tolist():  # Python floats: numpy scalars would promote to float64
+            dx, dy = lx_w - cam_x, ly_w - cam_y
+            lx, ly = c * dx + s * dy, -s * dx + c * dy
+            lamps.append((lx, ly, lz, lz * lz))
+            weights.append(9.0 / (lx * lx + ly * ly + (h + lz) ** 2))
+        return np.array(lamps, np.float32), weights
+
+
+def _half_vectors(g: _Geometry, lamps: np.ndarray) -> np.ndarray:
+    """Unit half vectors between each lamp and the camera on the coarse grid, (lamps, rows, cols, 3) float32. All
+    lamps in one array: the grid is small, so per-lamp numpy calls would cost more than their arithmetic."""
+    lx, ly, lz, lz2 = (lamps[:, k, None, None] for k in range(4))
+    ux, uy = lx - g.low_gx, ly - g.low_gy
+    inv = 1.0 / np.sqrt(ux * ux + uy * uy + lz2)
+    hx, hy, hz = g.low_v[0] + ux * inv, g.low_v[1] + uy * inv, g.low_v[2] + lz * inv
+    norm = np.sqrt(hx * hx + hy * hy + hz * hz)
+    return np.stack([hx / norm, hy / norm, hz / norm], axis=-1)
 
 
 def _camera_geometry(p: RenderParams) -> _Geometry:
@@ -217,6 +241,7 @@ def _camera_geometry(p: RenderParams) -> _Geometry:
     step = np.abs(np.diff(gx_col, append=gx_col[-1] + (gx_col[-1] - gx_col[-2])))
     blur = np.where(sees_col, 1.0 / np.maximum(step, 1e-6), 0.0)
     blur[:row0] = blur[row0] if row0 < p.height else 0.0  # the wall: as the farthest floor row
+    bumper = _bumper_mask(p)
     return _Geometry(
         row0,
         tuple(bands),
@@ -228,7 +253,8 @@ def _camera_geometry(p: RenderParams) -> _Geometry:
         fx,
         blur,
         _shade_map(p),
-        _bumper_mask(p),
+        bumper,
+        None if bumper is None else np.nonzero(bumper),
     )
 
 
