@@ -100,8 +100,16 @@ class Track:
         self._y = table["y"]
         self._heading = table["heading"]  # unwrapped
         self._kappa = table["kappa"]
+        # the same tables as Python floats for the scalar queries (each physics sub-step makes several): indexing a
+        # list is many times faster than indexing an array, and float64 arithmetic is the same IEEE arithmetic
+        self._s_l: list[float] = self._s.tolist()
+        self._x_l: list[float] = self._x.tolist()
+        self._y_l: list[float] = self._y.tolist()
+        self._heading_l: list[float] = self._heading.tolist()
+        self._kappa_l: list[float] = self._kappa.tolist()
         self.length_m = float(table["length"][0])
         self._ds = self.length_m / len(self._s)
+        self._window = int(_PROJECT_WINDOW_M / self._ds) + 1  # project()'s search half-width with a hint, samples
         self._segment_codes, self._direction_codes = _label_segments(self._kappa, self._ds, segment_params)
 
     # ---- construction -------------------------------------------------------------------------------------------
@@ -157,15 +165,17 @@ class Track:
         """(x, y, heading) of the centerline at arc length s (any real s; wraps)."""
         i, f = self._locate(s)
         j = (i + 1) % len(self._s)
-        x = self._x[i] + f * (self._x[j] - self._x[i])
-        y = self._y[i] + f * (self._y[j] - self._y[i])
-        dh = _wrap_angle(self._heading[j] - self._heading[i])
-        return float(x), float(y), _wrap_angle(float(self._heading[i] + f * dh))
+        xs, ys, hs = self._x_l, self._y_l, self._heading_l
+        x = xs[i] + f * (xs[j] - xs[i])
+        y = ys[i] + f * (ys[j] - ys[i])
+        dh = _wrap_angle(hs[j] - hs[i])
+        return float(x), float(y), _wrap_angle(float(hs[i] + f * dh))
 
     def curvature_at(self, s: float) -> float:
         i, f = self._locate(s)
         j = (i + 1) % len(self._s)
-        return float(self._kappa[i] + f * (self._kappa[j] - self._kappa[i]))
+        ks = self._kappa_l
+        return float(ks[i] + f * (ks[j] - ks[i]))
 
     def segment_at(self, s: float) -> Segment:
         code = int(self._segment_codes[self._nearest_index(s)])
@@ -183,8 +193,13 @@ class Track:
         if s_hint is None:
             idx = np.arange(n)
         else:
-            w = int(_PROJECT_WINDOW_M / self._ds) + 1
-            idx = (self._nearest_index(s_hint) + np.arange(-w, w + 1)) % n
+            w = self._window
+            first = self._nearest_index(s_hint) - w
+            if first >= 0 and first + 2 * w + 1 <= n:  # the window does not wrap: a slice, the same samples in order
+                near = slice(first, first + 2 * w + 1)
+                d2 = (self._x[near] - x) ** 2 + (self._y[near] - y) ** 2
+                return self._refine(first + int(np.argmin(d2)), x, y)
+            idx = (first + np.arange(2 * w + 1)) % n
         d2 = (self._x[idx] - x) ** 2 + (self._y[idx] - y) ** 2
         i = int(idx[int(np.argmin(d2))])
         return self._refine(i, x, y)
@@ -210,15 +225,16 @@ class Track:
         """Project onto the better of the two table segments next to sample i."""
         n = len(self._s)
         best: tuple[float, float] | None = None  # (distance squared, s)
+        xs, ys = self._x_l, self._y_l
         for a in ((i - 1) % n, i):
             b = (a + 1) % n
-            ax, ay = self._x[a], self._y[a]
-            ex, ey = self._x[b] - ax, self._y[b] - ay
+            ax, ay = xs[a], ys[a]
+            ex, ey = xs[b] - ax, ys[b] - ay
             t = min(1.0, max(0.0, ((x - ax) * ex + (y - ay) * ey) / (ex * ex + ey * ey)))
             px, py = ax + t * ex, ay + t * ey
             d2 = (x - px) ** 2 + (y - py) ** 2
             if best is None or d2 < best[0]:
-                best = (d2, float(self._s[a] + t * self._ds))
+                best = (d2, float(self._s_l[a] + t * self._ds))
         assert best is not None
         s = self.wrap(best[1])
         cx, cy, heading = self.pose_at(s)

@@ -1,5 +1,6 @@
-"""The renderer's fast paths give the very same frames as the plain per-lamp, per-pixel computation they replace
-(docs/simulator.md "Lockstep speed": the lockstep was made faster without changing a result)."""
+"""The simulator's fast paths give the very same results as the plain computations they replace: the renderer's
+frames (per-lamp glare, bumper mask) and the track's projection (docs/simulator.md "Lockstep speed": the lockstep
+was made faster without changing a result)."""
 
 from __future__ import annotations
 
@@ -12,7 +13,7 @@ import pytest
 from deepnncar.paths import tracks_dir
 from deepnncar.sim.params import RenderParams
 from deepnncar.sim.render import Renderer
-from deepnncar.sim.track import load_track
+from deepnncar.sim.track import Track, TrackPoint, load_track
 
 FAST = {"texture_m_per_px": 0.01, "floor_margin_m": 1.0}  # coarser texture: quicker to build
 
@@ -88,3 +89,46 @@ def test_bumper_pixels_are_the_bumper_mask() -> None:
     drawn = np.zeros_like(g.bumper)
     drawn[g.bumper_px] = True
     assert np.array_equal(drawn, g.bumper)
+
+
+def reference_project(track: Track, x: float, y: float, s_hint: float) -> TrackPoint:
+    """project() as first written: the window around the hint by index arithmetic, then the table's arrays."""
+    n = len(track._s)
+    w = int(0.6 / track._ds) + 1
+    idx = (track._nearest_index(s_hint) + np.arange(-w, w + 1)) % n
+    d2 = (track._x[idx] - x) ** 2 + (track._y[idx] - y) ** 2
+    i = int(idx[int(np.argmin(d2))])
+    best: tuple[float, float] | None = None
+    for a in ((i - 1) % n, i):
+        b = (a + 1) % n
+        ax, ay = track._x[a], track._y[a]
+        ex, ey = track._x[b] - ax, track._y[b] - ay
+        t = min(1.0, max(0.0, ((x - ax) * ex + (y - ay) * ey) / (ex * ex + ey * ey)))
+        d2_a = (x - (ax + t * ex)) ** 2 + (y - (ay + t * ey)) ** 2
+        if best is None or d2_a < best[0]:
+            best = (d2_a, float(track._s[a] + t * track._ds))
+    assert best is not None
+    s = best[1] % track.length_m
+    i0 = int(s / track._ds) % n
+    f = s / track._ds - int(s / track._ds)
+    j = (i0 + 1) % n
+    cx = float(track._x[i0] + f * (track._x[j] - track._x[i0]))
+    cy = float(track._y[i0] + f * (track._y[j] - track._y[i0]))
+    dh = (track._heading[j] - track._heading[i0] + math.pi) % (2 * math.pi) - math.pi
+    heading = (float(track._heading[i0] + f * dh) + math.pi) % (2 * math.pi) - math.pi
+    lateral = -math.sin(heading) * (x - cx) + math.cos(heading) * (y - cy)
+    kappa = float(track._kappa[i0] + f * (track._kappa[j] - track._kappa[i0]))
+    return TrackPoint(s, lateral, heading, kappa)
+
+
+def test_projection_with_a_hint_equals_the_array_computation() -> None:
+    track = load_track(tracks_dir() / "track3.yaml")
+    rng = np.random.default_rng(5)
+    # everywhere along the track, and bunched at the start line, where the search window wraps around the table
+    arcs = np.concatenate([rng.uniform(0.0, track.length_m, 300), rng.uniform(-0.8, 0.8, 100) % track.length_m])
+    for s in arcs.tolist():
+        x, y, heading = track.pose_at(s)
+        off = float(rng.uniform(-0.4, 0.4))
+        px, py = x - off * math.sin(heading), y + off * math.cos(heading)
+        hint = (s + float(rng.normal(0.0, 0.05))) % track.length_m
+        assert track.project(px, py, s_hint=hint) == reference_project(track, px, py, hint)
