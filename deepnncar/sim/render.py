@@ -167,11 +167,19 @@ class Renderer:
         inv_n = 1.0 / np.sqrt(1.0 + sx * sx + sy * sy)
         lamps, weights = self._lamps_in_car_frame(cam_x, cam_y, c, s)
         half = _half_vectors(g, lamps)
-        # one resize per lamp: OpenCV's resize of all lamps' channels at once rounds differently
-        up = np.empty((len(half), size[1], size[0], 3), np.float32)
-        for h, dst in zip(half, up, strict=True):
-            cv2.resize(h, size, dst=dst, interpolation=cv2.INTER_LINEAR)
-        cos_h = np.maximum((up[..., 2] - (up[..., 0] * sx + up[..., 1] * sy)) * inv_n, np.float32(0.0))
+        # upsampled plane by plane (OpenCV gives each plane the same values as a 3-channel resize, but a resize of
+        # many channels at once rounds differently); planes keep the products below on contiguous memory
+        up = np.empty((3, len(lamps), size[1], size[0]), np.float32)
+        for coarse, fine in zip(half.reshape(-1, *half.shape[2:]), up.reshape(-1, size[1], size[0]), strict=True):
+            cv2.resize(coarse, size, dst=fine, interpolation=cv2.INTER_LINEAR)
+        # cos_h = up_z - (up_x sx + up_y sy), times 1/|n|: in place, in that order of operations
+        cos_h, along_y = up[0], up[1]
+        cos_h *= sx
+        along_y *= sy
+        cos_h += along_y
+        np.subtract(up[2], cos_h, out=cos_h)
+        cos_h *= inv_n
+        cos_h = cv2.max(cos_h.reshape(-1, size[0]), 0.0).reshape(cos_h.shape)  # a third of numpy's NaN-aware maximum
         total = np.zeros(size[::-1], np.float32)
         for lamp_cos, weight in zip(cos_h, weights, strict=True):
             # lamp by lamp, each on a frame-sized array, in this order: OpenCV's vector paths (pow with a fractional
@@ -200,14 +208,27 @@ class Renderer:
 
 
 def _half_vectors(g: _Geometry, lamps: np.ndarray) -> np.ndarray:
-    """Unit half vectors between each lamp and the camera on the coarse grid, (lamps, rows, cols, 3) float32. All
-    lamps in one array: the grid is small, so per-lamp numpy calls would cost more than their arithmetic."""
+    """Unit half vectors between each lamp and the camera on the coarse grid, as planes (3, lamps, rows, cols)
+    float32. All lamps in one array, in place where it can be: the grid is small, so per-lamp numpy calls and
+    temporaries would cost more than their arithmetic. The operations and their order are the per-lamp formula's:
+    u = lamp - floor point, h = v + u / |u|, h / |h|."""
     lx, ly, lz, lz2 = (lamps[:, k, None, None] for k in range(4))
     ux, uy = lx - g.low_gx, ly - g.low_gy
-    inv = 1.0 / np.sqrt(ux * ux + uy * uy + lz2)
-    hx, hy, hz = g.low_v[0] + ux * inv, g.low_v[1] + uy * inv, g.low_v[2] + lz * inv
-    norm = np.sqrt(hx * hx + hy * hy + hz * hz)
-    return np.stack([hx / norm, hy / norm, hz / norm], axis=-1)
+    inv = ux * ux
+    inv += uy * uy
+    inv += lz2
+    np.sqrt(inv, out=inv)
+    np.divide(np.float32(1.0), inv, out=inv)
+    half = np.empty((3, *ux.shape), np.float32)
+    for k, u in enumerate((ux, uy, lz)):
+        np.multiply(u, inv, out=half[k])
+        half[k] += g.low_v[k]
+    norm = half[0] * half[0]
+    norm += half[1] * half[1]
+    norm += half[2] * half[2]
+    np.sqrt(norm, out=norm)
+    half /= norm
+    return half
 
 
 def _camera_geometry(p: RenderParams) -> _Geometry:
