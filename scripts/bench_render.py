@@ -1,4 +1,5 @@
-"""Benchmark the simulator: frames/s and per-frame ms (p50/p99) of World.render() and of World.step(1/30).
+"""Benchmark the simulator: frames/s and per-frame ms (p50/p99) of World.render() and of World.step(1/30), and the
+mean CPU ms of each (time.process_time: steadier than the wall clock on a loaded machine).
 
 Usage: python scripts/bench_render.py [--track configs/tracks/track1.yaml] [--frames 600] [--save /tmp/frame.png]
 """
@@ -31,21 +32,26 @@ def main() -> None:
     world.render()
     print(f"world + texture build: {(time.perf_counter() - t0) * 1e3:.0f} ms")
     expert = PurePursuitExpert(world.track)
-    render_s, step_s = [], []
+    render_s, step_s, render_cpu, step_cpu = [], [], [], []
     frame = None
     for _ in range(args.frames):
         world.apply_pwm(expert.steering_duty(world.truth()), 15.60)
-        a = time.perf_counter()
+        a, a_cpu = time.perf_counter(), time.process_time()
         world.step(1 / 30)
-        b = time.perf_counter()
+        b, b_cpu = time.perf_counter(), time.process_time()
         frame = world.render()
-        c = time.perf_counter()
+        c, c_cpu = time.perf_counter(), time.process_time()
         step_s.append(b - a)
         render_s.append(c - b)
-    for name, xs in (("render", render_s), ("step(1/30)", step_s)):
+        step_cpu.append(b_cpu - a_cpu)
+        render_cpu.append(c_cpu - b_cpu)
+    for name, xs, cpu in (("render", render_s, render_cpu), ("step(1/30)", step_s, step_cpu)):
         ms = np.array(xs) * 1e3
         p50, p99 = np.percentile(ms, 50), np.percentile(ms, 99)
-        print(f"{name:11s} {1e3 / ms.mean():8.0f} /s  p50 {p50:.3f} ms  p99 {p99:.3f} ms")
+        print(
+            f"{name:11s} {1e3 / ms.mean():8.0f} /s  p50 {p50:.3f} ms  p99 {p99:.3f} ms"
+            f"  cpu mean {np.mean(cpu) * 1e3:.3f} ms"
+        )
     t = world.truth()
     print(f"drove {t.distance_m:.1f} m, {t.laps} laps, {t.out_of_track} out-of-track, {t.interventions} interventions")
     if args.save is not None and frame is not None:

@@ -198,7 +198,7 @@ class Track:
             if first >= 0 and first + 2 * w + 1 <= n:  # the window does not wrap: a slice, the same samples in order
                 near = slice(first, first + 2 * w + 1)
                 d2 = (self._x[near] - x) ** 2 + (self._y[near] - y) ** 2
-                return self._refine(first + int(np.argmin(d2)), x, y)
+                return self._refine(first + int(d2.argmin()), x, y)
             idx = (first + np.arange(2 * w + 1)) % n
         d2 = (self._x[idx] - x) ** 2 + (self._y[idx] - y) ** 2
         i = int(idx[int(np.argmin(d2))])
