@@ -1,7 +1,7 @@
 """Benchmark the lockstep simulator: simulated seconds per wall second (x real time) for cv and lec on a track.
 
 Usage: python scripts/bench_lockstep.py [--strategy cv,lec] [--track track1] [--speed 0.45] [--seconds 60]
-       [--repeat 3]
+       [--repeat 3] [--opencv-threads N]
 
 Prints simulated seconds per wall second and per CPU second of the process (less sensitive to a loaded machine).
 Run it side by side with an older checkout (e.g. PYTHONPATH=OLD_SRC python scripts/bench_lockstep.py) in one shell
@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import argparse
 import time
+
+import cv2
 
 from deepnncar.build import build_cycle, build_world, load_lec
 from deepnncar.config import load_config
@@ -37,7 +39,16 @@ def main() -> None:
     ap.add_argument("--speed", type=float, default=0.45)
     ap.add_argument("--seconds", type=float, default=60.0, help="simulated seconds per run")
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument(
+        "--opencv-threads",
+        type=int,
+        default=None,
+        help="OpenCV's worker threads (default: OpenCV's own choice); 1 counts the work alone, without the workers' "
+        "waiting, the steadiest CPU figure on a loaded machine",
+    )
     args = ap.parse_args()
+    if args.opencv_threads is not None:
+        cv2.setNumThreads(args.opencv_threads)
     cfg = load_config()
     lec = load_lec(cfg)
     for strategy in args.strategy.split(","):

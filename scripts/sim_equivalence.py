@@ -159,10 +159,12 @@ def _compare_frames(a: np.ndarray, b: np.ndarray) -> dict[str, Any]:
     }
 
 
-def compare(old_path: Path, new_path: Path, json_out: Path | None) -> int:
+def compare(old_path: Path, new_path: Path, json_out: Path | None, labels: tuple[str, str]) -> int:
     with np.load(old_path, allow_pickle=False) as old, np.load(new_path, allow_pickle=False) as new:
         keys_old, keys_new = set(old.files), set(new.files)
         report: dict[str, Any] = {
+            "old": labels[0],
+            "new": labels[1],
             "only_in_old": sorted(keys_old - keys_new),
             "only_in_new": sorted(keys_new - keys_old),
         }
@@ -223,6 +225,8 @@ def main() -> None:
     c.add_argument("old", type=Path)
     c.add_argument("new", type=Path)
     c.add_argument("--json", type=Path, default=None, help="write the report here")
+    c.add_argument("--old-label", default="old", help="what the old dump was made from (e.g. a commit)")
+    c.add_argument("--new-label", default="new", help="what the new dump was made from")
     args = ap.parse_args()
     if args.cmd == "dump":
         dump(args.out, args.quick)
@@ -231,7 +235,7 @@ def main() -> None:
         if not path.is_file():
             print(f"{path}: no such dump", file=sys.stderr)
             sys.exit(2)
-    sys.exit(compare(args.old, args.new, args.json))
+    sys.exit(compare(args.old, args.new, args.json, (args.old_label, args.new_label)))
 
 
 if __name__ == "__main__":
