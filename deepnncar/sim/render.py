@@ -275,8 +275,14 @@ def _camera_geometry(p: RenderParams) -> _Geometry:
         blur,
         _shade_map(p),
         bumper,
-        None if bumper is None else np.nonzero(bumper),
+        None if bumper is None else _pixels(bumper),
     )
+
+
+def _pixels(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(rows, columns) of a 2-D mask's set pixels."""
+    rows, cols = np.nonzero(mask)
+    return rows, cols
 
 
 def _motion_blur(frame: np.ndarray, kx: int, ky_rows: np.ndarray) -> np.ndarray:
