@@ -101,7 +101,9 @@ link:                                 # the desk client's link (paper 'Operating
 # docs/fit/fit.json ran on, so the world cannot drift under issue 12's comparison without a new fit.
 sim:
   world:
-    frame_age_model: capture_queue  # the authors' camera path per cycle (docs/simulator.md "Latency"); no free parameter
+    frame_age_model: capture_queue  # the authors' camera path per cycle (docs/simulator.md "Latency")
+    capture_path: direct     # fitted (fifth pass): the pipeline's loop reads the camera itself, no thread/queue/buffer actor
+    capture_buffers: 5       # fitted (fifth pass): OpenCV 3's copy-and-requeue of the 4 V4L2 buffers it asks for
     frame_age_s: 0.30        # used only with frame_age_model: constant (the third pass's fitted value)
   render:
     glare_gain: 1.0          # set by frame0's bright-pixel fraction (deepnncar camera-compare)

@@ -39,16 +39,40 @@ class FreeParameter:
     key: str  # dotted config key
     name: str
     unit: str
-    bounds: tuple[float, float]  # the physically plausible range (docs/simulator.md)
-    coarse: tuple[float, ...]  # the coarse grid
+    bounds: tuple[Any, ...]  # number/integer: the physically plausible (low, high); choice: every value allowed
+    coarse: tuple[Any, ...]  # the coarse grid; its first value is the search's starting point
+    kind: str = "number"  # "number", "integer" or "choice"
+
+    def admits(self, value: Any) -> bool:
+        if self.kind == "choice":
+            return value in self.bounds
+        return bool(self.bounds[0] <= value <= self.bounds[1])
+
+    def parse(self, text: str) -> Any:
+        """A --grid value as the config takes it (one-line exit on bad input)."""
+        if self.kind == "choice":
+            return text
+        try:
+            return int(text) if self.kind == "integer" else float(text)
+        except ValueError:
+            raise SystemExit(
+                f"--grid {self.key}: {text!r} is not a{'n integer' if self.kind == 'integer' else ' number'}"
+            ) from None
 
 
 # At most three, each a physical quantity that the reference data cannot pin down (docs/simulator.md). The glare's
 # strength was one on the first camera; the camera matched to the real frame fixes it from that frame, so it is no
 # longer free (docs/simulator.md "Calibration"). The frame age was one until the fourth pass; the world now charges
-# each cycle the frame the authors' camera path gives it (sim.world.frame_age_model: capture_queue), so none is
-# free by default and the fit is the evaluation of the world as configured.
-FREE_PARAMETERS: tuple[FreeParameter, ...] = ()
+# each cycle the frame the authors' camera path gives it (sim.world.frame_age_model: capture_queue). Since the fifth
+# pass two facts about that path are free, because neither the paper nor the reference data says which held on the
+# car that made the CV and LEC figures (docs/simulator.md "Fifth pass"): whether a camera thread, a one-slot queue and
+# the buffer actor stood between the driver and the pipeline (the authors' Autonomous.py) or the pipeline's loop
+# read the camera itself (their single-process driving server); and how many driver buffers refill while the reader
+# works, 4 with OpenCV's default and a reader that holds its last buffer, 5 with OpenCV 3's copy-and-requeue.
+FREE_PARAMETERS: tuple[FreeParameter, ...] = (
+    FreeParameter("sim.world.capture_path", "camera path", "", ("direct", "actors"), ("direct", "actors"), "choice"),
+    FreeParameter("sim.world.capture_buffers", "driver buffers refilling", "", (4, 5), (4, 5), "integer"),
+)
 # Free only when named with --grid (e.g. with --set sim.world.frame_age_model=constant, the third pass's world).
 OPTIONAL_PARAMETERS: tuple[FreeParameter, ...] = (
     FreeParameter("sim.world.frame_age_s", "camera frame age", "s", (0.03, 0.40), (0.2, 0.3, 0.4)),
@@ -172,18 +196,16 @@ class Fit:
             self.reuse = [json.loads(line) for line in args.reuse.read_text().splitlines() if line.strip()]
         self.t0 = time.perf_counter()
 
-    def evaluate(self, values: tuple[float, ...], seeds: list[int], laps: int, stage: str) -> dict[str, Any]:
+    def evaluate(self, values: tuple[Any, ...], seeds: list[int], laps: int, stage: str) -> dict[str, Any]:
         overrides = {**self.base, **{p.key: v for p, v in zip(FREE_PARAMETERS, values, strict=True)}}
         named = dict(zip([p.key for p in FREE_PARAMETERS], values, strict=True))
-        reused = [
-            r
-            for r in self.reuse
-            if r["values"] == named
-            and r["laps"] == laps
-            and r["seed"] in seeds
-            and r["strategy"] in self.args.reuse_strategies
-        ]
-        done = {(r["strategy"], r["speed"], r["seed"]) for r in reused}
+        reused: list[dict[str, Any]] = []
+        done: set[tuple[str, float, int]] = set()
+        for r in self.reusable():
+            key = (r["strategy"], r["speed"], r["seed"])
+            if r["values"] == named and r["laps"] == laps and r["seed"] in seeds and key not in done:
+                reused.append(r)
+                done.add(key)
         jobs = [
             self.pool.submit(run_cell, overrides, s, v, seed, laps)
             for seed in seeds
@@ -226,6 +248,13 @@ class Fit:
             flush=True,
         )
         return entry
+
+    def reusable(self) -> list[dict[str, Any]]:
+        """Runs not to repeat: --reuse's runs of --reuse-strategies, and every run this fit has made (the final
+        evaluation takes the coarse stage's runs at the same values, seed and laps)."""
+        given = [r for r in self.reuse if r["strategy"] in self.args.reuse_strategies]
+        made = [{**r, "values": e["values"]} for e in self.evaluations for r in e["runs"]]
+        return given + made
 
     def over_budget(self) -> bool:
         return time.perf_counter() - self.t0 > self.args.max_minutes * 60.0
@@ -309,17 +338,17 @@ def set_grids(items: list[str]) -> None:
     grids = {}
     for item in items:
         key, _, values = item.partition("=")
-        grids[key] = tuple(float(v) for v in values.split(","))
+        grids[key] = tuple(values.split(","))
     known = (*FREE_PARAMETERS, *(p for p in OPTIONAL_PARAMETERS if p.key in grids))
     unknown = set(grids) - {p.key for p in known}
     if unknown:
         raise SystemExit(f"--grid: {sorted(unknown)} is not a free parameter")
     params = []
     for p in known:
-        grid = grids.get(p.key, p.coarse)
-        if not all(p.bounds[0] <= v <= p.bounds[1] for v in grid):
+        grid = tuple(p.parse(v) for v in grids[p.key]) if p.key in grids else p.coarse
+        if not all(p.admits(v) for v in grid):
             raise SystemExit(f"--grid {p.key}: values must lie within {p.bounds}")
-        params.append(FreeParameter(p.key, p.name, p.unit, p.bounds, grid))
+        params.append(FreeParameter(p.key, p.name, p.unit, p.bounds, grid, p.kind))
     FREE_PARAMETERS = tuple(params)
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib.util
+import json
 import sys
 from pathlib import Path
 
@@ -49,8 +50,11 @@ def test_only_the_two_baselines_and_at_most_three_physical_parameters(fit) -> No
         section = cfg
         for part in p.key.split("."):
             section = getattr(section, part)
-        assert isinstance(section, float)
-        assert all(p.bounds[0] <= v <= p.bounds[1] for v in p.coarse)
+        assert isinstance(section, {"number": float, "integer": int, "choice": str}[p.kind])
+        assert p.coarse and all(p.admits(v) for v in p.coarse)
+        allowed = p.bounds if p.kind == "choice" else p.bounds[:2]
+        for value in allowed:  # every value the fit may choose is one the config takes
+            assert load_config(overrides={p.key: value}) is not None
 
 
 def test_the_papers_own_figures_meet_the_goal(fit) -> None:
@@ -98,15 +102,73 @@ def test_the_config_freezes_the_world_the_committed_fit_ran_on() -> None:
         assert getattr(getattr(cfg.sim, section), name) == value
 
 
-def test_no_frame_age_is_free_on_the_camera_path_world(fit) -> None:
-    """The default world charges each cycle the capture queue's frame, so the fit has no frame age to choose; the
-    third pass's constant frame age is free again only when named with --grid."""
+def test_the_fit_frees_exactly_the_camera_paths_two_unknowns(fit) -> None:
+    """Fifth pass (docs/simulator.md): the camera path (a thread, queue and buffer actor, or the pipeline's loop
+    reading the camera) and the driver buffers that refill (4, or 5 with OpenCV 3's copy-and-requeue) are free; the
+    third pass's constant frame age is free again only when named with --grid; nothing else can be."""
     assert load_config().sim.world.frame_age_model == "capture_queue"
-    assert fit.FREE_PARAMETERS == ()
+    free = [(p.key, p.kind, p.bounds) for p in fit.FREE_PARAMETERS]
+    assert free == [
+        ("sim.world.capture_path", "choice", ("direct", "actors")),
+        ("sim.world.capture_buffers", "integer", (4, 5)),
+    ]
+    saved = fit.FREE_PARAMETERS
     try:
-        fit.set_grids(["sim.world.frame_age_s=0.2,0.3"])
-        assert [(p.key, p.coarse) for p in fit.FREE_PARAMETERS] == [("sim.world.frame_age_s", (0.2, 0.3))]
-        with pytest.raises(SystemExit, match="not a free parameter"):
-            fit.set_grids(["sim.render.glare_gain=1.0"])
+        fit.set_grids(["sim.world.frame_age_s=0.2,0.3", "sim.world.capture_buffers=5"])
+        grids = {p.key: p.coarse for p in fit.FREE_PARAMETERS}
+        assert grids == {
+            "sim.world.capture_path": ("direct", "actors"),
+            "sim.world.capture_buffers": (5,),
+            "sim.world.frame_age_s": (0.2, 0.3),
+        }
+        assert isinstance(grids["sim.world.capture_buffers"][0], int)  # the config's integer, not 5.0
+        fit.FREE_PARAMETERS = saved
+        for bad, message in (
+            ("sim.render.glare_gain=1.0", "not a free parameter"),
+            ("sim.world.capture_buffers=3", "within"),  # the driver grants the 4 OpenCV asks for
+            ("sim.world.capture_buffers=4.5", "not an integer"),
+            ("sim.world.capture_path=gstreamer", "within"),
+        ):
+            with pytest.raises(SystemExit, match=message):
+                fit.set_grids([bad])
     finally:
-        fit.FREE_PARAMETERS = ()  # set_grids rebinds the module's tuple; the module is shared by this file's tests
+        fit.FREE_PARAMETERS = saved  # set_grids rebinds the module's tuple; the module is shared by this file's tests
+
+
+def test_a_fit_never_repeats_a_run_it_has_or_is_given(fit, tmp_path: Path) -> None:
+    """The final evaluation takes the coarse stage's runs at the same values, seed and laps, and --reuse's runs of
+    --reuse-strategies; only the missing runs go to the pool."""
+    import argparse
+    from concurrent.futures import Future
+
+    submitted: list[tuple[str, float, int]] = []
+
+    class Pool:
+        def submit(self, _fn, _overrides, strategy: str, speed: float, seed: int, laps: int) -> Future:
+            submitted.append((strategy, speed, seed))
+            done: Future = Future()
+            row = {"strategy": strategy, "speed": speed, "seed": seed, "laps": laps, "out_of_track": 1, "curved": 0}
+            done.set_result({**row, "mean_speed_mps": speed, "interventions": 0})
+            return done
+
+    given = tmp_path / "given.jsonl"
+    old = {"sim.world.capture_path": "actors", "sim.world.capture_buffers": 4}
+    lines = [
+        {"values": old, "strategy": s, "speed": v, "seed": 1, "laps": 10, "out_of_track": 9, "curved": 0}
+        for s in ("cv", "lec")
+        for v in PAPER_SPEEDS_MPS
+    ]
+    given.write_text("".join(json.dumps({**r, "mean_speed_mps": 0.3, "interventions": 0}) + "\n" for r in lines))
+    args = argparse.Namespace(
+        set=None, out=tmp_path, reuse=given, reuse_strategies=["cv"], curved_weight=0.5, max_minutes=60.0
+    )
+    f = fit.Fit(args, Pool())
+    f.evaluate(("direct", 4), [0], 10, "coarse")
+    assert len(submitted) == 10
+    submitted.clear()
+    final = f.evaluate(("direct", 4), [0, 1], 10, "final")
+    assert sorted(submitted) == sorted((s, v, 1) for s in ("cv", "lec") for v in PAPER_SPEEDS_MPS)  # seed 1 only
+    assert len(final["runs"]) == 20
+    submitted.clear()
+    f.evaluate(("actors", 4), [1], 10, "coarse")  # the given runs: cv's taken, lec's (not in --reuse-strategies) run
+    assert sorted(submitted) == sorted(("lec", v, 1) for v in PAPER_SPEEDS_MPS)

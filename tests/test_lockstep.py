@@ -29,12 +29,13 @@ def in_process(strategy: TurnRight, cfg: Config) -> Cycle:
     return Cycle(strategy, LocalControllers(LaneDetector(cfg.lane_detection)), cfg.actuation.neutral_throttle_duty)
 
 
-def run(pipeline_ms: float, seconds: float, frame_age_model: str = "constant"):
+def run(pipeline_ms: float, seconds: float, frame_age_model: str = "constant", capture_path: str = "direct"):
     cfg = load_config(
         overrides={
             "lockstep.pipeline_time_ms.cv": pipeline_ms,
             "lockstep.pipeline_time": "constant",
             "sim.world.frame_age_model": frame_age_model,
+            "sim.world.capture_path": capture_path,
         }
     )
     world = build_world(cfg)
@@ -55,10 +56,14 @@ def test_cycle_rate_follows_the_pipeline_time(pipeline_ms: float, cycles_per_s: 
     assert len(result.records) == pytest.approx(6.0 * cycles_per_s, abs=2)
 
 
+@pytest.mark.parametrize("capture_path", ["actors", "direct"])
 @pytest.mark.parametrize(("pipeline_ms", "cycles_per_s"), [(84.0, 1000 / 84), (0.0, 30.0), (130.0, 1000 / 130)])
-def test_with_the_capture_queue_a_cycle_starts_as_the_last_one_ends(pipeline_ms: float, cycles_per_s: float) -> None:
-    # the buffer actor holds a frame for the next cycle, so it does not wait for the camera (unless none is there)
-    result, _ = run(pipeline_ms, 6.0, "capture_queue")
+def test_with_the_capture_queue_a_cycle_starts_as_the_last_one_ends(
+    pipeline_ms: float, cycles_per_s: float, capture_path: str
+) -> None:
+    # the buffer actor (actors) or the driver's filled buffers (direct) hold a frame for the next cycle, so it does
+    # not wait for the camera, unless none is there (a pipeline faster than the camera runs at its 30 Hz)
+    result, _ = run(pipeline_ms, 6.0, "capture_queue", capture_path)
     assert len(result.records) == pytest.approx(6.0 * cycles_per_s, abs=2)
 
 

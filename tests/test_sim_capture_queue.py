@@ -27,6 +27,25 @@ def test_a_slow_pipeline_works_on_frames_several_cycles_old(t_r: float) -> None:
     assert np.all(without <= 5 * t_r + 1e-9) and np.all(without > 5 * t_r - PERIOD)
 
 
+@pytest.mark.parametrize("n_buffers", [4, 5])
+@pytest.mark.parametrize("t_r", [0.06, 0.085, 0.13])
+def test_a_loop_that_reads_the_camera_itself_works_on_the_oldest_filled_buffer(n_buffers: int, t_r: float) -> None:
+    """camera_thread False (sim.world.capture_path direct, docs/simulator.md "Fifth pass"): no thread, no one-slot
+    queue, no buffer actor. Each read() gives back the buffer it handed out last time and dequeues the oldest of the
+    n - 1 filled ones, each filled by the first frame after a past read: n - 1 cycles, less that wait (< 1 period);
+    the camera thread's path adds its hand, the queue and the buffer actor: 3 cycles more."""
+    direct = capture_queue_frame_ages([t_r] * 300, n_buffers=n_buffers, camera_thread=False)[20:]
+    k = n_buffers - 1
+    assert np.all(direct <= k * t_r + 1e-9) and np.all(direct >= k * t_r - PERIOD - 1e-9)
+    actors = capture_queue_frame_ages([t_r] * 300, n_buffers=n_buffers)[20:]
+    assert actors.mean() - direct.mean() == pytest.approx(3 * t_r, abs=PERIOD)
+
+
+def test_a_direct_reader_faster_than_the_camera_waits_for_each_frame() -> None:
+    ages = capture_queue_frame_ages([0.01] * 300, camera_thread=False)
+    assert ages.max() <= 1e-9  # read() blocks until the next frame and returns as it lands
+
+
 def test_fewer_driver_buffers_mean_younger_frames() -> None:
     four = capture_queue_frame_ages([0.1] * 200)[20:].mean()
     two = capture_queue_frame_ages([0.1] * 200, n_buffers=2)[20:].mean()
@@ -61,14 +80,23 @@ def _world(**world: object):
 
 def test_the_world_charges_the_queue_per_render_call() -> None:
     """frame_age_model capture_queue: each frame handed out is as old as the queue makes it at that call, plus the
-    exposure and transfer; called once per 0.105 s cycle, about 6 cycles; called at the camera's rate, fresh."""
-    slow = _world(frame_age_model="capture_queue", capture_base_s=0.05)
+    exposure and transfer; called once per 0.105 s cycle, about 6 cycles on the actors' path and 4 on the direct
+    path with 5 buffers (the fifth pass's default); called at the camera's rate, fresh."""
+    actors = {"capture_path": "actors", "capture_buffers": 4}
+    slow = _world(frame_age_model="capture_queue", capture_base_s=0.05, **actors)
     ages = []
     for _ in range(40):
         ages.append(slow.next_frame_age_s())
         slow.step(0.105)
     assert all(0.05 + 0.63 - PERIOD - 1e-6 < a <= 0.05 + 0.63 + 1e-6 for a in ages[10:])
-    fast = _world(frame_age_model="capture_queue", capture_base_s=0.05)
+    direct = _world(frame_age_model="capture_queue", capture_base_s=0.05)
+    assert (direct.params.world.capture_path, direct.params.world.capture_buffers) == ("direct", 5)
+    ages = []
+    for _ in range(40):
+        ages.append(direct.next_frame_age_s())
+        direct.step(0.105)
+    assert all(0.05 + 0.42 - PERIOD - 1e-6 < a <= 0.05 + 0.42 + 1e-6 for a in ages[10:])
+    fast = _world(frame_age_model="capture_queue", capture_base_s=0.05, **actors)
     ages = []
     for _ in range(60):
         ages.append(fast.next_frame_age_s())
@@ -116,35 +144,51 @@ def test_the_default_world_collects_on_fresh_frames(rendered_ages: list[float], 
     assert rendered_ages == pytest.approx([0.05] * 60)
 
 
-@pytest.mark.parametrize("strategy", ["cv", "fw"])
-def test_the_default_world_drives_on_the_queues_frames(rendered_ages: list[float], strategy: str) -> None:
-    """The lockstep (eval, explore, report) renders once per cycle: each frame is as old as the queue makes it for
-    the strategy's measured T_R (docs/simulator.md "Latency": ~0.54 s for cv, ~0.8 s for fw), and a cycle starts as
-    the last one ends."""
+@pytest.mark.parametrize(
+    ("path", "strategy", "low", "high", "floor"),
+    [
+        (None, "cv", 0.3, 0.42, 0.2),  # the default world (fifth pass): direct, 5 buffers
+        (None, "fw", 0.45, 0.62, 0.3),
+        ("actors", "cv", 0.45, 0.65, 0.3),  # the fourth pass's path, 4 buffers
+        ("actors", "fw", 0.65, 0.9, 0.3),
+    ],
+)
+def test_the_lockstep_drives_on_the_camera_paths_frames(
+    rendered_ages: list[float], path: str | None, strategy: str, low: float, high: float, floor: float
+) -> None:
+    """The lockstep (eval, explore, report) renders once per cycle: each frame is as old as the camera path makes it
+    for the strategy's measured T_R (docs/simulator.md "Fifth pass": ~0.36 s for cv and ~0.54 s for fw on the
+    default direct path, ~0.52 and ~0.79 s on the actors' path), and a cycle starts as the last one ends."""
     from deepnncar.build import build_cycle, build_world
     from deepnncar.config import load_config
     from deepnncar.lab.lockstep import build_lockstep
 
-    cfg = load_config(overrides={"run.strategy": strategy, "run.speed_mps": 0.35})
+    keys = {} if path is None else {"sim.world.capture_path": path, "sim.world.capture_buffers": 4}
+    cfg = load_config(overrides={"run.strategy": strategy, "run.speed_mps": 0.35, **keys})
     world = build_world(cfg)
     build_lockstep(cfg, world, build_cycle(cfg)).run(None, 8.0, keep_records=False)
     steady = np.array(rendered_ages[20:])
     assert len(steady) > 30
-    low, high = {"cv": (0.45, 0.65), "fw": (0.65, 0.9)}[strategy]
     assert low < float(np.median(steady)) < high
-    assert steady.min() > 0.3  # never a fresh frame while driving
+    assert steady.min() > floor  # never a fresh frame while driving
 
 
 def test_the_real_time_world_ages_its_camera_rate_frames_by_the_strategys_cycles() -> None:
     """`up --hal sim`: the world actor renders at 30 Hz; CameraRateFrameAges gives each frame the age of the cycle
-    the pipeline is in, cycles drawn from the strategy's T_R (cv: ~0.54 s); the constant model: frame_age_s."""
+    the pipeline is in, cycles drawn from the strategy's T_R (cv: ~0.37 s on the default direct path, ~0.54 s on
+    the actors' path); the constant model: frame_age_s."""
     from deepnncar.config import load_config
     from deepnncar.sim.latency import sampler_from
     from deepnncar.sim.world import CameraRateFrameAges
 
     cfg = load_config(overrides={"run.strategy": "cv"})
-    for model, low, high in (("capture_queue", 0.45, 0.65), ("constant", 0.3 - 1e-9, 0.3 + 1e-9)):
-        world = _world(frame_age_model=model)
+    actors = {"capture_path": "actors", "capture_buffers": 4}
+    for keys, low, high in (
+        ({"frame_age_model": "capture_queue"}, 0.3, 0.45),
+        ({"frame_age_model": "capture_queue", **actors}, 0.45, 0.65),
+        ({"frame_age_model": "constant"}, 0.3 - 1e-9, 0.3 + 1e-9),
+    ):
+        world = _world(**keys)
         ages = CameraRateFrameAges(world, sampler_from(cfg.lockstep, "cv", 0))
         seen = []
         for _ in range(300):

@@ -126,12 +126,19 @@ class CaptureQueue:
     buffer full of frames taken just after past reads and works on a frame several cycles old. Exposure and USB
     transfer come on top (not included here). Times are seconds on one clock; the camera's frames are at multiples
     of `period_s`.
+
+    With `camera_thread=False` the pipeline's own loop calls `read()` once per cycle, with no camera thread, no
+    one-slot queue and no buffer actor, as the authors' single-process driving server does (scope-lab-vu/deep-nn-car,
+    `DeepNNCar/DeepNNCar.py`, `auto()`: `Camera.captureImage()` then the controller, each cycle): the cycle works
+    on the oldest filled driver buffer, taken just after the read `n_buffers - 1` cycles earlier.
     """
 
-    def __init__(self, n_buffers: int = 4, period_s: float = 1.0 / 30.0, buffer_actor: bool = True) -> None:
+    def __init__(
+        self, n_buffers: int = 4, period_s: float = 1.0 / 30.0, buffer_actor: bool = True, camera_thread: bool = True
+    ) -> None:
         if n_buffers < 2 or period_s <= 0.0:
             raise ValueError("need at least two driver buffers and a positive frame period")
-        self._period, self._buffer_actor = period_s, buffer_actor
+        self._period, self._buffer_actor, self._camera_thread = period_s, buffer_actor, camera_thread
         self._filled: deque[float] = deque()
         self._free, self._held, self._next_capture = n_buffers, False, 0.0
         self._slot: float | None = None  # capture time of the frame in the one-slot queue
@@ -142,6 +149,8 @@ class CaptureQueue:
     def take(self, now: float) -> tuple[float, float]:
         """A cycle starts at `now`: (capture time of its frame, when it could start: later than `now` only if the
         pipeline would have had to wait for a frame)."""
+        if not self._camera_thread:
+            return self._read(now)
         if self._slot is None:  # the first cycle: the camera thread starts with the pipeline
             self._slot, self._slot_ready = self._read(now)
             self._in_hand, self._hand_ready = self._read(self._slot_ready)
@@ -186,10 +195,11 @@ def capture_queue_frame_ages(
     n_buffers: int = 4,
     period_s: float = 1.0 / 30.0,
     buffer_actor: bool = True,
+    camera_thread: bool = True,
 ) -> np.ndarray:
     """Replays per-cycle pipeline times `cycle_s` through the CaptureQueue from time 0: how old (s, from capture)
     each cycle's frame is when the cycle starts (a cycle waits when no frame is there yet)."""
-    queue = CaptureQueue(n_buffers, period_s, buffer_actor)
+    queue = CaptureQueue(n_buffers, period_s, buffer_actor, camera_thread)
     now, ages = 0.0, []
     for t_r in cycle_s:
         frame, now = queue.take(now)

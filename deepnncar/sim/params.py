@@ -128,7 +128,21 @@ class WorldParams(BaseModel):
         "start and gets the frame the paper's car's camera path would give it (V4L2 buffers, one-slot queue, buffer "
         "actor; deepnncar/sim/latency.py CaptureQueue), plus capture_base_s",
     )
-    capture_buffers: int = Field(4, ge=2, le=32, description="V4L2 driver buffers (OpenCV's default 4), capture_queue")
+    capture_buffers: int = Field(
+        5,
+        ge=2,
+        le=32,
+        description="capture_queue: driver buffers as the model counts them, the one handed out to read() and those "
+        "refilling meanwhile: 4 for OpenCV's 4 V4L2 buffers with OpenCV 4 (it holds its last one), 5 with OpenCV 3 "
+        "(it copies each frame out and re-queues the buffer at once). Fitted, docs/simulator.md 'Fifth pass'",
+    )
+    capture_path: Literal["actors", "direct"] = Field(
+        "direct",
+        description="capture_queue: actors = a camera thread, the one-slot queue and the buffer actor between the "
+        "driver and the pipeline (the authors' Autonomous.py); direct = the pipeline's loop reads the camera itself "
+        "each cycle (the authors' single-process driving server). Not pinned by the reference data: a free "
+        "parameter of the fit, docs/simulator.md 'Fifth pass'",
+    )
     capture_base_s: float = Field(
         0.05, ge=0.0, le=0.2, description="exposure (half of ~30 ms) + USB transfer (~33 ms) on top, capture_queue (s)"
     )

@@ -73,7 +73,11 @@ class World:
         t0_c = wp.cpu_temp0_c if wp.cpu_temp0_c is not None else params.thermal.steady_state_c(0.0)
         self.thermal = Thermal(params.thermal, t0_c)
         # poses of the last frame_age_s (one per physics sub-step), so a frame can show the car as it was
-        self._queue = CaptureQueue(wp.capture_buffers) if wp.frame_age_model == "capture_queue" else None
+        self._queue = (
+            CaptureQueue(wp.capture_buffers, camera_thread=wp.capture_path == "actors")
+            if wp.frame_age_model == "capture_queue"
+            else None
+        )
         kept_s = wp.frame_age_s if self._queue is None else wp.capture_base_s + MAX_QUEUED_AGE_S
         self._history: deque[_Pose] = deque(maxlen=int(kept_s / wp.max_substep_s) + 3)
         self._t0_us = int(t0_us)
