@@ -53,6 +53,13 @@ class RenderParams(BaseModel):
     floor_margin_m: float = Field(2.0, ge=0.0, le=20.0, description="lab floor drawn around the tarp (m)")
     wall_distance_m: float = Field(5.0, gt=0.5, le=50.0, description="ground farther than this shows the lab wall")
     exposure_s: float = Field(0.03, ge=0.0, le=0.2, description="exposure time for motion blur (s)")
+    clip_order: Literal["before_blur", "after_blur"] = Field(
+        "before_blur",
+        description="where the 8-bit clip falls against the exposure's motion blur: before_blur (the fifth pass's "
+        "world: glare clipped at 255, then smeared, so a moving glint dims) or after_blur (as a sensor does: light "
+        "integrated over the exposure, then clipped, so an over-exposed glint smears into a saturated streak); "
+        "docs/simulator.md 'Sixth pass'",
+    )
     noise_sigma: float = Field(1.0, ge=0.0, le=50.0, description="sensor noise std dev (grey levels), frame0")
     sharpen_amount: float = Field(
         0.5, ge=0.0, le=5.0, description="the webcam's own unsharp mask (frame0: dark halos at the tape's edges)"

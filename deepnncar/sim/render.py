@@ -116,12 +116,14 @@ class Renderer:
                     borderValue=self.floor_bgr,
                 )
         self._draw_wall(frame, heading)
-        self._add_glare(frame, map_x, map_y, cam_x, cam_y, c, s)
-        frame = _motion_blur(
-            frame,
-            1 + round(abs(yaw_rate) * p.exposure_s * g.fx),
-            1 + np.rint(abs(speed_mps) * p.exposure_s * g.blur_px_per_m).astype(int),
-        )
+        kx = 1 + round(abs(yaw_rate) * p.exposure_s * g.fx)
+        ky_rows = 1 + np.rint(abs(speed_mps) * p.exposure_s * g.blur_px_per_m).astype(int)
+        if p.clip_order == "after_blur":
+            glare = self._glare(map_x, map_y, cam_x, cam_y, c, s)
+            frame = _expose_then_clip(frame, g.row0, glare, self.lamp_bgr, kx, ky_rows)
+        else:
+            self._add_glare(frame, map_x, map_y, cam_x, cam_y, c, s)
+            frame = _motion_blur(frame, kx, ky_rows)
         if g.bumper_px is not None:  # rides with the camera: never motion-blurred
             frame[g.bumper_px] = self.bumper_bgr
         frame = cv2.multiply(frame, g.shade, dtype=cv2.CV_8U) if g.shade is not None else frame
@@ -148,13 +150,26 @@ class Renderer:
     def _add_glare(
         self, frame: np.ndarray, map_x: np.ndarray, map_y: np.ndarray, cam_x: float, cam_y: float, c: float, s: float
     ) -> None:
-        """Specular glints of the lamps: per pixel, the half vector between lamp and camera (from the coarse grid)
-        against the crinkled tarp's normal, through a Phong lobe, times the gloss. A flat tarp gives one highlight at
-        each lamp's mirror point; the crinkles scatter it into many small glints."""
+        """The glints added to the 8-bit frame in the lamps' colour, each channel rounded and clipped at 255 (clip
+        order "before_blur")."""
+        glare = self._glare(map_x, map_y, cam_x, cam_y, c, s)
+        if glare is None:
+            return
+        row0 = self.geometry.row0
+        glare8 = cv2.merge([cv2.convertScaleAbs(glare, alpha=float(k)) for k in self.lamp_bgr])  # rounds, saturates
+        cv2.add(frame[row0:], glare8, dst=frame[row0:])
+
+    def _glare(
+        self, map_x: np.ndarray, map_y: np.ndarray, cam_x: float, cam_y: float, c: float, s: float
+    ) -> np.ndarray | None:
+        """Specular glints of the lamps, float32 (floor rows, width) in grey levels before the lamp colour, not
+        clipped: per pixel, the half vector between lamp and camera (from the coarse grid) against the crinkled
+        tarp's normal, through a Phong lobe, times the gloss. A flat tarp gives one highlight at each lamp's mirror
+        point; the crinkles scatter it into many small glints. None when there is no glare."""
         p, g = self.params, self.geometry
         if self.glare_gain <= 0 or len(self.lights) == 0:
-            return
-        rows = frame.shape[0] - g.row0
+            return None
+        rows = p.height - g.row0
         # the glints are evaluated on every second pixel and row, then upsampled: a glint spans several pixels, and
         # the lane detector sees the frame squashed to 200x66 anyway
         mx, my = np.ascontiguousarray(map_x[::2, ::2]), np.ascontiguousarray(map_y[::2, ::2])
@@ -188,9 +203,7 @@ class Renderer:
             cv2.scaleAdd(cv2.pow(lamp_cos, p.glare_shininess), weight, total, dst=total)
         gloss = cv2.remap(self.gloss, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0.3)
         glare = cv2.multiply(total, gloss, scale=255.0 * 1.6 * self.glare_gain)
-        glare = cv2.resize(glare, (p.width, rows), interpolation=cv2.INTER_LINEAR)
-        glare8 = cv2.merge([cv2.convertScaleAbs(glare, alpha=float(k)) for k in self.lamp_bgr])  # rounds, saturates
-        cv2.add(frame[g.row0 :], glare8, dst=frame[g.row0 :])
+        return cv2.resize(glare, (p.width, rows), interpolation=cv2.INTER_LINEAR)
 
     def _lamps_in_car_frame(self, cam_x: float, cam_y: float, c: float, s: float) -> tuple[np.ndarray, list[float]]:
         """Each lamp relative to the lens's foot in the car frame, as float32 (lamps, 4): x, y, z and z squared (in
@@ -283,6 +296,20 @@ def _pixels(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(rows, columns) of a 2-D mask's set pixels."""
     rows, cols = np.nonzero(mask)
     return rows, cols
+
+
+def _expose_then_clip(
+    frame: np.ndarray, row0: int, glare: np.ndarray | None, lamp_bgr: np.ndarray, kx: int, ky_rows: np.ndarray
+) -> np.ndarray:
+    """The sensor's order (clip_order "after_blur"): the light, glare included and unclipped, is integrated over
+    the exposure (the motion blur), then converted to 8 bits once, rounding and saturating at 255. A glint brighter
+    than full scale therefore stays saturated along as much of its smear as its energy covers: a streak along the
+    image motion, where clipping first would spread 255 and dim it. At rest (no blur) the frame is the same as with
+    clipping first: round(a + x) = a + round(x) for whole a, and both saturate at 255."""
+    light = frame.astype(np.float32)
+    if glare is not None:
+        light[row0:] += cv2.merge([glare * float(k) for k in lamp_bgr])
+    return cv2.convertScaleAbs(_motion_blur(light, kx, ky_rows))
 
 
 def _motion_blur(frame: np.ndarray, kx: int, ky_rows: np.ndarray) -> np.ndarray:
