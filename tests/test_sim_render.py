@@ -124,3 +124,41 @@ def test_texture_is_cached_on_disk_and_reused(tmp_path, monkeypatch) -> None:
     monkeypatch.setattr(render_mod, "_build_texture", lambda *_a, **_k: calls.append(1))
     second = render_mod.Renderer(track, render_mod.RenderParams())
     assert calls == [] and np.array_equal(first.texture, second.texture)
+
+
+def test_clip_after_blur_smears_an_over_exposed_glint_into_a_saturated_streak() -> None:
+    """clip_order "after_blur" (docs/simulator.md "Sixth pass"): a glint far above full scale, integrated over an
+    exposure that moves it ky rows, is saturated on all ky rows; clipped first, the same smear is dim."""
+    from deepnncar.sim.render import _expose_then_clip, _motion_blur
+
+    ky = 7
+    frame = np.full((40, 20, 3), 60, np.uint8)
+    glare = np.zeros((40, 20), np.float32)
+    glare[20, 10] = 2000.0  # grey levels before the lamp colour, ~8x full scale
+    white = np.ones(3, np.float32)
+    ky_rows = np.full(40, ky)
+    after = _expose_then_clip(frame, 0, glare, white, 1, ky_rows)
+    column = after[:, 10, 0]
+    assert int((column == 255).sum()) == ky  # (6 x 60 + 2060) / 7 = 345 -> 255 on every row it reaches
+    clipped_first = frame.copy()
+    clipped_first[20, 10] = 255
+    before = _motion_blur(clipped_first, 1, ky_rows)
+    assert int(before[:, 10, 0].max()) == round((6 * 60 + 255) / 7)  # 88: the smear of a clipped glint is dim
+    # a glint below full scale is not brightened: the same energy, spread the same way, in either order
+    glare[20, 10] = 100.0
+    faint = _expose_then_clip(frame, 0, glare, white, 1, ky_rows)[:, 10, 0]
+    assert int(faint.max()) == round((6 * 60 + 160) / 7)
+
+
+def test_clip_order_changes_nothing_at_rest_and_adds_bright_glints_when_moving(straight_track: Track) -> None:
+    """At rest there is no smear, so both orders give the same frame; moving, clipping after the blur keeps more
+    glint pixels at the lane detector's white threshold than clipping first."""
+    first = Renderer(straight_track, RenderParams(**FAST))
+    after = Renderer(straight_track, RenderParams(**FAST, clip_order="after_blur"))
+    x, y, h = rear_pose(straight_track, 1.0)
+    rest = [r.render(x, y, h, 0.0, 0.0, np.random.default_rng(0)) for r in (first, after)]
+    assert np.array_equal(rest[0], rest[1])
+    moving = [r.render(x, y, h, 0.65, 0.0, np.random.default_rng(0)) for r in (first, after)]
+    assert not np.array_equal(moving[0], moving[1])
+    bright = [int((cv2.cvtColor(f, cv2.COLOR_BGR2GRAY) >= 215).sum()) for f in moving]
+    assert bright[1] > bright[0]

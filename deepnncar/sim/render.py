@@ -118,7 +118,7 @@ class Renderer:
         self._draw_wall(frame, heading)
         kx = 1 + round(abs(yaw_rate) * p.exposure_s * g.fx)
         ky_rows = 1 + np.rint(abs(speed_mps) * p.exposure_s * g.blur_px_per_m).astype(int)
-        if p.clip_order == "after_blur":
+        if p.clip_order == "after_blur" and (kx > 1 or ky_rows.max() > 1):  # no smear: the order does not matter
             glare = self._glare(map_x, map_y, cam_x, cam_y, c, s)
             frame = _expose_then_clip(frame, g.row0, glare, self.lamp_bgr, kx, ky_rows)
         else:
@@ -304,8 +304,8 @@ def _expose_then_clip(
     """The sensor's order (clip_order "after_blur"): the light, glare included and unclipped, is integrated over
     the exposure (the motion blur), then converted to 8 bits once, rounding and saturating at 255. A glint brighter
     than full scale therefore stays saturated along as much of its smear as its energy covers: a streak along the
-    image motion, where clipping first would spread 255 and dim it. At rest (no blur) the frame is the same as with
-    clipping first: round(a + x) = a + round(x) for whole a, and both saturate at 255."""
+    image motion, where clipping first would spread 255 and dim it. Without a smear the order does not matter, and
+    Renderer.render then takes the clip-first path (it rounds each channel's glare on its own)."""
     light = frame.astype(np.float32)
     if glare is not None:
         light[row0:] += cv2.merge([glare * float(k) for k in lamp_bgr])
