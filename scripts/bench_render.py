@@ -2,6 +2,7 @@
 mean CPU ms of each (time.process_time: steadier than the wall clock on a loaded machine).
 
 Usage: python scripts/bench_render.py [--track configs/tracks/track1.yaml] [--frames 600] [--save /tmp/frame.png]
+       [--set render.clip_order=after_blur ...]   (SimParams keys, e.g. docs/simulator.md "Sixth pass")
 """
 
 from __future__ import annotations
@@ -9,10 +10,15 @@ from __future__ import annotations
 import argparse
 import time
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
+from pydantic import ValidationError
 
+from deepnncar.commands.common import parse_set
+from deepnncar.config import set_key
+from deepnncar.errors import UserError
 from deepnncar.paths import tracks_dir
 from deepnncar.sim.expert import PurePursuitExpert
 from deepnncar.sim.params import SimParams
@@ -25,10 +31,21 @@ def main() -> None:
     ap.add_argument("--track", type=Path, default=tracks_dir() / "track1.yaml")
     ap.add_argument("--frames", type=int, default=600)
     ap.add_argument("--save", type=Path, default=None, help="write the last frame here (PNG)")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="a SimParams key, dotted")
     args = ap.parse_args()
+    try:
+        raw: dict[str, Any] = {}
+        for key, value in parse_set(args.set).items():
+            set_key(raw, key, value)
+        params = SimParams.model_validate(raw)
+    except ValidationError as e:
+        first = e.errors()[0]
+        ap.error(f"--set {'.'.join(str(x) for x in first['loc'])}: {first['msg']}")
+    except UserError as e:
+        ap.error(str(e))
 
     t0 = time.perf_counter()
-    world = World(load_track(args.track), SimParams(), seed=0)
+    world = World(load_track(args.track), params, seed=0)
     world.render()
     print(f"world + texture build: {(time.perf_counter() - t0) * 1e3:.0f} ms")
     expert = PurePursuitExpert(world.track)

@@ -83,6 +83,11 @@ def test_a_flat_curve_misses_the_goal(fit) -> None:
     assert not g["met"]
 
 
+# Options added after docs/fit/fit.json was made, with the value that leaves the fit's world as it was
+# (docs/simulator.md "Sixth pass": clip_order before_blur is the render the fifth pass ran, byte for byte).
+ADDED_SINCE_THE_FIT = (("render", "clip_order", "before_blur"),)
+
+
 def test_the_config_freezes_the_world_the_committed_fit_ran_on() -> None:
     """Issue 12 compares the blended strategies on this world: its parameters and the LEC are the fit's."""
     import hashlib
@@ -91,7 +96,11 @@ def test_the_config_freezes_the_world_the_committed_fit_ran_on() -> None:
     fit_json = json.loads((project_root() / "docs" / "fit" / "fit.json").read_text())
     world = fit_json["world"]
     cfg = load_config()
-    assert json.loads(cfg.sim.model_dump_json()) == world["sim"]
+    sim = json.loads(cfg.sim.model_dump_json())
+    for section, name, old_world in ADDED_SINCE_THE_FIT:  # at the value that renders the fit's world, then dropped
+        assert name not in world["sim"][section]
+        assert sim[section].pop(name) == old_world
+    assert sim == world["sim"]
     assert Path(cfg.lec.model).resolve() == (project_root() / world["lec_model"]).resolve()
     assert hashlib.sha256((project_root() / cfg.lec.model).read_bytes()).hexdigest() == world["lec_onnx_sha256"]
     track = project_root() / world["track"]  # the track the fit ran on is the one track1 names now

@@ -26,7 +26,9 @@ import numpy as np
 from deepnncar.lane_detection import LaneDetectionParams
 
 OVERLAY_ROWS = 66  # the real frame's three lines of red text end at row 64 of 240
-TAPE_MIN_AREA = 40  # px of the 200x66 frame; the real frame's glints cover at most 25
+# px of the 200x66 frame. frame0's largest glint (rows 41-49, cols 26-39) covers 55 px, so this rule lists it as a
+# third "tape"; scripts/glint_shape.py separates glints from tape at 100 px (docs/simulator.md "Sixth pass")
+TAPE_MIN_AREA = 40
 
 
 @dataclass(frozen=True)
