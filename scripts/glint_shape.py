@@ -194,6 +194,29 @@ def measure(frame_bgr: np.ndarray, ld: LaneDetectionParams, min_area: int, tape_
     return out
 
 
+def unclipped_glare(lit: Renderer, pose: cc.Pose, wheelbase_m: float, rows: tuple[int, int]) -> dict[str, Any]:
+    """The glare before any clipping (grey levels, before the lamp colour) at the pose, in the camera rows `rows`:
+    how far it over-exposes decides what clip_order after_blur changes (docs/simulator.md "Sixth pass")."""
+    x, y, h = lit.track.pose_at(pose.s)
+    x, y = x - pose.lateral_offset_m * math.sin(h), y + pose.lateral_offset_m * math.cos(h)
+    c, s = math.cos(h), math.sin(h)
+    p, g = lit.params, lit.geometry
+    cam_x, cam_y = x - wheelbase_m / 2 * c + p.mount_forward_m * c, y - wheelbase_m / 2 * s + p.mount_forward_m * s
+    inv = 1.0 / p.texture_m_per_px
+    map_x = cv2.addWeighted(g.gx, c * inv, g.gy, -s * inv, (cam_x - lit.x0) * inv)
+    map_y = cv2.addWeighted(g.gx, -s * inv, g.gy, -c * inv, (lit.y_top - cam_y) * inv)
+    glare = lit._glare(map_x, map_y, cam_x, cam_y, c, s)
+    if glare is None:
+        return {"rows": list(rows), "max": 0.0}
+    band = glare[rows[0] - g.row0 : rows[1] + 1 - g.row0]
+    pct = np.percentile(band, [50, 90, 99, 99.9, 100])
+    return {
+        "rows": list(rows),
+        "percentiles_50_90_99_99.9_100": [float(v) for v in pct],
+        "share_over_255": float((band > 255).mean()),
+    }
+
+
 def mean_of(dicts: list[dict[str, Any]]) -> dict[str, Any]:
     """Element-wise mean of nested dicts of numbers (bools as shares, lists element-wise)."""
     first = dicts[0]
@@ -245,6 +268,8 @@ def main() -> None:
         "sim": {},
     }
     r0, r1 = ld.roi_rows
+    full_rows = result["real_frame0"]["full"]["rows"]
+    result["sim_glare_unclipped"] = unclipped_glare(lit, cc.DEFAULT_POSE, cfg.sim.vehicle.wheelbase_m, full_rows)
     for speed in speeds:
         per_seed = []
         for seed in seeds:
