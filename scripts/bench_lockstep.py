@@ -1,7 +1,7 @@
 """Benchmark the lockstep simulator: simulated seconds per wall second (x real time) for cv and lec on a track.
 
 Usage: python scripts/bench_lockstep.py [--strategy cv,lec] [--track track1] [--speed 0.45] [--seconds 60]
-       [--repeat 3] [--opencv-threads N]
+       [--repeat 3] [--opencv-threads N] [--set KEY=VALUE ...]
 
 Prints simulated seconds per wall second and per CPU second of the process (less sensitive to a loaded machine).
 Run it side by side with an older checkout (e.g. PYTHONPATH=OLD_SRC python scripts/bench_lockstep.py) in one shell
@@ -16,13 +16,17 @@ import time
 import cv2
 
 from deepnncar.build import build_cycle, build_world, load_lec
-from deepnncar.config import load_config
+from deepnncar.commands.common import parse_set
+from deepnncar.config import Config, load_config
+from deepnncar.errors import UserError
 from deepnncar.lab.evaluation import RunSpec, run_config
 from deepnncar.lab.lockstep import build_lockstep
 
 
-def one(strategy: str, track: str, speed: float, seconds: float, lec: object | None) -> tuple[float, float, int]:
-    cfg = run_config(load_config(), RunSpec(strategy, speed, track, 1))
+def one(
+    base: Config, strategy: str, track: str, speed: float, seconds: float, lec: object | None
+) -> tuple[float, float, int]:
+    cfg = run_config(base, RunSpec(strategy, speed, track, 1))
     world = build_world(cfg)
     world.render()  # texture build and camera maps are start-up, not lockstep speed
     lockstep = build_lockstep(cfg, world, build_cycle(cfg, lec=lec))
@@ -46,15 +50,19 @@ def main() -> None:
         help="OpenCV's worker threads (default: OpenCV's own choice); 1 counts the work alone, without the workers' "
         "waiting, the steadiest CPU figure on a loaded machine",
     )
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="a config key, dotted")
     args = ap.parse_args()
+    try:
+        cfg = load_config(overrides=parse_set(args.set))
+    except UserError as e:
+        ap.error(str(e))
     if args.opencv_threads is not None:
         cv2.setNumThreads(args.opencv_threads)
-    cfg = load_config()
     lec = load_lec(cfg)
     for strategy in args.strategy.split(","):
         ratios, cpu_ratios = [], []
         for _ in range(args.repeat):
-            ratio, cpu_ratio, cycles = one(strategy, args.track, args.speed, args.seconds, lec)
+            ratio, cpu_ratio, cycles = one(cfg, strategy, args.track, args.speed, args.seconds, lec)
             ratios.append(ratio)
             cpu_ratios.append(cpu_ratio)
         ratios.sort()

@@ -17,7 +17,7 @@ Shape, on the glint mask:
 - Hough on the glints alone: the lane detector's own chain (blur, mask, Canny, HoughLines with the paper's
   settings) on the frame with the tape pixels painted tarp-dark, per ROI: does a glint alone make a "lane"?
 
-The same at full resolution (320x240, rows 109-222, which the ROI rows come from) is reported as "full", with the
+The same at full resolution (320x240, rows 109-221, which the ROI rows come from) is reported as "full", with the
 components' area floor scaled by the squash (x5.8).
 
 Usage: python scripts/glint_shape.py [--speeds 0,0.35] [--seeds 0,1,2] [--out docs/fit/diagnosis/sixth/glint-shape.json]
