@@ -123,7 +123,7 @@ def _two_servers(runtime_dir: Path) -> None:
                     done.add("cv" if rep is cv else "lec")
 
 
-def _garbage_sender(runtime_dir: Path) -> None:
+def _garbage_sender(runtime_dir: Path, received: Any) -> None:
     ctx = zmq.Context()
     raw = ctx.socket(zmq.PUSH)
     raw.linger = 2000
@@ -140,7 +140,7 @@ def _garbage_sender(runtime_dir: Path) -> None:
     ctx.term()
     with Bus(runtime_dir, "test-pusher") as bus:
         assert bus.pusher("supervisor.heartbeat").send(make("heartbeat", dict(good, name="test-bus")))
-        time.sleep(0.2)  # LINGER is 0 on the bus: give the io thread a moment to flush before closing
+        received.wait(CHILD_TIMEOUT_S)  # LINGER is 0 on the bus: closing before the pull has it would drop it
 
 
 # -- tests ---------------------------------------------------------------------------------------------------------
@@ -259,7 +259,8 @@ def test_garbage_on_live_socket_is_counted_and_dropped(runtime_dir: Path, caplog
     caplog.set_level(logging.WARNING)
     with Bus(runtime_dir, "test-supervisor") as bus:
         pull = bus.puller("supervisor.heartbeat")
-        proc = SPAWN.Process(target=_garbage_sender, args=(runtime_dir,))
+        received = SPAWN.Event()
+        proc = SPAWN.Process(target=_garbage_sender, args=(runtime_dir, received))
         proc.start()
         try:
             assert bus.poll([pull], CHILD_TIMEOUT_S * 1000) == [pull]
@@ -269,9 +270,11 @@ def test_garbage_on_live_socket_is_counted_and_dropped(runtime_dir: Path, caplog
             logged = [r for r in caplog.records if "dropped bad message on supervisor.heartbeat" in r.getMessage()]
             assert len(logged) == 1  # rate-limited: one line for the burst
             second = pull.recv(CHILD_TIMEOUT_S * 1000)
+            received.set()
             assert second is not None and second.name == "test-bus"
             assert bus.handled["supervisor.heartbeat"] == 2
         finally:
+            received.set()
             _join(proc)
 
 
