@@ -28,6 +28,7 @@ from pathlib import Path
 from typing import Any
 
 from deepnncar.commands.common import parse_set
+from deepnncar.errors import EXIT_USER_ERROR, UserError
 from deepnncar.report.paper import PAPER_CURVED_OOT, PAPER_SPEEDS_MPS, PAPER_TRACK1_OOT
 
 STRATEGIES = ("cv", "lec")  # the paper's two baselines; nothing blended ever enters the fit
@@ -55,9 +56,8 @@ class FreeParameter:
         try:
             return int(text) if self.kind == "integer" else float(text)
         except ValueError:
-            raise SystemExit(
-                f"--grid {self.key}: {text!r} is not a{'n integer' if self.kind == 'integer' else ' number'}"
-            ) from None
+            kind = "an integer" if self.kind == "integer" else "a number"
+            raise UserError(f"--grid {self.key}", f"{text!r} is not {kind}") from None
 
 
 # At most three, each a physical quantity that the reference data cannot pin down (docs/simulator.md). The glare's
@@ -185,9 +185,12 @@ def objective(table: dict[str, Any], curved_weight: float) -> float:
 
 
 class Fit:
-    def __init__(self, args: argparse.Namespace, pool: ProcessPoolExecutor) -> None:
+    def __init__(
+        self, args: argparse.Namespace, pool: ProcessPoolExecutor, params: tuple[FreeParameter, ...] = FREE_PARAMETERS
+    ) -> None:
         self.args = args
         self.pool = pool
+        self.params = params
         self.base = parse_set(args.set or [])
         self.progress = args.out / "progress.jsonl"
         self.evaluations: list[dict[str, Any]] = []
@@ -197,8 +200,8 @@ class Fit:
         self.t0 = time.perf_counter()
 
     def evaluate(self, values: tuple[Any, ...], seeds: list[int], laps: int, stage: str) -> dict[str, Any]:
-        overrides = {**self.base, **{p.key: v for p, v in zip(FREE_PARAMETERS, values, strict=True)}}
-        named = dict(zip([p.key for p in FREE_PARAMETERS], values, strict=True))
+        overrides = {**self.base, **{p.key: v for p, v in zip(self.params, values, strict=True)}}
+        named = dict(zip([p.key for p in self.params], values, strict=True))
         reused: list[dict[str, Any]] = []
         done: set[tuple[str, float, int]] = set()
         for r in self.reusable():
@@ -221,7 +224,7 @@ class Fit:
                     json.dumps(
                         {
                             "stage": stage,
-                            "values": dict(zip([p.key for p in FREE_PARAMETERS], values, strict=True)),
+                            "values": dict(zip([p.key for p in self.params], values, strict=True)),
                             **rows[-1],
                         }
                     )
@@ -230,7 +233,7 @@ class Fit:
         table = cell_table(rows, laps)
         entry = {
             "stage": stage,
-            "values": dict(zip([p.key for p in FREE_PARAMETERS], values, strict=True)),
+            "values": dict(zip([p.key for p in self.params], values, strict=True)),
             "seeds": seeds,
             "laps": laps,
             "objective": objective(table, self.args.curved_weight),
@@ -263,13 +266,13 @@ class Fit:
         """Coordinate descent: each parameter in turn over its coarse grid, the others at their best so far; every
         point is scored on all twenty cells (one seed, --coarse-laps laps per run)."""
         a = self.args
-        values = {p.key: p.coarse[0] for p in FREE_PARAMETERS}
+        values = {p.key: p.coarse[0] for p in self.params}
         seen: dict[tuple[float, ...], dict[str, Any]] = {}
         best: dict[str, Any] | None = None
         for _ in range(a.sweeps):
-            for p in FREE_PARAMETERS:
+            for p in self.params:
                 for v in p.coarse:
-                    point = tuple(v if q.key == p.key else values[q.key] for q in FREE_PARAMETERS)
+                    point = tuple(v if q.key == p.key else values[q.key] for q in self.params)
                     if point in seen or self.over_budget():
                         continue
                     seen[point] = self.evaluate(point, [a.seeds[0]], a.coarse_laps, "coarse")
@@ -282,11 +285,11 @@ class Fit:
 
     def run(self) -> dict[str, Any]:
         a = self.args
-        if a.no_search or not FREE_PARAMETERS:  # the final evaluation only, at each parameter's first grid value
-            values = tuple(p.coarse[0] for p in FREE_PARAMETERS)
+        if a.no_search or not self.params:  # the final evaluation only, at each parameter's first grid value
+            values = tuple(p.coarse[0] for p in self.params)
         else:
             best = self.search()
-            values = tuple(best["values"][p.key] for p in FREE_PARAMETERS)
+            values = tuple(best["values"][p.key] for p in self.params)
         final = self.evaluate(values, a.seeds, a.laps, "final")
         return {
             "world": world_record({**self.base, **final["values"]}),
@@ -297,7 +300,7 @@ class Fit:
             },
             "free_parameters": [
                 {"key": p.key, "name": p.name, "unit": p.unit, "bounds": p.bounds, "coarse_grid": p.coarse}
-                for p in FREE_PARAMETERS
+                for p in self.params
             ],
             "fixed_overrides": self.base,
             "fitted": final["values"],
@@ -317,10 +320,10 @@ class Fit:
         }
 
 
-def prerun(args: argparse.Namespace, pool: ProcessPoolExecutor) -> None:
+def prerun(args: argparse.Namespace, pool: ProcessPoolExecutor, params: tuple[FreeParameter, ...]) -> None:
     """One baseline's runs at the first grid values, written as a fit writes them, so a fit started later (e.g.
     once the LEC is trained) takes them with --reuse instead of running them again."""
-    values = {p.key: p.coarse[0] for p in FREE_PARAMETERS}
+    values = {p.key: p.coarse[0] for p in params}
     overrides = {**parse_set(args.set or []), **values}
     jobs = [
         pool.submit(run_cell, overrides, args.only, v, seed, args.laps) for seed in args.seeds for v in PAPER_SPEEDS_MPS
@@ -332,24 +335,23 @@ def prerun(args: argparse.Namespace, pool: ProcessPoolExecutor) -> None:
         print(json.dumps(row), flush=True)
 
 
-def set_grids(items: list[str]) -> None:
-    """--grid KEY=V1,...: that parameter's coarse grid; an optional parameter named here becomes free."""
-    global FREE_PARAMETERS
+def set_grids(items: list[str], free: tuple[FreeParameter, ...] = FREE_PARAMETERS) -> tuple[FreeParameter, ...]:
+    """The free parameters with --grid KEY=V1,...'s coarse grids; an optional parameter named here becomes free."""
     grids = {}
     for item in items:
         key, _, values = item.partition("=")
         grids[key] = tuple(values.split(","))
-    known = (*FREE_PARAMETERS, *(p for p in OPTIONAL_PARAMETERS if p.key in grids))
+    known = (*free, *(p for p in OPTIONAL_PARAMETERS if p.key in grids))
     unknown = set(grids) - {p.key for p in known}
     if unknown:
-        raise SystemExit(f"--grid: {sorted(unknown)} is not a free parameter")
+        raise UserError("--grid", f"{sorted(unknown)} is not a free parameter")
     params = []
     for p in known:
         grid = tuple(p.parse(v) for v in grids[p.key]) if p.key in grids else p.coarse
         if not all(p.admits(v) for v in grid):
-            raise SystemExit(f"--grid {p.key}: values must lie within {p.bounds}")
+            raise UserError(f"--grid {p.key}", f"values must lie within {p.bounds}")
         params.append(FreeParameter(p.key, p.name, p.unit, p.bounds, grid, p.kind))
-    FREE_PARAMETERS = tuple(params)
+    return tuple(params)
 
 
 def markdown(rows: list[dict[str, Any]], laps: int) -> str:
@@ -421,16 +423,20 @@ def main() -> None:
         return
     if args.out is None:
         ap.error("--out is required")
-    set_grids(args.grid)
+    try:
+        params = set_grids(args.grid)
+    except UserError as err:  # one line, exit 2
+        print(err, file=sys.stderr)
+        raise SystemExit(EXIT_USER_ERROR) from None
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "progress.jsonl").unlink(missing_ok=True)
     (args.out / "runs.jsonl").unlink(missing_ok=True)
     ctx = multiprocessing.get_context("spawn")
     with ProcessPoolExecutor(args.jobs, mp_context=ctx, initializer=_init_worker) as pool:
         if args.only is not None:
-            prerun(args, pool)
+            prerun(args, pool, params)
             return
-        result = Fit(args, pool).run()
+        result = Fit(args, pool, params).run()
     (args.out / "fit.json").write_text(json.dumps(result, indent=1) + "\n")
     print(markdown(result["runs"], args.laps))
     print(

@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 
 from deepnncar.config import load_config, resolve_track
+from deepnncar.errors import UserError
 from deepnncar.paths import project_root
 from deepnncar.report.paper import PAPER_CURVED_OOT, PAPER_SPEEDS_MPS, PAPER_TRACK1_OOT
 
@@ -112,27 +114,42 @@ def test_the_fit_frees_exactly_the_camera_paths_two_unknowns(fit) -> None:
         ("sim.world.capture_path", "choice", ("direct", "actors")),
         ("sim.world.capture_buffers", "integer", (4, 5)),
     ]
-    saved = fit.FREE_PARAMETERS
-    try:
-        fit.set_grids(["sim.world.frame_age_s=0.2,0.3", "sim.world.capture_buffers=5"])
-        grids = {p.key: p.coarse for p in fit.FREE_PARAMETERS}
-        assert grids == {
-            "sim.world.capture_path": ("direct", "actors"),
-            "sim.world.capture_buffers": (5,),
-            "sim.world.frame_age_s": (0.2, 0.3),
-        }
-        assert isinstance(grids["sim.world.capture_buffers"][0], int)  # the config's integer, not 5.0
-        fit.FREE_PARAMETERS = saved
-        for bad, message in (
-            ("sim.render.glare_gain=1.0", "not a free parameter"),
-            ("sim.world.capture_buffers=3", "within"),  # the driver grants the 4 OpenCV asks for
-            ("sim.world.capture_buffers=4.5", "not an integer"),
-            ("sim.world.capture_path=gstreamer", "within"),
-        ):
-            with pytest.raises(SystemExit, match=message):
-                fit.set_grids([bad])
-    finally:
-        fit.FREE_PARAMETERS = saved  # set_grids rebinds the module's tuple; the module is shared by this file's tests
+    grids = {p.key: p.coarse for p in fit.set_grids(["sim.world.frame_age_s=0.2,0.3", "sim.world.capture_buffers=5"])}
+    assert grids == {
+        "sim.world.capture_path": ("direct", "actors"),
+        "sim.world.capture_buffers": (5,),
+        "sim.world.frame_age_s": (0.2, 0.3),
+    }
+    assert isinstance(grids["sim.world.capture_buffers"][0], int)  # the config's integer, not 5.0
+    assert [p.coarse for p in fit.FREE_PARAMETERS] == [("direct", "actors"), (4, 5)]  # a new tuple, not the module's
+    for bad, message in (
+        ("sim.render.glare_gain=1.0", "not a free parameter"),
+        ("sim.world.capture_buffers=3", "within"),  # the driver grants the 4 OpenCV asks for
+        ("sim.world.capture_buffers=4.5", "not an integer"),
+        ("sim.world.capture_path=gstreamer", "within"),
+    ):
+        with pytest.raises(UserError, match=message):
+            fit.set_grids([bad])
+
+
+def test_a_bad_grid_is_one_line_and_exit_2(tmp_path: Path) -> None:
+    out = tmp_path / "fit"
+    proc = subprocess.run(
+        [
+            sys.executable,
+            str(project_root() / "scripts" / "fit_world.py"),
+            "--out",
+            str(out),
+            "--grid",
+            "sim.world.capture_buffers=3",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == 2
+    assert proc.stderr.strip() == "--grid sim.world.capture_buffers: values must lie within (4, 5)"
+    assert not out.exists()  # nothing written before the input was checked
 
 
 def test_a_fit_never_repeats_a_run_it_has_or_is_given(fit, tmp_path: Path) -> None:
