@@ -25,7 +25,7 @@ from wire import make
 
 from deepnncar.errors import BadMessage, UserError
 from deepnncar.messaging import codec, registry
-from deepnncar.messaging.bus import Bus
+from deepnncar.messaging.bus import IPC_RECONNECT_MAX_MS, IPC_RECONNECT_MS, Bus
 from deepnncar.messaging.runtime_dir import (
     check_runtime_dir,
     create_runtime_dir,
@@ -273,6 +273,22 @@ def test_garbage_on_live_socket_is_counted_and_dropped(runtime_dir: Path, caplog
             assert bus.handled["supervisor.heartbeat"] == 2
         finally:
             _join(proc)
+
+
+def test_ipc_subscriber_connected_before_the_bind_hears_the_publisher(runtime_dir: Path) -> None:
+    """An actor may connect before its peer binds (the RL's cv.out and lec.out at start-up): its ipc connects retry
+    within a few ms, not libzmq's default 100 ms, and the link works once the peer is there."""
+    with Bus(runtime_dir, "test-sub") as early, Bus(runtime_dir, "test-pub") as late:
+        sub = early.subscriber("cv.out")
+        assert sub.socket.getsockopt(zmq.RECONNECT_IVL) == IPC_RECONNECT_MS
+        assert sub.socket.getsockopt(zmq.RECONNECT_IVL_MAX) == IPC_RECONNECT_MAX_MS
+        pub = late.publisher("cv.out")
+        assert pub.socket.getsockopt(zmq.RECONNECT_IVL) == 100  # a binding socket keeps libzmq's default
+        got, deadline = None, time.monotonic() + CHILD_TIMEOUT_S
+        while got is None and time.monotonic() < deadline:  # PUB drops what it sends before the SUB is joined
+            assert pub.send(make("cv_reply", _cv_fields(7)))
+            got = sub.recv(10)
+        assert got is not None and got.label == 7
 
 
 def test_malformed_reply_resets_requester(runtime_dir: Path) -> None:

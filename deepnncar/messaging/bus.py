@@ -35,6 +35,12 @@ MAX_DRAIN = 1000  # recv_latest gives up draining after this many, so a flooding
 LOG_EVERY_S = 5.0  # at most one "rejected" log line per endpoint per this interval
 ARRAY_HWM = 4  # queue depth for image-carrying streams: latest-only, and bounds memory (230 KB a frame)
 SCALAR_HWM = 100
+# An actor may connect before its peer binds (start-up, a restart). libzmq retries an ipc connect only after
+# RECONNECT_IVL, 100 ms by default: a subscriber missed what was published in that gap and a request waited it out,
+# so a run's first cycle could miss its deadline (docs/results.md, issue 13). On the car's own ipc links a retry is
+# one cheap syscall; backing off to 20 ms bounds what a dead peer costs.
+IPC_RECONNECT_MS = 5
+IPC_RECONNECT_MAX_MS = 20
 
 # Plain ints: pyzmq's flag enums cost a Python-level __and__ per test, on the hot path of every actor
 POLLIN = int(zmq.POLLIN)
@@ -413,6 +419,9 @@ class Bus:
                 if isinstance(curve, CurveServer) and self._authenticator is None:
                     self._authenticator = start_authenticator(self.context, curve.allowed_clients_dir, self.log)
                 curve.apply(sock)
+            elif not bind:
+                sock.setsockopt(zmq.RECONNECT_IVL, IPC_RECONNECT_MS)
+                sock.setsockopt(zmq.RECONNECT_IVL_MAX, IPC_RECONNECT_MAX_MS)
             if bind:
                 sock.bind(address)
                 address = sock.getsockopt_string(zmq.LAST_ENDPOINT)  # resolves "tcp://...:*" to the real port
