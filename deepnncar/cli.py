@@ -37,24 +37,34 @@ class OneLineParser(argparse.ArgumentParser):
         sys.exit(EXIT_USER_ERROR)
 
 
-def build_parser() -> argparse.ArgumentParser:
+def command_module(command: str) -> str | None:
+    """The module of a sub-command (`train-forecaster` -> `train_forecaster`), None if there is none."""
+    name = command.replace("-", "_")
+    return name if name in COMMAND_MODULES else None
+
+
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The whole command line, or only `command`'s sub-parser when it names one: `deepnncar up` then imports no
+    other command's module (the start-up's first phase, docs/results.md, issue 13)."""
     import importlib
 
     parser = OneLineParser(prog="deepnncar", description=__doc__)
     parser.add_argument("--version", action="version", version=f"deepnncar {__version__}")
     subparsers = parser.add_subparsers(dest="command", required=True, parser_class=OneLineParser)
-    for name in COMMAND_MODULES:
+    only = None if command is None else command_module(command)
+    for name in COMMAND_MODULES if only is None else (only,):
         importlib.import_module(f"deepnncar.commands.{name}").add_parser(subparsers)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    if (sys.argv[1:] if argv is None else argv)[:1] == ["up"] and "numpy" not in sys.modules:
+    args_in = sys.argv[1:] if argv is None else argv
+    if args_in[:1] == ["up"] and "numpy" not in sys.modules:
         # The supervisor does no linear algebra. With OpenBLAS held to one thread, importing numpy (the parser does)
         # starts no thread, so `up` is single-threaded until its bus opens and can fork the zygote from itself,
         # sharing its libraries with every actor (deepnncar/runtime/process_start.py). The actors had it anyway.
         os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-    args = build_parser().parse_args(argv)
+    args = build_parser(args_in[0] if args_in else None).parse_args(argv)
     try:
         return int(args.func(args))
     except UserError as exc:

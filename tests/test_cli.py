@@ -86,3 +86,23 @@ def test_eval_writes_results_and_a_table(tmp_path: Path) -> None:
         # sometimes sees no lane and stops, and the supervisor's stall interventions cost time (docs/simulator.md)
         assert 0.15 < row["mean_speed_mps"] < row["speed"]
     assert "strategy" in result.stdout and "results.json" in result.stdout
+
+
+def test_a_named_command_builds_only_its_own_parser() -> None:
+    """`deepnncar up` imports no other command's module (start-up, docs/results.md issue 13); every module's
+    sub-command is the name `command_module` maps back to it, so each command still finds its parser."""
+    from deepnncar import cli
+
+    full = cli.build_parser()
+    commands = next(a for a in full._actions if a.dest == "command").choices
+    assert {cli.command_module(c) for c in commands} == set(cli.COMMAND_MODULES)
+    for command in commands:
+        only = cli.build_parser(command)
+        assert list(next(a for a in only._actions if a.dest == "command").choices) == [command]
+    assert cli.command_module("frobnicate") is None
+    probe = (
+        "import sys; from deepnncar import cli; cli.build_parser('up');"
+        "print(sorted(m for m in sys.modules if m.startswith('deepnncar.commands.')))"
+    )
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=120, check=True)
+    assert out.stdout.strip() == "['deepnncar.commands.common', 'deepnncar.commands.up']"
