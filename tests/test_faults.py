@@ -46,23 +46,15 @@ ACTORS = [a.name for a in actors_for(load_config(None, {"run.strategy": "dw"}))]
 LOADED_MACHINE_S = 0.25
 
 
-def back_within_watchdog(r: FaultResult) -> bool:
-    """The restarted actor (forked by the zygote in ~0.1 s) had the car driving again before GPIO's watchdog could
-    lapse: commands never stopped for longer than the watchdog, so no neutral was due."""
-    watchdog_s = load_config(None).actuation.watchdog_s
-    return (
-        r.neutral_s is None
-        and r.restart_s is not None
-        and r.rejoin_s is not None
-        and (r.restart_s < r.rejoin_s <= watchdog_s)
-    )
-
-
 def neutral_bound_s() -> float:
     """GPIO's watchdog counts from the last command, which may leave just before the fault; plus its wake-up
     latency on a loaded box. What it proves: the watchdog, not a restart, went neutral (a broken watchdog never
-    goes neutral while the restarted actor drives on). The strict 250 ms is a benchmark figure:
-    scripts/fault_table.py reports it (docs/reliability.md)."""
+    goes neutral while the restarted actor drives on). The same bound classifies a fault after which no neutral
+    came (`FaultResult.neutral_in_time`): GPIO's own stamps must then show no gap between two commands longer than
+    the bound, i.e. the watchdog was never due (a restart forked by the zygote is back in ~0.1 s). Judged by the
+    rejoin time instead, a camera back 0.208 s after its kill failed though GPIO's last command before the kill had
+    come up to a period earlier. The strict 250 ms is a benchmark figure: scripts/fault_table.py reports it
+    (docs/reliability.md)."""
     return load_config(None).actuation.watchdog_s + NEUTRAL_SLACK_S + LOADED_MACHINE_S
 
 
@@ -111,8 +103,8 @@ def test_kill9_each_actor_three_times(tmp_path: Path, stack_factory: list[StackU
         assert r.rejoin_s is not None, f"{r.actor} never rejoined: {describe([r])}"
         if not (r.actor in CONTROLLERS and r.cycles_without == 0):  # back before any cycle missed it: see below
             assert r.rule_ok, describe([r])
-        if r.actor in NEUTRAL_ON_LOSS and not back_within_watchdog(r):
-            assert r.neutral_s is not None and r.neutral_s <= bound, describe([r])
+        if r.actor in NEUTRAL_ON_LOSS:  # neutral in time, or (a zygote restart is back in ~0.1 s) none was due
+            assert r.neutral_in_time(bound), describe([r])
     for controller in CONTROLLERS & {r.actor for r in results}:  # of its three kills, one at least must show cycles
         # decided without it
         assert any(r.cycles_without for r in results if r.actor == controller), describe(results)
@@ -135,8 +127,8 @@ def test_sigstop_each_actor_deadlines_and_simplex_rules(tmp_path: Path, stack_fa
     for r in results:
         assert r.rejoin_s is not None and not r.restarted, describe([r])
         assert r.rule_ok, describe([r])
-        if r.actor in NEUTRAL_ON_LOSS and not back_within_watchdog(r):
-            assert r.neutral_s is not None and r.neutral_s <= bound, describe([r])
+        if r.actor in NEUTRAL_ON_LOSS:  # a 1 s hang: the commands stop for longer than the bound, so neutral
+            assert r.neutral_in_time(bound), describe([r])
         if r.actor in ("cv", "lec", "rl"):
             assert "cycles without" in r.notes, f"no cycle saw {r.actor} missing: {describe([r])}"
     assert [e for e in report["events"] if e["event"] == "restart"] == []

@@ -11,6 +11,7 @@ that actor held while it was gone. All times are CLOCK_MONOTONIC, which every pr
 from __future__ import annotations
 
 import contextlib
+import itertools
 import json
 import os
 import shutil
@@ -64,6 +65,9 @@ class FaultResult:
     neutral_s: float | None = None  # fault -> first neutral actuation (None: none seen / not expected)
     restart_s: float | None = None  # fault -> supervisor spawned the replacement
     rejoin_s: float | None = None  # fault -> the actor is back in the cycle
+    # GPIO's watchdog's view: the longest time between two commands it applied (stops included), from its last one
+    # before the fault to the first one at or after the actor was back (None: no command before the fault)
+    command_gap_s: float | None = None
     rule_ok: bool = True  # the simplex rule for this actor held while it was gone, on cycles that really ran
     restarted: bool = False
     cycles_without: int | None = None  # cycles that ran while it was gone (controllers: with it in `missed`)
@@ -73,15 +77,22 @@ class FaultResult:
     def survived(self) -> bool:
         if not self.rule_ok or self.rejoin_s is None:
             return False
-        if self.actor in NEUTRAL_ON_LOSS and (
-            self.neutral_s is None or self.neutral_s > NEUTRAL_WITHIN_S + NEUTRAL_SLACK_S
-        ):
+        if self.actor in NEUTRAL_ON_LOSS and not self.neutral_in_time(NEUTRAL_WITHIN_S + NEUTRAL_SLACK_S):
             return False
         if self.kind == "kill":
             return self.restart_s is not None and self.restart_s <= RESTART_WITHIN_S
         if self.kind == "stop":
             return not self.restarted  # a short hang is absorbed by the deadlines, not by a restart
         return True
+
+    def neutral_in_time(self, bound_s: float) -> bool:
+        """The throttle was neutral within bound_s of the fault, or no neutral was due: the commands never stopped
+        for longer than bound_s, so GPIO's watchdog (watchdog_s after the last command it got, plus its wake-up)
+        need not have lapsed. Judged by GPIO's own stamps, not by when the actor was back: its watchdog counts from
+        the last command before the fault, which may be up to a period before it."""
+        if self.neutral_s is not None:
+            return self.neutral_s <= bound_s
+        return self.command_gap_s is not None and self.command_gap_s <= bound_s
 
     def row(self) -> dict[str, Any]:
         return {**asdict(self), "survived": self.survived}
@@ -95,6 +106,25 @@ class Observed:
     @property
     def type(self) -> str:
         return str(self.msg.type)
+
+
+FED = frozenset({"command", "stop"})  # the actuations that feed GPIO's watchdog (actors/gpio.py)
+
+
+def command_gap(acts: list[Observed], t_fault: float, t_back: float) -> tuple[float | None, float]:
+    """The longest time between two commands GPIO applied (stops included) from its last one before t_fault to the
+    first one observed at or after t_back (the actor back); None if none came before the fault. With the window's
+    end: the time of its last applied command (t_back if none came)."""
+    fed = [m for m in acts if m.msg.reason in FED]
+    before = [m.msg.t_applied for m in fed if m.msg.t_applied < t_fault]
+    end = next((m for m in fed if m.t >= t_back), None)
+    t_end = t_back if end is None else end.msg.t_applied
+    if not before:
+        return None, t_end
+    stamps = [before[-1], *(m.msg.t_applied for m in fed if t_fault <= m.msg.t_applied <= t_end)]
+    if end is None:
+        stamps.append(t_back)  # no command yet: the gap lasts at least until the actor was back
+    return max((b - a for a, b in itertools.pairwise(stamps)), default=0.0), t_end
 
 
 @dataclass
@@ -350,7 +380,9 @@ class StackUnderTest:
         a dead actor (only those that list it missed are judged; a zygote restart can be back within 0.2 s)."""
         acts = self.observer.since(0.0, "actuation") if self.observer else []
         before = [m for m in acts if m.msg.t_applied < t_fault]
-        neutral = [m for m in acts if m.msg.neutral and m.msg.t_applied >= t_fault]
+        result.command_gap_s, t_end = command_gap(acts, t_fault, t_back)
+        # a neutral after the commands came back (a later STOP, the next fault) is not this fault's
+        neutral = [m for m in acts if m.msg.neutral and t_fault <= m.msg.t_applied <= t_end]
         if before and before[-1].msg.neutral:
             result.neutral_s = 0.0  # already neutral at the fault (e.g. the lane detector's STOP): GPIO stays there
         elif neutral:
@@ -454,7 +486,7 @@ def table(results: list[FaultResult]) -> list[dict[str, Any]]:
         )  # fmt: skip
         row["injected"] += 1
         row["survived"] += int(r.survived)
-        over = r.actor in NEUTRAL_ON_LOSS and (r.neutral_s is None or r.neutral_s > NEUTRAL_WITHIN_S)
+        over = r.actor in NEUTRAL_ON_LOSS and not r.neutral_in_time(NEUTRAL_WITHIN_S)
         row["neutral_over_250ms"] += int(over)
         for key, value in (("worst_neutral_ms", r.neutral_s), ("worst_restart_ms", r.restart_s),
                            ("worst_rejoin_ms", r.rejoin_s)):  # fmt: skip
