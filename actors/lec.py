@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import time
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -12,9 +13,21 @@ from deepnncar.messages import LecReply, SteerRequest
 from .base import ActorContext
 from .controller import serve
 
+if TYPE_CHECKING:
+    from deepnncar.lec.inference import LecModel
+
+
+def warm_up(model: LecModel, dims: dict[str, int], speed_pwm: float) -> float:
+    """One inference on a blank camera-sized frame before the actor serves (and so before its first heartbeat):
+    the model's own smoke run is on a network-sized input, and the first camera-sized frame paid the cold resize
+    and allocations (about 5 ms here, docs/results.md issue 13) inside the run's first cycle. The predictor keeps
+    no state between frames, so the warm-up changes no answer."""
+    return model.predict(np.zeros((dims["camera_height"], dims["camera_width"], 3), np.uint8), speed_pwm)
+
 
 def main(ctx: ActorContext) -> None:
     model = load_lec(ctx.config)
+    warm_up(model, ctx.config.image_dims(), ctx.config.actuation.speed_to_duty(ctx.config.run.speed_mps))
 
     def compute(image: np.ndarray, request: SteerRequest) -> LecReply | str:
         if request.speed_pwm is None:

@@ -162,3 +162,19 @@ def test_shipped_model_loads_and_backends_agree() -> None:
         theta = ort_model.predict(frame, 15.60)
         assert 10.0 <= theta <= 20.0
         assert cv_model.predict(frame, 15.60) == pytest.approx(theta, abs=1e-3)
+
+
+def test_the_lec_actors_warm_up_changes_no_answer() -> None:
+    """The LEC actor runs one camera-sized inference before it serves (actors/lec.py): the predictor keeps no state,
+    so a frame's answer is the same before and after it."""
+    from deepnncar.actors.lec import warm_up
+    from deepnncar.paths import models_dir
+
+    path = models_dir() / "lec.onnx"
+    if not path.exists():
+        pytest.skip("models/lec.onnx not shipped yet")
+    model = LecModel.load(path, backend="onnxruntime")
+    frame = np.random.default_rng(4).integers(0, 256, size=(240, 320, 3), dtype=np.uint8)
+    before = model.predict(frame, 15.60)
+    assert 10.0 <= warm_up(model, {"camera_height": 240, "camera_width": 320}, 15.60) <= 20.0
+    assert model.predict(frame, 15.60) == before
