@@ -186,3 +186,35 @@ def test_a_cached_track_loads_without_scipy(tmp_path: Path) -> None:
         for _ in (1, 2)
     ]
     assert [r.stdout.strip() for r in runs] == ["True", "False"], [r.stderr for r in runs]
+
+
+def test_a_passed_geometry_check_is_remembered_and_a_failed_one_is_not(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """`up`'s check and the world actor load the same track one after the other: the geometry check, a pure function
+    of the table and the widths, runs once for them; other widths are checked again, and a failure every time."""
+    import deepnncar.sim.track as track_module
+
+    monkeypatch.setenv("DEEPNNCAR_CACHE", str(tmp_path / "cache"))
+    checked: list[float] = []
+    real = track_module._check_geometry
+
+    def counting(table: dict, lane_width: float, *rest: object) -> None:
+        checked.append(lane_width)
+        real(table, lane_width, *rest)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(track_module, "_check_geometry", counting)
+    first = load_track(tracks_dir() / "track1.yaml")
+    second = load_track(tracks_dir() / "track1.yaml")
+    assert checked == [first.lane_width] and second.length_m == first.length_m
+    assert len(list((tmp_path / "cache" / "tracks").glob("*.geometry-ok"))) == 1
+    pts = circle(1.5, 1.8, 1.0)
+    Track.build("c", 0.70, 0.05, (3.05, 3.66), pts)
+    Track.build("c", 0.60, 0.05, (3.05, 3.66), pts)
+    Track.build("c", 0.60, 0.05, (3.05, 3.66), pts)
+    assert checked[1:] == [0.70, 0.60]
+    with pytest.raises(UserError, match="leaves"):
+        Track.build("c", 0.70, 0.05, (2.0, 2.0), pts)  # the same table on a smaller tarp: checked, and fails
+    with pytest.raises(UserError, match="leaves"):
+        Track.build("c", 0.70, 0.05, (2.0, 2.0), pts)
+    assert checked[3:] == [0.70, 0.70]

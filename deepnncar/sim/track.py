@@ -34,6 +34,7 @@ DEFAULT_MIN_RADIUS_M = 0.335 / math.tan(math.radians(30.0))
 _SAMPLE_DS_M = 0.01  # arc-length table resolution
 TABLE_VERSION = 1  # bump when _tabulate changes what it computes (the cached tables are keyed on it)
 TABLE_KEYS = ("s", "x", "y", "heading", "kappa", "length")
+GEOMETRY_VERSION = 1  # bump when _check_geometry changes what it accepts (its passes are remembered, keyed on it)
 _PROJECT_WINDOW_M = 0.6  # local search half-width when a hint is given (parts of a track are >= 0.8 m apart)
 
 Num = Annotated[float, Field(strict=True)]
@@ -135,7 +136,7 @@ class Track:
         if not 0 <= start < len(points):
             raise UserError(where, f"start: {start} is not an index into the {len(points)} centerline points")
         table = _tabulate(points, start, where)
-        _check_geometry(table, lane_width, line_width, tarp, min_radius_m, where)
+        _check_geometry_once(table, lane_width, line_width, tarp, min_radius_m, where)
         return cls(
             name, lane_width, line_width, tarp, points, table, look or TrackLook(), segment_params or SegmentParams()
         )
@@ -360,6 +361,33 @@ def _store_table(closed: np.ndarray, table: dict[str, np.ndarray]) -> None:
             np.savez(f, **cast(dict[str, Any], table))  # (numpy's stub would read a key as allow_pickle)
     except OSError:
         pass  # a read-only home is fine: the spline is built every time
+
+
+def _check_geometry_once(
+    table: dict[str, np.ndarray],
+    lane_width: float,
+    line_width: float,
+    tarp: tuple[float, float],
+    min_radius_m: float,
+    where: str,
+) -> None:
+    """_check_geometry, remembered in the cache beside the tables: it is a pure function of the table and the
+    widths, so a table that passed once with the same ones passes again. `up`'s check of the run's files and the
+    world actor load the same track one after the other, both on the start-up's path, and the check is most of a
+    cached track's load (50-170 ms here: docs/results.md, issue 13). A failure is never remembered."""
+    params = {"v": GEOMETRY_VERSION, "lane": lane_width, "line": line_width, "tarp": list(tarp), "r": min_radius_m}
+    key = hashlib.sha256(json.dumps(params).encode())
+    for name in TABLE_KEYS:
+        key.update(np.ascontiguousarray(table[name], dtype=np.float64).tobytes())
+    passed = cache_dir() / "tracks" / f"{key.hexdigest()[:24]}.geometry-ok"
+    if passed.is_file():
+        return
+    _check_geometry(table, lane_width, line_width, tarp, min_radius_m, where)
+    try:
+        passed.parent.mkdir(parents=True, exist_ok=True)
+        passed.touch()
+    except OSError:
+        pass  # a read-only home is fine: the geometry is checked every time
 
 
 def _check_geometry(
