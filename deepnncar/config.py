@@ -192,6 +192,16 @@ def _format_error(err: ValidationError) -> str:
     return f"key {key}: {msg}{suffix}"
 
 
+# libyaml's safe loader where PyYAML was built with it (its wheels are): the same documents, parsed about 3x faster
+# than the pure-Python one; the config and a track are parsed on the start-up's path (docs/results.md, issue 13)
+SAFE_LOADER: Any = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+
+
+def parse_yaml(text: str) -> Any:
+    """yaml.safe_load, with libyaml when it is there (SAFE_LOADER)."""
+    return yaml.load(text, Loader=SAFE_LOADER)
+
+
 def read_yaml(path: Path) -> Any:
     """Parse a YAML file with the safe loader; any problem is one UserError line naming the file."""
     try:
@@ -201,7 +211,7 @@ def read_yaml(path: Path) -> Any:
     except OSError as exc:
         raise UserError(str(path), f"cannot read: {exc.strerror}") from None
     try:
-        return yaml.safe_load(text)
+        return parse_yaml(text)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" at line {mark.line + 1}" if mark is not None else ""

@@ -83,3 +83,19 @@ def test_default_yaml_repeats_the_models_defaults_and_sets_nothing_else() -> Non
     shipped = _leaves(load_config(configs_dir() / "default.yaml").model_dump(mode="json"))
     models = _leaves(Config().model_dump(mode="json"))
     assert {k: (v, models.get(k)) for k, v in shipped.items() if models.get(k) != v} == {}
+
+
+def test_every_shipped_yaml_parses_the_same_with_libyaml() -> None:
+    """parse_yaml uses libyaml's safe loader where PyYAML has it (start-up, docs/results.md issue 13): on every config
+    and track the project ships it gives what the pure-Python safe loader gives."""
+    import yaml
+
+    from deepnncar.config import SAFE_LOADER, parse_yaml
+    from deepnncar.paths import configs_dir
+
+    files = sorted(configs_dir().rglob("*.yaml"))
+    assert len(files) >= 5
+    for path in files:
+        text = path.read_text()
+        assert parse_yaml(text) == yaml.load(text, Loader=yaml.SafeLoader), path
+    assert SAFE_LOADER is getattr(yaml, "CSafeLoader", yaml.SafeLoader)

@@ -21,6 +21,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from deepnncar.atomic import atomic_path
+from deepnncar.config import parse_yaml
 from deepnncar.errors import UserError
 from deepnncar.paths import cache_dir
 from deepnncar.sim.params import SegmentParams
@@ -252,7 +253,7 @@ def load_track(
     """Read and validate a track file; a bad one raises UserError(path, '<key>: <problem>')."""
     where = str(path)
     try:
-        raw: Any = yaml.safe_load(Path(path).read_text(encoding="utf-8"))
+        raw: Any = parse_yaml(Path(path).read_text(encoding="utf-8"))
     except FileNotFoundError as exc:
         raise UserError(where, "no such track file") from exc
     except (OSError, UnicodeDecodeError) as exc:
