@@ -96,6 +96,11 @@ ACTORS: tuple[ActorSpec, ...] = (
     ActorSpec("world", "world", _sim, "simulated car and track, real time (simulated HAL only)",
               binds=(*_WORLD, "world.pwm", "world.cpu_load"), neutral_on_loss=True, preflight=(_check_track,),
               on_car=False),
+    # In start order. The LEC second: after the world's (track, renderer), its set-up is the longest (onnxruntime's
+    # import and session, ~0.2 s) and the first cycle waits for both; started seventh, it was ready about when the
+    # world's first frame came (docs/results.md, issue 13, "Sixth pass")
+    ActorSpec("lec", "lec", _needs("lec"), "speed-aware DAVE-II: theta_L",
+              binds=("lec.steer", "lec.out"), controller=True, preflight=(_check_lec,)),
     ActorSpec("gpio", "gpio", _always, "PWM outputs; neutral on STOP, shutdown and a quiet command path",
               binds=("gpio.actuation",), uses=("gpio.command", "world.pwm"), shutdown_first=1),
     ActorSpec("camera", "camera", _always, "publishes camera frames",
@@ -106,8 +111,6 @@ ACTORS: tuple[ActorSpec, ...] = (
               binds=("mba.tick", "mba.sample"), uses=("camera.image", "opto.speed"), neutral_on_loss=True),
     ActorSpec("cv", "cv_controller", _needs("cv"), "OpenCV lane-detection controller: theta_C, M-hat, STOP",
               binds=("cv.steer", "cv.out"), neutral_on_loss=True, controller=True),
-    ActorSpec("lec", "lec", _needs("lec"), "speed-aware DAVE-II: theta_L",
-              binds=("lec.steer", "lec.out"), controller=True, preflight=(_check_lec,)),
     ActorSpec("rl", "rl", _needs("rl"), "Q-learning agent: W_L, W_C, nu_SET",
               binds=("rl.decide", "rl.control", "rl.join"), uses=("cv.out", "lec.out"), controller=True,
               preflight=(_check_qtable,)),
