@@ -54,6 +54,20 @@ def rejoin(side: str) -> dict:
     }
 
 
+def lec_after_supervisor(side: str, folder: str) -> dict:
+    """Medians, seconds after the supervisor's loop began: the LEC started and ready, the camera ready, the first
+    actuation."""
+    rows = [
+        json.loads(p.read_text())["rows"][0]["phases_s"] for p in sorted((HERE / folder).glob(f"startup-{side}-*.json"))
+    ]
+    return {
+        "lec_started": median([r["actor_started"]["lec"] - r["supervisor_t"] for r in rows]),
+        "lec_ready": median([r["actor_ready"]["lec"] - r["supervisor_t"] for r in rows]),
+        "camera_ready": median([r["actor_ready"]["camera"] - r["supervisor_t"] for r in rows]),
+        "first_actuation": median([r["first_actuation_t"] - r["supervisor_t"] for r in rows]),
+    }
+
+
 def paired(folder: str, key: str) -> dict:
     """B - A per round (the two runs of a round ran back to back), and their median."""
     diffs = []
@@ -101,9 +115,13 @@ def main() -> int:
         }
         for side in "AB"
     }
+    # startup-order/: A = this branch before the LEC was started second, B = after; startup-r3/: A = main, B = after
+    for folder in ("startup-order", "startup-r3"):
+        out[folder] = {side: startup(side, folder) for side in "AB"}
+        out[folder]["lec_after_supervisor_s"] = {side: lec_after_supervisor(side, folder) for side in "AB"}
     out["paired"] = {
         f"{folder}/{key}": paired(folder, key)
-        for folder in ("startup-r1", "startup-r2")
+        for folder in ("startup-r1", "startup-r2", "startup-order", "startup-r3")
         for key in ("up_t", "checked_t", "first_capture_t", "first_actuation_t")
     }
     json.dump(out, sys.stdout, indent=1)
