@@ -115,13 +115,13 @@ def main() -> int:
         }
         for side in "AB"
     }
-    # startup-order/: A = this branch before the LEC was started second, B = after; startup-r3/: A = main, B = after
-    for folder in ("startup-order", "startup-r3"):
+    # startup-order/: A = the branch before the LEC was started second, B = after; startup-r3/, r4/: A = main, B = after
+    for folder in ("startup-order", "startup-r3", "startup-r4"):
         out[folder] = {side: startup(side, folder) for side in "AB"}
         out[folder]["lec_after_supervisor_s"] = {side: lec_after_supervisor(side, folder) for side in "AB"}
     out["paired"] = {
         f"{folder}/{key}": paired(folder, key)
-        for folder in ("startup-r1", "startup-r2", "startup-order", "startup-r3")
+        for folder in ("startup-r1", "startup-r2", "startup-order", "startup-r3", "startup-r4")
         for key in ("up_t", "checked_t", "first_capture_t", "first_actuation_t")
     }
     json.dump(out, sys.stdout, indent=1)
