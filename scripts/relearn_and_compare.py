@@ -15,7 +15,8 @@ scripts/forecast_vs_actual.py), printed before it runs; nothing here repeats the
    stopped sweep resumes where it was.
    --reduced: the goal cells alone (track 1 at 0.55/0.65 m/s: cv, lec, fw, dw; track 3 at 0.25-0.65 m/s: cv, lec,
    dw), seeds 0-2, 69 runs. Default: those first, then the issue's whole sweep (5 strategies x 5 speeds x tracks 1
-   and 3 x seeds 0-4, 250 runs).
+   and 3 x seeds 0-4, 250 runs): track 1's goal cells at seeds 3-4 and with simplex, then from 0.65 m/s down, at
+   each speed track 3's goal cells at seeds 3-4, its fw and simplex cells, and track 1's cells below 0.55 m/s.
    --stop-at HH:MM (UTC): no part starts after it; a part still running --grace seconds later is stopped (its
    finished runs are cached; the report says n=k for cells with fewer seeds).
 3. report: `scripts/forecast_vs_actual.py --out OUT/inputs` (the shipped forecaster on the held-out rows of
@@ -26,7 +27,8 @@ scripts/forecast_vs_actual.py), printed before it runs; nothing here repeats the
    out-of-track event who led, who was nearer pure pursuit, the segment, the ν, and the t̂ the reward saw before it.
 Optional, --rules-seeds S: `scripts/compare_unvisited_rules.py --track track2 --seeds S --speeds --rules-speeds
    --qtable qtables/dw-track1.npz --cache DIR --out docs/unvisited-rules.json` (issue 12: the unvisited-state rules on
-   track 2, never explored), queued after the sweep's parts once the table is there, stopped by --stop-at like them.
+   track 2, never explored), queued after the sweep's parts (--rules-first: before them) once the table is there,
+   stopped by --stop-at like them.
 
 Writes WORK/pipeline.json (every command, its start, wall time and exit code), copied to OUT/pipeline.json.
 """
@@ -97,7 +99,8 @@ def part(
 
 
 def sweep_parts(args: argparse.Namespace) -> list[Task]:
-    """The sweep in the order it should run: the goal cells at seeds 0-2, then (full) their seeds 3-4, then the rest."""
+    """The sweep in the order it should run: the goal cells at seeds 0-2, then (full) track 1's goal cells at seeds
+    3-4 and simplex there, then every other cell from 0.65 m/s down (track 3's seeds 3-4 first at each speed)."""
     goal = [("track1", v, ("cv", "lec", "fw")) for v in (0.65, 0.55)]
     goal += [("track1", v, ("dw",)) for v in (0.65, 0.55)]
     for v in SPEEDS_DOWN:
@@ -107,13 +110,17 @@ def sweep_parts(args: argparse.Namespace) -> list[Task]:
     if args.reduced:
         return tasks
     rest = (3, 4)
-    tasks += [part(t, v, s, rest, args) for t, v, s in goal]
     every = (*first, *rest)
-    others = [("track1", v, ("simplex",)) for v in (0.65, 0.55)]
-    others += [("track3", v, ("fw", "simplex")) for v in SPEEDS_DOWN]
-    others += [("track1", v, NO_QTABLE) for v in (0.45, 0.35, 0.25)]
-    others += [("track1", v, ("dw",)) for v in (0.45, 0.35, 0.25)]
-    return tasks + [part(t, v, s, every, args) for t, v, s in others]
+    tasks += [part(t, v, s, rest, args) for t, v, s in goal if t == "track1"]
+    # then track 1's goal cells complete (simplex), then the rest from the fastest set speed down: at each speed
+    # track 3's seeds 3-4, its fw and simplex, then track 1's slower cells (slow runs cost most and decide no goal)
+    tasks += [part("track1", v, ("simplex",), every, args) for v in (0.65, 0.55)]
+    for v in SPEEDS_DOWN:
+        tasks += [part(t, s_v, s, rest, args) for t, s_v, s in goal if t == "track3" and s_v == v]
+        tasks.append(part("track3", v, ("fw", "simplex"), every, args))
+        if v < 0.55:
+            tasks += [part("track1", v, NO_QTABLE, every, args), part("track1", v, ("dw",), every, args)]
+    return tasks
 
 
 def deepnncar() -> list[str]:
@@ -225,8 +232,10 @@ def report_tasks(args: argparse.Namespace) -> list[Task]:
 def plan(args: argparse.Namespace) -> tuple[list[Task], list[Task]]:
     """(the queue run_sweep schedules, the steps run one after another once it is done)."""
     queue = [] if args.skip_explore else [explore_task(args)]
+    rules = [rules_task(args)] if args.rules_seeds else []
+    queue += rules if args.rules_first else []
     queue += [] if args.skip_sweep else sweep_parts(args)
-    queue += [rules_task(args)] if args.rules_seeds else []
+    queue += [] if args.rules_first else rules
     return queue, [*report_tasks(args), diagnose_task(args)]
 
 
@@ -361,6 +370,11 @@ def main() -> int:
     p.add_argument("--out", type=Path, default=Path("docs/report"), help="the report's folder")
     p.add_argument("--slots", type=int, default=2, help="processes at a time (each part runs --jobs 1)")
     p.add_argument("--rules-seeds", help="also compare the unvisited-state rules on track 2 with these seeds")
+    p.add_argument(
+        "--rules-first",
+        action="store_true",
+        help="queue that comparison before the sweep (it still waits for the table)",
+    )
     p.add_argument("--rules-speeds", default="0.65", help="set speeds (DW's ceiling) of that comparison")
     p.add_argument("--rules-out", type=Path, default=Path("docs/unvisited-rules.json"), help="its JSON")
     p.add_argument(

@@ -74,6 +74,27 @@ def test_full_sweep_is_the_issue_sweep_after_the_reduced_one(pipeline, tmp_path)
     assert cells[: len(reduced)] == reduced
 
 
+def test_full_sweep_after_the_reduced_one_finishes_track1s_goal_cells_then_goes_down_in_speed(pipeline, tmp_path):
+    reduced = _cells(pipeline.sweep_parts(_args(tmp_path, reduced=True)))
+    rest = _cells(pipeline.sweep_parts(_args(tmp_path)))[len(reduced) :]
+    goal1 = {("track1", v, s) for v in ("0.55", "0.65") for s in ("cv", "lec", "fw", "dw", "simplex")}
+    first_other = next(i for i, c in enumerate(rest) if c[:3] not in goal1)
+    assert {c[:3] for c in rest[:first_other]} == goal1 and len(rest[:first_other]) == 8 * 2 + 2 * 5
+    speeds = [float(c[1]) for c in rest[first_other:]]
+    assert speeds == sorted(speeds, reverse=True)  # the fast cells, which decide the goals, before the slow ones
+    at_065 = [c for c in rest[first_other:] if c[1] == "0.65"]
+    assert [c[2] for c in at_065[:6]] == ["cv", "cv", "lec", "lec", "dw", "dw"] and {c[3] for c in at_065[:6]} == {3, 4}
+
+
+def test_rules_first_queues_the_rules_comparison_before_the_sweep(pipeline, tmp_path):
+    more = {"runs": 20, "steps": 1000, "seed": 0, "skip_explore": True, "skip_sweep": False, "ld_frames": 300}
+    paths = {"out": tmp_path / "r", "rules_out": tmp_path / "u.json", "diagnose_out": tmp_path / "d.json"}
+    args = _args(tmp_path, rules_seeds="0,1,2", rules_speeds="0.65", rules_first=True, **more, **paths)
+    queue, _ = pipeline.plan(args)
+    assert queue[0].name == "unvisited-rules" and queue[0].needs_qtable
+    assert [t.name for t in queue].count("unvisited-rules") == 1 and len(queue) == 1 + len(pipeline.sweep_parts(args))
+
+
 def _sleeper(pipeline, name: str, seconds: float, needs_qtable: bool = False):
     return pipeline.Task(name, [sys.executable, "-c", f"import time; time.sleep({seconds})"], needs_qtable=needs_qtable)
 
@@ -112,7 +133,7 @@ def test_stop_at_stops_a_running_part_and_starts_no_other(pipeline, tmp_path, mo
 def test_the_rules_comparison_waits_for_the_table_and_the_diagnosis_follows_the_report(pipeline, tmp_path):
     more = {"runs": 20, "steps": 1000, "seed": 0, "skip_explore": False, "skip_sweep": False, "ld_frames": 300}
     paths = {"out": tmp_path / "r", "rules_out": tmp_path / "u.json", "diagnose_out": tmp_path / "d.json"}
-    args = _args(tmp_path, reduced=True, rules_seeds="0,1,2", rules_speeds="0.65", **more, **paths)
+    args = _args(tmp_path, reduced=True, rules_seeds="0,1,2", rules_speeds="0.65", rules_first=False, **more, **paths)
     queue, final = pipeline.plan(args)
     assert queue[0].name == "explore" and queue[-1].name == "unvisited-rules" and queue[-1].needs_qtable
     rules = queue[-1].argv
