@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import pytest
 
@@ -117,6 +118,24 @@ def test_run_all_runs_every_seed_and_reuses_the_cache(cfg, tmp_path, monkeypatch
     (remeasured / "track1.yaml").write_text((paths.tracks_dir() / "track1.yaml").read_text() + "# re-measured\n")
     monkeypatch.setattr(paths, "tracks_dir", lambda: remeasured)
     assert runs_mod.RunCache(tmp_path / "cache", cfg).get(spec, 3) is None
+
+
+def test_a_run_key_does_not_name_the_checkout(cfg):
+    """Two clones of one commit share a run cache: no path inside the checkout enters the key as an absolute path."""
+    from deepnncar.paths import project_root
+    from deepnncar.report import runs as runs_mod
+
+    root = project_root().resolve()
+    dump = cfg.model_dump(mode="json")
+    assert str(root) in json.dumps(dump)  # the config does hold the checkout's paths (the LEC, the Q-table)
+    portable = runs_mod.checkout_relative(dump, root)
+    assert str(root) not in json.dumps(portable)
+    assert portable["lec"]["model"] == Path(cfg.lec.model).resolve().relative_to(root).as_posix()
+    assert runs_mod.checkout_relative({"a": ["/elsewhere/x", 1]}, root) == {"a": ["/elsewhere/x", 1]}
+    moved = runs_mod.checkout_relative(
+        json.loads(json.dumps(dump).replace(str(root), "/other/clone")), Path("/other/clone")
+    )
+    assert moved == portable  # the same config in another clone: the same dump, so the same key
 
 
 def test_total_variation():

@@ -151,12 +151,25 @@ def code_hash() -> str:
     return h.hexdigest()
 
 
+def checkout_relative(value: Any, root: Path) -> Any:
+    """The config dump with every path inside the checkout written relative to it, so two clones of one commit name
+    a run alike (the files the run loads are hashed by content beside it)."""
+    if isinstance(value, dict):
+        return {k: checkout_relative(v, root) for k, v in value.items()}
+    if isinstance(value, list):
+        return [checkout_relative(v, root) for v in value]
+    if isinstance(value, str) and value.startswith(f"{root}/"):
+        return value[len(str(root)) + 1 :]
+    return value
+
+
 def run_key(cfg: Config, spec: RunSpec, seed: int | None, code: str) -> str:
     """Names one run's outcome: config, spec, seed, run code, and the track / LEC / Q-table files the run loads."""
     from deepnncar.config import resolve_track
     from deepnncar.lab.evaluation import run_config
+    from deepnncar.paths import project_root
 
-    dump = run_config(with_seed(cfg, seed), spec).model_dump(mode="json")
+    dump = checkout_relative(run_config(with_seed(cfg, seed), spec).model_dump(mode="json"), project_root().resolve())
     if spec.strategy != "dw":
         dump.pop("rl")  # the agent's settings (e.g. the unvisited-state rule) cannot change a run without it
     # the config names the track; its file can change under the same name (issue 11 re-measured track 1)
