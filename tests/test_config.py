@@ -90,7 +90,7 @@ def test_every_shipped_yaml_parses_the_same_with_libyaml() -> None:
     and track the project ships it gives what the pure-Python safe loader gives."""
     import yaml
 
-    from deepnncar.config import SAFE_LOADER, parse_yaml
+    from deepnncar.config import parse_yaml
     from deepnncar.paths import configs_dir
 
     files = sorted(configs_dir().rglob("*.yaml"))
@@ -98,4 +98,3 @@ def test_every_shipped_yaml_parses_the_same_with_libyaml() -> None:
     for path in files:
         text = path.read_text()
         assert parse_yaml(text) == yaml.load(text, Loader=yaml.SafeLoader), path
-    assert SAFE_LOADER is getattr(yaml, "CSafeLoader", yaml.SafeLoader)
