@@ -181,7 +181,8 @@ class Config(BaseModel):
         return {"camera_height": self.sim.render.height, "camera_width": self.sim.render.width}
 
 
-def _format_error(err: ValidationError) -> str:
+def format_validation_error(err: ValidationError) -> str:
+    """The first problem of a pydantic error as one line: `key a.b: <problem>` (and how many more)."""
     first = err.errors()[0]
     key = ".".join(str(p) for p in first["loc"]) or "(top level)"
     msg = first["msg"]
@@ -243,7 +244,7 @@ def build_config(raw: Any, source: str, overrides: dict[str, Any] | None = None)
     try:
         return Config.model_validate(raw)
     except ValidationError as exc:
-        raise UserError(source, _format_error(exc)) from None
+        raise UserError(source, format_validation_error(exc)) from None
 
 
 def load_config(path: Path | None = None, overrides: dict[str, Any] | None = None) -> Config:

@@ -17,7 +17,7 @@ import numpy as np
 from pydantic import ValidationError
 
 from deepnncar.commands.common import parse_set
-from deepnncar.config import set_key
+from deepnncar.config import format_validation_error, set_key
 from deepnncar.errors import UserError
 from deepnncar.paths import tracks_dir
 from deepnncar.sim.expert import PurePursuitExpert
@@ -39,8 +39,7 @@ def main() -> None:
             set_key(raw, key, value)
         params = SimParams.model_validate(raw)
     except ValidationError as e:
-        first = e.errors()[0]
-        ap.error(f"--set {'.'.join(str(x) for x in first['loc'])}: {first['msg']}")
+        ap.error(f"--set: {format_validation_error(e)}")
     except UserError as e:
         ap.error(str(e))
 

@@ -138,9 +138,7 @@ def autocorrelation(mask: np.ndarray) -> dict[str, Any]:
 
 def tape_mask(grey: np.ndarray, white_low: int, top: int, min_area: int) -> np.ndarray:
     """Bright components of at least min_area px below row `top`: the tapes (camera_compare's rule)."""
-    mask = (grey >= white_low).astype(np.uint8)
-    mask[:top] = 0
-    n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    n, labels, stats = cc.bright_components(grey, white_low, top)
     big = [k for k in range(1, n) if stats[k, cv2.CC_STAT_AREA] >= min_area]
     return np.isin(labels, big)
 

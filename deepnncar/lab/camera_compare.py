@@ -94,15 +94,21 @@ def bright_fraction(frame_bgr: np.ndarray, ld: LaneDetectionParams) -> float:
     return float((grey[r0 : r1 + 1] >= ld.white_low).mean())
 
 
+def bright_components(grey: np.ndarray, white_low: int, top: int) -> tuple[int, np.ndarray, np.ndarray]:
+    """The 8-connected components of the pixels at or above white_low below row `top`: (count, labels, stats) as
+    cv2.connectedComponentsWithStats gives them, component 0 the background."""
+    mask = (grey >= white_low).astype(np.uint8)
+    mask[:top] = 0
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    return n, labels, stats
+
+
 def tape_components(
     frame_bgr: np.ndarray, ld: LaneDetectionParams, overlay_rows: int = OVERLAY_ROWS, min_area: int = TAPE_MIN_AREA
 ) -> list[dict[str, int]]:
     """Bright blobs big enough to be tape, below the overlay rows of the squashed frame, largest first."""
     grey = squashed_grey(frame_bgr, ld)
-    top = squashed_row(overlay_rows, frame_bgr.shape[0], ld)
-    mask = (grey >= ld.white_low).astype(np.uint8)
-    mask[:top] = 0
-    n, _, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    n, _, stats = bright_components(grey, ld.white_low, squashed_row(overlay_rows, frame_bgr.shape[0], ld))
     blobs = [
         {
             "row_first": int(y),
