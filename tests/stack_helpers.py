@@ -71,3 +71,35 @@ def record_actuations(
                     into.append((clock(), fields_of(msg)))
     finally:
         bus.close()
+
+
+def stop_that_held(applied: list[dict[str, Any]], neutral_throttle: float) -> dict[str, Any]:
+    """The first `stop` in GPIO's own record of what it applied (`gpio.actuation`, in its order), checked to hold.
+
+    A stop is the DMA's command on the link's word (an e-stop, a silent or a lost client), not GPIO's watchdog.
+    Holding: every actuation after it is neutral, and none of them is a cycle's `command` (the DMA sends GPIO its
+    commands on one PUB socket, so a driving command decided before the stop can only come before it). This is an
+    order, not a wall-clock bound: load delays the stop but cannot reorder GPIO's record. The time bounds behind it
+    are tested on a fake clock (tests/test_lease.py, tests/test_client_controls.py, tests/test_actuation.py) and
+    measured by scripts/demo_client.py (docs/client.md)."""
+    first = next((i for i, f in enumerate(applied) if f["reason"] == "stop"), None)
+    tail = [(f["reason"], f["throttle_duty"]) for f in applied[-5:]]
+    assert first is not None, f"GPIO applied no stop (its last actuations: {tail})"
+    after = applied[first:]
+    drove = [f for f in after if f["reason"] == "command" or f["throttle_duty"] != neutral_throttle or not f["neutral"]]
+    assert not drove, f"GPIO drove after the stop: {drove[:3]}"
+    return applied[first]
+
+
+def wait_for_stops(
+    record: Callable[[], list[dict[str, Any]]], count: int, guard_s: float, what: str = "a stop"
+) -> list[dict[str, Any]]:
+    """`record()` (GPIO's actuations so far, in order) once it holds `count` stops, so a stop that did not hold
+    would show after it; `guard_s` bounds a broken run only."""
+    deadline = time.monotonic() + guard_s
+    while True:
+        applied = record()
+        if sum(f["reason"] == "stop" for f in applied) >= count:
+            return applied
+        assert time.monotonic() < deadline, f"{what}: GPIO applied fewer than {count} stops"
+        time.sleep(0.05)

@@ -3,9 +3,11 @@ stack (`deepnncar up --web`). No browser download: the tests skip, saying why, w
 (.ci/run installs it from Debian).
 
 One stack for the module, started in autonomous mode; the tests run in file order: frames arrive and change,
-telemetry updates and the page is screenshotted; the e-stop button brings the throttle to neutral within 250 ms;
+telemetry updates and the page is screenshotted; the e-stop button makes the DMA stop the car, and the stop holds;
 a second browser only watches; a keyboard-driven lap in data-collection mode records a dataset; a page that goes
-silent leaves the throttle neutral within 250 ms.
+silent makes the DMA stop the car, and the stop holds. Judged on the order of GPIO's own record, not on wall-clock
+bounds (stack_helpers.stop_that_held): the time bounds are tested on a fake clock in tests/test_lease.py and
+tests/test_client_controls.py.
 """
 
 from __future__ import annotations
@@ -26,7 +28,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from stack_helpers import private_env, record_actuations, stop_up, up_command
+from stack_helpers import private_env, record_actuations, stop_that_held, stop_up, up_command, wait_for_stops
 
 from deepnncar.lec.dataset import read_dataset
 from deepnncar.messaging.curve import generate_keypair
@@ -189,14 +191,6 @@ def wait_until_driving(stack: Stack) -> None:
         time.sleep(0.05)
 
 
-def neutral_for_good(after: list[tuple[float, dict[str, Any]]]) -> float:
-    """When the throttle went neutral and stayed there (a watchdog neutral on a loaded machine before a command
-    that still drove does not count)."""
-    assert after and after[-1][1]["throttle_duty"] == NEUTRAL, "the throttle is not neutral"
-    driving = [t for t, f in after if f["throttle_duty"] != NEUTRAL]
-    return next(t for t, f in after if f["throttle_duty"] == NEUTRAL and (not driving or t > driving[-1]))
-
-
 def camera_digest(page: Any) -> str:
     data = page.evaluate("document.getElementById('camera').toDataURL('image/png')")
     return hashlib.sha256(data.encode()).hexdigest()
@@ -234,17 +228,17 @@ def test_frames_arrive_and_change_and_telemetry_updates(stack: Stack, browser: A
     page.context.close()
 
 
-def test_emergency_stop_puts_the_throttle_at_neutral_within_250ms(stack: Stack, browser: Any) -> None:
+def test_emergency_stop_puts_the_throttle_at_neutral_and_it_stays(stack: Stack, browser: Any) -> None:
     page = open_page(browser, stack)
     wait_for(page, "dnc.telemetry && !dnc.telemetry.estop")
     wait_until_driving(stack)
     t_press = page.evaluate("(() => { const t = Date.now(); document.getElementById('estop').click(); return t; })()")
     t_press /= 1000.0
-    time.sleep(0.6)
-    t_neutral = neutral_for_good(stack.since(t_press))
-    print(f"e-stop click -> neutral throttle: {1000 * (t_neutral - t_press):.0f} ms")  # shown with pytest -s
-    assert t_neutral - t_press <= 0.25, f"neutral {1000 * (t_neutral - t_press):.0f} ms after the click"
-    wait_for(page, "dnc.telemetry.estop === true")
+    wait_for(page, "dnc.telemetry.estop === true && dnc.telemetry.reason === 'client e-stop'")  # the link took it
+    applied = wait_for_stops(lambda: [f for _, f in stack.since(t_press)], 3, GUARD_S, "e-stop")
+    stop = stop_that_held(applied, NEUTRAL)
+    t_stop = next(t for t, f in stack.since(t_press) if f is stop)
+    print(f"e-stop click -> stop applied: {1000 * (t_stop - t_press):.0f} ms")  # shown with pytest -s; not judged
     page.context.close()
 
 
@@ -300,17 +294,17 @@ def test_a_keyboard_lap_in_data_collection_records_a_dataset(stack: Stack, brows
     page.context.close()
 
 
-def test_a_silent_page_leaves_the_throttle_neutral_within_250ms(stack: Stack, browser: Any) -> None:
+def test_a_silent_page_leaves_the_throttle_neutral(stack: Stack, browser: Any) -> None:
     page = open_page(browser, stack)
     page.click("button[data-request='data-collection']")
     wait_for(page, "dnc.telemetry.driver === 'you'")
     page.keyboard.down("ArrowUp")
     wait_until_driving(stack)
     t_silent = page.evaluate("(() => { send = () => {}; return Date.now(); })()") / 1000.0  # socket stays open
-    time.sleep(0.6)
-    t_neutral = neutral_for_good(stack.since(t_silent))
-    print(f"page silent -> neutral throttle: {1000 * (t_neutral - t_silent):.0f} ms")
-    assert t_neutral - t_silent <= 0.25, f"neutral {1000 * (t_neutral - t_silent):.0f} ms after silence"
+    applied = wait_for_stops(lambda: [f for _, f in stack.since(t_silent)], 3, GUARD_S, "silent page")
+    stop = stop_that_held(applied, NEUTRAL)  # the link's lost-client rule, not only GPIO's watchdog
+    t_stop = next(t for t, f in stack.since(t_silent) if f is stop)
+    print(f"page silent -> stop applied: {1000 * (t_stop - t_silent):.0f} ms")  # shown with pytest -s; not judged
     page.context.close()
 
 
