@@ -162,6 +162,11 @@ def test_dropped_and_delayed_messages_on_every_link(tmp_path: Path, stack_factor
             assert (f.w_lec, f.w_cv) == weights, f
         if f.source == "blend":
             weights = (f.w_lec, f.w_cv)
+        elif f.t_rl is not None:
+            # the RL answered a cycle whose command is a stop (the cv controller saw no lane): the strategy now holds
+            # the RL's new weights, which a stop's trace does not show (its weights are 0 / 1), so they are unknown
+            # here until the next blend (this made the test fail in 1 of 5 runs, docs/results.md issue 13)
+            weights = None
     assert any(f.missed == [] and f.source == "blend" for f in traces[-20:]), "the stack did not recover"
 
 
