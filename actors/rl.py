@@ -36,6 +36,7 @@ class Joins:
         self.pending: RlJoin | None = None
         self.since = 0.0
         self.give_up_s = give_up_s
+        self.done = -1  # the newest label whose join was answered or given up
 
     def add(self, msg: CvReply | LecReply) -> None:
         self.outputs.setdefault(msg.label, {})[msg.type] = msg
@@ -61,6 +62,20 @@ class Joins:
             t_request=j.t_request,
         )
 
+    def unclaimed(self) -> bool:
+        """Both outputs for a label newer than the last join done are in, and no join is pending: its join is
+        late (at a run's start the DMA's rl.join connection may come up after the controllers'), so the actor must
+        wake for the join, not sleep until the next cycle's output."""
+        if self.pending is not None or not self.outputs:
+            return False
+        newest = next(reversed(self.outputs))
+        return newest > self.done and len(self.outputs[newest]) == 2
+
+    def finish(self) -> None:
+        assert self.pending is not None
+        self.done = max(self.done, self.pending.label)
+        self.pending = None
+
     def abandoned(self, now: float) -> bool:
         """The DMA has moved on: a newer label's output came, or the join waited past the DMA's deadlines."""
         if self.pending is None:
@@ -76,11 +91,11 @@ def answer_join(join: Replier, joins: Joins, service: RlService) -> bool:
         reply = service.decide(full)
         assert reply is not None  # the local actor always serves
         join.reply(reply)
-        joins.pending = None
+        joins.finish()
         return True
     if joins.pending is not None and joins.abandoned(time.monotonic()):
         join.reply_error(f"no controller outputs for label {joins.pending.label}")
-        joins.pending = None
+        joins.finish()
     return False
 
 
@@ -98,10 +113,14 @@ def take_joins(join: Replier, joins: Joins, service: RlService) -> bool:
             return answered  # still waiting for its outputs
 
 
-def watched(joins: Joins, outputs: list[Subscriber], last: Subscriber) -> list[Subscriber]:
-    """The output sockets to wake for: the one that came last in the previous cycle, while the pending join (or the
+def watched(joins: Joins, outputs: list[Subscriber], last: Subscriber, join: Replier) -> list[Subscriber | Replier]:
+    """The sockets to wake for: the output that came last in the previous cycle, while the pending join (or the
     next one) still lacks it, else the ones still missing. The join and the other output are drained without a
-    wake-up of their own: one wake-up per cycle instead of three (docs/results.md, issue 13)."""
+    wake-up of their own: one wake-up per cycle instead of three (docs/results.md, issue 13). Only when both
+    outputs of a new label came before its join is the join waited on (no join is pending then, so the REP socket
+    has answered and may be polled)."""
+    if joins.unclaimed():
+        return [join]
     have = joins.outputs.get(joins.pending.label, {}) if joins.pending is not None else {}
     missing = [s for s in outputs if s.endpoint.message not in have]
     return [last] if last in missing else missing
@@ -110,6 +129,7 @@ def watched(joins: Joins, outputs: list[Subscriber], last: Subscriber) -> list[S
 def main(ctx: ActorContext) -> None:
     cfg, bus = ctx.config, ctx.bus
     agent = load_agent(cfg, learning=cfg.rl.learning, seed=cfg.run.seed)
+    agent.warm_up()  # before the first heartbeat: the greedy table was built inside the run's first cycle
     service = RlService(agent, os.getpid(), active=True, serve_inactive=True)
     requests = bus.replier("rl.decide")
     join = bus.replier("rl.join") if cfg.runtime.rl_join else None
@@ -119,7 +139,7 @@ def main(ctx: ActorContext) -> None:
     joins = Joins(cfg.runtime.controller_deadline_s + cfg.runtime.rl_deadline_s)
     asks = [requests] if control is None else [requests, control]
     while not ctx.stopping:
-        watch = watched(joins, outputs, last) if last is not None else []
+        watch = watched(joins, outputs, last, join) if last is not None and join is not None else []
         ready = bus.poll([*asks, *watch], POLL_MS)
         for sock in ready:
             if sock in asks and (msg := sock.recv(0)) is not None:

@@ -396,6 +396,25 @@ def test_what_is_written_is_what_is_read(trained_table: QTable) -> None:
     assert changed > 0  # and the learned action is not just NOP everywhere
 
 
+def test_warm_up_builds_the_greedy_table_once_and_changes_no_decision(
+    trained_table: QTable, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The RL actor warms its agent before it serves (the greedy table was built inside a run's first cycle):
+    afterwards no decision builds it again, and the decisions and the agent's state are those of a cold agent."""
+    cold = QLearningAgent(QLearningParams(), trained_table, np.random.default_rng(0), learning=False)
+    warm = QLearningAgent(QLearningParams(), trained_table, np.random.default_rng(0), learning=False)
+    warm.warm_up()
+    assert warm.state() == cold.state()
+
+    def built_again() -> np.ndarray:
+        raise AssertionError("a decision built the greedy table again")
+
+    monkeypatch.setattr(warm, "_build_greedy_cache", built_again)
+    for theta_lec, theta_cv, lanes in [(15.0, 15.0, 2), (12.0, 18.0, 1), (18.0, 12.0, 0), (15.5, 14.5, 2)] * 5:
+        assert warm.decide(theta_lec, theta_cv, lanes) == cold.decide(theta_lec, theta_cv, lanes)
+    assert warm.state() == cold.state() and warm.unvisited_decisions == cold.unvisited_decisions
+
+
 # ----- files ---------------------------------------------------------------------------------------------------
 
 

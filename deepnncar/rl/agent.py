@@ -245,10 +245,17 @@ class QLearningAgent:
         # Random tie-break: an untouched row would otherwise always pick action 0.
         return best[0] if len(best) == 1 else best[int(rng.integers(len(best)))]
 
-    def _greedy(self, state: StateIndex) -> int:
-        if self._greedy_cache is None:
+    def warm_up(self) -> None:
+        """Build now what the first greedy decision would build (the greedy action of every state), so that it is not
+        built inside a run's first cycle: 3-8 ms here, against microseconds for a decision (docs/results.md, issue
+        13). No decision is made and nothing a decision reads changes. While learning there is nothing to build."""
+        if not self._learning and self._greedy_cache is None:
             self._greedy_cache = self._build_greedy_cache()
             self._state_updated = self.table.visited_states()
+
+    def _greedy(self, state: StateIndex) -> int:
+        self.warm_up()
+        assert self._greedy_cache is not None
         if self._state_updated is not None and not self._state_updated[state]:
             self.unvisited_decisions += 1
         action = int(self._greedy_cache[state])
