@@ -10,6 +10,7 @@ from collections.abc import Callable
 import numpy as np
 
 from deepnncar.messages import Msg, SteerRequest
+from deepnncar.messaging.bus import Publisher
 from deepnncar.messaging.frames import FrameReader
 from deepnncar.strategies import needed_controllers
 
@@ -31,12 +32,21 @@ def answer(frames: FrameReader, request: SteerRequest, compute: Compute) -> Msg 
     return reply
 
 
-def serve(ctx: ActorContext, endpoint: str, compute: Compute, outputs: str) -> None:
-    """Answer `endpoint`; with the RL agent in the run, also publish each answer on `outputs` for the RL actor,
-    which decides label L from them (rl.join) while the DMA gets the same answers (docs/architecture.md)."""
-    bus = ctx.bus
+def outputs_publisher(ctx: ActorContext, outputs: str) -> Publisher | None:
+    """With the RL agent in the run, the socket each answer is also published on for the RL actor (`outputs`),
+    which decides label L from them (rl.join) while the DMA gets the same answers (docs/architecture.md).
+
+    Bind it first thing, before the component loads: a PUB drops what it sends before a subscriber's connect
+    reached it, and the RL actor's connect is retried only every 5-20 ms (messaging/bus.py). Bound after the
+    LEC's model load, the first answer went out before the RL actor was subscribed, and the run's first cycle
+    missed the RL's deadline (docs/results.md, issue 13)."""
     joined = ctx.config.runtime.rl_join and "rl" in needed_controllers(ctx.config.run.strategy)
-    published = bus.publisher(outputs) if joined else None
+    return ctx.bus.publisher(outputs) if joined else None
+
+
+def serve(ctx: ActorContext, endpoint: str, compute: Compute, published: Publisher | None) -> None:
+    """Answer `endpoint`, publishing each answer on `published` too (outputs_publisher)."""
+    bus = ctx.bus
     frames = FrameReader(ctx.runtime_dir, bus.dims)
     requests = bus.replier(endpoint)
     while not ctx.stopping:

@@ -11,10 +11,11 @@ from deepnncar.lane_detection import LaneDetector
 from deepnncar.messages import CvReply, SteerRequest
 
 from .base import ActorContext
-from .controller import serve
+from .controller import outputs_publisher, serve
 
 
 def main(ctx: ActorContext) -> None:
+    published = outputs_publisher(ctx, "cv.out")  # first: the RL actor subscribes while the rest sets up
     # OpenCV's worker pool cost this actor about as much CPU as the lane detection itself on a 320x240 frame,
     # for no latency gained (docs/results.md, issue 13); the actor is its own process, so the setting is its own
     cv2.setNumThreads(1)
@@ -31,4 +32,4 @@ def main(ctx: ActorContext) -> None:
             t_done=time.monotonic(),
         )
 
-    serve(ctx, "cv.steer", compute, "cv.out")
+    serve(ctx, "cv.steer", compute, published)

@@ -11,7 +11,7 @@ from deepnncar.build import load_lec
 from deepnncar.messages import LecReply, SteerRequest
 
 from .base import ActorContext
-from .controller import serve
+from .controller import outputs_publisher, serve
 
 if TYPE_CHECKING:
     from deepnncar.lec.inference import LecModel
@@ -26,6 +26,7 @@ def warm_up(model: LecModel, dims: dict[str, int], speed_pwm: float) -> float:
 
 
 def main(ctx: ActorContext) -> None:
+    published = outputs_publisher(ctx, "lec.out")  # before the model: the RL actor subscribes meanwhile
     model = load_lec(ctx.config)
     warm_up(model, ctx.config.image_dims(), ctx.config.actuation.speed_to_duty(ctx.config.run.speed_mps))
 
@@ -35,4 +36,4 @@ def main(ctx: ActorContext) -> None:
         theta_lec = model.predict(image, request.speed_pwm)
         return LecReply(label=request.label, theta_lec=theta_lec, t_done=time.monotonic())
 
-    serve(ctx, "lec.steer", compute, "lec.out")
+    serve(ctx, "lec.steer", compute, published)

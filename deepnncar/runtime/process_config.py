@@ -101,6 +101,11 @@ ACTORS: tuple[ActorSpec, ...] = (
     # world's first frame came (docs/results.md, issue 13, "Sixth pass")
     ActorSpec("lec", "lec", _needs("lec"), "speed-aware DAVE-II: theta_L",
               binds=("lec.steer", "lec.out"), controller=True, preflight=(_check_lec,)),
+    # The RL third, for the same reason: started eighth, it was sometimes ready after the run's first sample, whose
+    # controller outputs it then never saw, and that first cycle missed the RL's deadline (docs/results.md, issue 13)
+    ActorSpec("rl", "rl", _needs("rl"), "Q-learning agent: W_L, W_C, nu_SET",
+              binds=("rl.decide", "rl.control", "rl.join"), uses=("cv.out", "lec.out"), controller=True,
+              preflight=(_check_qtable,)),
     ActorSpec("gpio", "gpio", _always, "PWM outputs; neutral on STOP, shutdown and a quiet command path",
               binds=("gpio.actuation",), uses=("gpio.command", "world.pwm"), shutdown_first=1),
     ActorSpec("camera", "camera", _always, "publishes camera frames",
@@ -111,9 +116,6 @@ ACTORS: tuple[ActorSpec, ...] = (
               binds=("mba.tick", "mba.sample"), uses=("camera.image", "opto.speed"), neutral_on_loss=True),
     ActorSpec("cv", "cv_controller", _needs("cv"), "OpenCV lane-detection controller: theta_C, M-hat, STOP",
               binds=("cv.steer", "cv.out"), neutral_on_loss=True, controller=True),
-    ActorSpec("rl", "rl", _needs("rl"), "Q-learning agent: W_L, W_C, nu_SET",
-              binds=("rl.decide", "rl.control", "rl.join"), uses=("cv.out", "lec.out"), controller=True,
-              preflight=(_check_qtable,)),
     ActorSpec("link", "link", _link, "desk-client link (CurveZMQ tcp): modes, e-stop, recording, live view",
               binds=("link.control", "web.command", "link.command", "link.telemetry", "link.frames"),
               uses=("camera.image", *_FEEDS, "world.truth")),
