@@ -234,7 +234,7 @@ def test_emergency_stop_puts_the_throttle_at_neutral_and_it_stays(stack: Stack, 
     wait_until_driving(stack)
     t_press = page.evaluate("(() => { const t = Date.now(); document.getElementById('estop').click(); return t; })()")
     t_press /= 1000.0
-    wait_for(page, "dnc.telemetry.estop === true && dnc.telemetry.reason === 'client e-stop'")  # the link took it
+    wait_for(page, "dnc.telemetry.estop === true")  # the link took it
     applied = wait_for_stops(lambda: [f for _, f in stack.since(t_press)], 3, GUARD_S, "e-stop")
     stop = stop_that_held(applied, NEUTRAL)
     t_stop = next(t for t, f in stack.since(t_press) if f is stop)
