@@ -15,6 +15,7 @@ from __future__ import annotations
 import os
 import time
 from collections import OrderedDict
+from collections.abc import Sequence
 from typing import Any
 
 from deepnncar.build import load_agent
@@ -113,7 +114,7 @@ def take_joins(join: Replier, joins: Joins, service: RlService) -> bool:
             return answered  # still waiting for its outputs
 
 
-def watched(joins: Joins, outputs: list[Subscriber], last: Subscriber, join: Replier) -> list[Subscriber | Replier]:
+def watched(joins: Joins, outputs: list[Subscriber], last: Subscriber, join: Replier) -> Sequence[Subscriber | Replier]:
     """The sockets to wake for: the output that came last in the previous cycle, while the pending join (or the
     next one) still lacks it, else the ones still missing. The join and the other output are drained without a
     wake-up of their own: one wake-up per cycle instead of three (docs/results.md, issue 13). Only when both
