@@ -74,7 +74,7 @@ class Joins:
 
     def finish(self) -> None:
         assert self.pending is not None
-        self.done = max(self.done, self.pending.label)
+        self.done = self.pending.label  # not the max: a restarted DMA counts its labels from 1 again
         self.pending = None
 
     def abandoned(self, now: float) -> bool:

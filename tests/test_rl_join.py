@@ -114,3 +114,18 @@ def test_a_join_whose_outputs_never_come_is_given_up_when_a_newer_label_answers(
     joins.add(cv(4))  # the DMA has moved on to label 4: the LEC never answered 3
     assert not take_joins(requests, joins, service)
     assert requests.replies == ["no controller outputs for label 3"] and joins.pending is None
+
+
+def test_after_a_dma_restart_the_labels_start_again_and_a_late_join_is_still_woken_for() -> None:
+    joins, requests, service = Joins(give_up_s=10.0), FakeJoin(), FakeService()
+    requests.queued.append(join(500))
+    joins.add(cv(500))
+    joins.add(lec(500))
+    assert take_joins(requests, joins, service)
+    requests.queued.append(join(1))  # the restarted DMA's first cycle
+    joins.add(cv(1))
+    joins.add(lec(1))
+    assert take_joins(requests, joins, service)
+    joins.add(cv(2))
+    joins.add(lec(2))  # label 2's outputs came before its join
+    assert watched(joins, OUTPUTS, LEC, JOIN) == [JOIN]
