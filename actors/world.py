@@ -36,6 +36,8 @@ def camera_frame(world: World, age_s: float, frame_id: int, clock: Callable[[], 
 def main(ctx: ActorContext) -> None:
     cfg = ctx.config
     world = World(load_track(resolve_track(cfg.run.track)), cfg.sim, seed=cfg.run.seed, t0_us=monotonic_tick_us())
+    # before the first heartbeat, so the first frame is on time and the next ones do not come in a catch-up burst
+    world.prepare_camera()
     # frame_age_model capture_queue: the frames are as old as the paper's camera path makes them for the strategy's
     # cycles, whose T_R is drawn as --hold-pipeline-time draws it (docs/simulator.md "Latency")
     ages = CameraRateFrameAges(world, sampler_from(cfg.lockstep, cfg.run.strategy, cfg.run.seed))

@@ -149,3 +149,16 @@ def test_camera_shows_the_car_as_it_was_frame_age_ago(track: Track) -> None:
     assert math.dist((pose.x, pose.y), (w.vehicle.state.x, w.vehicle.state.y)) > 0.08  # ~0.1 m at ~1 m/s
     w.reset()  # the supervisor lifting the car is seen at once: no pose from before the reset
     assert w.camera_pose().time_us == w.time_us
+
+
+def test_prepare_camera_builds_the_renderer_and_changes_no_frame(track: Track) -> None:
+    frames = []
+    for prepare in (False, True):
+        w = World(track, SimParams(), seed=3)
+        if prepare:
+            w.prepare_camera()
+            assert w._renderer is not None
+        w.apply_pwm(15.0, 15.70)
+        w.step(0.5)
+        frames.append([w.render(), w.render()])
+    assert all((a == b).all() for a, b in zip(frames[0], frames[1], strict=True))

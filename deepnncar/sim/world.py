@@ -110,6 +110,11 @@ class World:
             self._renderer = Renderer(self.track, self.params.render)
         return self._renderer
 
+    def prepare_camera(self) -> None:
+        """Build the renderer now rather than in the first render(): its maps take about 0.2 s, which a real-time
+        run would otherwise pay inside its first frame. Draws nothing from the world's random stream."""
+        self._renderer = self.renderer
+
     @property
     def temperature_c(self) -> float:
         return self.thermal.temperature_c
