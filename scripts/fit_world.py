@@ -90,12 +90,20 @@ def _repo_relative(path: Path, root: Path) -> str:
     )
 
 
-def _init_worker() -> None:
+def _init_worker(overrides: dict[str, Any] | None = None) -> None:
+    """Load the LEC once per worker, from the config the runs use: `--set lec.model=...` reaches it."""
     global _LEC
     from deepnncar.build import load_lec
     from deepnncar.config import load_config
 
-    _LEC = load_lec(load_config())
+    _LEC = load_lec(load_config(overrides=overrides or {}))
+
+
+def _lec_sha256() -> str:
+    """The sha256 of the ONNX file this worker's LEC was loaded from, recorded with each LEC run."""
+    import hashlib
+
+    return hashlib.sha256(Path(_LEC.path).read_bytes()).hexdigest()
 
 
 def run_cell(overrides: dict[str, Any], strategy: str, speed: float, seed: int, laps: int) -> dict[str, Any]:
@@ -105,6 +113,7 @@ def run_cell(overrides: dict[str, Any], strategy: str, speed: float, seed: int, 
 
     cfg = load_config(overrides={**overrides, "run.seed": seed})
     row, _ = evaluate(cfg, RunSpec(strategy, speed, TRACK, laps), lec=_LEC if strategy == "lec" else None)
+    model = {"lec_onnx_sha256": _lec_sha256()} if strategy == "lec" else {}
     return {
         "strategy": strategy,
         "speed": speed,
@@ -114,6 +123,7 @@ def run_cell(overrides: dict[str, Any], strategy: str, speed: float, seed: int, 
         "curved": row["out_of_track_by_segment"].get("in_curve", 0),
         "mean_speed_mps": row["mean_speed_mps"],
         "interventions": row["interventions"],
+        **model,
     }
 
 
@@ -432,7 +442,9 @@ def main() -> None:
     (args.out / "progress.jsonl").unlink(missing_ok=True)
     (args.out / "runs.jsonl").unlink(missing_ok=True)
     ctx = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(args.jobs, mp_context=ctx, initializer=_init_worker) as pool:
+    with ProcessPoolExecutor(
+        args.jobs, mp_context=ctx, initializer=_init_worker, initargs=(parse_set(args.set or []),)
+    ) as pool:
         if args.only is not None:
             prerun(args, pool, params)
             return

@@ -198,3 +198,23 @@ def test_a_fit_never_repeats_a_run_it_has_or_is_given(fit, tmp_path: Path) -> No
     submitted.clear()
     f.evaluate(("actors", 4), [1], 10, "coarse")  # the given runs: cv's taken, lec's (not in --reuse-strategies) run
     assert sorted(submitted) == sorted(("lec", v, 1) for v in PAPER_SPEEDS_MPS)
+
+
+def test_set_lec_model_reaches_the_workers_lec(fit, tmp_path: Path) -> None:
+    """`--set lec.model=...` loads that model in every worker (it used to load the default config's), and each LEC
+    run records the sha256 of the file its worker loaded."""
+    import hashlib
+    import shutil
+
+    shipped = project_root() / load_config().lec.model
+    other = tmp_path / "candidate.onnx"
+    shutil.copy(shipped, other)
+    shutil.copy(shipped.with_suffix(".json"), other.with_suffix(".json"))
+    fit._init_worker({"lec.model": str(other)})
+    try:
+        assert Path(fit._LEC.path) == other
+        assert fit._lec_sha256() == hashlib.sha256(other.read_bytes()).hexdigest()
+        fit._init_worker()
+        assert Path(fit._LEC.path).resolve() == shipped.resolve()
+    finally:
+        fit._LEC = None
