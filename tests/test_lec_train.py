@@ -155,3 +155,20 @@ def test_photometric_augmentation_scales_brightness_and_shifts_rows() -> None:
         seen.add(k)
     assert seen == {-2, -1, 0, 1, 2}
     assert np.array_equal(images[0, 0, :, 0], column)  # the input is not modified
+
+
+def test_patience_flag_reaches_the_trials_and_defaults_to_three(tmp_path: Path, monkeypatch) -> None:
+    """`deepnncar train --patience N` sets early stopping (docs/lec.md "Seventh pass"); without it, TrainParams' 3."""
+    import deepnncar.lec.train as train_module
+    from deepnncar.cli import main
+
+    seen = []
+    monkeypatch.setattr(train_module, "train", lambda *_a, params, **_k: seen.append(params.patience))
+    data = tmp_path / "ds"
+    data.mkdir()
+    base = ["train", "--data", str(data), "--out", str(tmp_path / "m" / "lec")]
+    assert main(base) == 0
+    assert main([*base, "--patience", "12"]) == 0
+    assert seen == [3, 12]
+    with pytest.raises(SystemExit):
+        main([*base, "--patience", "0"])

@@ -26,6 +26,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--out", type=Path, required=True, help="output prefix, e.g. models/lec -> models/lec.onnx")
     p.add_argument("--search", type=positive_int, default=1, help="random-search trials (trial 1: lr 1e-3, E epochs)")
     p.add_argument("--epochs", type=positive_int, default=10, help="most epochs per trial (early stopping may cut)")
+    p.add_argument(
+        "--patience",
+        type=positive_int,
+        help="early stopping: stop a trial after this many epochs without a better validation MSE (default: "
+        "TrainParams.patience, 3); a value >= --epochs runs every trial's whole learning-rate schedule (docs/lec.md)",
+    )
     p.add_argument("--seed", dest="train_seed", type=int, default=0, help="seed of the split, search and init")
     p.add_argument("--threads", type=positive_int, default=2, help="torch CPU threads")
     p.add_argument("--force", action="store_true", help="overwrite existing outputs")
@@ -55,7 +61,9 @@ def run(args: argparse.Namespace) -> int:
         seed=args.train_seed,
         progress=not args.no_progress,
         force=args.force,
-        params=TrainParams(torch_threads=args.threads),
+        params=TrainParams(
+            torch_threads=args.threads, **({} if args.patience is None else {"patience": args.patience})
+        ),
         throttle_curve=cfg.actuation.throttle_curve,
     )
     return 0
