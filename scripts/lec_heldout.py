@@ -45,6 +45,11 @@ def squared_errors(model: LecModel, records: list) -> np.ndarray:
     return np.array([(model.predict(load_image(r), r.throttle_duty) - r.steering_duty) ** 2 for r in records])
 
 
+def _label(path: Path) -> str:
+    """A model's name in the report: its folder and file (the full path is a machine path)."""
+    return f"{path.parent.name}/{path.name}"
+
+
 def block_bootstrap(values: np.ndarray, block: np.ndarray, n_boot: int, seed: int) -> tuple[float, float]:
     """95 % interval of the mean of `values`, resampling whole blocks with replacement."""
     ids = np.unique(block)
@@ -99,7 +104,7 @@ def score(args: argparse.Namespace) -> dict:
         lo, hi = block_bootstrap(errors[path], block, args.boot, seed=0)
         report["models"].append(
             {
-                "model": path.name,
+                "model": _label(path),
                 "onnx_sha256": hashlib.sha256(path.read_bytes()).hexdigest(),
                 "mse_duty2": float(errors[path].mean()),
                 "ci95_duty2": [lo, hi],
@@ -110,7 +115,12 @@ def score(args: argparse.Namespace) -> dict:
         diff = errors[path] - errors[base]
         lo, hi = block_bootstrap(diff, block, args.boot, seed=0)
         report.setdefault("paired_difference", []).append(
-            {"model": path.name, "minus": base.name, "mse_duty2": float(diff.mean()), "ci95_duty2": [lo, hi]}
+            {
+                "model": _label(path),
+                "minus": _label(base),
+                "mse_duty2": float(diff.mean()),
+                "ci95_duty2": [lo, hi],
+            }
         )
     return report
 
