@@ -1,17 +1,22 @@
 #!/usr/bin/env bash
-# A/B of deepnncar bench: A = main (da1c5c3, git archive in /tmp/foot7/A), B = the foot7 worktree; alternating order.
+# A/B of deepnncar bench: A = an older tree (main at da1c5c3 here), B = this checkout; alternating order.
 # usage: ab.sh OUTDIR ROUNDS [bench args...]
 set -u
 out=$1; rounds=$2; shift 2
 ARGS=("$@")
 mkdir -p "$out"
-export DEEPNNCAR_CACHE=/tmp/dnc-cache-foot7 DEEPNNCAR_HOME=/work/wt/foot7
-PY=/work/wt/foot7/.venv/bin/python
+# Side A is a source tree of the older commit: `git archive REV | tar -x -C DIR`, then `ln -s ../actors DIR/deepnncar/actors`
+# and `ln -s ../hal DIR/deepnncar/hal` (the installed package maps deepnncar.actors to the checkout's actors/).
+# A_TREE=DIR is required; PY (default: this checkout's .venv) and DEEPNNCAR_CACHE may be set.
+here=$(cd "$(dirname "$0")" && git rev-parse --show-toplevel)
+A_TREE=${A_TREE:?set A_TREE to the source tree of side A, see above}
+PY=${PY:-$here/.venv/bin/python}
+export DEEPNNCAR_CACHE=${DEEPNNCAR_CACHE:-$(mktemp -d)}
 run() {  # side round
-  local side=$1 r=$2 pp=""
-  [ "$side" = A ] && pp=/tmp/foot7/A
+  local side=$1 r=$2 pp=$here
+  [ "$side" = A ] && pp=$A_TREE
   echo "$side r$r start $(date -u +%T) load $(cut -d' ' -f1-3 /proc/loadavg)" >> "$out/load.txt"
-  (cd /tmp && PYTHONPATH=$pp $PY -m deepnncar.cli bench --out "$out/$side-r$r.json" "${ARGS[@]}" > "$out/$side-r$r.txt" 2>&1)
+  (cd "$(mktemp -d)" && DEEPNNCAR_HOME=$pp PYTHONPATH=$pp $PY -m deepnncar.cli bench --out "$out/$side-r$r.json" "${ARGS[@]}" > "$out/$side-r$r.txt" 2>&1)
   local rc=$?
   echo "$side r$r end $(date -u +%T) rc=$rc load $(cut -d' ' -f1-3 /proc/loadavg)" >> "$out/load.txt"
 }

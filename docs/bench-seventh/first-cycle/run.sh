@@ -5,14 +5,19 @@
 set -u
 out=$1; rounds=$2; cdir=${3:-}
 mkdir -p "$out"
-export DEEPNNCAR_CACHE=/tmp/dnc-cache-foot7 DEEPNNCAR_HOME=/work/wt/foot7
-PY=/work/wt/foot7/.venv/bin/python
+# Side A is a source tree of the older commit: `git archive REV | tar -x -C DIR`, then `ln -s ../actors DIR/deepnncar/actors`
+# and `ln -s ../hal DIR/deepnncar/hal` (the installed package maps deepnncar.actors to the checkout's actors/).
+# A_TREE=DIR is required; PY (default: this checkout's .venv) and DEEPNNCAR_CACHE may be set.
+here=$(cd "$(dirname "$0")" && git rev-parse --show-toplevel)
+A_TREE=${A_TREE:?set A_TREE to the source tree of side A, see above}
+PY=${PY:-$here/.venv/bin/python}
+export DEEPNNCAR_CACHE=${DEEPNNCAR_CACHE:-$(mktemp -d)}
 run() {
   local side=$1 r=$2 pp=""
-  [ "$side" = A ] && pp=/tmp/foot7/A
+  [ "$side" = A ] && pp=$A_TREE
   [ "$side" = C ] && pp=$cdir
   echo "$side r$r start $(date -u +%T) load $(cut -d' ' -f1-3 /proc/loadavg)" >> "$out/load.txt"
-  (cd /tmp && PYTHONPATH=$pp $PY -m deepnncar.cli up --hal sim --strategy dw --speed 0.35 --cycles 150 --quiet \
+  (cd "$(mktemp -d)" && DEEPNNCAR_HOME=${pp:-$here} PYTHONPATH=$pp $PY -m deepnncar.cli up --hal sim --strategy dw --speed 0.35 --cycles 150 --quiet \
      --report "$out/$side-r$r.json" > "$out/$side-r$r.txt" 2>&1)
   echo "$side r$r end $(date -u +%T) rc=$? load $(cut -d' ' -f1-3 /proc/loadavg)" >> "$out/load.txt"
 }

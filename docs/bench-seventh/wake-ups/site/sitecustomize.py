@@ -1,5 +1,5 @@
 """Probe (foot7, not committed): count, per process, the blocking zmq polls that returned ready (wake-ups) and the
-cycles the DMA traced, written to /tmp/foot7/wake/out/PID.json every 100 wake-ups."""
+cycles the DMA traced, written to $WAKE_OUT/PID.json every 100 wake-ups."""
 
 import json
 import os
@@ -27,9 +27,7 @@ def _install():
                 site = f"{f.f_code.co_name}:{f.f_back.f_code.co_name if f.f_back else ''}"
                 counts["sites"][site] = counts["sites"].get(site, 0) + 1
                 if counts["wakes"] % 100 == 0:
-                    with open(
-                        os.path.join(os.environ.get("WAKE_OUT", "/tmp/foot7/wake/out"), f"{os.getpid()}.json"), "w"
-                    ) as fh:
+                    with open(os.path.join(os.environ["WAKE_OUT"], f"{os.getpid()}.json"), "w") as fh:
                         json.dump(counts, fh)
         return ready
 
