@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+from script_module import load_script
 
 from deepnncar.config import load_config, resolve_track
 from deepnncar.errors import UserError
@@ -18,12 +18,7 @@ from deepnncar.report.paper import PAPER_CURVED_OOT, PAPER_SPEEDS_MPS, PAPER_TRA
 
 @pytest.fixture(scope="module")
 def fit():
-    path = project_root() / "scripts" / "fit_world.py"
-    spec = importlib.util.spec_from_file_location("fit_world", path)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules["fit_world"] = module
-    spec.loader.exec_module(module)
-    return module
+    return load_script("fit_world")
 
 
 def rows_matching_paper(scale: float = 1.0, bump: int = 0) -> list[dict]:

@@ -3,23 +3,14 @@ autocorrelation of known shapes."""
 
 from __future__ import annotations
 
-import importlib.util
-import sys
-
 import numpy as np
 import pytest
-
-from deepnncar.paths import project_root
+from script_module import load_script
 
 
 @pytest.fixture(scope="module")
 def gs():
-    path = project_root() / "scripts" / "glint_shape.py"
-    spec = importlib.util.spec_from_file_location("glint_shape", path)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules["glint_shape"] = module
-    spec.loader.exec_module(module)
-    return module
+    return load_script("glint_shape")
 
 
 def test_a_vertical_streak_is_elongated_and_vertical_a_square_is_round(gs) -> None:

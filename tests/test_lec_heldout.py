@@ -2,23 +2,14 @@
 
 from __future__ import annotations
 
-import importlib.util
-import sys
-
 import numpy as np
 import pytest
-
-from deepnncar.paths import project_root
+from script_module import load_script
 
 
 @pytest.fixture(scope="module")
 def heldout():
-    path = project_root() / "scripts" / "lec_heldout.py"
-    spec = importlib.util.spec_from_file_location("lec_heldout", path)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules["lec_heldout"] = module
-    spec.loader.exec_module(module)
-    return module
+    return load_script("lec_heldout")
 
 
 def test_bootstrap_of_a_constant_is_that_constant(heldout) -> None:

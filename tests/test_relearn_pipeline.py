@@ -5,23 +5,16 @@ from __future__ import annotations
 
 import argparse
 import datetime as dt
-import importlib.util
 import sys
 from pathlib import Path
 
 import pytest
-
-from deepnncar.paths import project_root
+from script_module import load_script
 
 
 @pytest.fixture(scope="module")
 def pipeline():
-    path = project_root() / "scripts" / "relearn_and_compare.py"
-    spec = importlib.util.spec_from_file_location("relearn_and_compare", path)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules["relearn_and_compare"] = module
-    spec.loader.exec_module(module)
-    return module
+    return load_script("relearn_and_compare")
 
 
 def _args(tmp_path: Path, **kw) -> argparse.Namespace:

@@ -8,6 +8,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+from script_module import load_script
+
 from deepnncar.report.runs import sha256_file
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -42,11 +44,7 @@ def test_a_missing_table_is_one_line_and_exit_2(tmp_path):
 
 
 def test_a_rule_that_stalls_the_car_cannot_win():
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("cur", ROOT / "scripts" / "compare_unvisited_rules.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = load_script("compare_unvisited_rules")
 
     def entry(oot, interventions, v):
         return [
